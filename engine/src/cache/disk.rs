@@ -1,0 +1,413 @@
+//! Disk tier: a content-addressed store of immutable entry files.
+//!
+//! Layout: `<root>/v1/objects/<2 hex>/<64 hex>` and `<root>/v1/tmp/`.
+//!
+//! Entry file:
+//! ```text
+//! magic "PVRGCACH" | format u32 | node-type len u32 + bytes | key [32]
+//! | ref count u32 + refs [32]... | payload len u64 | zero padding to 64
+//! | payload | blake3 of everything before [32]
+//! ```
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime};
+
+use memmap2::Mmap;
+
+use crate::key::Key;
+
+const MAGIC: &[u8; 8] = b"PVRGCACH";
+const FORMAT: u32 = 1;
+/// Temporary files older than this belong to a dead writer.
+const STALE_TMP: Duration = Duration::from_secs(3600);
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EntryError {
+    #[error("corrupt cache entry {path}: {reason}")]
+    Corrupt { path: String, reason: String },
+    #[error("cache I/O error on {path}: {reason}")]
+    Io { path: String, reason: String },
+}
+
+/// A verified entry, memory-mapped.
+pub struct DiskEntry {
+    pub node_type: String,
+    pub refs: Vec<Key>,
+    map: Mmap,
+    payload: std::ops::Range<usize>,
+}
+
+impl DiskEntry {
+    pub fn payload(&self) -> &[u8] {
+        &self.map[self.payload.clone()]
+    }
+}
+
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct CacheStats {
+    pub entries: u64,
+    pub bytes: u64,
+    pub tmp_files: u64,
+    pub by_type: std::collections::BTreeMap<String, (u64, u64)>,
+}
+
+pub struct DiskCache {
+    root: PathBuf,
+    limit: u64,
+}
+
+impl DiskCache {
+    pub fn open(root: &Path, limit_bytes: u64) -> Result<DiskCache, EntryError> {
+        let c = DiskCache { root: root.join("v1"), limit: limit_bytes };
+        for d in [c.objects(), c.tmp()] {
+            fs::create_dir_all(&d).map_err(|e| io_err(&d, e))?;
+        }
+        Ok(c)
+    }
+
+    /// `$PVR_CACHE_DIR`, else `$XDG_CACHE_HOME/pvr-graph`, else `~/.cache/pvr-graph`.
+    pub fn default_root() -> PathBuf {
+        if let Some(d) = std::env::var_os("PVR_CACHE_DIR") {
+            return PathBuf::from(d);
+        }
+        if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
+            return PathBuf::from(d).join("pvr-graph");
+        }
+        let home = std::env::var_os("HOME").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
+        home.join(".cache").join("pvr-graph")
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+    fn objects(&self) -> PathBuf {
+        self.root.join("objects")
+    }
+    fn tmp(&self) -> PathBuf {
+        self.root.join("tmp")
+    }
+    pub fn runs_dir(&self) -> PathBuf {
+        self.root.join("runs")
+    }
+
+    pub fn entry_path(&self, key: &Key) -> PathBuf {
+        let hex = key.hex();
+        self.objects().join(&hex[..2]).join(hex)
+    }
+
+    pub fn contains(&self, key: &Key) -> bool {
+        self.entry_path(key).is_file()
+    }
+
+    /// Writes an entry atomically (temporary file, then rename).
+    pub fn write(&self, key: &Key, node_type: &str, refs: &[Key], payload: &[u8]) -> Result<(), EntryError> {
+        let path = self.entry_path(key);
+        let dir = path.parent().unwrap_or(&self.root).to_path_buf();
+        fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
+        let header = header(key, node_type, refs, payload.len() as u64);
+        let mut hasher = blake3::Hasher::new();
+        hasher.update(&header);
+        hasher.update(payload);
+        let sum = hasher.finalize();
+        let mut tmp = tempfile::NamedTempFile::new_in(self.tmp()).map_err(|e| io_err(&self.tmp(), e))?;
+        let w = tmp.as_file_mut();
+        w.write_all(&header)
+            .and_then(|_| w.write_all(payload))
+            .and_then(|_| w.write_all(sum.as_bytes()))
+            .map_err(|e| io_err(&path, e))?;
+        tmp.persist(&path).map_err(|e| io_err(&path, e.error))?;
+        self.enforce_limit();
+        Ok(())
+    }
+
+    /// Reads and verifies an entry. `Ok(None)`: no entry. `Err(Corrupt)`: the entry was
+    /// bad and has been deleted.
+    pub fn read(&self, key: &Key) -> Result<Option<DiskEntry>, EntryError> {
+        let path = self.entry_path(key);
+        let file = match fs::File::open(&path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(io_err(&path, e)),
+        };
+        // SAFETY: entries are immutable once renamed into place; writers never modify a
+        // published file (they replace it by rename, which keeps our mapping valid).
+        let map = unsafe { Mmap::map(&file) }.map_err(|e| io_err(&path, e))?;
+        match verify(&map, key) {
+            Ok((node_type, refs, payload)) => {
+                let _ = file.set_modified(SystemTime::now());
+                Ok(Some(DiskEntry { node_type, refs, map, payload }))
+            }
+            Err(reason) => {
+                let _ = fs::remove_file(&path);
+                Err(EntryError::Corrupt { path: path.display().to_string(), reason })
+            }
+        }
+    }
+
+    /// Deletes an entry (used when its payload fails to decode).
+    pub fn remove(&self, key: &Key) {
+        let _ = fs::remove_file(self.entry_path(key));
+    }
+
+    fn entries(&self) -> Vec<(PathBuf, u64, SystemTime)> {
+        let mut out = Vec::new();
+        let Ok(dirs) = fs::read_dir(self.objects()) else { return out };
+        for d in dirs.flatten() {
+            let Ok(files) = fs::read_dir(d.path()) else { continue };
+            for f in files.flatten() {
+                if let Ok(m) = f.metadata() {
+                    out.push((f.path(), m.len(), m.modified().unwrap_or(SystemTime::UNIX_EPOCH)));
+                }
+            }
+        }
+        out
+    }
+
+    pub fn stats(&self) -> CacheStats {
+        let mut s = CacheStats::default();
+        for (path, len, _) in self.entries() {
+            s.entries += 1;
+            s.bytes += len;
+            let ty = read_type(&path).unwrap_or_else(|| "(unreadable)".into());
+            let e = s.by_type.entry(ty).or_default();
+            e.0 += 1;
+            e.1 += len;
+        }
+        s.tmp_files = fs::read_dir(self.tmp()).map(|d| d.count() as u64).unwrap_or(0);
+        s
+    }
+
+    /// Removes stale temporary files, then the least recently used entries until the
+    /// store is within `limit`. Returns (entries removed, bytes freed).
+    pub fn gc(&self, limit: u64) -> (u64, u64) {
+        if let Ok(d) = fs::read_dir(self.tmp()) {
+            let now = SystemTime::now();
+            for f in d.flatten() {
+                let old = f.metadata().and_then(|m| m.modified()).map(|t| now.duration_since(t).unwrap_or_default() > STALE_TMP);
+                if old.unwrap_or(false) {
+                    let _ = fs::remove_file(f.path());
+                }
+            }
+        }
+        let mut entries = self.entries();
+        let mut total: u64 = entries.iter().map(|e| e.1).sum();
+        entries.sort_by_key(|e| e.2);
+        let (mut n, mut freed) = (0, 0);
+        for (path, len, _) in entries {
+            if total <= limit {
+                break;
+            }
+            if fs::remove_file(&path).is_ok() {
+                total -= len;
+                n += 1;
+                freed += len;
+            }
+        }
+        (n, freed)
+    }
+
+    fn enforce_limit(&self) {
+        let total: u64 = self.entries().iter().map(|e| e.1).sum();
+        if total > self.limit {
+            self.gc(self.limit);
+        }
+    }
+
+    /// Removes every entry and temporary file.
+    pub fn clear(&self) -> Result<(), EntryError> {
+        for d in [self.objects(), self.tmp(), self.runs_dir()] {
+            if d.exists() {
+                fs::remove_dir_all(&d).map_err(|e| io_err(&d, e))?;
+            }
+        }
+        fs::create_dir_all(self.objects()).map_err(|e| io_err(&self.objects(), e))?;
+        fs::create_dir_all(self.tmp()).map_err(|e| io_err(&self.tmp(), e))
+    }
+}
+
+fn io_err(path: &Path, e: std::io::Error) -> EntryError {
+    EntryError::Io { path: path.display().to_string(), reason: e.to_string() }
+}
+
+fn header(key: &Key, node_type: &str, refs: &[Key], payload_len: u64) -> Vec<u8> {
+    let mut h = Vec::with_capacity(128);
+    h.extend_from_slice(MAGIC);
+    h.extend_from_slice(&FORMAT.to_le_bytes());
+    h.extend_from_slice(&(node_type.len() as u32).to_le_bytes());
+    h.extend_from_slice(node_type.as_bytes());
+    h.extend_from_slice(&key.0);
+    h.extend_from_slice(&(refs.len() as u32).to_le_bytes());
+    for r in refs {
+        h.extend_from_slice(&r.0);
+    }
+    h.extend_from_slice(&payload_len.to_le_bytes());
+    while h.len() % 64 != 0 {
+        h.push(0);
+    }
+    h
+}
+
+struct Reader<'a> {
+    d: &'a [u8],
+    p: usize,
+}
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+        let end = self.p.checked_add(n).filter(|e| *e <= self.d.len()).ok_or("truncated header")?;
+        let s = &self.d[self.p..end];
+        self.p = end;
+        Ok(s)
+    }
+    fn u32(&mut self) -> Result<u32, String> {
+        Ok(u32::from_le_bytes(self.take(4)?.try_into().map_err(|_| "bad u32")?))
+    }
+    fn u64(&mut self) -> Result<u64, String> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().map_err(|_| "bad u64")?))
+    }
+    fn key(&mut self) -> Result<Key, String> {
+        let mut k = [0u8; 32];
+        k.copy_from_slice(self.take(32)?);
+        Ok(Key(k))
+    }
+}
+
+fn parse_header(d: &[u8]) -> Result<(String, Key, Vec<Key>, u64, usize), String> {
+    let mut r = Reader { d, p: 0 };
+    if r.take(8)? != MAGIC {
+        return Err("not a pvr-graph cache entry (bad magic)".into());
+    }
+    let fmt = r.u32()?;
+    if fmt != FORMAT {
+        return Err(format!("entry format {fmt}, this build reads {FORMAT}"));
+    }
+    let tlen = r.u32()? as usize;
+    if tlen > 256 {
+        return Err("implausible node type length".into());
+    }
+    let node_type = String::from_utf8(r.take(tlen)?.to_vec()).map_err(|_| "node type not UTF-8")?;
+    let key = r.key()?;
+    let nrefs = r.u32()? as usize;
+    if nrefs > 4096 {
+        return Err("implausible reference count".into());
+    }
+    let refs = (0..nrefs).map(|_| r.key()).collect::<Result<Vec<_>, _>>()?;
+    let plen = r.u64()?;
+    let start = r.p.div_ceil(64) * 64;
+    Ok((node_type, key, refs, plen, start))
+}
+
+fn verify(d: &[u8], key: &Key) -> Result<(String, Vec<Key>, std::ops::Range<usize>), String> {
+    let (node_type, k, refs, plen, start) = parse_header(d)?;
+    if &k != key {
+        return Err(format!("entry holds key {}, expected {}", k.short(), key.short()));
+    }
+    let end = (start as u64).checked_add(plen).ok_or("payload length overflows")?;
+    if end + 32 != d.len() as u64 {
+        return Err(format!("truncated or padded: {} bytes, header says {}", d.len(), end + 32));
+    }
+    let end = end as usize;
+    let sum = blake3::hash(&d[..end]);
+    if sum.as_bytes() != &d[end..] {
+        return Err("checksum mismatch".into());
+    }
+    Ok((node_type, refs, start..end))
+}
+
+fn read_type(path: &Path) -> Option<String> {
+    use std::io::Read;
+    let mut buf = vec![0u8; 512];
+    let n = fs::File::open(path).ok()?.read(&mut buf).ok()?;
+    parse_header(&buf[..n]).ok().map(|h| h.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn store() -> (tempfile::TempDir, DiskCache) {
+        let dir = tempfile::tempdir().unwrap();
+        let c = DiskCache::open(dir.path(), u64::MAX).unwrap();
+        (dir, c)
+    }
+
+    const K: Key = Key([7; 32]);
+
+    #[test]
+    fn written_entry_reads_back() {
+        let (_d, c) = store();
+        c.write(&K, "Modeler", &[Key([1; 32])], b"hello").unwrap();
+        let e = c.read(&K).unwrap().unwrap();
+        assert_eq!(e.payload(), b"hello");
+        assert_eq!(e.node_type, "Modeler");
+        assert_eq!(e.refs, vec![Key([1; 32])]);
+    }
+
+    #[test]
+    fn truncated_entry_is_detected() {
+        let (_d, c) = store();
+        c.write(&K, "Modeler", &[], &[1u8; 1000]).unwrap();
+        let p = c.entry_path(&K);
+        let bytes = fs::read(&p).unwrap();
+        fs::write(&p, &bytes[..bytes.len() - 100]).unwrap();
+        assert!(matches!(c.read(&K), Err(EntryError::Corrupt { .. })));
+        assert!(!p.exists(), "corrupt entry is deleted");
+        assert!(c.read(&K).unwrap().is_none());
+    }
+
+    #[test]
+    fn bitflipped_entry_is_detected() {
+        let (_d, c) = store();
+        c.write(&K, "Modeler", &[], &[1u8; 1000]).unwrap();
+        let p = c.entry_path(&K);
+        let mut bytes = fs::read(&p).unwrap();
+        bytes[500] ^= 0x10;
+        fs::write(&p, &bytes).unwrap();
+        let err = c.read(&K).unwrap_err();
+        assert!(err.to_string().contains("checksum mismatch"), "{err}");
+    }
+
+    #[test]
+    fn foreign_entry_is_detected() {
+        let (_d, c) = store();
+        let p = c.entry_path(&K);
+        fs::create_dir_all(p.parent().unwrap()).unwrap();
+        fs::write(&p, b"this is not a cache entry at all, just some text").unwrap();
+        assert!(c.read(&K).unwrap_err().to_string().contains("bad magic"));
+        // An entry for another key copied under this name is also refused.
+        c.write(&Key([9; 32]), "X", &[], b"abc").unwrap();
+        fs::copy(c.entry_path(&Key([9; 32])), &p).unwrap();
+        assert!(c.read(&K).unwrap_err().to_string().contains("entry holds key"));
+    }
+
+    #[test]
+    fn killed_writer_leaves_nothing_valid() {
+        // A writer killed mid-write leaves only a partial temporary file: no entry is
+        // published, and gc removes the leftover once it is stale.
+        let (_d, c) = store();
+        let tmp = c.tmp().join(".tmpDEAD");
+        fs::write(&tmp, b"PVRGCACH partial").unwrap();
+        assert!(c.read(&K).unwrap().is_none());
+        let old = SystemTime::now() - Duration::from_secs(7200);
+        fs::File::options().write(true).open(&tmp).unwrap().set_modified(old).unwrap();
+        c.gc(u64::MAX);
+        assert!(!tmp.exists());
+    }
+
+    #[test]
+    fn gc_removes_least_recently_used_first() {
+        let (_d, c) = store();
+        let (a, b) = (Key([1; 32]), Key([2; 32]));
+        c.write(&a, "T", &[], &[0u8; 1000]).unwrap();
+        c.write(&b, "T", &[], &[0u8; 1000]).unwrap();
+        let old = SystemTime::now() - Duration::from_secs(100);
+        fs::File::options().write(true).open(c.entry_path(&a)).unwrap().set_modified(old).unwrap();
+        let size = fs::metadata(c.entry_path(&b)).unwrap().len();
+        c.gc(size);
+        assert!(!c.contains(&a));
+        assert!(c.contains(&b));
+        assert_eq!(c.stats().entries, 1);
+    }
+}
