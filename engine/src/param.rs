@@ -157,7 +157,7 @@ pub fn normalize(kind: &ParamKind, v: &J) -> Result<J, Vec<(String, String)>> {
             _ => vec3(v).map(|a| json!(a)),
         },
         ParamKind::IntOrVec3 { min, max } => match v {
-            J::Number(_) => int_in(v, *min, *max).map(|i| json!([i, i, i])).or_else(one),
+            J::Number(_) => int_in(v, *min, *max).map(|i| json!(i)).or_else(one),
             J::Array(items) if items.len() == 3 => {
                 let mut out = Vec::new();
                 let mut errs = Vec::new();
@@ -362,7 +362,11 @@ impl Params {
     pub fn vec3(&self, name: &str) -> [f64; 3] {
         self.get(name).map(json_vec3).unwrap_or([0.0; 3])
     }
+    /// `[x, y, z]` of ints; a single int is repeated.
     pub fn ivec3(&self, name: &str) -> [i64; 3] {
+        if let Some(i) = self.get(name).and_then(J::as_i64) {
+            return [i; 3];
+        }
         let v = self.get(name).and_then(J::as_array);
         let mut out = [0; 3];
         if let Some(a) = v {

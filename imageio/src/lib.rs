@@ -1,1 +1,109 @@
+//! EXR and PNG encoding and decoding for pvr-graph, kept in its own crate so the heavy
+//! codec dependencies compile once. Images are passed top row first.
 
+use std::io::Cursor;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ImageError {
+    #[error("EXR: {0}")]
+    Exr(String),
+    #[error("PNG: {0}")]
+    Png(String),
+}
+
+/// Encodes linear float RGBA (top row first) as a ZIP-compressed EXR.
+pub fn encode_exr(width: usize, height: usize, rgba: &[[f32; 4]]) -> Result<Vec<u8>, ImageError> {
+    use exr::prelude::*;
+    if rgba.len() != width * height {
+        return Err(ImageError::Exr("pixel count does not match the size".into()));
+    }
+    let channels = SpecificChannels::rgba(|Vec2(x, y): Vec2<usize>| {
+        let p = rgba[x + y * width];
+        (p[0], p[1], p[2], p[3])
+    });
+    let encoding = Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
+    let image = Image::from_encoded_channels((width, height), encoding, channels);
+    let mut bytes = Vec::new();
+    image.write().non_parallel().to_buffered(Cursor::new(&mut bytes)).map_err(|e| ImageError::Exr(e.to_string()))?;
+    Ok(bytes)
+}
+
+/// Decodes the first RGBA layer of an EXR (top row first).
+pub fn decode_exr(bytes: &[u8]) -> Result<(usize, usize, Vec<[f32; 4]>), ImageError> {
+    use exr::prelude::*;
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .rgba_channels(
+            |size, _| (size.width(), vec![[0.0f32; 4]; size.width() * size.height()]),
+            |(w, px): &mut (usize, Vec<[f32; 4]>), pos, (r, g, b, a): (f32, f32, f32, f32)| px[pos.x() + pos.y() * *w] = [r, g, b, a],
+        )
+        .first_valid_layer()
+        .all_attributes()
+        .from_buffered(Cursor::new(bytes))
+        .map_err(|e| ImageError::Exr(e.to_string()))?;
+    let size = image.layer_data.size;
+    let (_, px) = image.layer_data.channel_data.pixels;
+    Ok((size.width(), size.height(), px))
+}
+
+/// Encodes 8-bit RGBA (top row first) as PNG.
+pub fn encode_png(width: usize, height: usize, rgba8: Vec<u8>) -> Result<Vec<u8>, ImageError> {
+    let img = image::RgbaImage::from_raw(width as u32, height as u32, rgba8).ok_or_else(|| ImageError::Png("pixel count does not match the size".into()))?;
+    let mut bytes = Vec::new();
+    img.write_to(&mut Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| ImageError::Png(e.to_string()))?;
+    Ok(bytes)
+}
+
+/// Decodes a PNG to 8-bit RGBA (top row first).
+pub fn decode_png(bytes: &[u8]) -> Result<(usize, usize, Vec<u8>), ImageError> {
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png).map_err(|e| ImageError::Png(e.to_string()))?;
+    let rgba = img.to_rgba8();
+    Ok((rgba.width() as usize, rgba.height() as usize, rgba.into_raw()))
+}
+
+/// OpenImageIO's `linear_to_sRGB`, in float.
+#[inline]
+pub fn linear_to_srgb(x: f32) -> f32 {
+    if x <= 0.0031308 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// Float to 8 bits as OpenImageIO converts: clamp, scale by 255, round.
+#[inline]
+pub fn quantize8(x: f32) -> u8 {
+    (x.clamp(0.0, 1.0) * 255.0 + 0.5) as u8
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exr_round_trips() {
+        let px: Vec<[f32; 4]> = (0..12).map(|i| [i as f32, 0.5, -1.0, 0.25]).collect();
+        let b = encode_exr(4, 3, &px).unwrap();
+        let (w, h, back) = decode_exr(&b).unwrap();
+        assert_eq!((w, h), (4, 3));
+        assert_eq!(back, px);
+    }
+
+    #[test]
+    fn png_round_trips() {
+        let px: Vec<u8> = (0..24).map(|i| (i * 10) as u8).collect();
+        let b = encode_png(3, 2, px.clone()).unwrap();
+        assert_eq!(decode_png(&b).unwrap(), (3, 2, px));
+    }
+
+    #[test]
+    fn srgb_curve_matches_oiio() {
+        assert_eq!(linear_to_srgb(0.0), 0.0);
+        assert!((linear_to_srgb(1.0) - 1.0).abs() < 1e-6);
+        assert!((linear_to_srgb(0.18) - 0.461_356).abs() < 1e-5);
+        assert_eq!(quantize8(0.5), 128);
+        assert_eq!(quantize8(2.0), 255);
+    }
+}

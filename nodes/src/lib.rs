@@ -1,1 +1,32 @@
+//! pvr-nodes: every PVR concept as a pvr-graph node type, and the volume math behind
+//! them. Modules mirror the book: `geo` (geometry), `field` (voxel buffers), `noise`,
+//! `model` (modeler and primitives), `render` (cameras, volumes, lights, occluders,
+//! raymarchers, images).
 
+pub mod field;
+pub mod geo;
+pub mod model;
+pub mod noise;
+pub mod render;
+pub mod util;
+
+use pvr_engine::Registry;
+
+/// Every node type of this crate.
+pub fn registry() -> Registry {
+    let mut r = Registry::new();
+    r.register(geo::particles::ParticlesNode);
+    r.register(model::pyroclastic_point::PyroclasticPointNode);
+    r.register(model::modeler::ModelerNode);
+    r.register(render::voxel_volume::VoxelVolumeNode);
+    r.register(render::light::PointLightNode);
+    r.register(render::camera_nodes::PerspectiveCameraNode);
+    r.register(render::camera_nodes::SphericalCameraNode);
+    r.register(render::transmittance_map::TransmittanceMapNode);
+    r.register(render::transmittance_map::TransmittanceMapOccluderNode);
+    r.register(render::transmittance_map::OtfTransmittanceMapOccluderNode);
+    r.register(render::raymarcher::UniformRaymarcherNode);
+    r.register(render::render_node::RenderNode);
+    r.register(render::write_image::WriteImageNode);
+    r
+}

@@ -39,6 +39,12 @@ pub struct DiskEntry {
     payload: std::ops::Range<usize>,
 }
 
+impl std::fmt::Debug for DiskEntry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "DiskEntry({}, {} payload bytes)", self.node_type, self.payload.len())
+    }
+}
+
 impl DiskEntry {
     pub fn payload(&self) -> &[u8] {
         &self.map[self.payload.clone()]

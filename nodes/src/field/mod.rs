@@ -1,0 +1,8 @@
+//! Voxel buffers (PVR chapter 3): mappings, storage, interpolation.
+
+pub mod buffer;
+pub mod interp;
+pub mod mapping;
+
+pub use buffer::VoxelBuffer;
+pub use mapping::Mapping;

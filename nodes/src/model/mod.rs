@@ -1,0 +1,6 @@
+//! Modeling (PVR chapters 5–7): primitives and the Modeler.
+
+pub mod modeler;
+pub mod primitive;
+pub mod pyroclastic_point;
+pub mod raster;

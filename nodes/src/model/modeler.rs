@@ -1,0 +1,196 @@
+//! `Modeler` (PVR chapter 6): builds a voxel buffer around its primitives and rasterizes
+//! them into it, in input order.
+//!
+//! | param | type | default | meaning |
+//! |---|---|---|---|
+//! | `resolution` | int or [x, y, z] | — | int: voxels along the longest edge (PVR `setResolution(res)`); list: exact |
+//! | `voxel_size` | float | — | world-space voxel edge (PVR `setVoxelSize`); give this or `resolution` |
+//! | `mapping` | `uniform` | uniform | buffer mapping |
+//! | `structure` | `dense` | dense | voxel storage |
+//! | `bounds` | [[x,y,z],[x,y,z]] | — | explicit world bounds instead of the primitives' |
+//!
+//! Reads `dt` (motion-blur smearing). Output is disk-cached.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use pvr_engine::{CheckCtx, ComputeCtx, Data, Decoder, Diagnostic, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use serde_json::{json, Value as J};
+
+use super::primitive::Primitive;
+use crate::field::{Mapping, VoxelBuffer};
+use crate::util::bbox::BBox;
+
+pub struct ModelerNode;
+
+fn validate_bounds(v: &J) -> Result<J, Vec<(String, String)>> {
+    let err = |m: &str| Err(vec![(String::new(), m.to_string())]);
+    let Some(a) = v.as_array().filter(|a| a.len() == 2) else { return err("expected [[min x, y, z], [max x, y, z]]") };
+    let mut out = Vec::new();
+    for (i, c) in a.iter().enumerate() {
+        let p: Option<Vec<f64>> = c.as_array().filter(|c| c.len() == 3).and_then(|c| c.iter().map(|x| x.as_f64()).collect());
+        match p {
+            Some(p) if p.iter().all(|x| x.is_finite()) => out.push(p),
+            _ => return Err(vec![(format!("[{i}]"), "expected [x, y, z] of finite numbers".into())]),
+        }
+    }
+    if (0..3).any(|k| out[1][k] <= out[0][k]) {
+        return err("max must exceed min on every axis");
+    }
+    Ok(json!(out))
+}
+
+impl NodeType for ModelerNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "Modeler",
+            doc: "Rasterizes primitives into a voxel buffer fitted to their bounds (PVR 6).",
+            version: 1,
+            inputs: vec![PortSpec::list("primitives", "Primitive", "primitives, rasterized in order")],
+            output: "VoxelBuffer",
+            params: vec![
+                ParamSpec::optional("resolution", ParamKind::IntOrVec3 { min: 1, max: 1 << 20 }, "voxels on the longest edge, or [x, y, z]"),
+                ParamSpec::optional("voxel_size", ParamKind::Float { min: 1e-9, max: f64::INFINITY }, "world-space voxel size (instead of resolution)"),
+                ParamSpec::new("mapping", ParamKind::Enum(&["uniform"]), json!("uniform"), "buffer mapping"),
+                ParamSpec::new("structure", ParamKind::Enum(&["dense"]), json!("dense"), "voxel storage"),
+                ParamSpec::optional("bounds", ParamKind::Json { validator: validate_bounds, schema: "[[x, y, z], [x, y, z]]" }, "explicit world-space bounds"),
+            ],
+            disk_cache: true,
+            sink: false,
+            globals: &["dt"],
+        }
+    }
+
+    fn check(&self, p: &Params, ctx: &CheckCtx) -> Vec<Diagnostic> {
+        let mut errs = Vec::new();
+        let (res, vsize) = (p.get("resolution").is_some(), p.get("voxel_size").is_some());
+        if res == vsize {
+            let m = if res { "give either resolution or voxel_size, not both" } else { "set resolution or voxel_size" };
+            errs.push(ctx.error("resolution", m));
+        }
+        if let Some(J::Array(_)) = p.get("resolution") {
+            let r = p.ivec3("resolution").map(|x| x as usize);
+            let bytes = VoxelBuffer::dense_bytes(r);
+            if bytes > ctx.memory_limit as u128 {
+                errs.push(ctx.error("resolution", memory_message(r, bytes, ctx.memory_limit)));
+            }
+        }
+        errs
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let prims: Vec<Arc<Primitive>> = ctx.list("primitives")?;
+        let dt = ctx.globals.dt();
+        let bounds = match ctx.params.get("bounds") {
+            Some(b) => {
+                let c = |i: usize| DVec3::from_array(pvr_engine::param::json_vec3(&b[i]));
+                BBox { min: c(0), max: c(1) }
+            }
+            None => {
+                let mut b = BBox::EMPTY;
+                for p in &prims {
+                    b.union(&p.raster.ws_bounds(&p.geometry, dt));
+                }
+                b
+            }
+        };
+        if bounds.is_empty() {
+            return Err(NodeError::msg("the primitives have empty bounds: nothing to model"));
+        }
+        ctx.detail(format!("Updated bounds to: ({}, {})", fmt_v3(bounds.min), fmt_v3(bounds.max)));
+        ctx.detail("Creating dense buffer");
+        ctx.detail("Using uniform/matrix mapping");
+        let res = resolution(ctx.params, &bounds);
+        let bytes = VoxelBuffer::dense_bytes(res);
+        if bytes > ctx.memory_limit as u128 {
+            return Err(NodeError::Param {
+                path: format!("nodes.{}.params.resolution", ctx.node_id),
+                message: memory_message(res, bytes, ctx.memory_limit),
+            });
+        }
+        ctx.detail(format!("Setting voxel buffer resolution to: ({} {} {})", res[0], res[1], res[2]));
+        let mut buf = VoxelBuffer::dense(Mapping::from_bounds(&bounds, res));
+        for p in &prims {
+            ctx.detail(p.raster.describe(&p.geometry));
+            p.raster.rasterize(&p.geometry, &mut buf, dt, ctx)?;
+        }
+        ctx.detail(format!("Voxel buffer memory use: {}MB", buf.memory_mb()));
+        Ok(Arc::new(buf) as Arc<dyn Data>)
+    }
+
+    fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
+        Ok(Arc::new(VoxelBuffer::decode_from(dec)?) as Arc<dyn Data>)
+    }
+}
+
+fn memory_message(res: [usize; 3], bytes: u128, limit: u64) -> String {
+    format!(
+        "a {}x{}x{} buffer needs {:.1} MB, more than --memory-limit {:.1} MB; lower the resolution or raise the limit",
+        res[0], res[1], res[2], bytes as f64 / 1e6, limit as f64 / 1e6
+    )
+}
+
+/// Imath-style vector print, `(-2.99219 -2.99219 -2.99219)`.
+pub fn fmt_v3(v: DVec3) -> String {
+    format!("({} {} {})", fmt_g(v.x), fmt_g(v.y), fmt_g(v.z))
+}
+
+/// `%g` with 6 significant digits, as iostream prints doubles.
+pub fn fmt_g(x: f64) -> String {
+    if x == 0.0 {
+        return "0".into();
+    }
+    let exp = x.abs().log10().floor() as i32;
+    if !(-5..6).contains(&exp) {
+        let s = format!("{:.5e}", x);
+        return s;
+    }
+    let decimals = (5 - exp).max(0) as usize;
+    let s = format!("{:.*}", decimals, x);
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// PVR `setResolution` / `setVoxelSize`: edge lengths between face centres; an int
+/// resolution sets the voxel size from the longest edge, then `floor(edge / size)`.
+fn resolution(p: &Params, b: &BBox) -> [usize; 3] {
+    let edges = b.size();
+    let from_size = |s: f64| [0, 1, 2].map(|a| ((edges[a] / s).floor() as usize).max(1));
+    match p.get("resolution") {
+        Some(J::Array(_)) => p.ivec3("resolution").map(|x| x as usize),
+        Some(_) => {
+            let r = p.ivec3("resolution")[0] as f64;
+            from_size((0..3).map(|a| edges[a] / r).fold(0.0, f64::max))
+        }
+        None => from_size(p.f64("voxel_size")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn int_resolution_fits_the_longest_edge() {
+        let p = Params::new(serde_json::from_value(json!({"resolution": [200, 200, 200]})).unwrap(), ".".into());
+        let b = BBox { min: DVec3::splat(-2.9921875), max: DVec3::splat(2.9921875) };
+        assert_eq!(resolution(&p, &b), [200, 200, 200]);
+        let p = Params::new(serde_json::from_value(json!({"resolution": [100, 100, 100]})).unwrap(), ".".into());
+        let _ = p;
+        let mut m = serde_json::Map::new();
+        m.insert("resolution".into(), json!(100));
+        let p = Params::new(m, ".".into());
+        let b = BBox { min: DVec3::ZERO, max: DVec3::new(2.0, 1.0, 0.5) };
+        assert_eq!(resolution(&p, &b), [100, 50, 25]);
+    }
+
+    #[test]
+    fn vectors_print_like_imath() {
+        assert_eq!(fmt_v3(DVec3::splat(-2.9921875)), "(-2.99219 -2.99219 -2.99219)");
+        assert_eq!(fmt_g(0.5), "0.5");
+        assert_eq!(fmt_g(200.0), "200");
+    }
+}

@@ -1,0 +1,320 @@
+//! `PyroclasticPoint` (PVR 7.5): a sphere displaced by fBm, one per input point.
+//!
+//! Every param is also read per point from a same-named, same-typed point attribute
+//! (PVR's AttrVisitor): `v`, `orientation` (vector), `radius`, `scale`, `octaves`,
+//! `octave_gain`, `lacunarity`, `amplitude`, `gamma` (float), `density` (vector), `seed`,
+//! `pyroclastic`, `pyroclastic_2d`, `absolute_noise`, `antialiased` (int).
+//!
+//! | param | type | default | meaning |
+//! |---|---|---|---|
+//! | `radius` | float | 1.0 | sphere radius |
+//! | `density` | color | 1 | density (all channels) |
+//! | `orientation` | vec3 | 0 | Euler XYZ rotation of the noise, **radians** |
+//! | `v` | vec3 | 0 | velocity; smears density along v·dt |
+//! | `seed` | int | 1 | noise offset seed (Rand32) |
+//! | `scale`, `octaves`, `octave_gain`, `lacunarity` | float | 1, 8, 0.5, 1.92 | fBm |
+//! | `amplitude`, `gamma` | float | 1, 1 | displacement amount and gamma |
+//! | `pyroclastic`, `pyroclastic_2d`, `absolute_noise` | bool | true | modes |
+//! | `antialiased` | bool | true | read but unused, as in PVR |
+
+use std::sync::Arc;
+
+use glam::{DQuat, DVec3};
+use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use serde_json::json;
+
+use super::primitive::{Primitive, Rasterizer};
+use super::raster::{rasterize, Sample};
+use crate::field::VoxelBuffer;
+use crate::geo::attr::{AttrTable, AttrType};
+use crate::geo::Geometry;
+use crate::noise::{Fbm, NoiseKind};
+use crate::util::bbox::BBox;
+use crate::util::math::{gamma64, pyroclastic};
+use crate::util::rand::offset_vector;
+
+const ANY: ParamKind = ParamKind::Float { min: f64::NEG_INFINITY, max: f64::INFINITY };
+
+pub struct PyroclasticPointNode;
+
+impl NodeType for PyroclasticPointNode {
+    fn decl(&self) -> NodeDecl {
+        let pos = ParamKind::Float { min: 0.0, max: f64::INFINITY };
+        NodeDecl {
+            type_name: "PyroclasticPoint",
+            doc: "Pyroclastic (or eroded) noise spheres at each input point (PVR 7.5).",
+            version: 1,
+            inputs: vec![PortSpec::one("geometry", "Geometry", "particles to instance a sphere at")],
+            output: "Primitive",
+            params: vec![
+                ParamSpec::new("radius", pos.clone(), json!(1.0), "sphere radius"),
+                ParamSpec::new("density", ParamKind::Color, json!([1.0, 1.0, 1.0]), "density per channel"),
+                ParamSpec::new("orientation", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "Euler XYZ rotation of the noise space, radians"),
+                ParamSpec::new("v", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "velocity; density is smeared along v·dt"),
+                ParamSpec::new("seed", ParamKind::Int { min: i32::MIN as i64, max: i32::MAX as i64 }, json!(1), "noise offset seed"),
+                ParamSpec::new("scale", ParamKind::Float { min: 1e-9, max: f64::INFINITY }, json!(1.0), "noise feature size"),
+                ParamSpec::new("octaves", ParamKind::Float { min: 0.0, max: 64.0 }, json!(8.0), "fBm octaves (fractional allowed)"),
+                ParamSpec::new("octave_gain", ANY, json!(0.5), "amplitude factor per octave"),
+                ParamSpec::new("lacunarity", ANY, json!(1.92), "frequency factor per octave"),
+                ParamSpec::new("amplitude", ANY, json!(1.0), "displacement amplitude, in radii"),
+                ParamSpec::new("gamma", ParamKind::Float { min: 1e-6, max: f64::INFINITY }, json!(1.0), "gamma applied to the noise value"),
+                ParamSpec::new("pyroclastic", ParamKind::Bool, json!(true), "thresholded (surface-like) density; else eroded puff"),
+                ParamSpec::new("pyroclastic_2d", ParamKind::Bool, json!(true), "2D displacement: noise looked up on the unit sphere"),
+                ParamSpec::new("absolute_noise", ParamKind::Bool, json!(true), "use |noise| (AbsPerlin) instead of signed Perlin"),
+                ParamSpec::new("antialiased", ParamKind::Bool, json!(true), "read but unused, as in PVR"),
+            ],
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let geometry: Arc<Geometry> = ctx.input("geometry")?;
+        let prim = PyroclasticPoint::from_params(ctx.params);
+        if let Some(points) = &geometry.particles {
+            for w in prim.type_warnings(points) {
+                ctx.warn(w);
+            }
+        }
+        Ok(Arc::new(Primitive { geometry, raster: Arc::new(prim) }) as Arc<dyn Data>)
+    }
+}
+
+/// Primitive-level values (the fallback for per-point attributes).
+#[derive(Clone, Debug)]
+pub struct PyroclasticPoint {
+    radius: f32,
+    density: [f32; 3],
+    orientation: [f32; 3],
+    v: [f32; 3],
+    seed: i32,
+    scale: f32,
+    octaves: f32,
+    octave_gain: f32,
+    lacunarity: f32,
+    amplitude: f32,
+    gamma: f32,
+    pyroclastic: i32,
+    pyro_2d: i32,
+    abs_noise: i32,
+}
+
+fn f3(v: [f64; 3]) -> [f32; 3] {
+    [v[0] as f32, v[1] as f32, v[2] as f32]
+}
+
+/// One point's attributes, resolved.
+struct PointState {
+    center: DVec3,
+    velocity: DVec3,
+    radius: f64,
+    density: [f32; 3],
+    inv_rotation: DQuat,
+    offset: DVec3,
+    fbm: Fbm,
+    amplitude: f64,
+    gamma: f64,
+    pyro: bool,
+    pyro_2d: bool,
+}
+
+const FLOATS: [&str; 8] = ["radius", "scale", "octaves", "octave_gain", "lacunarity", "amplitude", "gamma", "antialiased_unused"];
+
+impl PyroclasticPoint {
+    pub fn from_params(p: &Params) -> Self {
+        PyroclasticPoint {
+            radius: p.f32("radius"),
+            density: f3(p.vec3("density")),
+            orientation: f3(p.vec3("orientation")),
+            v: f3(p.vec3("v")),
+            seed: p.i64("seed") as i32,
+            scale: p.f32("scale"),
+            octaves: p.f32("octaves"),
+            octave_gain: p.f32("octave_gain"),
+            lacunarity: p.f32("lacunarity"),
+            amplitude: p.f32("amplitude"),
+            gamma: p.f32("gamma"),
+            pyroclastic: p.bool("pyroclastic") as i32,
+            pyro_2d: p.bool("pyroclastic_2d") as i32,
+            abs_noise: p.bool("absolute_noise") as i32,
+        }
+    }
+
+    fn type_warnings(&self, t: &AttrTable) -> Vec<String> {
+        let mut w = Vec::new();
+        for name in FLOATS.iter().take(7) {
+            w.extend(t.mismatch_warning(name, AttrType::Float, "PyroclasticPoint"));
+        }
+        for name in ["P", "v", "orientation", "density"] {
+            w.extend(t.mismatch_warning(name, AttrType::Vector, "PyroclasticPoint"));
+        }
+        for name in ["seed", "pyroclastic", "pyroclastic_2d", "absolute_noise", "antialiased"] {
+            w.extend(t.mismatch_warning(name, AttrType::Int, "PyroclasticPoint"));
+        }
+        w
+    }
+
+    fn point(&self, t: &AttrTable, i: usize) -> PointState {
+        let vec = |n: &str, d: [f32; 3]| t.lookup_vector(n, d).at(i);
+        let float = |n: &str, d: f32| t.lookup_float(n, d).at(i);
+        let int = |n: &str, d: i32| t.lookup_int(n, d).at(i);
+        let to_d = |v: [f32; 3]| DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+        let o = vec("orientation", self.orientation);
+        // Euler XYZ (X applied first), Imath convention; lsP = lsPUnrot · Rᵀ = R⁻¹ · lsPUnrot.
+        let rot = DQuat::from_rotation_z(o[2] as f64) * DQuat::from_rotation_y(o[1] as f64) * DQuat::from_rotation_x(o[0] as f64);
+        let abs = int("absolute_noise", self.abs_noise) != 0;
+        let pyro = int("pyroclastic", self.pyroclastic) != 0;
+        PointState {
+            center: to_d(vec("P", [0.0; 3])),
+            velocity: to_d(vec("v", self.v)),
+            radius: float("radius", self.radius) as f64,
+            density: vec("density", self.density),
+            inv_rotation: rot.inverse(),
+            offset: DVec3::from_array(offset_vector(int("seed", self.seed) as i64)),
+            fbm: Fbm {
+                noise: if abs { NoiseKind::AbsPerlin } else { NoiseKind::Perlin },
+                scale: float("scale", self.scale),
+                octaves: float("octaves", self.octaves),
+                gain: float("octave_gain", self.octave_gain),
+                lacunarity: float("lacunarity", self.lacunarity),
+            },
+            amplitude: float("amplitude", self.amplitude) as f64,
+            gamma: float("gamma", self.gamma) as f64,
+            pyro,
+            pyro_2d: int("pyroclastic_2d", self.pyro_2d) != 0,
+        }
+    }
+}
+
+impl PointState {
+    /// Bounds radius: r + r·amplitude·range.max (PVR 7.5.3).
+    fn total_radius(&self) -> f64 {
+        let range = self.fbm.range().1 as f64;
+        self.radius + range * self.amplitude * self.radius
+    }
+
+    /// PVR `PyroclasticPoint::getSample`.
+    fn sample(&self, ws_p: DVec3, ws_voxel_size: DVec3) -> Sample {
+        let ls_unrot = (ws_p - self.center) / self.radius;
+        let ls_p = self.inv_rotation * ls_unrot;
+        let mut ns_p = ls_p;
+        if self.pyro && self.pyro_2d {
+            let len = ns_p.length();
+            if len != 0.0 {
+                ns_p /= len;
+            }
+        }
+        ns_p += self.offset;
+        let n = self.fbm.eval([ns_p.x as f32, ns_p.y as f32, ns_p.z as f32]) as f64;
+        let fractal = gamma64(n, self.gamma) * self.amplitude;
+        let value = if self.pyro {
+            let sphere = ls_p.length() - 1.0;
+            let filter_width = (ws_voxel_size.length() / self.radius) as f32;
+            let d = pyroclastic(sphere as f32, fractal as f32, filter_width);
+            [self.density[0] * d, self.density[1] * d, self.density[2] * d]
+        } else {
+            let d = (1.0 - ls_p.length() + fractal).max(0.0) as f32;
+            [self.density[0] * d, self.density[1] * d, self.density[2] * d]
+        };
+        Sample { value, ws_velocity: self.velocity }
+    }
+}
+
+impl Rasterizer for PyroclasticPoint {
+    fn type_name(&self) -> &'static str {
+        "PyroclasticPoint"
+    }
+
+    fn ws_bounds(&self, geo: &Geometry, dt: f64) -> BBox {
+        let mut b = BBox::EMPTY;
+        let Some(t) = &geo.particles else { return b };
+        for i in 0..t.len {
+            let s = self.point(t, i);
+            let pad = DVec3::splat(s.total_radius());
+            let end = s.center + s.velocity * dt;
+            for c in [s.center, end] {
+                b.extend(c + pad);
+                b.extend(c - pad);
+            }
+        }
+        b
+    }
+
+    fn rasterize(&self, geo: &Geometry, buf: &mut VoxelBuffer, dt: f64, ctx: &ComputeCtx) -> Result<(), NodeError> {
+        let Some(t) = &geo.particles else { return Ok(()) };
+        for i in 0..t.len {
+            ctx.check_cancel()?;
+            let s = self.point(t, i);
+            let vs_bounds = buf.mapping.vs_sphere_bounds(s.center, s.total_radius());
+            rasterize(buf, &vs_bounds, dt, ctx, |ws_p, vsize| s.sample(ws_p, vsize))?;
+        }
+        Ok(())
+    }
+
+    fn describe(&self, geo: &Geometry) -> String {
+        format!("Pyroclastic point primitive processing {} input points", geo.num_points())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geo::AttrData;
+
+    fn defaults() -> PyroclasticPoint {
+        PyroclasticPoint {
+            radius: 1.0,
+            density: [1.0; 3],
+            orientation: [0.0; 3],
+            v: [0.0; 3],
+            seed: 1,
+            scale: 1.0,
+            octaves: 8.0,
+            octave_gain: 0.5,
+            lacunarity: 1.92,
+            amplitude: 1.0,
+            gamma: 1.0,
+            pyroclastic: 1,
+            pyro_2d: 1,
+            abs_noise: 1,
+        }
+    }
+
+    fn origin() -> Geometry {
+        Geometry { particles: Some(AttrTable { len: 1, attrs: vec![("P".into(), AttrData::Vector(vec![[0.0; 3]]))] }) }
+    }
+
+    #[test]
+    fn default_bounds_are_pvrs() {
+        let b = defaults().ws_bounds(&origin(), 0.0);
+        assert_eq!(b.max, DVec3::splat(2.9921875));
+        assert_eq!(b.min, DVec3::splat(-2.9921875));
+    }
+
+    #[test]
+    fn centre_is_full_density_and_far_away_is_empty() {
+        let p = defaults();
+        let s = p.point(origin().particles.as_ref().unwrap(), 0);
+        assert_eq!(s.sample(DVec3::splat(1e-3), DVec3::splat(0.03)).value, [1.0; 3]);
+        assert_eq!(s.sample(DVec3::new(2.99, 0.0, 0.0), DVec3::splat(0.03)).value, [0.0; 3]);
+    }
+
+    #[test]
+    fn surface_value_matches_the_formula_by_hand() {
+        // Pyroclastic: clamp(fit(|lsP| - 1 - f, -w/2, w/2, 1, 0), 0, 1) with
+        // f = fbm(lsP/|lsP| + offsetVector(1)) and w = |voxel size| / r.
+        let p = defaults();
+        let s = p.point(origin().particles.as_ref().unwrap(), 0);
+        let ws = DVec3::new(0.3, 1.1, -0.4);
+        let vsize = DVec3::splat(0.05);
+        let off = offset_vector(1);
+        let n = ws / ws.length() + DVec3::from_array(off);
+        let f = s.fbm.eval([n.x as f32, n.y as f32, n.z as f32]);
+        let w = (vsize.length() as f32) * 0.5;
+        let d = ws.length() as f32 - 1.0 - f;
+        let expect = ((d + w) / (2.0 * w) * -1.0 + 1.0).clamp(0.0, 1.0);
+        let got = s.sample(ws, vsize).value[0];
+        assert!((got - expect).abs() < 1e-5, "{got} vs {expect}");
+    }
+}

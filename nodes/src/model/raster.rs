@@ -1,0 +1,174 @@
+//! The rasterization loop (PVR 7.1, `RasterizationPrim::rasterize`) and splat writers
+//! (`ModelingUtils.h`).
+//!
+//! Voxels are visited in the discrete bounds of a primitive (floor/ceil, padded by one
+//! voxel, clipped to the data window), sampled at their centres, and positive samples are
+//! added in float32. The loop runs in parallel over z-slices: each voxel is written by
+//! exactly one sample per primitive, so the sum is the same for any thread count. Samples
+//! that move (velocity · dt) are smeared with antialiased splats; those writes cross
+//! voxels, so they are gathered in parallel and applied in voxel order.
+
+use glam::DVec3;
+use pvr_engine::{ComputeCtx, NodeError};
+use rayon::prelude::*;
+
+use crate::field::buffer::V3f;
+use crate::field::VoxelBuffer;
+use crate::util::bbox::BBox;
+use crate::util::math::max3;
+
+/// What `getSample` hands back: a value and the world-space velocity it moves with.
+#[derive(Clone, Copy, Default)]
+pub struct Sample {
+    pub value: V3f,
+    pub ws_velocity: DVec3,
+}
+
+/// Inclusive voxel index bounds of a voxel-space box, padded and clipped (PVR
+/// `discreteBounds` + `rasterize`). `None` if it misses the buffer.
+pub fn discrete_bounds(vs: &BBox, res: [usize; 3]) -> Option<([usize; 3], [usize; 3])> {
+    let mut lo = [0usize; 3];
+    let mut hi = [0usize; 3];
+    for a in 0..3 {
+        let min = vs.min[a].floor() - 1.0;
+        let max = vs.max[a].ceil() + 1.0;
+        let top = res[a] as f64 - 1.0;
+        if max < 0.0 || min > top || !min.is_finite() || !max.is_finite() {
+            return None;
+        }
+        lo[a] = min.max(0.0) as usize;
+        hi[a] = max.min(top) as usize;
+    }
+    Some((lo, hi))
+}
+
+/// Runs `sample(wsP, wsVoxelSize)` over the voxels of `vs_bounds` and adds the results.
+pub fn rasterize<F>(buf: &mut VoxelBuffer, vs_bounds: &BBox, dt: f64, ctx: &ComputeCtx, sample: F) -> Result<(), NodeError>
+where
+    F: Fn(DVec3, DVec3) -> Sample + Sync,
+{
+    let res = buf.res();
+    let Some((lo, hi)) = discrete_bounds(vs_bounds, res) else { return Ok(()) };
+    let mapping = buf.mapping.clone();
+    let ws_voxel_size = mapping.ws_voxel_size();
+    let slice = res[0] * res[1];
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let total = (hi[2] - lo[2] + 1) as u64;
+    let slab = &mut buf.data[lo[2] * slice..(hi[2] + 1) * slice];
+    let moving: Vec<Vec<(DVec3, DVec3, V3f)>> = slab
+        .par_chunks_mut(slice)
+        .enumerate()
+        .map(|(dk, plane)| {
+            let k = lo[2] + dk;
+            let mut moves = Vec::new();
+            if ctx.cancelled() {
+                return moves;
+            }
+            for j in lo[1]..=hi[1] {
+                for i in lo[0]..=hi[0] {
+                    let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);
+                    let ws_p = mapping.voxel_to_world(vs_p);
+                    let s = sample(ws_p, ws_voxel_size);
+                    if max3(s.value) <= 0.0 {
+                        continue;
+                    }
+                    if s.ws_velocity.length_squared() == 0.0 {
+                        let v = &mut plane[i + res[0] * j];
+                        for c in 0..3 {
+                            v[c] += s.value[c];
+                        }
+                    } else {
+                        let vs_end = mapping.world_to_voxel(ws_p + s.ws_velocity * dt);
+                        moves.push((vs_p, vs_end, s.value));
+                    }
+                }
+            }
+            let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            ctx.progress(d, total);
+            moves
+        })
+        .collect();
+    ctx.check_cancel()?;
+    for (start, end, value) in moving.into_iter().flatten() {
+        write_line(buf, start, end, value);
+    }
+    Ok(())
+}
+
+/// Antialiased splat (PVR `writeAntialiasedPoint`): trilinear weights over the eight
+/// voxels around `vs_p`; every in-bounds neighbour is written, even with weight 0.
+pub fn write_antialiased_point(buf: &mut VoxelBuffer, vs_p: DVec3, value: V3f) {
+    let res = buf.res();
+    let p = vs_p - DVec3::splat(0.5);
+    let c = p.floor();
+    let mut frac = (c + DVec3::ONE) - p;
+    for k in 0..2 {
+        for j in 0..2 {
+            for i in 0..2 {
+                let (x, y, z) = (c.x as i64 + i, c.y as i64 + j, c.z as i64 + k);
+                let inside = x >= 0 && y >= 0 && z >= 0 && (x as usize) < res[0] && (y as usize) < res[1] && (z as usize) < res[2];
+                if inside {
+                    let w = (frac.x * frac.y * frac.z) as f32;
+                    let idx = buf.index(x as usize, y as usize, z as usize);
+                    for ch in 0..3 {
+                        buf.data[idx][ch] += value[ch] * w;
+                    }
+                }
+                frac.x = 1.0 - frac.x;
+            }
+            frac.y = 1.0 - frac.y;
+        }
+        frac.z = 1.0 - frac.z;
+    }
+}
+
+/// Motion smear (PVR `writeLine<true>`): n = max(2, ceil(length)) splats of value / n.
+pub fn write_line(buf: &mut VoxelBuffer, start: DVec3, end: DVec3, value: V3f) {
+    let n = ((end - start).length().ceil() as usize).max(2);
+    let v = [value[0] / n as f32, value[1] / n as f32, value[2] / n as f32];
+    for i in 0..n {
+        let t = i as f64 / (n - 1) as f64;
+        write_antialiased_point(buf, start.lerp(end, t), v);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::Mapping;
+
+    fn buffer(n: usize) -> VoxelBuffer {
+        VoxelBuffer::dense(Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::splat(n as f64) }, [n, n, n]))
+    }
+
+    #[test]
+    fn antialiased_splat_deposits_its_whole_value() {
+        let mut b = buffer(4);
+        write_antialiased_point(&mut b, DVec3::new(1.7, 2.2, 1.5), [1.0, 2.0, 4.0]);
+        let sum: f32 = b.data.iter().map(|v| v[0]).sum();
+        assert!((sum - 1.0).abs() < 1e-6);
+        // At a voxel centre, everything lands in that voxel.
+        let mut b = buffer(4);
+        write_antialiased_point(&mut b, DVec3::splat(1.5), [1.0; 3]);
+        assert_eq!(b.value(1, 1, 1), [1.0; 3]);
+    }
+
+    #[test]
+    fn smear_spreads_value_along_the_motion() {
+        let mut b = buffer(8);
+        write_line(&mut b, DVec3::new(1.5, 1.5, 1.5), DVec3::new(5.5, 1.5, 1.5), [5.0; 3]);
+        // n = 4 splats of 1.25 at x = 1.5, 2.83, 4.17, 5.5.
+        let sum: f32 = b.data.iter().map(|v| v[0]).sum();
+        assert!((sum - 5.0).abs() < 1e-5);
+        assert!((b.value(1, 1, 1)[0] - 1.25).abs() < 1e-6);
+        assert!((b.value(5, 1, 1)[0] - 1.25).abs() < 1e-6);
+    }
+
+    #[test]
+    fn discrete_bounds_pad_and_clip() {
+        let vs = BBox { min: DVec3::new(1.2, -3.0, 2.0), max: DVec3::new(2.5, 0.5, 9.0) };
+        assert_eq!(discrete_bounds(&vs, [10, 10, 5]), Some(([0, 0, 1], [4, 2, 4])));
+        let off = BBox { min: DVec3::splat(20.0), max: DVec3::splat(21.0) };
+        assert_eq!(discrete_bounds(&off, [10, 10, 10]), None);
+    }
+}

@@ -1,0 +1,121 @@
+//! Fractional Brownian motion with fractional octaves (PVR `fBm`, `Noise.cpp`).
+
+use super::perlin::{perlin3_vec, NoiseKind};
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fbm {
+    pub noise: NoiseKind,
+    pub scale: f32,
+    pub octaves: f32,
+    pub gain: f32,
+    pub lacunarity: f32,
+}
+
+impl Fbm {
+    /// `p /= scale`; full octaves while more than one remains, then the fractional rest.
+    pub fn eval(&self, p: [f32; 3]) -> f32 {
+        let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
+        let (mut r, mut amp, mut o) = (0.0f32, 1.0f32, self.octaves);
+        while o > 1.0 {
+            r += self.noise.eval(p) * amp;
+            amp *= self.gain;
+            p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
+            o -= 1.0;
+        }
+        if o > 0.0 {
+            r += self.noise.eval(p) * amp * o;
+        }
+        r
+    }
+
+    /// Vector fBm (`evalVec`), signed Perlin per channel.
+    pub fn eval_vec(&self, p: [f32; 3]) -> [f32; 3] {
+        let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
+        let (mut r, mut amp, mut o) = ([0.0f32; 3], 1.0f32, self.octaves);
+        let add = |r: &mut [f32; 3], p: [f32; 3], w: f32| {
+            let n = perlin3_vec(p);
+            for k in 0..3 {
+                r[k] += n[k] * w;
+            }
+        };
+        while o > 1.0 {
+            add(&mut r, p, amp);
+            amp *= self.gain;
+            p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
+            o -= 1.0;
+        }
+        if o > 0.0 {
+            add(&mut r, p, amp * o);
+        }
+        r
+    }
+
+    /// The same loop applied to the noise's nominal range (no lacunarity).
+    pub fn range(&self) -> (f32, f32) {
+        let (lo, hi) = self.noise.range();
+        let (mut rl, mut rh, mut amp, mut o) = (0.0f32, 0.0f32, 1.0f32, self.octaves);
+        while o > 1.0 {
+            rl += lo * amp;
+            rh += hi * amp;
+            amp *= self.gain;
+            o -= 1.0;
+        }
+        if o > 0.0 {
+            rl += lo * amp * o;
+            rh += hi * amp * o;
+        }
+        (rl, rh)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::util::reference::reference_or_skip;
+
+    fn default_abs() -> Fbm {
+        Fbm { noise: NoiseKind::AbsPerlin, scale: 1.0, octaves: 8.0, gain: 0.5, lacunarity: 1.92 }
+    }
+
+    #[test]
+    fn default_range_is_pvrs() {
+        // 1 + 1/2 + ... + 1/128 = 1.9921875, the trivial scene's bounds padding.
+        assert_eq!(default_abs().range(), (0.0, 1.9921875));
+    }
+
+    #[test]
+    fn fractional_octave_weights_the_last_octave() {
+        let f = Fbm { octaves: 1.5, ..default_abs() };
+        let p = [0.3f32, 0.7, 0.1];
+        let expect = NoiseKind::AbsPerlin.eval(p) + NoiseKind::AbsPerlin.eval([p[0] * 1.92, p[1] * 1.92, p[2] * 1.92]) * 0.5 * 0.5;
+        assert!((f.eval(p) - expect).abs() < 1e-7);
+    }
+
+    #[test]
+    fn fbm_matches_original_pvr_values() {
+        let Some(dir) = reference_or_skip("fbm_matches_original_pvr_values") else { return };
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("values/noise-values.json")).unwrap()).unwrap();
+        let points = v["points"].as_array().unwrap();
+        let configs = [
+            ("fBm(Perlin, scale 1, octaves 8, gain 0.5, lacunarity 1.92)", Fbm { noise: NoiseKind::Perlin, ..default_abs() }),
+            ("fBm(AbsPerlin, scale 1, octaves 8, gain 0.5, lacunarity 1.92)", default_abs()),
+            ("fBm(AbsPerlin, scale 1.5, octaves 5.5, gain 0.6, lacunarity 2.0)", Fbm { scale: 1.5, octaves: 5.5, gain: 0.6, lacunarity: 2.0, ..default_abs() }),
+            ("fBm(Perlin, scale 0.75, octaves 3.25, gain 0.75, lacunarity 1.75)", Fbm { noise: NoiseKind::Perlin, scale: 0.75, octaves: 3.25, gain: 0.75, lacunarity: 1.75 }),
+        ];
+        for (name, f) in configs {
+            let entry = &v["fBm"][name];
+            let values = entry["values"].as_array().or_else(|| entry.as_array()).expect(name);
+            for (p, e) in points.iter().zip(values) {
+                let p: Vec<f32> = p.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect();
+                let got = f.eval([p[0], p[1], p[2]]);
+                let e = e.as_f64().unwrap() as f32;
+                assert!((got - e).abs() <= 2e-6 * e.abs().max(1.0), "{name} at {p:?}: {got} vs {e}");
+            }
+            if let Some(r) = entry.get("range").and_then(|r| r.as_array()) {
+                let (lo, hi) = f.range();
+                assert!((lo as f64 - r[0].as_f64().unwrap()).abs() < 1e-6 && (hi as f64 - r[1].as_f64().unwrap()).abs() < 1e-6);
+            }
+        }
+    }
+}

@@ -1,0 +1,166 @@
+//! Gradient noise exactly as PVR's `NoiseImpl.h` (Sony Imageworks' OSL noise): quintic
+//! fade, gradients picked by Bob Jenkins' lookup3 hash of the lattice point, no
+//! permutation table, all in float32 (pvr-reference-behaviour.md §2).
+
+/// Signed Perlin noise in [-1, 1], or its absolute value in [0, 1].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NoiseKind {
+    Perlin,
+    AbsPerlin,
+}
+
+impl NoiseKind {
+    pub fn eval(self, p: [f32; 3]) -> f32 {
+        match self {
+            NoiseKind::Perlin => perlin3(p),
+            NoiseKind::AbsPerlin => perlin3(p).abs(),
+        }
+    }
+    /// Nominal range of one octave.
+    pub fn range(self) -> (f32, f32) {
+        match self {
+            NoiseKind::Perlin => (-1.0, 1.0),
+            NoiseKind::AbsPerlin => (0.0, 1.0),
+        }
+    }
+}
+
+#[inline]
+fn rot(x: u32, k: u32) -> u32 {
+    x.rotate_left(k)
+}
+
+/// lookup3 `final` mix.
+#[inline]
+fn bjfinal(mut a: u32, mut b: u32, mut c: u32) -> u32 {
+    c ^= b;
+    c = c.wrapping_sub(rot(b, 14));
+    a ^= c;
+    a = a.wrapping_sub(rot(c, 11));
+    b ^= a;
+    b = b.wrapping_sub(rot(a, 25));
+    c ^= b;
+    c = c.wrapping_sub(rot(b, 16));
+    a ^= c;
+    a = a.wrapping_sub(rot(c, 4));
+    b ^= a;
+    b = b.wrapping_sub(rot(a, 14));
+    c ^= b;
+    c = c.wrapping_sub(rot(b, 24));
+    let _ = a;
+    c
+}
+
+/// OSL `inthash<3>`.
+#[inline]
+pub fn hash3(x: i32, y: i32, z: i32) -> u32 {
+    let init = 0xdead_beefu32.wrapping_add(3 << 2).wrapping_add(13);
+    let c = init.wrapping_add(z as u32);
+    let b = init.wrapping_add(y as u32);
+    let a = init.wrapping_add(x as u32);
+    bjfinal(a, b, c)
+}
+
+/// `quick_floor(x) = (int)x - (x < 0)`; the fraction is `x - floor`.
+#[inline]
+fn floorfrac(x: f32) -> (i32, f32) {
+    let i = (x as i32) - (x < 0.0) as i32;
+    (i, x - i as f32)
+}
+
+#[inline]
+fn fade(t: f32) -> f32 {
+    t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+}
+
+#[inline]
+fn lerp(t: f32, a: f32, b: f32) -> f32 {
+    (1.0 - t) * a + t * b
+}
+
+#[inline]
+fn grad(hash: u32, x: f32, y: f32, z: f32) -> f32 {
+    let h = hash & 15;
+    let u = if h < 8 { x } else { y };
+    let v = if h < 4 {
+        y
+    } else if h == 12 || h == 14 {
+        x
+    } else {
+        z
+    };
+    (if h & 1 != 0 { -u } else { u }) + (if h & 2 != 0 { -v } else { v })
+}
+
+/// Trilinear blend of the eight corner gradients, nested z (outer), y, x (inner).
+#[inline]
+fn blend(h: impl Fn(i32, i32, i32) -> u32, p: [f32; 3]) -> f32 {
+    let (xi, fx) = floorfrac(p[0]);
+    let (yi, fy) = floorfrac(p[1]);
+    let (zi, fz) = floorfrac(p[2]);
+    let (u, v, w) = (fade(fx), fade(fy), fade(fz));
+    let g = |dx: i32, dy: i32, dz: i32| {
+        grad(h(xi + dx, yi + dy, zi + dz), fx - dx as f32, fy - dy as f32, fz - dz as f32)
+    };
+    let r = lerp(
+        w,
+        lerp(v, lerp(u, g(0, 0, 0), g(1, 0, 0)), lerp(u, g(0, 1, 0), g(1, 1, 0))),
+        lerp(v, lerp(u, g(0, 0, 1), g(1, 0, 1)), lerp(u, g(0, 1, 1), g(1, 1, 1))),
+    );
+    0.9820 * r
+}
+
+/// Signed 3D noise (OSL `snoise`).
+pub fn perlin3(p: [f32; 3]) -> f32 {
+    blend(hash3, p)
+}
+
+/// Vector noise: one hash per corner split into three bytes, one per channel.
+pub fn perlin3_vec(p: [f32; 3]) -> [f32; 3] {
+    [
+        blend(|x, y, z| hash3(x, y, z) & 0xff, p),
+        blend(|x, y, z| (hash3(x, y, z) >> 8) & 0xff, p),
+        blend(|x, y, z| (hash3(x, y, z) >> 16) & 0xff, p),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::util::reference::reference_or_skip;
+
+    #[test]
+    fn noise_is_zero_on_lattice_points() {
+        assert_eq!(perlin3([0.0, 0.0, 0.0]), 0.0);
+        assert_eq!(perlin3([3.0, -2.0, 7.0]), 0.0);
+    }
+
+    #[test]
+    fn noise_at_half_matches_hand_computation() {
+        // At (0.5, 0.5, 0.5) every fade weight is 0.5, so the value is 0.982 times the
+        // mean of the eight corner gradients, each dotted with its offset vector.
+        let mut sum = 0.0f32;
+        for (dx, dy, dz) in (0..8).map(|i| (i & 1, (i >> 1) & 1, (i >> 2) & 1)) {
+            sum += grad(hash3(dx, dy, dz), 0.5 - dx as f32, 0.5 - dy as f32, 0.5 - dz as f32);
+        }
+        let expect = 0.982 * sum / 8.0;
+        assert!((perlin3([0.5, 0.5, 0.5]) - expect).abs() < 1e-6);
+    }
+
+    #[test]
+    fn noise_matches_original_pvr_values() {
+        let Some(dir) = reference_or_skip("noise_matches_original_pvr_values") else { return };
+        let text = std::fs::read_to_string(dir.join("values/noise-values.json")).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let points = v["points"].as_array().unwrap();
+        for (kind, name) in [(NoiseKind::Perlin, "PerlinNoise"), (NoiseKind::AbsPerlin, "AbsPerlinNoise")] {
+            let expect = v[name].as_array().unwrap();
+            for (p, e) in points.iter().zip(expect) {
+                let p: Vec<f32> = p.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect();
+                let got = kind.eval([p[0], p[1], p[2]]);
+                let e = e.as_f64().unwrap() as f32;
+                assert!((got - e).abs() <= 1e-6 * e.abs().max(1.0), "{name} at {p:?}: {got} vs {e}");
+            }
+        }
+    }
+}

@@ -1,0 +1,101 @@
+//! Deep images (PVR 15.6, `DeepImage`): one fixed-sample transmittance curve per pixel.
+
+use pvr_engine::{Decoder, Encoder};
+
+use crate::util::curve::ColorCurve;
+use crate::util::math::lerp32;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeepImage {
+    pub width: usize,
+    pub height: usize,
+    pub num_samples: usize,
+    pub pixels: Vec<ColorCurve>,
+}
+
+impl DeepImage {
+    pub fn new(width: usize, height: usize, num_samples: usize) -> Self {
+        DeepImage { width, height, num_samples, pixels: vec![ColorCurve::default(); width * height] }
+    }
+
+    /// Bilinear lookup at raster (x, y) and depth z. Pixel i sits at coordinate i (no
+    /// half-pixel shift, as in PVR); a pixel never set reads 0.
+    pub fn lerp(&self, rs_x: f32, rs_y: f32, z: f32) -> [f32; 3] {
+        bilinear(self.width, self.height, rs_x, rs_y, |x, y| self.pixels[x + y * self.width].interpolate(z))
+    }
+
+    pub fn bytes(&self) -> usize {
+        self.pixels.iter().map(|p| p.samples.len() * 16).sum::<usize>() + self.pixels.len() * 24
+    }
+
+    pub fn encode_into(&self, enc: &mut Encoder) {
+        enc.u64(self.width as u64);
+        enc.u64(self.height as u64);
+        enc.u64(self.num_samples as u64);
+        for p in &self.pixels {
+            enc.u32(p.samples.len() as u32);
+            for (t, v) in &p.samples {
+                enc.f32(*t);
+                for c in v {
+                    enc.f32(*c);
+                }
+            }
+        }
+    }
+
+    pub fn decode_from(dec: &mut Decoder) -> Result<DeepImage, String> {
+        let (w, h, n) = (dec.u64()? as usize, dec.u64()? as usize, dec.u64()? as usize);
+        let count = w.checked_mul(h).filter(|c| *c <= 1 << 28).ok_or("implausible deep image size")?;
+        let mut pixels = Vec::with_capacity(count);
+        for _ in 0..count {
+            let k = dec.u32()? as usize;
+            let mut samples = Vec::with_capacity(k.min(1 << 16));
+            for _ in 0..k {
+                samples.push((dec.f32()?, [dec.f32()?, dec.f32()?, dec.f32()?]));
+            }
+            pixels.push(ColorCurve { samples });
+        }
+        Ok(DeepImage { width: w, height: h, num_samples: n, pixels })
+    }
+}
+
+/// PVR `DeepImage::lerp`'s bilinear blend of four pixel values: floor/ceil of the raster
+/// coordinate, clamped to the image.
+#[inline]
+pub fn bilinear(width: usize, height: usize, rs_x: f32, rs_y: f32, value: impl Fn(usize, usize) -> [f32; 3]) -> [f32; 3] {
+    let clamp = |v: f32, n: usize| (v.max(0.0) as usize).min(n - 1);
+    let (x0, x1) = (clamp(rs_x.floor(), width), clamp(rs_x.ceil(), width));
+    let (y0, y1) = (clamp(rs_y.floor(), height), clamp(rs_y.ceil(), height));
+    let (fx, fy) = (rs_x - x0 as f32, rs_y - y0 as f32);
+    let (a, b, c, d) = (value(x0, y0), value(x1, y0), value(x0, y1), value(x1, y1));
+    let mut out = [0.0f32; 3];
+    for k in 0..3 {
+        out[k] = lerp32(lerp32(a[k], b[k], fx), lerp32(c[k], d[k], fx), fy);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lookup_blends_pixels_at_integer_coordinates() {
+        let mut d = DeepImage::new(2, 1, 2);
+        d.pixels[0] = ColorCurve::constant([1.0; 3]);
+        d.pixels[1] = ColorCurve::constant([0.0; 3]);
+        assert_eq!(d.lerp(0.0, 0.0, 1.0), [1.0; 3]);
+        assert_eq!(d.lerp(0.25, 0.0, 1.0), [0.75; 3]);
+        assert_eq!(d.lerp(1.5, 0.0, 1.0), [0.0; 3]);
+    }
+
+    #[test]
+    fn encoding_round_trips() {
+        let mut d = DeepImage::new(2, 2, 3);
+        d.pixels[3] = ColorCurve { samples: vec![(1.0, [1.0; 3]), (2.0, [0.5, 0.25, 0.125])] };
+        let mut e = Encoder::standalone();
+        d.encode_into(&mut e);
+        let b = e.into_bytes();
+        assert_eq!(DeepImage::decode_from(&mut Decoder::new(&b, vec![])).unwrap(), d);
+    }
+}

@@ -1,0 +1,14 @@
+//! Rendering (PVR chapters 9–15): cameras, volumes, phase functions, lights,
+//! occluders, raymarchers, images.
+
+pub mod camera;
+pub mod camera_nodes;
+pub mod deep_image;
+pub mod light;
+pub mod phase;
+pub mod raymarcher;
+pub mod render_node;
+pub mod transmittance_map;
+pub mod volume;
+pub mod voxel_volume;
+pub mod write_image;

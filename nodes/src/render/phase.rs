@@ -1,0 +1,88 @@
+//! Phase functions (PVR 9.5, `PhaseFunction.cpp`): normalised over the sphere,
+//! `cosθ = dot(wi, wo)` with wi pointing from the light to the sample and wo toward the
+//! eye, so g > 0 scatters forward toward the eye.
+
+use serde_json::{json, Value as J};
+
+/// 1/(4π) in float, PVR's `k_isotropic`.
+pub const K_ISOTROPIC: f32 = (1.0 / (4.0 * std::f64::consts::PI)) as f32;
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Phase {
+    Isotropic,
+    HenyeyGreenstein { g: f32 },
+}
+
+impl Phase {
+    #[inline]
+    pub fn eval(&self, cos_theta: f32) -> f32 {
+        match *self {
+            Phase::Isotropic => K_ISOTROPIC,
+            Phase::HenyeyGreenstein { g } => {
+                let denom = 1.0 + g * g - 2.0 * g * cos_theta;
+                K_ISOTROPIC * (1.0 - g * g) / (denom * denom.sqrt())
+            }
+        }
+    }
+
+    pub fn name(&self) -> String {
+        match self {
+            Phase::Isotropic => "Isotropic".into(),
+            Phase::HenyeyGreenstein { g } => format!("HenyeyGreenstein {g}"),
+        }
+    }
+
+    pub fn from_json(v: &J) -> Phase {
+        match v.get("type").and_then(J::as_str) {
+            Some("HenyeyGreenstein") => Phase::HenyeyGreenstein { g: v.get("g").and_then(J::as_f64).unwrap_or(0.0).clamp(-1.0, 1.0) as f32 },
+            _ => Phase::Isotropic,
+        }
+    }
+}
+
+/// Validator for a volume's `phase` param.
+pub fn validate_phase(v: &J) -> Result<J, Vec<(String, String)>> {
+    let err = |p: &str, m: &str| Err(vec![(p.to_string(), m.to_string())]);
+    let Some(obj) = v.as_object() else { return err("", "expected {\"type\": \"Isotropic\" | \"HenyeyGreenstein\", ...}") };
+    match obj.get("type").and_then(J::as_str) {
+        Some("Isotropic") => {
+            if let Some(k) = obj.keys().find(|k| *k != "type") {
+                return err(&format!(".{k}"), "Isotropic takes no parameters");
+            }
+            Ok(json!({"type": "Isotropic"}))
+        }
+        Some("HenyeyGreenstein") => {
+            if let Some(k) = obj.keys().find(|k| *k != "type" && *k != "g") {
+                return err(&format!(".{k}"), "unknown key (HenyeyGreenstein takes g)");
+            }
+            match obj.get("g").map(|g| g.as_f64().filter(|g| (-1.0..=1.0).contains(g))) {
+                None => Ok(json!({"type": "HenyeyGreenstein", "g": 0.0})),
+                Some(Some(g)) => Ok(json!({"type": "HenyeyGreenstein", "g": g})),
+                Some(None) => err(".g", "g must be a number in [-1, 1]"),
+            }
+        }
+        Some(t) => err(".type", &format!("unknown phase function '{t}' (Isotropic, HenyeyGreenstein)")),
+        None => err(".type", "missing phase function type"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn integrate(p: &Phase) -> f64 {
+        let n = 20000;
+        (0..n)
+            .map(|i| {
+                let mu = -1.0 + 2.0 * (i as f64 + 0.5) / n as f64;
+                p.eval(mu as f32) as f64 * 2.0 * std::f64::consts::PI * (2.0 / n as f64)
+            })
+            .sum()
+    }
+
+    #[test]
+    fn phase_functions_integrate_to_one() {
+        assert!((integrate(&Phase::Isotropic) - 1.0).abs() < 1e-3);
+        assert!((integrate(&Phase::HenyeyGreenstein { g: 0.6 }) - 1.0).abs() < 1e-3);
+    }
+}

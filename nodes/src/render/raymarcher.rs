@@ -1,0 +1,342 @@
+//! The UniformRaymarcher (PVR 11.4, `UniformRaymarcher.cpp`) and its samplers (PVR 12,
+//! `PhysicalSampler`, `DensitySampler`).
+//!
+//! Intervals from the volume are split so every sub-interval has the smallest step of
+//! the intervals covering it; each is marched in equal steps (the last one shortened to
+//! end at tEnd) sampling at step midpoints. Transmittance follows PVR's holdout
+//! recurrences (T_e, T_h, T_m, T_alpha; pvr-reference-behaviour.md §1.7); primary rays
+//! return T_alpha, secondary rays T_e.
+//!
+//! `UniformRaymarcher` params: `step_length` (1.0), `use_volume_step_length` (true),
+//! `volume_step_length_multiplier` (1.0), `do_early_termination` (true),
+//! `early_termination_threshold` (0.001), `sampler` (`physical` | `density`).
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, Value};
+use serde_json::json;
+
+use super::light::Light;
+use super::volume::{Attr, Interval, RayState, Volume};
+use crate::util::curve::ColorCurve;
+use crate::util::math::max3;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SamplerKind {
+    Physical,
+    Density,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct UniformRaymarcher {
+    pub step_length: f64,
+    pub use_volume_step_length: bool,
+    pub step_multiplier: f64,
+    pub early_termination: bool,
+    pub threshold: f32,
+    pub sampler: SamplerKind,
+}
+
+impl Default for UniformRaymarcher {
+    fn default() -> Self {
+        UniformRaymarcher { step_length: 1.0, use_volume_step_length: true, step_multiplier: 1.0, early_termination: true, threshold: 0.001, sampler: SamplerKind::Physical }
+    }
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct IntegrationResult {
+    pub luminance: [f32; 3],
+    pub transmittance: [f32; 3],
+    pub deep_t: Option<ColorCurve>,
+    pub deep_l: Option<ColorCurve>,
+}
+
+/// PVR `splitIntervals`: non-overlapping sub-intervals, each with the minimum step of
+/// the inputs that cover it.
+pub fn split_intervals(input: &[Interval], out: &mut Vec<Interval>) {
+    out.clear();
+    if input.len() == 1 {
+        out.push(input[0]);
+        return;
+    }
+    let mut ts: Vec<f64> = input.iter().flat_map(|i| [i.t0, i.t1]).collect();
+    ts.sort_by(f64::total_cmp);
+    ts.dedup();
+    for w in ts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let step = input.iter().filter(|i| i.t0 <= a && i.t1 >= b).map(|i| i.step).fold(f64::INFINITY, f64::min);
+        if step.is_finite() {
+            out.push(Interval { t0: a, t1: b, step });
+        }
+    }
+}
+
+#[inline]
+fn mul(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0] * b[0], a[1] * b[1], a[2] * b[2]]
+}
+
+#[inline]
+fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
+    let d = dt as f32;
+    [(-s[0] * d).exp(), (-s[1] * d).exp(), (-s[2] * d).exp()]
+}
+
+#[inline]
+fn lerp3(a: [f32; 3], b: [f32; 3], t: [f32; 3]) -> [f32; 3] {
+    [a[0] * (1.0 - t[0]) + b[0] * t[0], a[1] * (1.0 - t[1]) + b[1] * t[1], a[2] * (1.0 - t[2]) + b[2] * t[2]]
+}
+
+/// Reusable per-thread buffers, so marching a ray allocates nothing.
+#[derive(Default)]
+pub struct Scratch {
+    raw: Vec<Interval>,
+    split: Vec<Interval>,
+}
+
+impl UniformRaymarcher {
+    pub fn from_params(p: &Params) -> Self {
+        UniformRaymarcher {
+            step_length: p.f64("step_length"),
+            use_volume_step_length: p.bool("use_volume_step_length"),
+            step_multiplier: p.f64("volume_step_length_multiplier"),
+            early_termination: p.bool("do_early_termination"),
+            threshold: p.f32("early_termination_threshold"),
+            sampler: if p.str("sampler") == "density" { SamplerKind::Density } else { SamplerKind::Physical },
+        }
+    }
+
+    /// Sampler output: (luminance, extinction).
+    #[inline]
+    fn sample(&self, ray: &RayState, ws_p: DVec3, volume: &dyn Volume, lights: &[Arc<Light>]) -> ([f32; 3], [f32; 3]) {
+        match self.sampler {
+            SamplerKind::Density => {
+                let d = volume.sample(Attr::Density, ws_p, ray.time);
+                (d, d)
+            }
+            SamplerKind::Physical => {
+                let sa = if volume.has(Attr::Absorption) { volume.sample(Attr::Absorption, ws_p, ray.time) } else { [0.0; 3] };
+                let mut l = if volume.has(Attr::Emission) { volume.sample(Attr::Emission, ws_p, ray.time) } else { [0.0; 3] };
+                let ss = volume.sample(Attr::Scattering, ws_p, ray.time);
+                if max3(ss) > 0.0 && !ray.transmittance_only {
+                    let wo = -ray.dir;
+                    for light in lights {
+                        let ls = light.sample(ws_p);
+                        let t = light.occluder.sample(ws_p, light.position, ray);
+                        let wi = (ws_p - light.position).normalize_or_zero();
+                        let p = volume.phase().eval(wi.dot(wo) as f32);
+                        for c in 0..3 {
+                            l[c] += ss[c] * p * ls[c] * t[c];
+                        }
+                    }
+                }
+                (l, [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]])
+            }
+        }
+    }
+
+    pub fn integrate(&self, ray: &RayState, volume: &dyn Volume, lights: &[Arc<Light>], scratch: &mut Scratch) -> IntegrationResult {
+        scratch.raw.clear();
+        volume.intersect(ray, &mut scratch.raw);
+        split_intervals(&scratch.raw, &mut scratch.split);
+        let intervals = &scratch.split;
+        if intervals.is_empty() {
+            return IntegrationResult { luminance: [0.0; 3], transmittance: [1.0; 3], deep_t: None, deep_l: None };
+        }
+        let first_t = intervals[0].t0 as f32;
+        let mut tf = ray.deep_transmittance.then(|| ColorCurve { samples: vec![(first_t, [1.0; 3])] });
+        let mut lf = ray.deep_luminance.then(|| ColorCurve { samples: vec![(first_t, [0.0; 3])] });
+        let primary = ray.depth == 0;
+        let use_holdout = volume.has(Attr::Holdout);
+        let (mut l, mut t_e, mut t_h, mut t_m, mut t_alpha) = ([0.0f32; 3], [1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
+        'intervals: for iv in intervals {
+            let t_start = iv.t0.max(ray.t_min);
+            let t_end = iv.t1.min(ray.t_max);
+            let step = if self.use_volume_step_length { iv.step * self.step_multiplier } else { self.step_length };
+            let base = step.min(t_end - t_start);
+            let (mut t0, mut t1) = (t_start, t_start + base);
+            if t0 == t1 || !(base > 0.0) {
+                continue;
+            }
+            while t0 < t_end {
+                let ws_p = ray.at((t0 + t1) * 0.5);
+                let dt = t1 - t0;
+                let hold = if use_holdout { volume.sample(Attr::Holdout, ws_p, ray.time) } else { [0.0; 3] };
+                let (sl, mut se) = self.sample(ray, ws_p, volume, lights);
+                // PVR updateTransmittance.
+                let mut e_h = [1.0f32; 3];
+                if !primary {
+                    for c in 0..3 {
+                        se[c] += hold[c];
+                    }
+                } else if max3(hold) > 0.0 {
+                    e_h = exp_neg(hold, dt);
+                    t_h = mul(t_h, e_h);
+                }
+                let mut e_e = [1.0f32; 3];
+                if max3(se) > 0.0 {
+                    e_e = exp_neg(se, dt);
+                    t_e = mul(t_e, e_e);
+                }
+                if primary {
+                    t_m = lerp3(t_alpha, t_m, e_h);
+                    t_alpha = lerp3(t_m, t_alpha, e_e);
+                }
+                let att = mul(t_e, t_h);
+                for c in 0..3 {
+                    l[c] += sl[c] * att[c] * dt as f32;
+                }
+                let terminate = self.early_termination && max3(t_e) < self.threshold;
+                if terminate {
+                    t_e = [0.0; 3];
+                    t_alpha = [0.0; 3];
+                }
+                if let Some(tf) = tf.as_mut() {
+                    tf.samples.push((t1 as f32, t_e));
+                }
+                if let Some(lf) = lf.as_mut() {
+                    lf.samples.push((t1 as f32, l));
+                }
+                if terminate {
+                    break 'intervals;
+                }
+                t0 = t1;
+                t1 = t_end.min(t1 + base);
+            }
+        }
+        if let Some(tf) = tf.as_mut() {
+            tf.remove_duplicates();
+        }
+        if let Some(lf) = lf.as_mut() {
+            lf.remove_duplicates();
+        }
+        IntegrationResult { luminance: l, transmittance: if primary { t_alpha } else { t_e }, deep_t: tf, deep_l: lf }
+    }
+}
+
+pub struct RaymarcherValue(pub UniformRaymarcher);
+
+impl Data for RaymarcherValue {
+    fn summary(&self) -> String {
+        format!("UniformRaymarcher ({:?} sampler)", self.0.sampler)
+    }
+    fn size_bytes(&self) -> usize {
+        64
+    }
+}
+
+pub struct UniformRaymarcherNode;
+
+pub fn raymarcher_params() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::new("step_length", ParamKind::Float { min: 1e-9, max: f64::INFINITY }, json!(1.0), "fixed step length (when use_volume_step_length is off)"),
+        ParamSpec::new("use_volume_step_length", ParamKind::Bool, json!(true), "use each interval's own step length"),
+        ParamSpec::new("volume_step_length_multiplier", ParamKind::Float { min: 1e-9, max: f64::INFINITY }, json!(1.0), "multiplier on volume step lengths"),
+        ParamSpec::new("do_early_termination", ParamKind::Bool, json!(true), "stop once transmittance falls below the threshold"),
+        ParamSpec::new("early_termination_threshold", ParamKind::Float { min: 0.0, max: 1.0 }, json!(0.001), "early-termination threshold"),
+        ParamSpec::new("sampler", ParamKind::Enum(&["physical", "density"]), json!("physical"), "raymarch sampler"),
+    ]
+}
+
+impl NodeType for UniformRaymarcherNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "UniformRaymarcher",
+            doc: "Fixed-step raymarcher with early termination and holdouts (PVR 11.4).",
+            version: 1,
+            inputs: vec![],
+            output: "Raymarcher",
+            params: raymarcher_params(),
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        Ok(Arc::new(RaymarcherValue(UniformRaymarcher::from_params(ctx.params))))
+    }
+}
+
+/// The optional `raymarcher` input, or PVR's default UniformRaymarcher.
+pub fn input_raymarcher(ctx: &ComputeCtx) -> Result<UniformRaymarcher, NodeError> {
+    Ok(ctx.input_opt::<RaymarcherValue>("raymarcher")?.map(|r| r.0.clone()).unwrap_or_default())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::phase::Phase;
+    use crate::util::bbox::{intersect_box, BBox};
+
+    /// A homogeneous box of scattering σ (for analytic checks).
+    struct Slab {
+        sigma: f32,
+        emission: f32,
+        step: f64,
+    }
+
+    impl Volume for Slab {
+        fn type_name(&self) -> &'static str {
+            "Slab"
+        }
+        fn sample(&self, attr: Attr, p: DVec3, _: f64) -> [f32; 3] {
+            let inside = p.abs().max_element() <= 1.0;
+            match attr {
+                Attr::Absorption if inside => [self.sigma; 3],
+                Attr::Emission if inside => [self.emission; 3],
+                _ => [0.0; 3],
+            }
+        }
+        fn has(&self, a: Attr) -> bool {
+            matches!(a, Attr::Absorption | Attr::Emission)
+        }
+        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+            if let Some((t0, t1)) = intersect_box(ray.origin, ray.dir, &self.ws_bounds()) {
+                out.push(Interval { t0, t1, step: self.step });
+            }
+        }
+        fn ws_bounds(&self) -> BBox {
+            BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) }
+        }
+        fn phase(&self) -> &Phase {
+            &Phase::Isotropic
+        }
+        fn info(&self) -> Vec<String> {
+            vec![]
+        }
+    }
+
+    fn march(v: &Slab, depth: u32) -> IntegrationResult {
+        let mut ray = RayState::primary(DVec3::new(0.0, 0.0, -5.0), DVec3::Z, 0.0);
+        ray.depth = depth;
+        let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
+        rm.integrate(&ray, v, &[], &mut Scratch::default())
+    }
+
+    #[test]
+    fn transmittance_follows_beer_lambert() {
+        for step in [0.5, 0.1, 0.013] {
+            let r = march(&Slab { sigma: 0.7, emission: 0.0, step }, 1);
+            let expect = (-0.7f32 * 2.0).exp();
+            assert!(((r.transmittance[0] - expect) / expect).abs() < 1e-4, "step {step}: {:?}", r.transmittance);
+        }
+    }
+
+    #[test]
+    fn emission_matches_pvrs_discrete_sum() {
+        let (sigma, le, step) = (0.5f32, 2.0f32, 0.25);
+        let r = march(&Slab { sigma, emission: le, step }, 0);
+        let n = (2.0 / step) as i32;
+        let expect: f32 = (0..n).map(|k| le * (-sigma * (k + 1) as f32 * step as f32).exp() * step as f32).sum();
+        assert!((r.luminance[0] - expect).abs() < 1e-6, "{} vs {expect}", r.luminance[0]);
+    }
+
+    #[test]
+    fn split_intervals_takes_the_smallest_step() {
+        let mut out = Vec::new();
+        split_intervals(&[Interval { t0: 0.0, t1: 2.0, step: 0.5 }, Interval { t0: 1.0, t1: 3.0, step: 0.1 }], &mut out);
+        assert_eq!(out, vec![Interval { t0: 0.0, t1: 1.0, step: 0.5 }, Interval { t0: 1.0, t1: 2.0, step: 0.1 }, Interval { t0: 2.0, t1: 3.0, step: 0.1 }]);
+    }
+}

@@ -1,0 +1,222 @@
+//! `Render` (PVR 11, `Renderer::execute`): one ray per sub-pixel through the raymarcher.
+//!
+//! | param | type | default | meaning |
+//! |---|---|---|---|
+//! | `pixel_samples` | int | 1 | N: N² rays per pixel, stratified in time |
+//! | `randomize_pixel_samples` | bool | false | jitter ray positions inside the pixel |
+//! | `deep_transmittance` | bool | false | also output per-pixel transmittance curves |
+//! | `deep_luminance` | bool | false | also output per-pixel luminance curves |
+//!
+//! Pixels run in scanline order from the bottom row in PVR; here rows run in parallel,
+//! each starting the renderer's Rand48(0) stream where the sequential loop would be, so
+//! the image is identical for any thread count. Time per sub-sample is
+//! `(iX + iY·N + ξ) / N²`.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+use glam::DVec3;
+use pvr_engine::{ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, PortSpec, Value};
+use rayon::prelude::*;
+use serde_json::json;
+
+use super::camera_nodes::CameraValue;
+use super::deep_image::DeepImage;
+use super::light::{Light, LightValue};
+use super::raymarcher::{input_raymarcher, Scratch};
+use super::volume::RayState;
+use super::voxel_volume::as_volume;
+use crate::util::curve::ColorCurve;
+use crate::util::rand::Rand48;
+
+/// A rendered image: linear RGBA, raster order (row 0 is the bottom), plus optional
+/// deep curves.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: usize,
+    pub height: usize,
+    pub rgba: Vec<[f32; 4]>,
+    pub deep_t: Option<DeepImage>,
+    pub deep_l: Option<DeepImage>,
+}
+
+impl Image {
+    pub fn pixel(&self, x: usize, y: usize) -> [f32; 4] {
+        self.rgba[x + y * self.width]
+    }
+}
+
+impl Data for Image {
+    fn summary(&self) -> String {
+        let deep = if self.deep_t.is_some() || self.deep_l.is_some() { " + deep" } else { "" };
+        format!("image {}x{}{deep}, {:.1} MB", self.width, self.height, self.size_bytes() as f64 / 1e6)
+    }
+    fn size_bytes(&self) -> usize {
+        self.rgba.len() * 16 + self.deep_t.as_ref().map_or(0, DeepImage::bytes) + self.deep_l.as_ref().map_or(0, DeepImage::bytes)
+    }
+    fn encode(&self, enc: &mut Encoder) -> bool {
+        enc.u64(self.width as u64);
+        enc.u64(self.height as u64);
+        enc.raw_aligned(bytemuck::cast_slice(&self.rgba));
+        for d in [&self.deep_t, &self.deep_l] {
+            match d {
+                Some(d) => {
+                    enc.u8(1);
+                    d.encode_into(enc);
+                }
+                None => enc.u8(0),
+            }
+        }
+        true
+    }
+}
+
+fn decode_image(dec: &mut Decoder) -> Result<Image, String> {
+    let (w, h) = (dec.u64()? as usize, dec.u64()? as usize);
+    let bytes = dec.raw_aligned()?;
+    if w.checked_mul(h).and_then(|n| n.checked_mul(16)) != Some(bytes.len()) {
+        return Err("image data does not match its size".into());
+    }
+    let mut rgba = vec![[0.0f32; 4]; w * h];
+    bytemuck::cast_slice_mut::<[f32; 4], u8>(&mut rgba).copy_from_slice(bytes);
+    let mut deep = [None, None];
+    for d in deep.iter_mut() {
+        if dec.u8()? == 1 {
+            *d = Some(DeepImage::decode_from(dec)?);
+        }
+    }
+    let [deep_t, deep_l] = deep;
+    Ok(Image { width: w, height: h, rgba, deep_t, deep_l })
+}
+
+pub struct RenderNode;
+
+impl NodeType for RenderNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "Render",
+            doc: "Renders the volume through the camera with the lights (PVR 11). Disk-cached.",
+            version: 1,
+            inputs: vec![
+                PortSpec::one("camera", "Camera", "render camera"),
+                PortSpec::one("volume", "Volume", "the scene volume"),
+                PortSpec { name: "lights", ty: "Light", list: true, required: false, doc: "lights (shadowed through occluder nodes)" },
+                PortSpec::optional("raymarcher", "Raymarcher", "raymarcher (default: UniformRaymarcher with PVR defaults)"),
+            ],
+            output: "Image",
+            params: vec![
+                ParamSpec::new("pixel_samples", ParamKind::Int { min: 1, max: 64 }, json!(1), "N: N² rays per pixel, stratified in time"),
+                ParamSpec::new("randomize_pixel_samples", ParamKind::Bool, json!(false), "jitter ray positions inside the pixel"),
+                ParamSpec::new("deep_transmittance", ParamKind::Bool, json!(false), "also output deep transmittance curves"),
+                ParamSpec::new("deep_luminance", ParamKind::Bool, json!(false), "also output deep luminance curves"),
+            ],
+            disk_cache: true,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let camera = ctx.input::<CameraValue>("camera")?;
+        let volume = ctx.values("volume").first().and_then(as_volume).ok_or_else(|| NodeError::msg("input 'volume' is not a volume"))?;
+        let lights: Vec<Arc<Light>> = ctx.list::<LightValue>("lights")?.into_iter().map(|l| l.0.clone()).collect();
+        let rm = input_raymarcher(ctx)?;
+        let p = ctx.params;
+        let n = p.i64("pixel_samples") as usize;
+        let randomize = p.bool("randomize_pixel_samples");
+        let (want_t, want_l) = (p.bool("deep_transmittance"), p.bool("deep_luminance"));
+        log_scene(ctx, volume.as_ref(), &lights);
+        let cam = &camera.camera;
+        let [w, h] = cam.resolution;
+        ctx.detail(format!("Rendering image ({w} {h}) ({n} x {n})"));
+        let draws = n * n * if randomize { 3 } else { 1 };
+        let done = AtomicU64::new(0);
+        type Px = ([f32; 4], Option<ColorCurve>, Option<ColorCurve>);
+        let rows: Vec<Vec<Px>> = (0..h)
+            .into_par_iter()
+            .map(|y| {
+                if ctx.cancelled() {
+                    return Vec::new();
+                }
+                let mut scratch = Scratch::default();
+                let mut rng = Rand48::new(0);
+                rng.skip((y * w * draws) as u64);
+                let row = (0..w)
+                    .map(|x| {
+                        let (mut l, mut a) = ([0.0f32; 3], [0.0f32; 3]);
+                        let (mut tfs, mut lfs) = (Vec::new(), Vec::new());
+                        for ix in 0..n {
+                            for iy in 0..n {
+                                let (mut sx, mut sy) = (x as f64 + 0.5, y as f64 + 0.5);
+                                if randomize {
+                                    sx += rng.nextf() - 0.5;
+                                    sy += rng.nextf() - 0.5;
+                                }
+                                let time = ((ix + iy * n) as f64 + rng.nextf()) / (n * n) as f64;
+                                let origin = cam.position_at(time);
+                                let target = cam.raster_to_world(DVec3::new(sx, sy, 1.0), time);
+                                let mut ray = RayState::primary(origin, (target - origin).normalize_or_zero(), time);
+                                ray.deep_transmittance = want_t;
+                                ray.deep_luminance = want_l;
+                                let r = rm.integrate(&ray, volume.as_ref(), &lights, &mut scratch);
+                                for c in 0..3 {
+                                    l[c] += r.luminance[c];
+                                    a[c] += 1.0 - r.transmittance[c];
+                                }
+                                tfs.extend(r.deep_t);
+                                lfs.extend(r.deep_l);
+                            }
+                        }
+                        let k = 1.0 / (n * n) as f32;
+                        let (l, a) = (l.map(|v| v * k), a.map(|v| v * k));
+                        let alpha = (a[0] + a[1] + a[2]) / 3.0;
+                        let avg = |c: Vec<ColorCurve>| (!c.is_empty()).then(|| ColorCurve::average(&c));
+                        ([l[0], l[1], l[2], alpha], avg(tfs), avg(lfs))
+                    })
+                    .collect();
+                ctx.progress(done.fetch_add(1, Ordering::Relaxed) + 1, h as u64);
+                row
+            })
+            .collect();
+        ctx.check_cancel()?;
+        Ok(Arc::new(assemble(w, h, rows, want_t, want_l)))
+    }
+
+    fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
+        Ok(Arc::new(decode_image(dec)?))
+    }
+}
+
+#[allow(clippy::type_complexity)]
+fn assemble(w: usize, h: usize, rows: Vec<Vec<([f32; 4], Option<ColorCurve>, Option<ColorCurve>)>>, want_t: bool, want_l: bool) -> Image {
+    let mut rgba = Vec::with_capacity(w * h);
+    let mut deep_t = want_t.then(|| DeepImage::new(w, h, 32));
+    let mut deep_l = want_l.then(|| DeepImage::new(w, h, 32));
+    for (y, row) in rows.into_iter().enumerate() {
+        for (x, (px, tf, lf)) in row.into_iter().enumerate() {
+            rgba.push(px);
+            if let (Some(d), Some(c)) = (deep_t.as_mut(), tf) {
+                d.pixels[x + y * w] = c.fixed_sample(32).unwrap_or_else(|e| e);
+            }
+            if let (Some(d), Some(c)) = (deep_l.as_mut(), lf) {
+                d.pixels[x + y * w] = c;
+            }
+        }
+    }
+    Image { width: w, height: h, rgba, deep_t, deep_l }
+}
+
+/// PVR `printSceneInfo`.
+fn log_scene(ctx: &ComputeCtx, volume: &dyn super::volume::Volume, lights: &[Arc<Light>]) {
+    ctx.detail("Scene info:");
+    ctx.detail(format!("  ({})", volume.type_name()));
+    for line in volume.info() {
+        ctx.detail(format!("    {line}"));
+    }
+    for l in lights {
+        ctx.detail(format!("  ({})", l.kind));
+        for line in l.info() {
+            ctx.detail(format!("    {line}"));
+        }
+    }
+}

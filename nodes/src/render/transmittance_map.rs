@@ -1,0 +1,344 @@
+//! Deep transmittance maps (PVR 15.7–15.8).
+//!
+//! * `TransmittanceMap` (inputs light, volume, optional camera, raymarcher): renders the
+//!   map eagerly; its output is cached on disk by content hash.
+//! * `TransmittanceMapOccluder` (inputs light, map): shadows a light with a map.
+//! * `OtfTransmittanceMapOccluder` (inputs light, volume, optional camera, raymarcher):
+//!   computes map pixels lazily, the first time a shadow lookup needs them; its values
+//!   equal the eager map's.
+//!
+//! Params: `resolution` ([w, h] of the default camera, 640×480), `samples` (deep samples
+//! per pixel, PVR's numSamples, 32), `pixel_samples` (N for N² rays per pixel, 1). The
+//! default camera is a SphericalCamera at a point light. Lookups use the Euclidean
+//! distance to the camera as depth; outside the map (or behind a perspective camera)
+//! transmittance is 1.
+
+use std::sync::{Arc, OnceLock};
+
+use glam::{DQuat, DVec3};
+use pvr_engine::{ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use rayon::prelude::*;
+use serde_json::json;
+
+use super::camera::{Camera, Curve, Projection};
+use super::camera_nodes::CameraValue;
+use super::deep_image::{bilinear, DeepImage};
+use super::light::{input_light, light_port, light_value, Light, Occluder};
+use super::raymarcher::{input_raymarcher, Scratch, UniformRaymarcher};
+use super::volume::{RayState, Volume};
+use super::voxel_volume::as_volume;
+use crate::util::curve::ColorCurve;
+use crate::util::rand::Rand48;
+
+fn map_params() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::new("resolution", ParamKind::Int2 { min: 1, max: 1 << 15 }, json!([640, 480]), "map size when the default camera is used"),
+        ParamSpec::new("samples", ParamKind::Int { min: 2, max: 4096 }, json!(32), "deep samples per pixel (PVR numSamples)"),
+        ParamSpec::new("pixel_samples", ParamKind::Int { min: 1, max: 64 }, json!(1), "N: N² rays per map pixel"),
+    ]
+}
+
+fn map_inputs() -> Vec<PortSpec> {
+    vec![
+        light_port(),
+        PortSpec::one("volume", "Volume", "the scene volume that casts shadows"),
+        PortSpec::optional("camera", "Camera", "shadow camera (default: spherical at the light)"),
+        PortSpec::optional("raymarcher", "Raymarcher", "raymarcher for shadow rays (default: PVR's)"),
+    ]
+}
+
+/// What both map nodes share: the shadow camera, the volume and how to trace a pixel.
+pub struct MapSetup {
+    camera: Camera,
+    volume: Arc<dyn Volume>,
+    raymarcher: UniformRaymarcher,
+    samples: usize,
+    pixel_samples: usize,
+}
+
+impl MapSetup {
+    fn from_ctx(ctx: &ComputeCtx, light: &Light) -> Result<MapSetup, NodeError> {
+        let volume = ctx.values("volume").first().and_then(as_volume).ok_or_else(|| NodeError::msg("input 'volume' is not a volume"))?;
+        let camera = match ctx.input_opt::<CameraValue>("camera")? {
+            Some(c) => c.camera.clone(),
+            None => default_camera(light, ctx.params),
+        };
+        Ok(MapSetup {
+            camera,
+            volume,
+            raymarcher: input_raymarcher(ctx)?,
+            samples: ctx.params.i64("samples") as usize,
+            pixel_samples: ctx.params.i64("pixel_samples") as usize,
+        })
+    }
+
+    /// Traces one map pixel: N² transmittance-only rays through its centre at the
+    /// given shutter times, averaged and made fixed-sample.
+    fn pixel(&self, x: usize, y: usize, times: impl Iterator<Item = f64>, scratch: &mut Scratch) -> (ColorCurve, bool) {
+        let mut curves = Vec::with_capacity(self.pixel_samples * self.pixel_samples);
+        for time in times {
+            let origin = self.camera.position_at(time);
+            let target = self.camera.raster_to_world(DVec3::new(x as f64 + 0.5, y as f64 + 0.5, 1.0), time);
+            let mut ray = RayState::primary(origin, (target - origin).normalize_or_zero(), time);
+            ray.depth = 1;
+            ray.transmittance_only = true;
+            ray.deep_transmittance = true;
+            if let Some(tf) = self.raymarcher.integrate(&ray, self.volume.as_ref(), &[], scratch).deep_t {
+                curves.push(tf);
+            }
+        }
+        let curve = if curves.is_empty() { ColorCurve::constant([1.0; 3]) } else { ColorCurve::average(&curves) };
+        match curve.fixed_sample(self.samples) {
+            Ok(c) => (c, true),
+            Err(c) => (c, false),
+        }
+    }
+
+    /// Lookup shared by both occluders (PVR `TransmittanceMapOccluder::sample`).
+    fn lookup(&self, ws_p: DVec3, ray: &RayState, inclusive: bool, value: impl Fn(f32, f32, f32) -> [f32; 3]) -> [f32; 3] {
+        let (w, h) = (self.camera.resolution[0] as f64, self.camera.resolution[1] as f64);
+        if self.camera.clips_behind() && self.camera.world_to_camera(ws_p, ray.time).z < 0.0 {
+            return [1.0; 3];
+        }
+        let rs = self.camera.world_to_raster(ws_p, ray.time);
+        let outside = if inclusive { rs.x < 0.0 || rs.x > w || rs.y < 0.0 || rs.y > h } else { rs.x < 0.0 || rs.x >= w || rs.y < 0.0 || rs.y >= h };
+        if outside || !rs.x.is_finite() || !rs.y.is_finite() {
+            return [1.0; 3];
+        }
+        let depth = (ws_p - self.camera.position_at(ray.time)).length() as f32;
+        value(rs.x as f32, rs.y as f32, depth)
+    }
+}
+
+fn default_camera(light: &Light, p: &Params) -> Camera {
+    let r = p.int2("resolution");
+    Camera::new(Projection::Spherical, Curve::constant(light.position), Curve::constant(DQuat::IDENTITY), [r[0] as usize, r[1] as usize], 2)
+}
+
+/// The `TransmittanceMap` output: the deep map and the camera it was rendered from.
+pub struct TransmittanceMapValue {
+    pub camera: Camera,
+    pub map: DeepImage,
+}
+
+impl Data for TransmittanceMapValue {
+    fn summary(&self) -> String {
+        let avg = self.map.pixels.iter().map(|p| p.samples.len()).sum::<usize>() as f64 / self.map.pixels.len().max(1) as f64;
+        format!("deep {}x{}, {:.1} samples/pixel, {:.1} MB", self.map.width, self.map.height, avg, self.map.bytes() as f64 / 1e6)
+    }
+    fn size_bytes(&self) -> usize {
+        self.map.bytes()
+    }
+    fn encode(&self, enc: &mut Encoder) -> bool {
+        super::camera_nodes::encode_camera(&self.camera, enc);
+        self.map.encode_into(enc);
+        true
+    }
+}
+
+pub struct TransmittanceMapNode;
+
+impl NodeType for TransmittanceMapNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "TransmittanceMap",
+            doc: "Renders a deep transmittance map from the light's shadow camera (PVR 15.7). Disk-cached.",
+            version: 1,
+            inputs: map_inputs(),
+            output: "DeepImage",
+            params: map_params(),
+            disk_cache: true,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let light = input_light(ctx)?;
+        let setup = MapSetup::from_ctx(ctx, &light)?;
+        let [w, h] = setup.camera.resolution;
+        let n2 = setup.pixel_samples * setup.pixel_samples;
+        ctx.detail(format!("Rendering transmittance map ({w} {h}) ({} x {})", setup.pixel_samples, setup.pixel_samples));
+        let done = std::sync::atomic::AtomicU64::new(0);
+        let rows: Vec<Vec<(ColorCurve, bool)>> = (0..h)
+            .into_par_iter()
+            .map(|y| {
+                let mut scratch = Scratch::default();
+                // The renderer's time stream: one Rand48(0) across all pixels in scanline order.
+                let mut rng = Rand48::new(0);
+                rng.skip((y * w * n2) as u64);
+                let row = if ctx.cancelled() {
+                    Vec::new()
+                } else {
+                    (0..w)
+                        .map(|x| {
+                            let times: Vec<f64> = (0..n2).map(|i| (i as f64 + rng.nextf()) / n2 as f64).collect();
+                            setup.pixel(x, y, times.into_iter(), &mut scratch)
+                        })
+                        .collect()
+                };
+                ctx.progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, h as u64);
+                row
+            })
+            .collect();
+        ctx.check_cancel()?;
+        let mut map = DeepImage::new(w, h, setup.samples);
+        let mut warned = 0;
+        for (y, row) in rows.into_iter().enumerate() {
+            for (x, (curve, ok)) in row.into_iter().enumerate() {
+                warned += (!ok) as usize;
+                map.pixels[x + y * w] = curve;
+            }
+        }
+        if warned > 0 {
+            ctx.warn(format!("{warned} non-monotonic transmittance curves set to 0 (DeepImage::makeFixedSample)"));
+        }
+        Ok(Arc::new(TransmittanceMapValue { camera: setup.camera, map }))
+    }
+
+    fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
+        let camera = super::camera_nodes::decode_camera(dec)?;
+        let map = DeepImage::decode_from(dec)?;
+        Ok(Arc::new(TransmittanceMapValue { camera, map }))
+    }
+}
+
+/// Shadows from a precomputed map.
+struct MapOccluder {
+    map: Arc<TransmittanceMapValue>,
+}
+
+impl Occluder for MapOccluder {
+    fn sample(&self, ws_p: DVec3, _light: DVec3, ray: &RayState) -> [f32; 3] {
+        let cam = &self.map.camera;
+        let (w, h) = (cam.resolution[0] as f64, cam.resolution[1] as f64);
+        if cam.clips_behind() && cam.world_to_camera(ws_p, ray.time).z < 0.0 {
+            return [1.0; 3];
+        }
+        let rs = cam.world_to_raster(ws_p, ray.time);
+        if !(rs.x >= 0.0 && rs.x <= w && rs.y >= 0.0 && rs.y <= h) {
+            return [1.0; 3];
+        }
+        let depth = (ws_p - cam.position_at(ray.time)).length() as f32;
+        self.map.map.lerp(rs.x as f32, rs.y as f32, depth)
+    }
+    fn name(&self) -> &'static str {
+        "TransmittanceMapOccluder"
+    }
+}
+
+pub struct TransmittanceMapOccluderNode;
+
+impl NodeType for TransmittanceMapOccluderNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "TransmittanceMapOccluder",
+            doc: "Shadows a light with a precomputed deep transmittance map (PVR 15.7).",
+            version: 1,
+            inputs: vec![light_port(), PortSpec::one("map", "DeepImage", "a TransmittanceMap")],
+            output: "Light",
+            params: vec![],
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let light = input_light(ctx)?;
+        let map: Arc<TransmittanceMapValue> = ctx.input("map")?;
+        Ok(light_value(light.with_occluder(Arc::new(MapOccluder { map }))))
+    }
+}
+
+/// Shadows from a map whose pixels are traced on first use (PVR 15.8).
+struct OtfMapOccluder {
+    setup: MapSetup,
+    pixels: Vec<OnceLock<ColorCurve>>,
+}
+
+impl OtfMapOccluder {
+    fn pixel(&self, x: usize, y: usize) -> &ColorCurve {
+        let w = self.setup.camera.resolution[0];
+        self.pixels[x + y * w].get_or_init(|| {
+            let n2 = self.setup.pixel_samples * self.setup.pixel_samples;
+            let mut rng = Rand48::new((x + y * w) as u64);
+            let times: Vec<f64> = (0..n2).map(|i| (i as f64 + rng.nextf()) / n2 as f64).collect();
+            self.setup.pixel(x, y, times.into_iter(), &mut Scratch::default()).0
+        })
+    }
+}
+
+impl Occluder for OtfMapOccluder {
+    fn sample(&self, ws_p: DVec3, _light: DVec3, ray: &RayState) -> [f32; 3] {
+        let [w, h] = self.setup.camera.resolution;
+        self.setup.lookup(ws_p, ray, false, |rs_x, rs_y, depth| {
+            // updateCoordinate: make sure the 2x2 neighbourhood is traced, then blend.
+            bilinear(w, h, rs_x, rs_y, |x, y| self.pixel(x, y).interpolate(depth))
+        })
+    }
+    fn name(&self) -> &'static str {
+        "OtfTransmittanceMapOccluder"
+    }
+}
+
+pub struct OtfTransmittanceMapOccluderNode;
+
+impl NodeType for OtfTransmittanceMapOccluderNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "OtfTransmittanceMapOccluder",
+            doc: "Shadows a light with a deep transmittance map traced lazily during the render (PVR 15.8).",
+            version: 1,
+            inputs: map_inputs(),
+            output: "Light",
+            params: map_params(),
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let light = input_light(ctx)?;
+        let setup = MapSetup::from_ctx(ctx, &light)?;
+        let n = setup.camera.resolution[0] * setup.camera.resolution[1];
+        let pixels = (0..n).map(|_| OnceLock::new()).collect();
+        Ok(light_value(light.with_occluder(Arc::new(OtfMapOccluder { setup, pixels }))))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::{Mapping, VoxelBuffer};
+    use crate::render::voxel_volume::VoxelVolume;
+    use crate::util::bbox::BBox;
+    use serde_json::Map;
+
+    fn slab_setup(camera: Camera) -> MapSetup {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) }, [8, 8, 8]);
+        let mut b = VoxelBuffer::dense(m);
+        b.data.iter_mut().for_each(|v| *v = [1.0; 3]);
+        let mut p = Map::new();
+        p.insert("attributes".into(), json!({"scattering": [0.5, 0.5, 0.5]}));
+        let vol = VoxelVolume::new(Arc::new(b), &Params::new(p, ".".into()));
+        MapSetup { camera, volume: Arc::new(vol), raymarcher: UniformRaymarcher { early_termination: false, ..Default::default() }, samples: 16, pixel_samples: 1 }
+    }
+
+    #[test]
+    fn otf_map_transmittance_follows_beer_lambert() {
+        let cam = Camera::new(Projection::Spherical, Curve::constant(DVec3::new(0.0, 0.0, 10.0)), Curve::constant(DQuat::IDENTITY), [64, 32], 2);
+        let setup = slab_setup(cam);
+        let n = 64 * 32;
+        let occ = OtfMapOccluder { setup, pixels: (0..n).map(|_| OnceLock::new()).collect() };
+        // Behind the slab: 8 one-voxel steps sampled at midpoints, of which the first
+        // falls in the cut-off last half-voxel (reads 0), so T = exp(-σ · 7 · 0.25).
+        let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
+        let t = occ.sample(DVec3::new(0.0, 0.0, -1.5), DVec3::new(0.0, 0.0, 10.0), &ray);
+        let expect = (-0.5f32 * 1.75).exp();
+        assert!((t[0] - expect).abs() < 1e-2, "{t:?} vs {expect}");
+        let front = occ.sample(DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 10.0), &ray);
+        assert!((front[0] - 1.0).abs() < 1e-6);
+    }
+}

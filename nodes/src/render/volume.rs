@@ -1,0 +1,98 @@
+//! The Volume interface (PVR 10): attributes sampled at world points, and ray
+//! intervals with step lengths. Attribute names are interned to small ids once, so the
+//! raymarcher's inner loop never compares strings.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use pvr_engine::Data;
+
+use super::phase::Phase;
+use crate::util::bbox::BBox;
+
+/// Well-known attribute ids (PVR `VolumeAttr`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Attr {
+    Scattering,
+    Absorption,
+    Emission,
+    Holdout,
+    Density,
+}
+
+impl Attr {
+    pub const ALL: [Attr; 5] = [Attr::Scattering, Attr::Absorption, Attr::Emission, Attr::Holdout, Attr::Density];
+    pub fn name(self) -> &'static str {
+        match self {
+            Attr::Scattering => "scattering",
+            Attr::Absorption => "absorption",
+            Attr::Emission => "emission",
+            Attr::Holdout => "holdout",
+            Attr::Density => "density",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Attr> {
+        Attr::ALL.into_iter().find(|a| a.name() == s)
+    }
+}
+
+/// Per-ray state (PVR `RayState`).
+#[derive(Clone, Copy, Debug)]
+pub struct RayState {
+    pub origin: DVec3,
+    /// Normalised direction.
+    pub dir: DVec3,
+    pub t_min: f64,
+    pub t_max: f64,
+    pub depth: u32,
+    pub time: f64,
+    /// `TransmittanceOnly` rays skip lighting.
+    pub transmittance_only: bool,
+    pub deep_transmittance: bool,
+    pub deep_luminance: bool,
+}
+
+impl RayState {
+    pub fn primary(origin: DVec3, dir: DVec3, time: f64) -> Self {
+        RayState { origin, dir, t_min: 0.0, t_max: f64::MAX, depth: 0, time, transmittance_only: false, deep_transmittance: false, deep_luminance: false }
+    }
+    #[inline]
+    pub fn at(&self, t: f64) -> DVec3 {
+        self.origin + self.dir * t
+    }
+}
+
+/// A ray segment to integrate, with its step length (PVR `Interval`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Interval {
+    pub t0: f64,
+    pub t1: f64,
+    pub step: f64,
+}
+
+pub trait Volume: Send + Sync {
+    /// Class name for scene info, e.g. `VoxelVolume`.
+    fn type_name(&self) -> &'static str;
+    /// Value of an attribute at a world point; zero for attributes the volume lacks.
+    fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3];
+    /// Whether the volume has this attribute at all (lets samplers skip work).
+    fn has(&self, attr: Attr) -> bool;
+    /// Appends the intervals where the ray overlaps the volume.
+    fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>);
+    fn ws_bounds(&self) -> BBox;
+    fn phase(&self) -> &Phase;
+    /// PVR's scene-info lines (`a scattering`, `i scattering : (4 6 8)`, ...).
+    fn info(&self) -> Vec<String>;
+}
+
+/// The Volume port value.
+pub struct VolumeValue(pub Arc<dyn Volume>);
+
+impl Data for VolumeValue {
+    fn summary(&self) -> String {
+        self.0.type_name().to_string()
+    }
+    fn size_bytes(&self) -> usize {
+        256
+    }
+}

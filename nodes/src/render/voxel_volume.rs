@@ -1,0 +1,245 @@
+//! `VoxelVolume` (PVR 10.4): a voxel buffer as a renderable volume.
+//!
+//! | param | type | default | meaning |
+//! |---|---|---|---|
+//! | `attributes` | {name: color} | `{"scattering": 1}` | each attribute reads the buffer scaled by this colour (`scattering`, `absorption`, `emission`, `holdout`, `density`) |
+//! | `interpolation` | none\|linear | linear | voxel interpolation |
+//! | `empty_space_optimization` | bool | true | skip empty blocks of sparse buffers (dense buffers have none, so it is reported disabled) |
+//! | `phase` | object | `{"type": "Isotropic"}` | phase function |
+//!
+//! Sampling reads 0 outside the continuous data window [0, res − 1] (PVR's last
+//! half-voxel cut-off). Intervals: the local unit box, one voxel per step.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use pvr_engine::{ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use serde_json::{json, Map, Value as J};
+
+use super::phase::{validate_phase, Phase};
+use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
+use crate::field::interp::{in_bounds, linear};
+use crate::field::VoxelBuffer;
+use crate::model::modeler::fmt_g;
+use crate::util::bbox::{intersect_box, BBox};
+
+pub struct VoxelVolumeNode;
+
+fn validate_attributes(v: &J) -> Result<J, Vec<(String, String)>> {
+    let Some(obj) = v.as_object() else { return Err(vec![(String::new(), "expected {attribute: scale colour}".into())]) };
+    let mut out = Map::new();
+    let mut errs = Vec::new();
+    for (name, scale) in obj {
+        if Attr::from_name(name).is_none() {
+            let names = Attr::ALL.map(Attr::name);
+            let hint = pvr_engine::param::suggest(name, names.iter().copied()).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
+            errs.push((format!(".{name}"), format!("unknown attribute '{name}'{hint}; volumes have {}", names.join(", "))));
+            continue;
+        }
+        match pvr_engine::param::normalize(&ParamKind::Color, scale) {
+            Ok(c) => {
+                out.insert(name.clone(), c);
+            }
+            Err(e) => errs.extend(e.into_iter().map(|(p, m)| (format!(".{name}{p}"), m))),
+        }
+    }
+    if errs.is_empty() {
+        Ok(J::Object(out))
+    } else {
+        Err(errs)
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Interp {
+    None,
+    Linear,
+}
+
+pub struct VoxelVolume {
+    buffer: Arc<VoxelBuffer>,
+    attrs: Vec<(Attr, [f32; 3])>,
+    interp: Interp,
+    phase: Phase,
+    params: Map<String, J>,
+}
+
+impl VoxelVolume {
+    pub fn new(buffer: Arc<VoxelBuffer>, p: &Params) -> VoxelVolume {
+        let mut attrs = Vec::new();
+        if let Some(J::Object(m)) = p.get("attributes") {
+            for (name, c) in m {
+                if let Some(a) = Attr::from_name(name) {
+                    let c = pvr_engine::param::json_vec3(c);
+                    let c = [c[0] as f32, c[1] as f32, c[2] as f32];
+                    // PVR: zero-valued attributes are not added.
+                    if c != [0.0; 3] {
+                        attrs.push((a, c));
+                    }
+                }
+            }
+        }
+        let interp = if p.str("interpolation") == "none" { Interp::None } else { Interp::Linear };
+        let phase = p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic);
+        VoxelVolume { buffer, attrs, interp, phase, params: p.values.clone() }
+    }
+
+    fn scale(&self, attr: Attr) -> Option<[f32; 3]> {
+        self.attrs.iter().find(|(a, _)| *a == attr).map(|(_, c)| *c)
+    }
+}
+
+impl Volume for VoxelVolume {
+    fn type_name(&self) -> &'static str {
+        "VoxelVolume"
+    }
+
+    #[inline]
+    fn sample(&self, attr: Attr, ws_p: DVec3, _time: f64) -> [f32; 3] {
+        let Some(s) = self.scale(attr) else { return [0.0; 3] };
+        let vs = self.buffer.mapping.world_to_voxel(ws_p);
+        if !in_bounds(&self.buffer, vs) {
+            return [0.0; 3];
+        }
+        let v = match self.interp {
+            Interp::Linear => linear(&self.buffer, vs),
+            Interp::None => self.buffer.value(vs.x as usize, vs.y as usize, vs.z as usize),
+        };
+        [s[0] * v[0], s[1] * v[1], s[2] * v[2]]
+    }
+
+    fn has(&self, attr: Attr) -> bool {
+        self.scale(attr).is_some()
+    }
+
+    fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+        let m = &self.buffer.mapping;
+        // Local space with an unnormalised direction, so t stays world t (PVR §5.13).
+        let o = m.world_to_local(ray.origin);
+        let d = m.world_to_local.transform_vector3(ray.dir);
+        let unit = BBox { min: DVec3::ZERO, max: DVec3::ONE };
+        let Some((t0, t1)) = intersect_box(o, d, &unit) else { return };
+        let vs_near = m.world_to_voxel(ray.at(t0));
+        let vs_far = m.world_to_voxel(ray.at(t1));
+        let voxels = (vs_far - vs_near).length();
+        let step = if voxels > 0.0 { (t1 - t0) / voxels } else { t1 - t0 };
+        out.push(Interval { t0, t1, step });
+    }
+
+    fn ws_bounds(&self) -> BBox {
+        self.buffer.mapping.ws_bounds()
+    }
+
+    fn phase(&self) -> &Phase {
+        &self.phase
+    }
+
+    fn info(&self) -> Vec<String> {
+        let mut lines: Vec<String> = self.attrs.iter().map(|(a, _)| format!("a {}", a.name())).collect();
+        for (a, c) in &self.attrs {
+            lines.push(format!("i {} : ({} {} {})", a.name(), fmt_g(c[0] as f64), fmt_g(c[1] as f64), fmt_g(c[2] as f64)));
+        }
+        lines.push("i Empty space optimization disabled".into());
+        lines.push(format!("p {}", self.phase.name()));
+        lines
+    }
+}
+
+impl NodeType for VoxelVolumeNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "VoxelVolume",
+            doc: "A voxel buffer rendered as a volume, each attribute a scaled read of the buffer (PVR 10.4).",
+            version: 1,
+            inputs: vec![PortSpec::one("buffer", "VoxelBuffer", "the voxel data")],
+            output: "Volume",
+            params: vec![
+                ParamSpec::new("attributes", ParamKind::Json { validator: validate_attributes, schema: "{attribute: colour}" }, json!({"scattering": [1.0, 1.0, 1.0]}), "attribute scales"),
+                ParamSpec::new("interpolation", ParamKind::Enum(&["none", "linear"]), json!("linear"), "voxel interpolation"),
+                ParamSpec::new("empty_space_optimization", ParamKind::Bool, json!(true), "skip empty blocks of sparse buffers"),
+                ParamSpec::new("phase", ParamKind::Json { validator: validate_phase, schema: "{type, ...}" }, json!({"type": "Isotropic"}), "phase function"),
+            ],
+            disk_cache: true,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let buffer: Arc<VoxelBuffer> = ctx.input("buffer")?;
+        Ok(volume_value(VoxelVolume::new(buffer, ctx.params)))
+    }
+
+    fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
+        let buffer = pvr_engine::downcast::<VoxelBuffer>(&dec.get_ref()?).ok_or("referenced value is not a voxel buffer")?;
+        let params: Map<String, J> = serde_json::from_str(&dec.string()?).map_err(|e| e.to_string())?;
+        Ok(volume_value(VoxelVolume::new(buffer, &Params::new(params, ".".into()))))
+    }
+}
+
+fn volume_value(v: VoxelVolume) -> Value {
+    Arc::new(VolumeEntry { volume: Arc::new(v) })
+}
+
+/// What the `Volume` port carries for a voxel volume: usable as a generic volume and
+/// encodable by reference to its buffer.
+pub struct VolumeEntry {
+    pub volume: Arc<VoxelVolume>,
+}
+
+impl Data for VolumeEntry {
+    fn summary(&self) -> String {
+        let r = self.volume.buffer.res();
+        format!("VoxelVolume over {}x{}x{}", r[0], r[1], r[2])
+    }
+    fn size_bytes(&self) -> usize {
+        256
+    }
+    fn encode(&self, enc: &mut Encoder) -> bool {
+        let buffer: Value = self.volume.buffer.clone();
+        enc.put_ref(&buffer);
+        enc.string(&J::Object(self.volume.params.clone()).to_string());
+        true
+    }
+}
+
+/// Any value on a `Volume` port, as a volume.
+pub fn as_volume(v: &Value) -> Option<Arc<dyn Volume>> {
+    if let Some(e) = pvr_engine::downcast::<VolumeEntry>(v) {
+        return Some(e.volume.clone());
+    }
+    pvr_engine::downcast::<VolumeValue>(v).map(|e| e.0.clone())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::Mapping;
+
+    fn unit_volume(value: f32) -> VoxelVolume {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, [4, 4, 4]);
+        let mut b = VoxelBuffer::dense(m);
+        b.data.iter_mut().for_each(|v| *v = [value; 3]);
+        let mut p = Map::new();
+        p.insert("attributes".into(), json!({"scattering": [4.0, 6.0, 8.0]}));
+        VoxelVolume::new(Arc::new(b), &Params::new(p, ".".into()))
+    }
+
+    #[test]
+    fn samples_are_scaled_and_cut_off_in_the_last_half_voxel() {
+        let v = unit_volume(0.5);
+        assert_eq!(v.sample(Attr::Scattering, DVec3::splat(0.5), 0.0), [2.0, 3.0, 4.0]);
+        assert_eq!(v.sample(Attr::Scattering, DVec3::new(0.9, 0.5, 0.5), 0.0), [0.0; 3]);
+        assert_eq!(v.sample(Attr::Absorption, DVec3::splat(0.5), 0.0), [0.0; 3]);
+    }
+
+    #[test]
+    fn interval_step_is_one_voxel() {
+        let v = unit_volume(1.0);
+        let mut out = Vec::new();
+        v.intersect(&RayState::primary(DVec3::new(0.5, 0.5, -1.0), DVec3::Z, 0.0), &mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!((out[0].t0, out[0].t1), (1.0, 2.0));
+        assert!((out[0].step - 0.25).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,85 @@
+//! Axis-aligned boxes in world space (Imath `Box3d`) and the slab intersection test.
+
+use glam::DVec3;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BBox {
+    pub min: DVec3,
+    pub max: DVec3,
+}
+
+impl BBox {
+    pub const EMPTY: BBox = BBox { min: DVec3::splat(f64::MAX), max: DVec3::splat(f64::MIN) };
+
+    pub fn is_empty(&self) -> bool {
+        self.max.x < self.min.x || self.max.y < self.min.y || self.max.z < self.min.z
+    }
+    pub fn extend(&mut self, p: DVec3) {
+        self.min = self.min.min(p);
+        self.max = self.max.max(p);
+    }
+    pub fn union(&mut self, b: &BBox) {
+        if !b.is_empty() {
+            self.extend(b.min);
+            self.extend(b.max);
+        }
+    }
+    pub fn size(&self) -> DVec3 {
+        self.max - self.min
+    }
+    pub fn corners(&self) -> [DVec3; 8] {
+        let (a, b) = (self.min, self.max);
+        [
+            DVec3::new(a.x, a.y, a.z),
+            DVec3::new(b.x, a.y, a.z),
+            DVec3::new(a.x, b.y, a.z),
+            DVec3::new(b.x, b.y, a.z),
+            DVec3::new(a.x, a.y, b.z),
+            DVec3::new(b.x, a.y, b.z),
+            DVec3::new(a.x, b.y, b.z),
+            DVec3::new(b.x, b.y, b.z),
+        ]
+    }
+}
+
+/// Slab ray–box intersection (PVR `Math::intersect`): `(t0, t1)` with t0 < 0 when the
+/// origin is inside. The direction need not be normalised; t is in its units.
+pub fn intersect_box(origin: DVec3, dir: DVec3, b: &BBox) -> Option<(f64, f64)> {
+    let mut t0 = f64::MIN;
+    let mut t1 = f64::MAX;
+    for a in 0..3 {
+        let (o, d) = (origin[a], dir[a]);
+        if d == 0.0 {
+            if o < b.min[a] || o > b.max[a] {
+                return None;
+            }
+            continue;
+        }
+        let inv = 1.0 / d;
+        let (mut near, mut far) = ((b.min[a] - o) * inv, (b.max[a] - o) * inv);
+        if near > far {
+            std::mem::swap(&mut near, &mut far);
+        }
+        t0 = t0.max(near);
+        t1 = t1.min(far);
+        if t0 > t1 {
+            return None;
+        }
+    }
+    Some((t0, t1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ray_through_unit_box() {
+        let b = BBox { min: DVec3::ZERO, max: DVec3::ONE };
+        let (t0, t1) = intersect_box(DVec3::new(0.5, 0.5, -1.0), DVec3::Z, &b).unwrap();
+        assert_eq!((t0, t1), (1.0, 2.0));
+        let (t0, _) = intersect_box(DVec3::splat(0.5), DVec3::X * 2.0, &b).unwrap();
+        assert_eq!(t0, -0.25);
+        assert!(intersect_box(DVec3::new(2.0, 2.0, -1.0), DVec3::Z, &b).is_none());
+    }
+}

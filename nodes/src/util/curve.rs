@@ -1,0 +1,191 @@
+//! PVR's `Curve<Color>` (deep pixel functions): samples `(t: f32, value)` sorted by t,
+//! linear interpolation with constant extrapolation, and the fixed-sample resampling of
+//! `DeepImage::makeFixedSample` (PVR 15.6).
+
+use super::math::{avg3, lerp32, lerpfactor32};
+
+pub type Color = [f32; 3];
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ColorCurve {
+    pub samples: Vec<(f32, Color)>,
+}
+
+#[inline]
+fn lerp_color(a: Color, b: Color, t: f32) -> Color {
+    [lerp32(a[0], b[0], t), lerp32(a[1], b[1], t), lerp32(a[2], b[2], t)]
+}
+
+impl ColorCurve {
+    pub fn constant(v: Color) -> Self {
+        ColorCurve { samples: vec![(0.0, v)] }
+    }
+
+    /// Inserts after any samples at the same t (PVR `addSample`).
+    pub fn add(&mut self, t: f32, v: Color) {
+        match self.samples.last() {
+            Some(&(last, _)) if last > t => {
+                let i = self.samples.iter().position(|s| s.0 > t).unwrap_or(self.samples.len());
+                self.samples.insert(i, (t, v));
+            }
+            _ => self.samples.push((t, v)),
+        }
+    }
+
+    /// Value at t: 0 for an empty curve, constant beyond the ends.
+    pub fn interpolate(&self, t: f32) -> Color {
+        let s = &self.samples;
+        if s.is_empty() {
+            return [0.0; 3];
+        }
+        // First sample with position > t.
+        let i = s.partition_point(|x| x.0 <= t);
+        if i == s.len() {
+            return s[s.len() - 1].1;
+        }
+        if i == 0 {
+            return s[0].1;
+        }
+        let (lo, hi) = (s[i - 1], s[i]);
+        lerp_color(lo.1, hi.1, lerpfactor32(t, lo.0, hi.0))
+    }
+
+    /// Drops interior samples equal to both neighbours (PVR `removeDuplicates`).
+    pub fn remove_duplicates(&mut self) {
+        let s = &self.samples;
+        let n = s.len();
+        if n <= 1 {
+            return;
+        }
+        let mut out = Vec::with_capacity(n);
+        if s[0] != s[1] {
+            out.push(s[0]);
+        }
+        for i in 1..n - 1 {
+            if s[i].1 != s[i - 1].1 || s[i].1 != s[i + 1].1 {
+                out.push(s[i]);
+            }
+        }
+        if s[n - 1] != s[n - 2] {
+            out.push(s[n - 1]);
+        }
+        self.samples = out;
+    }
+
+    /// The mean of several curves, sampled at the union of their sample positions.
+    pub fn average(curves: &[ColorCurve]) -> ColorCurve {
+        match curves.len() {
+            0 => ColorCurve::default(),
+            1 => curves[0].clone(),
+            n => {
+                let mut ts: Vec<f32> = curves.iter().flat_map(|c| c.samples.iter().map(|s| s.0)).collect();
+                ts.sort_by(f32::total_cmp);
+                ts.dedup();
+                let samples = ts
+                    .into_iter()
+                    .map(|t| {
+                        let mut sum = [0.0f32; 3];
+                        for c in curves {
+                            let v = c.interpolate(t);
+                            for k in 0..3 {
+                                sum[k] += v[k];
+                            }
+                        }
+                        (t, [sum[0] / n as f32, sum[1] / n as f32, sum[2] / n as f32])
+                    })
+                    .collect();
+                ColorCurve { samples }
+            }
+        }
+    }
+
+    /// Resamples into `n` samples evenly spaced in transmittance (`makeFixedSample`).
+    /// An empty curve gives 0; a single sample or a constant curve gives a constant
+    /// (PVR indexes `samples[-1]` for a constant curve: that bug is not copied); a
+    /// non-monotonic curve gives 0 with a warning (returned as `Err`).
+    pub fn fixed_sample(&self, n: usize) -> Result<ColorCurve, ColorCurve> {
+        let s = &self.samples;
+        let n = n.max(2);
+        let constant = |v: Color| ColorCurve { samples: vec![(0.0, v); n] };
+        if s.is_empty() {
+            return Ok(constant([0.0; 3]));
+        }
+        if s.len() == 1 || s.iter().all(|x| x.1 == s[0].1) {
+            return Ok(constant(s[0].1));
+        }
+        let first = s[0].1;
+        let last = s[s.len() - 1].1;
+        let sign = if first[0] >= last[0] { 1.0f32 } else { -1.0 };
+        let base = s[0].1;
+        if s[1..].iter().any(|x| (0..3).any(|k| x.1[k] > sign * base[k])) {
+            return Err(constant([0.0; 3]));
+        }
+        let mut out = Vec::with_capacity(n);
+        out.push(s[0]);
+        let mut last_val = s[0].1;
+        let mut p = 0usize;
+        for i in 1..n {
+            let t = i as f32 / (n - 1) as f32;
+            let value = lerp_color(first, last, t);
+            while p < s.len() - 1 && avg3(s[p].1) > avg3(value) * sign {
+                last_val = s[p].1;
+                p += 1;
+            }
+            let p_prev = p.saturating_sub(1);
+            let factor = lerpfactor32(avg3(value), avg3(last_val), avg3(s[p].1));
+            let interp = lerp_color(last_val, s[p].1, factor);
+            let position = lerp32(s[p_prev].0, s[p].0, factor);
+            out.push((position, interp));
+        }
+        Ok(ColorCurve { samples: out })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grey(v: f32) -> Color {
+        [v; 3]
+    }
+
+    #[test]
+    fn interpolates_linearly_and_extrapolates_constant() {
+        let c = ColorCurve { samples: vec![(1.0, grey(1.0)), (3.0, grey(0.0))] };
+        assert_eq!(c.interpolate(0.0), grey(1.0));
+        assert_eq!(c.interpolate(2.0), grey(0.5));
+        assert_eq!(c.interpolate(5.0), grey(0.0));
+        assert_eq!(ColorCurve::default().interpolate(1.0), grey(0.0));
+    }
+
+    #[test]
+    fn remove_duplicates_keeps_ends_of_flat_runs() {
+        let mut c = ColorCurve {
+            samples: vec![(0.0, grey(1.0)), (1.0, grey(1.0)), (2.0, grey(1.0)), (3.0, grey(0.5)), (4.0, grey(0.5))],
+        };
+        c.remove_duplicates();
+        let ts: Vec<f32> = c.samples.iter().map(|s| s.0).collect();
+        assert_eq!(ts, vec![0.0, 2.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn fixed_sample_spaces_evenly_in_transmittance() {
+        // T falls linearly from 1 at t=0 to 0 at t=4: resampled T values are 1, 2/3, 1/3, 0
+        // at depths 0, 4/3, 8/3, 4.
+        let c = ColorCurve { samples: vec![(0.0, grey(1.0)), (2.0, grey(0.5)), (4.0, grey(0.0))] };
+        let f = c.fixed_sample(4).unwrap();
+        assert_eq!(f.samples.len(), 4);
+        for (i, (t, v)) in f.samples.iter().enumerate() {
+            assert!((v[0] - (1.0 - i as f32 / 3.0)).abs() < 1e-6);
+            assert!((t - 4.0 * i as f32 / 3.0).abs() < 1e-5, "{t}");
+        }
+    }
+
+    #[test]
+    fn fixed_sample_of_constant_curve_is_constant() {
+        let c = ColorCurve { samples: vec![(1.0, grey(1.0)), (2.0, grey(1.0))] };
+        let f = c.fixed_sample(8).unwrap();
+        assert!(f.samples.iter().all(|s| s.1 == grey(1.0)));
+        assert!(ColorCurve { samples: vec![(0.0, grey(0.5)), (1.0, grey(0.9))] }.fixed_sample(4).is_err());
+    }
+}

@@ -1,0 +1,99 @@
+//! Imath-compatible scalar helpers. PVR leans on Imath's exact semantics (`lerpfactor`
+//! is not clamped), so these follow Imath, not textbook definitions.
+
+/// Imath `lerp(a, b, t) = a(1-t) + bt`.
+#[inline]
+pub fn lerp32(a: f32, b: f32, t: f32) -> f32 {
+    a * (1.0 - t) + b * t
+}
+
+#[inline]
+pub fn lerp64(a: f64, b: f64, t: f64) -> f64 {
+    a * (1.0 - t) + b * t
+}
+
+/// Imath `lerpfactor(m, a, b)`: (m - a) / (b - a), guarded against division by zero,
+/// and **not clamped**.
+#[inline]
+pub fn lerpfactor32(m: f32, a: f32, b: f32) -> f32 {
+    let d = b - a;
+    let n = m - a;
+    if d.abs() > 1.0 || n.abs() < f32::MAX * d.abs() {
+        n / d
+    } else {
+        0.0
+    }
+}
+
+#[inline]
+pub fn lerpfactor64(m: f64, a: f64, b: f64) -> f64 {
+    let d = b - a;
+    let n = m - a;
+    if d.abs() > 1.0 || n.abs() < f64::MAX * d.abs() {
+        n / d
+    } else {
+        0.0
+    }
+}
+
+/// PVR `Math::fit` (unclamped): maps [old_min, old_max] onto [new_min, new_max].
+#[inline]
+pub fn fit32(v: f32, old_min: f32, old_max: f32, new_min: f32, new_max: f32) -> f32 {
+    lerp32(new_min, new_max, lerpfactor32(v, old_min, old_max))
+}
+
+/// PVR `Math::gamma`: sign(x)·|x|^(1/g).
+#[inline]
+pub fn gamma64(x: f64, g: f64) -> f64 {
+    let r = x.abs().powf(1.0 / g);
+    if x < 0.0 {
+        -r
+    } else {
+        r
+    }
+}
+
+/// `pyroclastic(d, n, fw) = clamp(fit(d - n, -fw/2, fw/2, 1, 0), 0, 1)` (PVR 7.5.2).
+#[inline]
+pub fn pyroclastic(distance: f32, noise: f32, filter_width: f32) -> f32 {
+    let width = filter_width * 0.5;
+    fit32(distance - noise, -width, width, 1.0, 0.0).clamp(0.0, 1.0)
+}
+
+/// Maximum component.
+#[inline]
+pub fn max3(v: [f32; 3]) -> f32 {
+    v[0].max(v[1]).max(v[2])
+}
+
+/// Average component (PVR `Math::avg`).
+#[inline]
+pub fn avg3(v: [f32; 3]) -> f32 {
+    (v[0] + v[1] + v[2]) / 3.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lerpfactor_is_unclamped_like_imath() {
+        assert_eq!(lerpfactor32(3.0, 1.0, 2.0), 2.0);
+        assert_eq!(lerpfactor32(0.0, 1.0, 1.0), 0.0);
+        assert_eq!(fit32(0.5, 0.0, 1.0, 1.0, 0.0), 0.5);
+        assert_eq!(fit32(2.0, 0.0, 1.0, 1.0, 0.0), -1.0);
+    }
+
+    #[test]
+    fn pyroclastic_clamps_to_unit_range() {
+        assert_eq!(pyroclastic(-1.0, 0.0, 0.1), 1.0);
+        assert_eq!(pyroclastic(1.0, 0.0, 0.1), 0.0);
+        assert!((pyroclastic(0.0, 0.0, 0.1) - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn gamma_keeps_sign() {
+        assert_eq!(gamma64(-4.0, 0.5), -16.0);
+        assert_eq!(gamma64(0.25, 2.0), 0.5);
+    }
+}

@@ -1,0 +1,7 @@
+//! Shared math: Imath-compatible helpers, random streams, curves, boxes.
+
+pub mod bbox;
+pub mod curve;
+pub mod math;
+pub mod rand;
+pub mod reference;
