@@ -114,6 +114,18 @@ pub fn validate(doc: &GraphDoc, registry: &Registry, opts: &ValidateOptions) -> 
     }
 }
 
+/// Normalised params for one node type (defaults filled in), e.g. for node unit tests.
+pub fn node_params(decl: &NodeDecl, given: &J, base: &Path) -> Result<Params, Vec<Diagnostic>> {
+    let mut errs = Vec::new();
+    let empty = Map::new();
+    let p = check_params("test", decl, given.as_object().unwrap_or(&empty), base, &mut errs);
+    if errs.is_empty() {
+        Ok(p)
+    } else {
+        Err(errs)
+    }
+}
+
 fn check_params(id: &str, decl: &NodeDecl, given: &Map<String, J>, base: &Path, errs: &mut Vec<Diagnostic>) -> Params {
     let mut values = Map::new();
     for (name, v) in given {

@@ -8,6 +8,8 @@ pub mod geo;
 pub mod model;
 pub mod noise;
 pub mod render;
+#[doc(hidden)]
+pub mod testing;
 pub mod util;
 
 use pvr_engine::Registry;

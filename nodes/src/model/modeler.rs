@@ -194,3 +194,44 @@ mod tests {
         assert_eq!(fmt_g(200.0), "200");
     }
 }
+
+#[cfg(test)]
+mod trivial_tests {
+    use crate::field::VoxelBuffer;
+    use crate::testing::eval_graph;
+    use crate::util::reference::reference_or_skip;
+    use serde_json::json;
+
+    fn trivial(res: i64) -> std::sync::Arc<VoxelBuffer> {
+        let g = json!({"format": "pvr-graph/1", "nodes": {
+            "points": {"type": "Particles", "params": {"points": {"P": [[0, 0, 0]]}}},
+            "puff": {"type": "PyroclasticPoint", "inputs": {"geometry": "points"}},
+            "density": {"type": "Modeler", "inputs": {"primitives": ["puff"]}, "params": {"resolution": res}}}});
+        pvr_engine::downcast::<VoxelBuffer>(&eval_graph(g, &["density"])[0]).unwrap()
+    }
+
+    #[test]
+    fn centre_voxel_of_a_default_pyroclastic_point_is_full() {
+        let b = trivial(20);
+        assert_eq!(b.res(), [20, 20, 20]);
+        assert_eq!(b.value(10, 10, 10), [1.0; 3]);
+        assert_eq!(b.value(0, 0, 0), [0.0; 3]);
+    }
+
+    #[test]
+    fn trivial_buffer_matches_original_pvr_voxels() {
+        let Some(dir) = reference_or_skip("trivial_buffer_matches_original_pvr_voxels") else { return };
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("values/voxel-values.json")).unwrap()).unwrap();
+        let t = &v["trivial"];
+        let b = trivial(200);
+        for s in t["samples_i_j_k_value"].as_array().unwrap() {
+            let s: Vec<f64> = s.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let got = b.value(s[0] as usize, s[1] as usize, s[2] as usize)[0] as f64;
+            assert!((got - s[3]).abs() <= 1e-6 * s[3].abs().max(1e-3), "voxel {:?}: {got} vs {}", &s[..3], s[3]);
+        }
+        let nonzero = b.data.iter().filter(|v| v[0] != 0.0).count() as u64;
+        let sum: f64 = b.data.iter().map(|v| v[0] as f64).sum();
+        assert_eq!(nonzero, t["nonzero_voxels"].as_u64().unwrap());
+        assert!((sum - t["sum_of_values"].as_f64().unwrap()).abs() < 1e-3, "sum {sum}");
+    }
+}

@@ -220,3 +220,40 @@ fn log_scene(ctx: &ComputeCtx, volume: &dyn super::volume::Volume, lights: &[Arc
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::{Mapping, VoxelBuffer};
+    use crate::render::camera::{Camera, Curve, Projection};
+    use crate::render::light::{light_value, NullOccluder};
+    use crate::render::phase::K_ISOTROPIC;
+    use crate::render::voxel_volume::{VolumeEntry, VoxelVolume};
+    use crate::testing::params;
+    use crate::util::bbox::BBox;
+    use glam::DQuat;
+    use pvr_engine::events::NullSink;
+    use pvr_engine::{Globals, NodeType};
+
+    #[test]
+    fn one_pixel_of_a_tiny_render_matches_a_hand_computation() {
+        // A 4³ buffer of ones over [-1, 1]³, scattering 1, lit by an unshadowed point light
+        // of intensity 1; one pixel looking straight through the centre along -z.
+        let mut buf = VoxelBuffer::dense(Mapping::from_bounds(&BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) }, [4, 4, 4]));
+        buf.data.iter_mut().for_each(|v| *v = [1.0; 3]);
+        let vp = params(&crate::render::voxel_volume::VoxelVolumeNode.decl(), json!({"attributes": {"scattering": 1}}));
+        let volume: Value = Arc::new(VolumeEntry { volume: Arc::new(VoxelVolume::new(Arc::new(buf), &vp)) });
+        let cam = Camera::new(Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 }, Curve::constant(DVec3::new(0.0, 0.0, 5.0)), Curve::constant(DQuat::IDENTITY), [1, 1], 2);
+        let light = light_value(Light { kind: "PointLight", position: DVec3::new(0.0, 0.0, 100.0), intensity: [1.0 / K_ISOTROPIC; 3], falloff: false, occluder: Arc::new(NullOccluder) });
+        let rp = params(&RenderNode.decl(), json!({}));
+        let globals = Globals::default();
+        let ctx = ComputeCtx::for_test(&rp, vec![("camera", vec![Arc::new(CameraValue { camera: cam })]), ("volume", vec![volume]), ("lights", vec![light]), ("raymarcher", vec![])], &globals, &NullSink);
+        let img = pvr_engine::downcast::<Image>(&RenderNode.compute(&ctx).unwrap()).unwrap();
+        // Four one-voxel steps of 0.5; the first lies in the cut-off last half-voxel (σ = 0),
+        // the others each attenuate themselves: L = Σ_{j=1..3} σs·I·e^{-0.5 j}·0.5.
+        let expect_l: f32 = (1..=3).map(|j| (-0.5 * j as f32).exp() * 0.5).sum();
+        let px = img.pixel(0, 0);
+        assert!((px[0] - expect_l).abs() < 1e-5, "{} vs {expect_l}", px[0]);
+        assert!((px[3] - (1.0 - (-1.5f32).exp())).abs() < 1e-5, "alpha {}", px[3]);
+    }
+}

@@ -1,0 +1,21 @@
+//! Helpers for node tests: evaluate a small graph in memory.
+
+use std::sync::Arc;
+
+use pvr_engine::events::CollectSink;
+use pvr_engine::{Engine, EngineOptions, GraphDoc, ValidateOptions, Value};
+
+/// Evaluates `targets` of an inline graph (no disk cache) and returns their values.
+pub fn eval_graph(graph: serde_json::Value, targets: &[&str]) -> Vec<Value> {
+    let doc = GraphDoc::from_json(&graph, std::env::temp_dir()).expect("graph parses");
+    let vg = pvr_engine::validate(&doc, &crate::registry(), &ValidateOptions::default()).expect("graph is valid");
+    let engine = Engine::new(crate::registry(), EngineOptions::default(), Arc::new(CollectSink::default())).expect("engine");
+    let ids: Vec<String> = targets.iter().map(|s| s.to_string()).collect();
+    let report = engine.evaluate(&vg, &ids).expect("evaluation succeeds");
+    ids.iter().map(|id| report.outputs[id].clone()).collect()
+}
+
+/// The params of a node type with defaults filled in.
+pub fn params(decl: &pvr_engine::NodeDecl, given: serde_json::Value) -> pvr_engine::Params {
+    pvr_engine::validate::node_params(decl, &given, &std::env::temp_dir()).expect("valid params")
+}
