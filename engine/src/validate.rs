@@ -55,9 +55,18 @@ pub fn apply_set(doc: &mut GraphDoc, spec: &str) -> Result<(), Diagnostic> {
     let bad = |m: &str| Diagnostic::new(None, format!("--set {spec}"), m.to_string());
     let (target, json) = spec.split_once('=').ok_or_else(|| bad("expected ID.PARAM=JSON"))?;
     let (id, param) = target.rsplit_once('.').ok_or_else(|| bad("expected ID.PARAM=JSON"))?;
-    let value: J = serde_json::from_str(json)
-        .or_else(|_| serde_json::from_str(&format!("\"{json}\"")))
-        .map_err(|e| bad(&format!("value is not JSON: {e}")))?;
+    // Unquoted text that does not look like JSON is taken as a string (paths, enums).
+    let looks_json = json.trim_start().starts_with(|c: char| c.is_ascii_digit() || "-[{\"".contains(c)) || ["true", "false", "null"].contains(&json.trim());
+    let value: J = match serde_json::from_str(json) {
+        Ok(v) => v,
+        Err(_) if !looks_json => J::String(json.to_string()),
+        Err(e) => {
+            let msg = e.to_string();
+            let msg = msg.split(" at line").next().unwrap_or(&msg).to_string();
+            let hint = if msg.contains("out of range") { " (values must be finite numbers)" } else { "" };
+            return Err(bad(&format!("value is not valid JSON: {msg}{hint}")));
+        }
+    };
     if !doc.nodes.contains_key(id) {
         let hint = suggest(id, doc_ids(doc)).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
         return Err(Diagnostic::new(None, format!("--set {spec}"), format!("no node '{id}'{hint}")));

@@ -1,6 +1,8 @@
 //! EXR and PNG encoding and decoding for pvr-graph, kept in its own crate so the heavy
 //! codec dependencies compile once. Images are passed top row first.
 
+pub mod compare;
+
 use std::io::Cursor;
 
 #[derive(Debug, thiserror::Error)]

@@ -20,6 +20,8 @@ pub fn registry() -> Registry {
     r.register(geo::particles::ParticlesNode);
     r.register(model::pyroclastic_point::PyroclasticPointNode);
     r.register(model::modeler::ModelerNode);
+    r.register(field::buffer_file::WriteVoxelBufferNode);
+    r.register(field::buffer_file::ReadVoxelBufferNode);
     r.register(render::voxel_volume::VoxelVolumeNode);
     r.register(render::light::PointLightNode);
     r.register(render::camera_nodes::PerspectiveCameraNode);

@@ -1,6 +1,7 @@
 //! Voxel buffers (PVR chapter 3): mappings, storage, interpolation.
 
 pub mod buffer;
+pub mod buffer_file;
 pub mod interp;
 pub mod mapping;
 

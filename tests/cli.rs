@@ -1,0 +1,235 @@
+//! End-to-end tests of the `pvr-graph` binary on the smoke graph: fidelity against the
+//! original PVR, caching across processes, plan after an edit, determinism, robustness.
+
+mod common;
+
+use common::*;
+use std::process::Command;
+
+fn status_of<'a>(log: &'a str, id: &str) -> &'a str {
+    log.lines().find(|l| l.split_whitespace().next() == Some(id)).unwrap_or_else(|| panic!("no log line for {id} in\n{log}"))
+}
+
+#[test]
+fn smoke_render_matches_pvrs_trivial_scene() {
+    let dir = smoke_dir();
+    let o = run(dir.path(), &["eval", "smoke.json", "-v"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = stderr(&o);
+    assert!(log.contains("[pvr] Updated bounds to: ((-2.99219 -2.99219 -2.99219), (2.99219 2.99219 2.99219))"), "{log}");
+    assert!(log.contains("[pvr] Setting voxel buffer resolution to: (200 200 200)"));
+    assert!(log.contains("[pvr] Voxel buffer memory use: 91MB"));
+    assert!(log.contains("[pvr] Rendering image (320 240) (1 x 1)"));
+    let png = std::fs::read(dir.path().join("out/smoke.png")).unwrap();
+    let exr = std::fs::read(dir.path().join("out/smoke.exr")).unwrap();
+    let Some(refdir) = reference_dir() else {
+        eprintln!("SKIP comparison with PVR: ../shared/reference not found");
+        return;
+    };
+    let (w, h, ours) = pvr_imageio::decode_png(&png).unwrap();
+    let (rw, rh, theirs) = pvr_imageio::decode_png(&std::fs::read(refdir.join("rendering/trivial/reference.png")).unwrap()).unwrap();
+    assert_eq!((w, h), (rw, rh));
+    let d = pvr_imageio::compare::compare_rgb8(&ours, &theirs).unwrap();
+    eprintln!("trivial PNG: level {}, mean {:.5}, max {}, over 2: {:.5}", d.level.name(), d.mean, d.max, d.frac_over_2);
+    assert_ne!(d.level, pvr_imageio::compare::Level::Miss);
+    let (_, _, ours_f) = pvr_imageio::decode_exr(&exr).unwrap();
+    let (_, _, theirs_f) = pvr_imageio::decode_exr(&std::fs::read(refdir.join("rendering/trivial/pvr-output.exr")).unwrap()).unwrap();
+    let f = pvr_imageio::compare::compare_float(&ours_f, &theirs_f).unwrap();
+    eprintln!("trivial EXR: mean {:.2e}, max {:.2e}", f.mean, f.max);
+    assert!(f.matches, "float mean {} max {}", f.mean, f.max);
+}
+
+#[test]
+fn unchanged_graph_recomputes_nothing_in_a_fresh_process() {
+    let dir = smoke_dir();
+    let a = args(&["eval", "smoke.json"], SMALL);
+    assert!(run(dir.path(), &a).status.success());
+    let o = run(dir.path(), &a);
+    assert!(o.status.success());
+    let log = stderr(&o);
+    assert!(!log.contains("computed in"), "{log}");
+    for id in ["points", "puff", "density", "smoke", "key", "key_shadow", "camera", "beauty", "exr", "png"] {
+        assert!(status_of(&log, id).contains("cached"), "{id}: {log}");
+    }
+    assert!(status_of(&log, "exr").contains("cached (disk)"));
+}
+
+#[test]
+fn deleted_output_is_rewritten_from_the_cached_image() {
+    let dir = smoke_dir();
+    let a = args(&["eval", "smoke.json"], SMALL);
+    assert!(run(dir.path(), &a).status.success());
+    let before = std::fs::read(dir.path().join("out/smoke.png")).unwrap();
+    std::fs::remove_file(dir.path().join("out/smoke.png")).unwrap();
+    let log = stderr(&run(dir.path(), &a));
+    assert!(status_of(&log, "png").contains("computed"), "{log}");
+    assert!(status_of(&log, "beauty").contains("cached (disk)"), "{log}");
+    assert_eq!(std::fs::read(dir.path().join("out/smoke.png")).unwrap(), before);
+}
+
+#[test]
+fn editing_the_light_recomputes_only_light_occluder_render_and_writes() {
+    let dir = smoke_dir();
+    assert!(run(dir.path(), &args(&["eval", "smoke.json"], SMALL)).status.success());
+    let edited = args(&["plan", "smoke.json"], &args(SMALL, &["--set", "key.intensity=2.0"]));
+    let o = run(dir.path(), &edited);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let plan = stdout(&o);
+    let mut computed: Vec<&str> = plan.lines().filter(|l| l.contains(" compute ")).map(|l| l.split_whitespace().next().unwrap()).collect();
+    computed.sort();
+    assert_eq!(computed, vec!["beauty", "exr", "key", "key_shadow", "png"], "{plan}");
+    assert!(status_of(&plan, "key").contains("changed: param intensity"), "{plan}");
+    assert!(status_of(&plan, "density").contains("cached (disk)") || status_of(&plan, "density").contains("cached (downstream)"), "{plan}");
+    assert!(status_of(&plan, "smoke").contains("cached (disk)"), "{plan}");
+    let o = run(dir.path(), &args(&["eval", "smoke.json"], &args(SMALL, &["--set", "key.intensity=2.0"])));
+    let log = stderr(&o);
+    assert!(status_of(&log, "smoke").contains("cached (disk)"), "{log}");
+    assert!(status_of(&log, "density").contains("cached"), "{log}");
+    assert!(!status_of(&log, "density").contains("computed"), "{log}");
+}
+
+#[test]
+fn images_are_identical_for_any_thread_count() {
+    let (d1, d2) = (smoke_dir(), smoke_dir());
+    for (d, t) in [(&d1, "1"), (&d2, "2")] {
+        let o = run(d.path(), &args(&["eval", "smoke.json", "--no-cache", "--threads", t], SMALL));
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    for f in ["out/smoke.png", "out/smoke.exr"] {
+        assert_eq!(std::fs::read(d1.path().join(f)).unwrap(), std::fs::read(d2.path().join(f)).unwrap(), "{f}");
+    }
+}
+
+#[test]
+fn two_processes_sharing_a_cache_both_succeed_with_identical_bytes() {
+    let dir = smoke_dir();
+    std::fs::create_dir_all(dir.path().join("b")).unwrap();
+    std::fs::copy(dir.path().join("smoke.json"), dir.path().join("b/smoke.json")).unwrap();
+    let spawn = |sub: &str| {
+        Command::new(bin())
+            .args(args(&["eval", "smoke.json", "-q"], SMALL))
+            .current_dir(dir.path().join(sub))
+            .env("PVR_CACHE_DIR", dir.path().join("cache"))
+            .spawn()
+            .unwrap()
+    };
+    let (mut a, mut b) = (spawn("."), spawn("b"));
+    assert!(a.wait().unwrap().success());
+    assert!(b.wait().unwrap().success());
+    for f in ["out/smoke.png", "out/smoke.exr"] {
+        assert_eq!(std::fs::read(dir.path().join(f)).unwrap(), std::fs::read(dir.path().join("b").join(f)).unwrap());
+    }
+    let o = run(dir.path(), &["cache", "stats"]);
+    assert!(stdout(&o).contains("Modeler"), "{}", stdout(&o));
+}
+
+fn assert_every_entry_is_valid(cache: &std::path::Path) {
+    let store = pvr_engine::cache::DiskCache::open(cache, u64::MAX).unwrap();
+    let objects = cache.join("v1/objects");
+    for d in std::fs::read_dir(&objects).into_iter().flatten().flatten() {
+        for f in std::fs::read_dir(d.path()).unwrap().flatten() {
+            let key = pvr_engine::Key::from_hex(&f.file_name().to_string_lossy()).expect("entry named by key");
+            assert!(store.read(&key).is_ok(), "{} is not a valid entry", f.path().display());
+        }
+    }
+}
+
+#[test]
+fn killed_process_leaves_no_entry_that_reads_as_valid() {
+    let dir = smoke_dir();
+    for delay_ms in [300u64, 900, 1500] {
+        let mut child = Command::new(bin()).args(["eval", "smoke.json", "-q"]).current_dir(dir.path()).env("PVR_CACHE_DIR", dir.path().join("cache")).spawn().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        let _ = child.kill();
+        child.wait().unwrap();
+        assert_every_entry_is_valid(&dir.path().join("cache"));
+    }
+    let o = run(dir.path(), &args(&["eval", "smoke.json"], SMALL));
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn ctrl_c_cancels_quickly_and_writes_nothing() {
+    let dir = smoke_dir();
+    let mut child = Command::new(bin()).args(["eval", "smoke.json", "-q", "--no-cache"]).current_dir(dir.path()).spawn().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(700));
+    let sent = std::time::Instant::now();
+    Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    let status = child.wait().unwrap();
+    let took = sent.elapsed();
+    assert!(!status.success());
+    assert!(took.as_secs_f64() < 1.0, "cancelling took {took:?}");
+    assert!(!dir.path().join("out/smoke.png").exists());
+    assert!(!dir.path().join("out/smoke.exr").exists());
+}
+
+#[test]
+fn corrupt_cache_entry_is_reported_deleted_and_recomputed() {
+    let dir = smoke_dir();
+    let a = args(&["eval", "smoke.json", "--node", "density"], SMALL);
+    assert!(run(dir.path(), &a).status.success());
+    let objects = dir.path().join("cache/v1/objects");
+    let mut entries: Vec<std::path::PathBuf> = std::fs::read_dir(&objects).unwrap().flatten().flat_map(|d| std::fs::read_dir(d.path()).unwrap().flatten().map(|f| f.path())).collect();
+    entries.sort_by_key(|p| std::fs::metadata(p).unwrap().len());
+    let big = entries.last().unwrap().clone();
+    let mut bytes = std::fs::read(&big).unwrap();
+    bytes.truncate(bytes.len() / 2);
+    std::fs::write(&big, &bytes).unwrap();
+    let o = run(dir.path(), &a);
+    assert!(o.status.success());
+    let log = stderr(&o);
+    assert!(log.contains("corrupt cache entry") && log.contains("deleted, will recompute"), "{log}");
+    assert!(status_of(&log, "density").contains("computed"), "{log}");
+    assert_every_entry_is_valid(&dir.path().join("cache"));
+}
+
+#[test]
+fn voxel_buffer_file_round_trips_to_an_identical_render() {
+    let dir = smoke_dir();
+    let graph = std::fs::read_to_string(dir.path().join("smoke.json")).unwrap();
+    let mut g: serde_json::Value = serde_json::from_str(&graph).unwrap();
+    g["nodes"]["save"] = serde_json::json!({"type": "WriteVoxelBuffer", "inputs": {"buffer": "density"}, "params": {"path": "out/density.pvrvox"}});
+    write_graph(dir.path(), "save.json", &g.to_string());
+    assert!(run(dir.path(), &args(&["eval", "save.json", "--set", "density.resolution=48"], SMALL_RENDER)).status.success());
+    let mut g2 = g.clone();
+    let nodes = g2["nodes"].as_object_mut().unwrap();
+    nodes.remove("save");
+    nodes.insert("density".into(), serde_json::json!({"type": "ReadVoxelBuffer", "params": {"path": "out/density.pvrvox"}}));
+    nodes.remove("puff");
+    nodes.remove("points");
+    nodes.insert("exr".into(), serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "out/reread.exr"}}));
+    nodes.insert("png".into(), serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "out/reread.png"}}));
+    write_graph(dir.path(), "reread.json", &g2.to_string());
+    let o = run(dir.path(), &args(&["eval", "reread.json", "--no-cache"], SMALL_RENDER));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(dir.path().join("out/smoke.exr")).unwrap(), std::fs::read(dir.path().join("out/reread.exr")).unwrap());
+}
+
+#[test]
+fn json_events_are_one_object_per_line() {
+    let dir = smoke_dir();
+    let o = run(dir.path(), &args(&["eval", "smoke.json", "--json-events", "--no-cache"], SMALL));
+    assert!(o.status.success());
+    let out = stdout(&o);
+    let events: Vec<serde_json::Value> = out.lines().map(|l| serde_json::from_str(l).expect("JSON line")).collect();
+    assert!(events.iter().any(|e| e["event"] == "finished" && e["node"] == "density" && e["status"] == "computed"));
+    assert!(events.iter().any(|e| e["event"] == "progress"));
+}
+
+#[test]
+fn catalogue_schema_and_dot_come_from_the_declarations() {
+    let dir = smoke_dir();
+    let o = run(dir.path(), &["nodes"]);
+    assert!(stdout(&o).contains("PyroclasticPoint"));
+    let o = run(dir.path(), &["nodes", "Modeler"]);
+    let s = stdout(&o);
+    assert!(s.contains("resolution") && s.contains("reads globals: dt") && s.contains("memory + disk"), "{s}");
+    let o = run(dir.path(), &["nodes", "Modeller"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("did you mean 'Modeler'?"));
+    let schema: serde_json::Value = serde_json::from_str(&stdout(&run(dir.path(), &["schema"]))).unwrap();
+    let variants = schema["properties"]["nodes"]["additionalProperties"]["oneOf"].as_array().unwrap();
+    assert!(variants.iter().any(|v| v["properties"]["type"]["const"] == "Render"));
+    let dot = stdout(&run(dir.path(), &["dot", "smoke.json"]));
+    assert!(dot.starts_with("digraph") && dot.contains("\"density\" -> \"smoke\""), "{dot}");
+}
