@@ -16,7 +16,8 @@ fn check(text: &str, extra: &[&str]) -> (Option<i32>, String) {
 
 /// The smoke graph with one node replaced (or added).
 fn smoke_with(id: &str, node: serde_json::Value) -> String {
-    let mut g: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap()).unwrap();
+    let mut g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap()).unwrap();
     g["nodes"][id] = node;
     g.to_string()
 }
@@ -29,7 +30,11 @@ fn assert_error(text: &str, extra: &[&str], expect: &str) {
 
 #[test]
 fn bad_json_points_at_line_and_column() {
-    assert_error("{\n  \"format\": \"pvr-graph/1\",\n  \"nodes\": {\n    \"a\": {\"type\": \"Particles\",}\n  }\n}", &[], "error: line 4, column 31: JSON syntax error: trailing comma");
+    assert_error(
+        "{\n  \"format\": \"pvr-graph/1\",\n  \"nodes\": {\n    \"a\": {\"type\": \"Particles\",}\n  }\n}",
+        &[],
+        "error: line 4, column 31: JSON syntax error: trailing comma",
+    );
 }
 
 #[test]
@@ -48,12 +53,20 @@ fn infinite_values_via_set_are_refused() {
 
 #[test]
 fn unknown_format_version_lists_supported_ones() {
-    assert_error(r#"{"format": "pvr-graph/2", "nodes": {}}"#, &[], "error: format: unknown format version 'pvr-graph/2'; this build reads pvr-graph/1");
+    assert_error(
+        r#"{"format": "pvr-graph/2", "nodes": {}}"#,
+        &[],
+        "error: format: unknown format version 'pvr-graph/2'; this build reads pvr-graph/1",
+    );
 }
 
 #[test]
 fn unknown_node_type_suggests_the_closest() {
-    assert_error(&smoke_with("key", serde_json::json!({"type": "PointLigth"})), &[], "error: node 'key' at nodes.key.type: unknown node type 'PointLigth' (did you mean 'PointLight'?)");
+    assert_error(
+        &smoke_with("key", serde_json::json!({"type": "PointLigth"})),
+        &[],
+        "error: node 'key' at nodes.key.type: unknown node type 'PointLigth' (did you mean 'PointLight'?)",
+    );
 }
 
 #[test]
@@ -67,17 +80,29 @@ fn unknown_param_suggests_the_closest() {
 
 #[test]
 fn wrong_param_type_names_the_type() {
-    assert_error(&smoke_with("key", serde_json::json!({"type": "PointLight", "params": {"falloff": "yes"}})), &[], "error: node 'key' at nodes.key.params.falloff: expected a boolean (true/false or 0/1), got string \"yes\"");
+    assert_error(
+        &smoke_with("key", serde_json::json!({"type": "PointLight", "params": {"falloff": "yes"}})),
+        &[],
+        "error: node 'key' at nodes.key.params.falloff: expected a boolean (true/false or 0/1), got string \"yes\"",
+    );
 }
 
 #[test]
 fn out_of_range_value_gives_the_range() {
-    assert_error(&smoke_with("camera", serde_json::json!({"type": "PerspectiveCamera", "params": {"fov": 200}})), &[], "error: node 'camera' at nodes.camera.params.fov: 200 is out of range [0.001, 179.999]");
+    assert_error(
+        &smoke_with("camera", serde_json::json!({"type": "PerspectiveCamera", "params": {"fov": 200}})),
+        &[],
+        "error: node 'camera' at nodes.camera.params.fov: 200 is out of range [0.001, 179.999]",
+    );
 }
 
 #[test]
 fn missing_required_input_is_named() {
-    assert_error(&smoke_with("smoke", serde_json::json!({"type": "VoxelVolume", "params": {"attributes": {"scattering": 4}}})), &[], "error: node 'smoke' at nodes.smoke.inputs.buffer: missing required input 'buffer' (VoxelBuffer)");
+    assert_error(
+        &smoke_with("smoke", serde_json::json!({"type": "VoxelVolume", "params": {"attributes": {"scattering": 4}}})),
+        &[],
+        "error: node 'smoke' at nodes.smoke.inputs.buffer: missing required input 'buffer' (VoxelBuffer)",
+    );
 }
 
 #[test]
@@ -123,7 +148,11 @@ fn missing_file_is_named() {
     let g = r#"{"format": "pvr-graph/1", "nodes": {"b": {"type": "ReadVoxelBuffer", "params": {"path": "nowhere.pvrvox"}}}}"#;
     let (code, err) = check(g, &[]);
     assert_eq!(code, Some(2));
-    assert!(err.starts_with("error: node 'b' at nodes.b.params.path: file not found: ") && err.trim_end().ends_with("nowhere.pvrvox"), "{err}");
+    assert!(
+        err.starts_with("error: node 'b' at nodes.b.params.path: file not found: ")
+            && err.trim_end().ends_with("nowhere.pvrvox"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -137,27 +166,47 @@ fn resolution_beyond_the_memory_limit_is_refused_before_allocating() {
 
 #[test]
 fn int_resolution_beyond_the_memory_limit_fails_before_allocating() {
-    let (code, err) = check(&std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap(), &["--set", "density.resolution=3000", "--memory-limit", "1G"]);
+    let (code, err) = check(
+        &std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap(),
+        &["--set", "density.resolution=3000", "--memory-limit", "1G"],
+    );
     assert_eq!(code, Some(1), "{err}");
-    assert!(err.contains("node 'density' (Modeler) failed: nodes.density.params.resolution: a 2999x2999x2999 buffer needs"), "{err}");
+    assert!(
+        err.contains("node 'density' (Modeler) failed: nodes.density.params.resolution: a 2999x2999x2999 buffer needs"),
+        "{err}"
+    );
 }
 
 #[test]
 fn unwritable_output_path_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     write_graph(dir.path(), "blocker", "a file, not a folder");
-    let g = smoke_with("png", serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "blocker/smoke.png"}}));
+    let g = smoke_with(
+        "png",
+        serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "blocker/smoke.png"}}),
+    );
     write_graph(dir.path(), "g.json", &g);
     let o = run(dir.path(), &["eval", "g.json", "--no-cache"]);
     assert_eq!(o.status.code(), Some(2));
     let err = stderr(&o);
-    assert!(err.starts_with("error: node 'png' at nodes.png.params.path: cannot write ") && err.contains("blocker is not a folder"), "{err}");
+    assert!(
+        err.starts_with("error: node 'png' at nodes.png.params.path: cannot write ")
+            && err.contains("blocker is not a folder"),
+        "{err}"
+    );
     assert!(!dir.path().join("out").exists(), "nothing was written");
 }
 
 #[test]
 fn wrong_output_extension_is_refused() {
-    assert_error(&smoke_with("png", serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "out/smoke.tiff"}})), &[], "error: node 'png' at nodes.png.params.path: cannot write 'out/smoke.tiff': the extension must be .exr or .png");
+    assert_error(
+        &smoke_with(
+            "png",
+            serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "out/smoke.tiff"}}),
+        ),
+        &[],
+        "error: node 'png' at nodes.png.params.path: cannot write 'out/smoke.tiff': the extension must be .exr or .png",
+    );
 }
 
 #[test]
@@ -167,7 +216,11 @@ fn unknown_global_and_bad_shutter() {
 
 #[test]
 fn set_on_a_missing_node_suggests_the_closest() {
-    assert_error(&std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap(), &["--set", "densty.resolution=10"], "error: --set densty.resolution=10: no node 'densty' (did you mean 'density'?)");
+    assert_error(
+        &std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap(),
+        &["--set", "densty.resolution=10"],
+        "error: --set densty.resolution=10: no node 'densty' (did you mean 'density'?)",
+    );
 }
 
 #[test]
@@ -175,8 +228,18 @@ fn no_input_makes_the_binary_panic() {
     let smoke = std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let bytes = smoke.as_bytes();
-    let mut cases: Vec<String> = (0..bytes.len()).step_by(37).map(|i| String::from_utf8_lossy(&bytes[..i]).into_owned()).collect();
-    for (from, to) in [("200", "-1"), ("320, 240", "0, 0"), ("\"Modeler\"", "\"Render\""), ("[4, 6, 8]", "[\"x\"]"), ("\"points\"", "\"puff\""), ("1.5", "{}"), ("[10, 10, 10]", "null"), ("\"samples\": 8", "\"samples\": 1")] {
+    let mut cases: Vec<String> =
+        (0..bytes.len()).step_by(37).map(|i| String::from_utf8_lossy(&bytes[..i]).into_owned()).collect();
+    for (from, to) in [
+        ("200", "-1"),
+        ("320, 240", "0, 0"),
+        ("\"Modeler\"", "\"Render\""),
+        ("[4, 6, 8]", "[\"x\"]"),
+        ("\"points\"", "\"puff\""),
+        ("1.5", "{}"),
+        ("[10, 10, 10]", "null"),
+        ("\"samples\": 8", "\"samples\": 1"),
+    ] {
         cases.push(smoke.replacen(from, to, 1));
     }
     for (i, c) in cases.iter().enumerate() {

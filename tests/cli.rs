@@ -7,7 +7,9 @@ use common::*;
 use std::process::Command;
 
 fn status_of<'a>(log: &'a str, id: &str) -> &'a str {
-    log.lines().find(|l| l.split_whitespace().next() == Some(id)).unwrap_or_else(|| panic!("no log line for {id} in\n{log}"))
+    log.lines()
+        .find(|l| l.split_whitespace().next() == Some(id))
+        .unwrap_or_else(|| panic!("no log line for {id} in\n{log}"))
 }
 
 #[test]
@@ -16,7 +18,10 @@ fn smoke_render_matches_pvrs_trivial_scene() {
     let o = run(dir.path(), &["eval", "smoke.json", "-v"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let log = stderr(&o);
-    assert!(log.contains("[pvr] Updated bounds to: ((-2.99219 -2.99219 -2.99219), (2.99219 2.99219 2.99219))"), "{log}");
+    assert!(
+        log.contains("[pvr] Updated bounds to: ((-2.99219 -2.99219 -2.99219), (2.99219 2.99219 2.99219))"),
+        "{log}"
+    );
     assert!(log.contains("[pvr] Setting voxel buffer resolution to: (200 200 200)"));
     assert!(log.contains("[pvr] Voxel buffer memory use: 91MB"));
     assert!(log.contains("[pvr] Rendering image (320 240) (1 x 1)"));
@@ -27,13 +32,15 @@ fn smoke_render_matches_pvrs_trivial_scene() {
         return;
     };
     let (w, h, ours) = pvr_imageio::decode_png(&png).unwrap();
-    let (rw, rh, theirs) = pvr_imageio::decode_png(&std::fs::read(refdir.join("rendering/trivial/reference.png")).unwrap()).unwrap();
+    let (rw, rh, theirs) =
+        pvr_imageio::decode_png(&std::fs::read(refdir.join("rendering/trivial/reference.png")).unwrap()).unwrap();
     assert_eq!((w, h), (rw, rh));
     let d = pvr_imageio::compare::compare_rgb8(&ours, &theirs).unwrap();
     eprintln!("trivial PNG: level {}, mean {:.5}, max {}, over 2: {:.5}", d.level.name(), d.mean, d.max, d.frac_over_2);
     assert_ne!(d.level, pvr_imageio::compare::Level::Miss);
     let (_, _, ours_f) = pvr_imageio::decode_exr(&exr).unwrap();
-    let (_, _, theirs_f) = pvr_imageio::decode_exr(&std::fs::read(refdir.join("rendering/trivial/pvr-output.exr")).unwrap()).unwrap();
+    let (_, _, theirs_f) =
+        pvr_imageio::decode_exr(&std::fs::read(refdir.join("rendering/trivial/pvr-output.exr")).unwrap()).unwrap();
     let f = pvr_imageio::compare::compare_float(&ours_f, &theirs_f).unwrap();
     eprintln!("trivial EXR: mean {:.2e}, max {:.2e}", f.mean, f.max);
     assert!(f.matches, "float mean {} max {}", f.mean, f.max);
@@ -75,17 +82,17 @@ fn editing_the_light_recomputes_only_light_occluder_render_and_writes() {
     let o = run(dir.path(), &edited);
     assert!(o.status.success(), "{}", stderr(&o));
     let plan = stdout(&o);
-    let mut computed: Vec<&str> = plan.lines().filter(|l| l.contains(" compute ")).map(|l| l.split_whitespace().next().unwrap()).collect();
+    let mut computed: Vec<&str> =
+        plan.lines().filter(|l| l.contains(" compute ")).map(|l| l.split_whitespace().next().unwrap()).collect();
     computed.sort();
     assert_eq!(computed, vec!["beauty", "exr", "key", "key_shadow", "png"], "{plan}");
     assert!(status_of(&plan, "key").contains("changed: param intensity"), "{plan}");
-    assert!(status_of(&plan, "density").contains("cached (disk)") || status_of(&plan, "density").contains("cached (downstream)"), "{plan}");
+    assert!(status_of(&plan, "density").contains("cached (disk)"), "{plan}");
     assert!(status_of(&plan, "smoke").contains("cached (disk)"), "{plan}");
     let o = run(dir.path(), &args(&["eval", "smoke.json"], &args(SMALL, &["--set", "key.intensity=2.0"])));
     let log = stderr(&o);
     assert!(status_of(&log, "smoke").contains("cached (disk)"), "{log}");
-    assert!(status_of(&log, "density").contains("cached"), "{log}");
-    assert!(!status_of(&log, "density").contains("computed"), "{log}");
+    assert!(status_of(&log, "density").contains("cached (disk)"), "{log}");
 }
 
 #[test]
@@ -138,7 +145,12 @@ fn assert_every_entry_is_valid(cache: &std::path::Path) {
 fn killed_process_leaves_no_entry_that_reads_as_valid() {
     let dir = smoke_dir();
     for delay_ms in [300u64, 900, 1500] {
-        let mut child = Command::new(bin()).args(["eval", "smoke.json", "-q"]).current_dir(dir.path()).env("PVR_CACHE_DIR", dir.path().join("cache")).spawn().unwrap();
+        let mut child = Command::new(bin())
+            .args(["eval", "smoke.json", "-q"])
+            .current_dir(dir.path())
+            .env("PVR_CACHE_DIR", dir.path().join("cache"))
+            .spawn()
+            .unwrap();
         std::thread::sleep(std::time::Duration::from_millis(delay_ms));
         let _ = child.kill();
         child.wait().unwrap();
@@ -151,7 +163,8 @@ fn killed_process_leaves_no_entry_that_reads_as_valid() {
 #[test]
 fn ctrl_c_cancels_quickly_and_writes_nothing() {
     let dir = smoke_dir();
-    let mut child = Command::new(bin()).args(["eval", "smoke.json", "-q", "--no-cache"]).current_dir(dir.path()).spawn().unwrap();
+    let mut child =
+        Command::new(bin()).args(["eval", "smoke.json", "-q", "--no-cache"]).current_dir(dir.path()).spawn().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(700));
     let sent = std::time::Instant::now();
     Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
@@ -169,7 +182,11 @@ fn corrupt_cache_entry_is_reported_deleted_and_recomputed() {
     let a = args(&["eval", "smoke.json", "--node", "density"], SMALL);
     assert!(run(dir.path(), &a).status.success());
     let objects = dir.path().join("cache/v1/objects");
-    let mut entries: Vec<std::path::PathBuf> = std::fs::read_dir(&objects).unwrap().flatten().flat_map(|d| std::fs::read_dir(d.path()).unwrap().flatten().map(|f| f.path())).collect();
+    let mut entries: Vec<std::path::PathBuf> = std::fs::read_dir(&objects)
+        .unwrap()
+        .flatten()
+        .flat_map(|d| std::fs::read_dir(d.path()).unwrap().flatten().map(|f| f.path()))
+        .collect();
     entries.sort_by_key(|p| std::fs::metadata(p).unwrap().len());
     let big = entries.last().unwrap().clone();
     let mut bytes = std::fs::read(&big).unwrap();
@@ -190,19 +207,33 @@ fn voxel_buffer_file_round_trips_to_an_identical_render() {
     let mut g: serde_json::Value = serde_json::from_str(&graph).unwrap();
     g["nodes"]["save"] = serde_json::json!({"type": "WriteVoxelBuffer", "inputs": {"buffer": "density"}, "params": {"path": "out/density.pvrvox"}});
     write_graph(dir.path(), "save.json", &g.to_string());
-    assert!(run(dir.path(), &args(&["eval", "save.json", "--set", "density.resolution=48"], SMALL_RENDER)).status.success());
+    assert!(run(dir.path(), &args(&["eval", "save.json", "--set", "density.resolution=48"], SMALL_RENDER))
+        .status
+        .success());
     let mut g2 = g.clone();
     let nodes = g2["nodes"].as_object_mut().unwrap();
     nodes.remove("save");
-    nodes.insert("density".into(), serde_json::json!({"type": "ReadVoxelBuffer", "params": {"path": "out/density.pvrvox"}}));
+    nodes.insert(
+        "density".into(),
+        serde_json::json!({"type": "ReadVoxelBuffer", "params": {"path": "out/density.pvrvox"}}),
+    );
     nodes.remove("puff");
     nodes.remove("points");
-    nodes.insert("exr".into(), serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "out/reread.exr"}}));
-    nodes.insert("png".into(), serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "out/reread.png"}}));
+    nodes.insert(
+        "exr".into(),
+        serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "out/reread.exr"}}),
+    );
+    nodes.insert(
+        "png".into(),
+        serde_json::json!({"type": "WriteImage", "inputs": {"image": "beauty"}, "params": {"path": "out/reread.png"}}),
+    );
     write_graph(dir.path(), "reread.json", &g2.to_string());
     let o = run(dir.path(), &args(&["eval", "reread.json", "--no-cache"], SMALL_RENDER));
     assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(std::fs::read(dir.path().join("out/smoke.exr")).unwrap(), std::fs::read(dir.path().join("out/reread.exr")).unwrap());
+    assert_eq!(
+        std::fs::read(dir.path().join("out/smoke.exr")).unwrap(),
+        std::fs::read(dir.path().join("out/reread.exr")).unwrap()
+    );
 }
 
 #[test]

@@ -22,7 +22,13 @@ pub fn reference_dir() -> Option<PathBuf> {
 
 /// Runs `pvr-graph ARGS` in `dir`, with the disk cache in `dir/cache` unless given.
 pub fn run(dir: &Path, args: &[&str]) -> Output {
-    Command::new(bin()).args(args).current_dir(dir).env("PVR_CACHE_DIR", dir.join("cache")).env_remove("XDG_CACHE_HOME").output().expect("pvr-graph runs")
+    Command::new(bin())
+        .args(args)
+        .current_dir(dir)
+        .env("PVR_CACHE_DIR", dir.join("cache"))
+        .env_remove("XDG_CACHE_HOME")
+        .output()
+        .expect("pvr-graph runs")
 }
 
 pub fn stderr(o: &Output) -> String {
@@ -41,7 +47,8 @@ pub fn smoke_dir() -> tempfile::TempDir {
 }
 
 /// Overrides that make the smoke graph cheap for behaviour tests.
-pub const SMALL: &[&str] = &["--set", "density.resolution=48", "--set", "camera.resolution=[64,48]", "--set", "key_shadow.resolution=[64,48]"];
+pub const SMALL: &[&str] =
+    &["--set", "density.resolution=48", "--set", "camera.resolution=[64,48]", "--set", "key_shadow.resolution=[64,48]"];
 /// The same, leaving the buffer alone.
 pub const SMALL_RENDER: &[&str] = &["--set", "camera.resolution=[64,48]", "--set", "key_shadow.resolution=[64,48]"];
 

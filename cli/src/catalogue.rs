@@ -15,7 +15,9 @@ pub fn nodes(which: Option<&str>) -> Result<(), String> {
         }
         Some(t) => {
             let e = reg.get(t).ok_or_else(|| {
-                let hint = pvr_engine::param::suggest(t, reg.names()).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
+                let hint = pvr_engine::param::suggest(t, reg.names())
+                    .map(|s| format!(" (did you mean '{s}'?)"))
+                    .unwrap_or_default();
                 format!("unknown node type '{t}'{hint}")
             })?;
             print_decl(&e.decl);
@@ -71,7 +73,11 @@ pub fn schema() -> J {
         let required_params: Vec<&str> = d.params.iter().filter(|p| p.required).map(|p| p.name).collect();
         let mut inputs = Map::new();
         for p in &d.inputs {
-            let s = if p.list { json!({"oneOf": [{"type": "string"}, {"type": "array", "items": {"type": "string"}}], "description": format!("{} list", p.ty)}) } else { json!({"type": "string", "description": p.ty}) };
+            let s = if p.list {
+                json!({"oneOf": [{"type": "string"}, {"type": "array", "items": {"type": "string"}}], "description": format!("{} list", p.ty)})
+            } else {
+                json!({"type": "string", "description": p.ty})
+            };
             inputs.insert(p.name.to_string(), s);
         }
         let required_inputs: Vec<&str> = d.inputs.iter().filter(|p| p.required).map(|p| p.name).collect();

@@ -17,7 +17,11 @@ use pvr_engine::validate::apply_set;
 use pvr_engine::{Diagnostic, Engine, EngineOptions, GraphDoc, ValidGraph, ValidateOptions};
 
 #[derive(Parser)]
-#[command(name = "pvr-graph", version, about = "A production volume renderer built as a node-graph engine (PVR, Wrenninge).")]
+#[command(
+    name = "pvr-graph",
+    version,
+    about = "A production volume renderer built as a node-graph engine (PVR, Wrenninge)."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -179,7 +183,8 @@ fn load(path: &std::path::Path, set: &[String], memory_limit: u64) -> Result<Val
 }
 
 fn engine(opts: &GraphOpts, threads: usize, events: Arc<dyn pvr_engine::EventSink>) -> Result<Engine, Failure> {
-    let cache_dir = if opts.no_cache { None } else { Some(opts.cache_dir.clone().unwrap_or_else(DiskCache::default_root)) };
+    let cache_dir =
+        if opts.no_cache { None } else { Some(opts.cache_dir.clone().unwrap_or_else(DiskCache::default_root)) };
     let mut eo = EngineOptions { threads, cache_dir, ..EngineOptions::default() };
     if let Some(m) = opts.memory_limit {
         eo.memory_limit = m;
@@ -195,7 +200,16 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
     match cli.command {
         Command::Eval { graph, opts, threads, quiet, verbose, json_events } => {
             let vg = load(&graph, &opts.set, memory_limit(&opts))?;
-            let printer = Arc::new(report::Printer::new(if quiet { report::Level::Quiet } else if verbose { report::Level::Verbose } else { report::Level::Normal }, json_events));
+            let printer = Arc::new(report::Printer::new(
+                if quiet {
+                    report::Level::Quiet
+                } else if verbose {
+                    report::Level::Verbose
+                } else {
+                    report::Level::Normal
+                },
+                json_events,
+            ));
             let engine = engine(&opts, threads.unwrap_or(0), printer.clone())?;
             let flag = engine.cancel_flag();
             let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed));
@@ -204,8 +218,14 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             printer.finish();
             let report = result?;
             if !quiet && !json_events {
-                let computed = report.statuses.iter().filter(|(_, s)| matches!(s, pvr_engine::Status::Computed { .. })).count();
-                eprintln!("done in {:.2} s: {} computed, {} cached", start.elapsed().as_secs_f64(), computed, report.statuses.len() - computed);
+                let computed =
+                    report.statuses.iter().filter(|(_, s)| matches!(s, pvr_engine::Status::Computed { .. })).count();
+                eprintln!(
+                    "done in {:.2} s: {} computed, {} cached",
+                    start.elapsed().as_secs_f64(),
+                    computed,
+                    report.statuses.len() - computed
+                );
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -230,7 +250,9 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             println!("{}: valid, {} nodes, {} sinks", graph.display(), vg.nodes.len(), vg.sinks().len());
             Ok(ExitCode::SUCCESS)
         }
-        Command::Nodes { node_type } => catalogue::nodes(node_type.as_deref()).map_err(Failure::Usage).map(|_| ExitCode::SUCCESS),
+        Command::Nodes { node_type } => {
+            catalogue::nodes(node_type.as_deref()).map_err(Failure::Usage).map(|_| ExitCode::SUCCESS)
+        }
         Command::Schema => {
             println!("{}", serde_json::to_string_pretty(&catalogue::schema()).unwrap_or_default());
             Ok(ExitCode::SUCCESS)
@@ -248,7 +270,13 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             match action {
                 CacheAction::Stats => {
                     let s = cache.stats();
-                    println!("cache {}: {} entries, {:.1} MB, {} temporary files", cache.root().display(), s.entries, s.bytes as f64 / 1e6, s.tmp_files);
+                    println!(
+                        "cache {}: {} entries, {:.1} MB, {} temporary files",
+                        cache.root().display(),
+                        s.entries,
+                        s.bytes as f64 / 1e6,
+                        s.tmp_files
+                    );
                     for (ty, (n, b)) in &s.by_type {
                         println!("  {ty:28} {n:6} entries  {:10.1} MB", *b as f64 / 1e6);
                     }

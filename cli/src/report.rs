@@ -25,7 +25,8 @@ pub struct Printer {
 
 impl Printer {
     pub fn new(level: Level, json: bool) -> Self {
-        let target = if level == Level::Quiet || json { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() };
+        let target =
+            if level == Level::Quiet || json { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() };
         Printer { level, json, multi: MultiProgress::with_draw_target(target), bars: Mutex::new(HashMap::new()) }
     }
 
@@ -47,15 +48,25 @@ impl Printer {
 
     fn json_event(&self, e: &Event) {
         let v = match e {
-            Event::Started { id, node_type } => json!({"event": "started", "node": id, "type": node_type}),
-            Event::Progress { id, done, total } => json!({"event": "progress", "node": id, "done": done, "total": total}),
+            Event::Started { id, node_type } => {
+                json!({"event": "started", "node": id, "type": node_type})
+            }
+            Event::Progress { id, done, total } => {
+                json!({"event": "progress", "node": id, "done": done, "total": total})
+            }
             Event::Finished { id, node_type, status, summary } => {
                 let (s, secs) = status_words(status);
                 json!({"event": "finished", "node": id, "type": node_type, "status": s, "seconds": secs, "summary": summary})
             }
-            Event::Detail { id, message } => json!({"event": "detail", "node": id, "message": message}),
-            Event::Warning { id, message } => json!({"event": "warning", "node": id, "message": message}),
-            Event::Failed { id, node_type, message } => json!({"event": "failed", "node": id, "type": node_type, "message": message}),
+            Event::Detail { id, message } => {
+                json!({"event": "detail", "node": id, "message": message})
+            }
+            Event::Warning { id, message } => {
+                json!({"event": "warning", "node": id, "message": message})
+            }
+            Event::Failed { id, node_type, message } => {
+                json!({"event": "failed", "node": id, "type": node_type, "message": message})
+            }
         };
         println!("{v}");
     }
@@ -77,7 +88,10 @@ impl EventSink for Printer {
         match e {
             Event::Started { id, node_type } if self.level != Level::Quiet => {
                 let bar = self.multi.add(ProgressBar::new(1));
-                bar.set_style(ProgressStyle::with_template("{prefix:>14} {bar:30} {percent:>3}% eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+                bar.set_style(
+                    ProgressStyle::with_template("{prefix:>14} {bar:30} {percent:>3}% eta {eta}")
+                        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+                );
                 bar.set_prefix(format!("{id} ({node_type})"));
                 bar.enable_steady_tick(Duration::from_millis(250));
                 if let Ok(mut b) = self.bars.lock() {

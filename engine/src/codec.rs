@@ -52,7 +52,7 @@ impl<'a> Encoder<'a> {
     /// read back with one aligned copy.
     pub fn raw_aligned(&mut self, data: &[u8]) {
         self.u64(data.len() as u64);
-        while self.bytes.len() % 8 != 0 {
+        while !self.bytes.len().is_multiple_of(8) {
             self.bytes.push(0);
         }
         self.bytes.extend_from_slice(data);
@@ -129,7 +129,7 @@ impl<'a> Decoder<'a> {
     /// Reads a block written by [`Encoder::raw_aligned`].
     pub fn raw_aligned(&mut self) -> Result<&'a [u8], String> {
         let n = self.u64()? as usize;
-        while self.pos % 8 != 0 {
+        while !self.pos.is_multiple_of(8) {
             self.bytes(1)?;
         }
         self.bytes(n)

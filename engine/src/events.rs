@@ -21,7 +21,9 @@ impl Tier {
 /// How a node's value was obtained.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Status {
-    Computed { seconds: f64 },
+    Computed {
+        seconds: f64,
+    },
     Cached(Tier),
     /// Not needed: everything downstream was already cached.
     Skipped,
@@ -29,13 +31,35 @@ pub enum Status {
 
 #[derive(Debug, Clone)]
 pub enum Event {
-    Started { id: String, node_type: String },
-    Progress { id: String, done: u64, total: u64 },
-    Finished { id: String, node_type: String, status: Status, summary: String },
+    Started {
+        id: String,
+        node_type: String,
+    },
+    Progress {
+        id: String,
+        done: u64,
+        total: u64,
+    },
+    Finished {
+        id: String,
+        node_type: String,
+        status: Status,
+        summary: String,
+    },
     /// PVR-style detail (bounds, resolution, scene info); shown with `-v`.
-    Detail { id: String, message: String },
-    Warning { id: Option<String>, message: String },
-    Failed { id: String, node_type: String, message: String },
+    Detail {
+        id: String,
+        message: String,
+    },
+    Warning {
+        id: Option<String>,
+        message: String,
+    },
+    Failed {
+        id: String,
+        node_type: String,
+        message: String,
+    },
 }
 
 pub trait EventSink: Send + Sync {

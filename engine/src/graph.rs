@@ -91,7 +91,11 @@ impl GraphDoc {
         };
         for k in obj.keys() {
             if !["format", "globals", "nodes"].contains(&k.as_str()) {
-                errs.push(Diagnostic::new(None, k.clone(), format!("unknown top-level key '{k}' (expected format, globals, nodes)")));
+                errs.push(Diagnostic::new(
+                    None,
+                    k.clone(),
+                    format!("unknown top-level key '{k}' (expected format, globals, nodes)"),
+                ));
             }
         }
         match obj.get("format").and_then(J::as_str) {
@@ -107,7 +111,7 @@ impl GraphDoc {
                 format!("missing \"format\": every graph file states its version ({})", FORMATS.join(", ")),
             )),
         }
-        if !errs.is_empty() && obj.get("format").and_then(J::as_str).map_or(true, |f| !FORMATS.contains(&f)) {
+        if !errs.is_empty() && obj.get("format").and_then(J::as_str).is_none_or(|f| !FORMATS.contains(&f)) {
             return Err(errs);
         }
         let globals = parse_globals(obj.get("globals"), &mut errs);
@@ -192,7 +196,11 @@ fn parse_node(id: &str, v: &J, errs: &mut Vec<Diagnostic>) -> Option<NodeDoc> {
     };
     for k in obj.keys() {
         if !["type", "params", "inputs"].contains(&k.as_str()) {
-            errs.push(Diagnostic::new(node, format!("{base}.{k}"), format!("unknown key '{k}' (expected type, params, inputs)")));
+            errs.push(Diagnostic::new(
+                node,
+                format!("{base}.{k}"),
+                format!("unknown key '{k}' (expected type, params, inputs)"),
+            ));
         }
     }
     let node_type = match obj.get("type").and_then(J::as_str) {

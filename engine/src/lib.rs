@@ -23,7 +23,7 @@ pub use codec::{Decoder, Encoder};
 pub use data::{downcast, AsAny, Data, FileRecord, Value};
 pub use error::{Diagnostic, NodeError};
 pub use events::{Event, EventSink, Status, Tier};
-pub use graph::{GraphDoc, Globals};
+pub use graph::{Globals, GraphDoc};
 pub use key::Key;
 pub use node::{CheckCtx, ComputeCtx, NodeDecl, NodeType, PortSpec};
 pub use param::{ParamKind, ParamSpec, Params};

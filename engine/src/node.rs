@@ -119,11 +119,7 @@ impl<'a> ComputeCtx<'a> {
     }
 
     fn port(&self, name: &str) -> &[Value] {
-        self.port_names
-            .iter()
-            .position(|p| *p == name)
-            .map(|i| self.inputs[i].as_slice())
-            .unwrap_or(&[])
+        self.port_names.iter().position(|p| *p == name).map(|i| self.inputs[i].as_slice()).unwrap_or(&[])
     }
 
     /// The value on a single port, downcast to its concrete type.

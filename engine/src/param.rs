@@ -17,15 +17,27 @@ pub type JsonValidator = fn(&J) -> Result<J, Vec<(String, String)>>;
 #[derive(Clone)]
 pub enum ParamKind {
     Bool,
-    Int { min: i64, max: i64 },
-    Float { min: f64, max: f64 },
+    Int {
+        min: i64,
+        max: i64,
+    },
+    Float {
+        min: f64,
+        max: f64,
+    },
     Vec3,
     /// `[r, g, b]` or one number for grey.
     Color,
     /// An int (applied to every axis) or `[x, y, z]`, each in range.
-    IntOrVec3 { min: i64, max: i64 },
+    IntOrVec3 {
+        min: i64,
+        max: i64,
+    },
     /// `[x, y]` of ints, each in range.
-    Int2 { min: i64, max: i64 },
+    Int2 {
+        min: i64,
+        max: i64,
+    },
     Str,
     Enum(&'static [&'static str]),
     /// A file the node reads: must exist; keyed by content, not path.
@@ -36,7 +48,10 @@ pub enum ParamKind {
     /// `{"curve": [[t, value], ...]}` with t in [0, 1].
     Animated(Box<ParamKind>),
     /// Free-form JSON checked by a node-specific validator.
-    Json { validator: JsonValidator, schema: &'static str },
+    Json {
+        validator: JsonValidator,
+        schema: &'static str,
+    },
 }
 
 impl ParamKind {
@@ -86,9 +101,13 @@ impl ParamKind {
         };
         match self {
             ParamKind::Bool => json!({"oneOf": [{"type": "boolean"}, {"enum": [0, 1]}]}),
-            ParamKind::Int { min, max } => json!({"type": "integer", "minimum": min, "maximum": max}),
+            ParamKind::Int { min, max } => {
+                json!({"type": "integer", "minimum": min, "maximum": max})
+            }
             ParamKind::Float { min, max } => num(*min, *max),
-            ParamKind::Vec3 => json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}),
+            ParamKind::Vec3 => {
+                json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3})
+            }
             ParamKind::Color => json!({"oneOf": [{"type": "number"},
                 {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}]}),
             ParamKind::IntOrVec3 { min, max } => json!({"oneOf": [
@@ -96,7 +115,9 @@ impl ParamKind {
                 {"type": "array", "items": {"type": "integer", "minimum": min, "maximum": max}, "minItems": 3, "maxItems": 3}]}),
             ParamKind::Int2 { min, max } => json!({"type": "array",
                 "items": {"type": "integer", "minimum": min, "maximum": max}, "minItems": 2, "maxItems": 2}),
-            ParamKind::Str | ParamKind::InputPath | ParamKind::OutputPath => json!({"type": "string"}),
+            ParamKind::Str | ParamKind::InputPath | ParamKind::OutputPath => {
+                json!({"type": "string"})
+            }
             ParamKind::Enum(opts) => json!({"enum": opts}),
             ParamKind::Animated(inner) => json!({"oneOf": [inner.json_schema(), {
                 "type": "object", "required": ["curve"], "additionalProperties": false,
@@ -201,7 +222,8 @@ pub fn normalize(kind: &ParamKind, v: &J) -> Result<J, Vec<(String, String)>> {
         ParamKind::Enum(opts) => match v {
             J::String(s) if opts.contains(&s.as_str()) => Ok(v.clone()),
             J::String(s) => {
-                let hint = suggest(s, opts.iter().copied()).map(|m| format!(" (did you mean '{m}'?)")).unwrap_or_default();
+                let hint =
+                    suggest(s, opts.iter().copied()).map(|m| format!(" (did you mean '{m}'?)")).unwrap_or_default();
                 one(format!("'{s}' is not one of {}{hint}", opts.join(", ")))
             }
             _ => one(format!("expected one of {}, got {}", opts.join(", "), describe(v))),
@@ -396,11 +418,7 @@ impl Params {
             Some(J::Object(m)) => m
                 .get("curve")
                 .and_then(J::as_array)
-                .map(|s| {
-                    s.iter()
-                        .filter_map(|p| Some((p.get(0)?.as_f64()?, p.get(1)?.clone())))
-                        .collect()
-                })
+                .map(|s| s.iter().filter_map(|p| Some((p.get(0)?.as_f64()?, p.get(1)?.clone()))).collect())
                 .unwrap_or_default(),
             Some(v) => vec![(0.0, v.clone())],
             None => Vec::new(),

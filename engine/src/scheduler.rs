@@ -172,7 +172,11 @@ impl Engine {
                     let hint = crate::param::suggest(id, vg.index.keys().map(String::as_str))
                         .map(|s| format!(" (did you mean '{s}'?)"))
                         .unwrap_or_default();
-                    EvalError::Invalid(vec![Diagnostic::new(None, format!("--node {id}"), format!("no node '{id}'{hint}"))])
+                    EvalError::Invalid(vec![Diagnostic::new(
+                        None,
+                        format!("--node {id}"),
+                        format!("no node '{id}'{hint}"),
+                    )])
                 })
             })
             .collect()
@@ -193,7 +197,13 @@ impl Engine {
             if s.is_none() {
                 stack.extend(vg.nodes[i].inputs.iter().flatten().copied());
             }
-            status[i] = Some(s.unwrap_or_else(|| PlanStatus::Compute { reason: change_reason(vg, i, &keys, previous.as_ref()) }));
+            status[i] = Some(
+                s.unwrap_or_else(|| PlanStatus::Compute { reason: change_reason(vg, i, &keys, previous.as_ref()) }),
+            );
+        }
+        let seeds = (0..status.len()).filter(|&i| status[i] == Some(PlanStatus::Cached(Tier::Disk))).collect();
+        for j in self.referenced(&keys, seeds, |j| status[j].is_none()) {
+            status[j] = Some(PlanStatus::Cached(Tier::Disk));
         }
         let entries = vg
             .order
@@ -206,6 +216,28 @@ impl Engine {
             })
             .collect();
         Ok(Plan { entries })
+    }
+
+    /// Nodes whose values the disk entries of `seeds` hold by reference (a volume's
+    /// buffer): they are loaded with those entries, so they count as cached on disk.
+    /// Only nodes for which `open(i)` holds are returned.
+    fn referenced(&self, keys: &[Key], seeds: Vec<usize>, open: impl Fn(usize) -> bool) -> Vec<usize> {
+        let Some(cache) = &self.disk else {
+            return Vec::new();
+        };
+        let by_key: HashMap<Key, usize> = keys.iter().enumerate().map(|(i, k)| (*k, i)).collect();
+        let (mut out, mut stack) = (Vec::new(), seeds);
+        while let Some(i) = stack.pop() {
+            for r in cache.refs(&keys[i]).unwrap_or_default() {
+                if let Some(&j) = by_key.get(&r) {
+                    if open(j) && !out.contains(&j) {
+                        out.push(j);
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Where a node's value would come from without computing it (None: compute).
@@ -252,6 +284,13 @@ impl Engine {
                     compute[i] = true;
                     stack.extend(vg.nodes[i].inputs.iter().flatten().copied());
                 }
+            }
+        }
+        let seeds = (0..n).filter(|&i| statuses[i] == Some(Status::Cached(Tier::Disk))).collect();
+        for j in self.referenced(&keys, seeds, |j| statuses[j].is_none() && !compute[j]) {
+            if let Some(v) = self.memory.get(&keys[j]) {
+                statuses[j] = Some(Status::Cached(Tier::Disk));
+                self.finished(vg, j, Status::Cached(Tier::Disk), &v);
             }
         }
         let computed = self.pool.install(|| self.run_computes(vg, &keys, &compute, values))?;
@@ -363,7 +402,8 @@ impl Engine {
         let n = vg.nodes.len();
         let pending: Vec<AtomicUsize> = (0..n)
             .map(|i| {
-                let mut deps: Vec<usize> = vg.nodes[i].inputs.iter().flatten().copied().filter(|&d| compute[d]).collect();
+                let mut deps: Vec<usize> =
+                    vg.nodes[i].inputs.iter().flatten().copied().filter(|&d| compute[d]).collect();
                 deps.sort();
                 deps.dedup();
                 AtomicUsize::new(deps.len())
@@ -401,7 +441,14 @@ impl Engine {
         ))
     }
 
-    fn run_node<'s>(&'s self, scope: &rayon::Scope<'s>, vg: &'s ValidGraph, keys: &'s [Key], i: usize, shared: &'s Shared) {
+    fn run_node<'s>(
+        &'s self,
+        scope: &rayon::Scope<'s>,
+        vg: &'s ValidGraph,
+        keys: &'s [Key],
+        i: usize,
+        shared: &'s Shared,
+    ) {
         if shared.abort.load(Ordering::SeqCst) {
             return;
         }
@@ -425,7 +472,13 @@ impl Engine {
         }
     }
 
-    fn compute_node(&self, vg: &ValidGraph, keys: &[Key], i: usize, shared: &Shared) -> Result<(Value, Status), EvalError> {
+    fn compute_node(
+        &self,
+        vg: &ValidGraph,
+        keys: &[Key],
+        i: usize,
+        shared: &Shared,
+    ) -> Result<(Value, Status), EvalError> {
         let node = &vg.nodes[i];
         let inputs: Vec<Vec<Value>> = {
             let values = lock(&shared.values);
@@ -446,7 +499,11 @@ impl Engine {
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| node.node.compute(&ctx)))
             .unwrap_or_else(|p| Err(NodeError::msg(format!("internal error: {}", panic_text(&p)))));
         let fail = |message: String| {
-            self.events.emit(&Event::Failed { id: node.id.clone(), node_type: node.decl.type_name.into(), message: message.clone() });
+            self.events.emit(&Event::Failed {
+                id: node.id.clone(),
+                node_type: node.decl.type_name.into(),
+                message: message.clone(),
+            });
             EvalError::Node { id: node.id.clone(), node_type: node.decl.type_name.into(), message }
         };
         let value = match result {
@@ -479,7 +536,10 @@ impl Engine {
         }
         let ty = if node.decl.sink { FILE_RECORD } else { node.decl.type_name };
         if let Err(e) = disk.write(&keys[i], ty, &enc.refs, &enc.bytes) {
-            self.events.emit(&Event::Warning { id: Some(node.id.clone()), message: format!("could not write cache entry: {e}") });
+            self.events.emit(&Event::Warning {
+                id: Some(node.id.clone()),
+                message: format!("could not write cache entry: {e}"),
+            });
         }
     }
 
@@ -497,7 +557,9 @@ impl Engine {
 
     /// Remembers what each node id was evaluated with, so `plan` can say what changed.
     fn save_run_record(&self, vg: &ValidGraph, keys: &[Key]) {
-        let Some(path) = self.run_record_path(vg) else { return };
+        let Some(path) = self.run_record_path(vg) else {
+            return;
+        };
         let mut rec = Map::new();
         for (i, node) in vg.nodes.iter().enumerate() {
             let inputs: Map<String, J> = node
@@ -553,7 +615,12 @@ fn change_reason(vg: &ValidGraph, i: usize, keys: &[Key], previous: Option<&Map<
         return "no previous evaluation of this node".into();
     };
     if prev.get("key").and_then(J::as_str) == Some(keys[i].hex().as_str()) {
-        return if node.decl.disk_cache { "unchanged, but not in the cache" } else { "unchanged (kept in memory only)" }.into();
+        return if node.decl.disk_cache {
+            "unchanged, but not in the cache"
+        } else {
+            "unchanged (kept in memory only)"
+        }
+        .into();
     }
     if prev.get("type").and_then(J::as_str) != Some(node.decl.type_name) {
         return "node type changed".into();
@@ -601,12 +668,16 @@ pub fn compute_keys(vg: &ValidGraph) -> Result<Vec<Key>, Vec<Diagnostic>> {
         h.update(&node.decl.version.to_le_bytes());
         let mut params: BTreeMap<String, J> = BTreeMap::new();
         for spec in &node.decl.params {
-            let Some(v) = node.params.values.get(spec.name) else { continue };
+            let Some(v) = node.params.values.get(spec.name) else {
+                continue;
+            };
             let hashed = match (&spec.kind, v.as_str()) {
                 (ParamKind::InputPath, Some(_)) => {
                     let path = node.params.path(spec.name);
                     match hash_file(&path) {
-                        Ok(sum) => json!({ "file-blake3": blake3::Hash::from(sum).to_hex().to_string() }),
+                        Ok(sum) => {
+                            json!({ "file-blake3": blake3::Hash::from(sum).to_hex().to_string() })
+                        }
                         Err(e) => {
                             errs.push(Diagnostic::new(
                                 Some(&node.id),

@@ -9,7 +9,7 @@ use petgraph::graph::{DiGraph, NodeIndex};
 use serde_json::{Map, Value as J};
 
 use crate::error::Diagnostic;
-use crate::graph::{GraphDoc, Globals, InputRef};
+use crate::graph::{Globals, GraphDoc, InputRef};
 use crate::node::{CheckCtx, NodeDecl, NodeType};
 use crate::param::{describe, normalize, suggest, ParamKind, Params};
 use crate::registry::Registry;
@@ -56,7 +56,8 @@ pub fn apply_set(doc: &mut GraphDoc, spec: &str) -> Result<(), Diagnostic> {
     let (target, json) = spec.split_once('=').ok_or_else(|| bad("expected ID.PARAM=JSON"))?;
     let (id, param) = target.rsplit_once('.').ok_or_else(|| bad("expected ID.PARAM=JSON"))?;
     // Unquoted text that does not look like JSON is taken as a string (paths, enums).
-    let looks_json = json.trim_start().starts_with(|c: char| c.is_ascii_digit() || "-[{\"".contains(c)) || ["true", "false", "null"].contains(&json.trim());
+    let looks_json = json.trim_start().starts_with(|c: char| c.is_ascii_digit() || "-[{\"".contains(c))
+        || ["true", "false", "null"].contains(&json.trim());
     let value: J = match serde_json::from_str(json) {
         Ok(v) => v,
         Err(_) if !looks_json => J::String(json.to_string()),
@@ -88,13 +89,24 @@ pub fn validate(doc: &GraphDoc, registry: &Registry, opts: &ValidateOptions) -> 
     // Pass 1: types and params.
     for (id, nd) in &doc.nodes {
         let Some(entry) = registry.get(&nd.node_type) else {
-            let hint = suggest(&nd.node_type, registry.names()).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
-            errs.push(Diagnostic::new(Some(id), format!("nodes.{id}.type"), format!("unknown node type '{}'{hint}", nd.node_type)));
+            let hint =
+                suggest(&nd.node_type, registry.names()).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
+            errs.push(Diagnostic::new(
+                Some(id),
+                format!("nodes.{id}.type"),
+                format!("unknown node type '{}'{hint}", nd.node_type),
+            ));
             continue;
         };
         let params = check_params(id, &entry.decl, &nd.params, &doc.base_dir, &mut errs);
         index.insert(id.clone(), nodes.len());
-        nodes.push(VNode { id: id.clone(), decl: entry.decl.clone(), node: entry.node.clone(), params, inputs: Vec::new() });
+        nodes.push(VNode {
+            id: id.clone(),
+            decl: entry.decl.clone(),
+            node: entry.node.clone(),
+            params,
+            inputs: Vec::new(),
+        });
     }
     // Pass 2: inputs.
     for vn in nodes.iter_mut() {
@@ -105,7 +117,11 @@ pub fn validate(doc: &GraphDoc, registry: &Registry, opts: &ValidateOptions) -> 
         Ok(o) => o,
         Err(cycle) => {
             let first = cycle[0].clone();
-            errs.push(Diagnostic::new(Some(&first), format!("nodes.{first}.inputs"), format!("cycle: {}", cycle.join(" -> "))));
+            errs.push(Diagnostic::new(
+                Some(&first),
+                format!("nodes.{first}.inputs"),
+                format!("cycle: {}", cycle.join(" -> ")),
+            ));
             Vec::new()
         }
     };
@@ -140,8 +156,14 @@ fn check_params(id: &str, decl: &NodeDecl, given: &Map<String, J>, base: &Path, 
     for (name, v) in given {
         let path = format!("nodes.{id}.params.{name}");
         let Some(spec) = decl.params.iter().find(|p| p.name == name) else {
-            let hint = suggest(name, decl.params.iter().map(|p| p.name)).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
-            errs.push(Diagnostic::new(Some(id), path, format!("unknown parameter '{name}' for {}{hint}", decl.type_name)));
+            let hint = suggest(name, decl.params.iter().map(|p| p.name))
+                .map(|s| format!(" (did you mean '{s}'?)"))
+                .unwrap_or_default();
+            errs.push(Diagnostic::new(
+                Some(id),
+                path,
+                format!("unknown parameter '{name}' for {}{hint}", decl.type_name),
+            ));
             continue;
         };
         match normalize(&spec.kind, v) {
@@ -161,7 +183,11 @@ fn check_params(id: &str, decl: &NodeDecl, given: &Map<String, J>, base: &Path, 
             continue;
         }
         if spec.required {
-            errs.push(Diagnostic::new(Some(id), format!("nodes.{id}.params.{}", spec.name), format!("missing required parameter '{}'", spec.name)));
+            errs.push(Diagnostic::new(
+                Some(id),
+                format!("nodes.{id}.params.{}", spec.name),
+                format!("missing required parameter '{}'", spec.name),
+            ));
         } else if let Some(d) = &spec.default {
             values.insert(spec.name.to_string(), d.clone());
         }
@@ -200,7 +226,9 @@ fn writable_target(p: &Path) -> Result<(), String> {
             if !a.is_dir() {
                 return Err(format!("{} is not a folder", a.display()));
             }
-            return tempfile::tempfile_in(a).map(|_| ()).map_err(|e| format!("folder {} is not writable ({e})", a.display()));
+            return tempfile::tempfile_in(a)
+                .map(|_| ())
+                .map_err(|e| format!("folder {} is not writable ({e})", a.display()));
         }
         anc = a.parent();
     }
@@ -218,8 +246,14 @@ fn check_inputs(
     let id = vn.id.as_str();
     for port in given.keys() {
         if !vn.decl.inputs.iter().any(|p| p.name == port) {
-            let hint = suggest(port, vn.decl.inputs.iter().map(|p| p.name)).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
-            errs.push(Diagnostic::new(Some(id), format!("nodes.{id}.inputs.{port}"), format!("unknown input '{port}' for {}{hint}", vn.decl.type_name)));
+            let hint = suggest(port, vn.decl.inputs.iter().map(|p| p.name))
+                .map(|s| format!(" (did you mean '{s}'?)"))
+                .unwrap_or_default();
+            errs.push(Diagnostic::new(
+                Some(id),
+                format!("nodes.{id}.inputs.{port}"),
+                format!("unknown input '{port}' for {}{hint}", vn.decl.type_name),
+            ));
         }
     }
     let mut out = Vec::new();
@@ -228,30 +262,54 @@ fn check_inputs(
         let ids: Vec<(String, String)> = match given.get(spec.name) {
             None => {
                 if spec.required {
-                    errs.push(Diagnostic::new(Some(id), path, format!("missing required input '{}' ({}{})", spec.name, spec.ty, if spec.list { " list" } else { "" })));
+                    errs.push(Diagnostic::new(
+                        Some(id),
+                        path,
+                        format!(
+                            "missing required input '{}' ({}{})",
+                            spec.name,
+                            spec.ty,
+                            if spec.list { " list" } else { "" }
+                        ),
+                    ));
                 }
                 Vec::new()
             }
-            Some(InputRef::One(s)) if spec.list => vec![(s.clone(), format!("{path}"))],
+            Some(InputRef::One(s)) if spec.list => vec![(s.clone(), path.to_string())],
             Some(InputRef::One(s)) => vec![(s.clone(), path.clone())],
             Some(InputRef::List(list)) if !spec.list => {
-                errs.push(Diagnostic::new(Some(id), path, format!("input '{}' takes one {} (a node id), not a list", spec.name, spec.ty)));
+                errs.push(Diagnostic::new(
+                    Some(id),
+                    path,
+                    format!("input '{}' takes one {} (a node id), not a list", spec.name, spec.ty),
+                ));
                 Vec::new()
             }
-            Some(InputRef::List(list)) => list.iter().enumerate().map(|(i, s)| (s.clone(), format!("{path}[{i}]"))).collect(),
+            Some(InputRef::List(list)) => {
+                list.iter().enumerate().map(|(i, s)| (s.clone(), format!("{path}[{i}]"))).collect()
+            }
         };
         let mut resolved = Vec::new();
         for (target, p) in ids {
             match doc.nodes.get(&target) {
                 None => {
-                    let hint = suggest(&target, doc.nodes.keys().map(String::as_str)).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
+                    let hint = suggest(&target, doc.nodes.keys().map(String::as_str))
+                        .map(|s| format!(" (did you mean '{s}'?)"))
+                        .unwrap_or_default();
                     errs.push(Diagnostic::new(Some(id), p, format!("input names a missing node '{target}'{hint}")));
                 }
                 Some(t) => {
                     let out_ty = registry.get(&t.node_type).map(|e| e.decl.output);
                     match (out_ty, index.get(&target)) {
                         (Some(ty), Some(&i)) if ty == spec.ty => resolved.push(i),
-                        (Some(ty), _) => errs.push(Diagnostic::new(Some(id), p, format!("wrong port type: input '{}' takes {}, but '{target}' ({}) gives {ty}", spec.name, spec.ty, t.node_type))),
+                        (Some(ty), _) => errs.push(Diagnostic::new(
+                            Some(id),
+                            p,
+                            format!(
+                                "wrong port type: input '{}' takes {}, but '{target}' ({}) gives {ty}",
+                                spec.name, spec.ty, t.node_type
+                            ),
+                        )),
                         _ => {} // unknown type, already reported
                     }
                 }

@@ -37,14 +37,32 @@ struct Toy(&'static str);
 impl NodeType for Toy {
     fn decl(&self) -> NodeDecl {
         let (inputs, params, globals): (Vec<PortSpec>, Vec<ParamSpec>, &'static [&'static str]) = match self.0 {
-            "Const" => (vec![], vec![ParamSpec::new("value", ParamKind::Float { min: -1e9, max: 1e9 }, json!(1.0), "the value")], &[]),
-            "Sum" => (vec![PortSpec::list("terms", "Num", "terms")], vec![ParamSpec::new("scale", ParamKind::Float { min: 0.0, max: 10.0 }, json!(1.0), "scale")], &[]),
+            "Const" => (
+                vec![],
+                vec![ParamSpec::new("value", ParamKind::Float { min: -1e9, max: 1e9 }, json!(1.0), "the value")],
+                &[],
+            ),
+            "Sum" => (
+                vec![PortSpec::list("terms", "Num", "terms")],
+                vec![ParamSpec::new("scale", ParamKind::Float { min: 0.0, max: 10.0 }, json!(1.0), "scale")],
+                &[],
+            ),
             "Pick" => (vec![PortSpec::one("x", "Num", "input")], vec![], &[]),
             "Dt" => (vec![], vec![], &["dt"]),
             "FileLen" => (vec![], vec![ParamSpec::required("path", ParamKind::InputPath, "file")], &[]),
             _ => (vec![], vec![], &[]),
         };
-        NodeDecl { type_name: self.0, doc: "toy", version: 1, inputs, output: "Num", params, disk_cache: true, sink: false, globals }
+        NodeDecl {
+            type_name: self.0,
+            doc: "toy",
+            version: 1,
+            inputs,
+            output: "Num",
+            params,
+            disk_cache: true,
+            sink: false,
+            globals,
+        }
     }
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         COMPUTES.fetch_add(1, Ordering::SeqCst);
@@ -246,14 +264,19 @@ fn corrupt_entry_is_recomputed() {
     let r = fresh.evaluate(&g, &["t".into()]).unwrap();
     assert_eq!(downcast::<Num>(&r.outputs["t"]).unwrap().0, 5.0);
     assert!(matches!(statuses(&sink)["t"], Status::Computed { .. }));
-    let warned = sink.events().iter().any(|e| matches!(e, Event::Warning { message, .. } if message.contains("checksum mismatch")));
+    let warned = sink
+        .events()
+        .iter()
+        .any(|e| matches!(e, Event::Warning { message, .. } if message.contains("checksum mismatch")));
     assert!(warned, "the corrupt entry is reported");
     assert!(fresh.disk().unwrap().read(&k).unwrap().is_some(), "and replaced by a good one");
 }
 
 #[test]
 fn failing_node_is_named() {
-    let g = graph(json!({"format": "pvr-graph/1", "nodes": {"x": {"type": "Fail"}, "y": {"type": "Pick", "inputs": {"x": "x"}}}}));
+    let g = graph(
+        json!({"format": "pvr-graph/1", "nodes": {"x": {"type": "Fail"}, "y": {"type": "Pick", "inputs": {"x": "x"}}}}),
+    );
     let (e, _) = engine(None);
     let err = e.evaluate(&g, &["y".into()]).err().expect("evaluation fails");
     assert_eq!(err.to_string(), "node 'x' (Fail) failed: this node always fails");
@@ -277,11 +300,14 @@ fn all_validation_errors_are_reported_at_once() {
         "b": {"type": "Sum", "inputs": {"terms": ["nope"]}},
         "c": {"type": "Cnost"}
     }}));
-    assert_eq!(e, vec![
-        "node 'a' at nodes.a.params.valeu: unknown parameter 'valeu' for Const (did you mean 'value'?)",
-        "node 'c' at nodes.c.type: unknown node type 'Cnost' (did you mean 'Const'?)",
-        "node 'b' at nodes.b.inputs.terms[0]: input names a missing node 'nope'",
-    ]);
+    assert_eq!(
+        e,
+        vec![
+            "node 'a' at nodes.a.params.valeu: unknown parameter 'valeu' for Const (did you mean 'value'?)",
+            "node 'c' at nodes.c.type: unknown node type 'Cnost' (did you mean 'Const'?)",
+            "node 'b' at nodes.b.inputs.terms[0]: input names a missing node 'nope'",
+        ]
+    );
 }
 
 #[test]
@@ -310,7 +336,12 @@ fn evaluation_is_parallel_and_deterministic() {
     let g = graph(json!({"format": "pvr-graph/1", "nodes": nodes}));
     let mut results = Vec::new();
     for threads in [1, 2, 4] {
-        let e = Engine::new(registry(), EngineOptions { threads, ..Default::default() }, Arc::new(pvr_engine::events::NullSink)).unwrap();
+        let e = Engine::new(
+            registry(),
+            EngineOptions { threads, ..Default::default() },
+            Arc::new(pvr_engine::events::NullSink),
+        )
+        .unwrap();
         results.push(downcast::<Num>(&e.evaluate(&g, &["sum".into()]).unwrap().outputs["sum"]).unwrap().0.to_bits());
     }
     assert!(results.windows(2).all(|w| w[0] == w[1]));

@@ -29,7 +29,7 @@ pub struct Rgb8Diff {
 
 /// Compares two RGBA8 images of the same size on RGB.
 pub fn compare_rgb8(a: &[u8], b: &[u8]) -> Option<Rgb8Diff> {
-    if a.len() != b.len() || a.len() % 4 != 0 || a.is_empty() {
+    if a.len() != b.len() || !a.len().is_multiple_of(4) || a.is_empty() {
         return None;
     }
     let (mut sum, mut max, mut over) = (0u64, 0u8, 0usize);

@@ -23,7 +23,8 @@ pub fn encode_exr(width: usize, height: usize, rgba: &[[f32; 4]]) -> Result<Vec<
         let p = rgba[x + y * width];
         (p[0], p[1], p[2], p[3])
     });
-    let encoding = Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
+    let encoding =
+        Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
     let image = Image::from_encoded_channels((width, height), encoding, channels);
     let mut bytes = Vec::new();
     image.write().non_parallel().to_buffered(Cursor::new(&mut bytes)).map_err(|e| ImageError::Exr(e.to_string()))?;
@@ -38,7 +39,9 @@ pub fn decode_exr(bytes: &[u8]) -> Result<(usize, usize, Vec<[f32; 4]>), ImageEr
         .largest_resolution_level()
         .rgba_channels(
             |size, _| (size.width(), vec![[0.0f32; 4]; size.width() * size.height()]),
-            |(w, px): &mut (usize, Vec<[f32; 4]>), pos, (r, g, b, a): (f32, f32, f32, f32)| px[pos.x() + pos.y() * *w] = [r, g, b, a],
+            |(w, px): &mut (usize, Vec<[f32; 4]>), pos, (r, g, b, a): (f32, f32, f32, f32)| {
+                px[pos.x() + pos.y() * *w] = [r, g, b, a]
+            },
         )
         .first_valid_layer()
         .all_attributes()
@@ -51,7 +54,8 @@ pub fn decode_exr(bytes: &[u8]) -> Result<(usize, usize, Vec<[f32; 4]>), ImageEr
 
 /// Encodes 8-bit RGBA (top row first) as PNG.
 pub fn encode_png(width: usize, height: usize, rgba8: Vec<u8>) -> Result<Vec<u8>, ImageError> {
-    let img = image::RgbaImage::from_raw(width as u32, height as u32, rgba8).ok_or_else(|| ImageError::Png("pixel count does not match the size".into()))?;
+    let img = image::RgbaImage::from_raw(width as u32, height as u32, rgba8)
+        .ok_or_else(|| ImageError::Png("pixel count does not match the size".into()))?;
     let mut bytes = Vec::new();
     img.write_to(&mut Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| ImageError::Png(e.to_string()))?;
     Ok(bytes)
@@ -59,7 +63,8 @@ pub fn encode_png(width: usize, height: usize, rgba8: Vec<u8>) -> Result<Vec<u8>
 
 /// Decodes a PNG to 8-bit RGBA (top row first).
 pub fn decode_png(bytes: &[u8]) -> Result<(usize, usize, Vec<u8>), ImageError> {
-    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png).map_err(|e| ImageError::Png(e.to_string()))?;
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .map_err(|e| ImageError::Png(e.to_string()))?;
     let rgba = img.to_rgba8();
     Ok((rgba.width() as usize, rgba.height() as usize, rgba.into_raw()))
 }

@@ -3,6 +3,9 @@
 //! `model` (modeler and primitives), `render` (cameras, volumes, lights, occluders,
 //! raymarchers, images).
 
+// Colour math loops over channels index several arrays at once; iterators would obscure it.
+#![allow(clippy::needless_range_loop)]
+
 pub mod field;
 pub mod geo;
 pub mod model;

@@ -9,7 +9,8 @@ use pvr_engine::{Engine, EngineOptions, GraphDoc, ValidateOptions, Value};
 pub fn eval_graph(graph: serde_json::Value, targets: &[&str]) -> Vec<Value> {
     let doc = GraphDoc::from_json(&graph, std::env::temp_dir()).expect("graph parses");
     let vg = pvr_engine::validate(&doc, &crate::registry(), &ValidateOptions::default()).expect("graph is valid");
-    let engine = Engine::new(crate::registry(), EngineOptions::default(), Arc::new(CollectSink::default())).expect("engine");
+    let engine =
+        Engine::new(crate::registry(), EngineOptions::default(), Arc::new(CollectSink::default())).expect("engine");
     let ids: Vec<String> = targets.iter().map(|s| s.to_string()).collect();
     let report = engine.evaluate(&vg, &ids).expect("evaluation succeeds");
     ids.iter().map(|id| report.outputs[id].clone()).collect()

@@ -152,6 +152,11 @@ impl DiskCache {
         }
     }
 
+    /// The keys an entry references, from its header alone (no checksum pass).
+    pub fn refs(&self, key: &Key) -> Option<Vec<Key>> {
+        read_header(&self.entry_path(key)).map(|h| h.1)
+    }
+
     /// Deletes an entry (used when its payload fails to decode).
     pub fn remove(&self, key: &Key) {
         let _ = fs::remove_file(self.entry_path(key));
@@ -159,9 +164,13 @@ impl DiskCache {
 
     fn entries(&self) -> Vec<(PathBuf, u64, SystemTime)> {
         let mut out = Vec::new();
-        let Ok(dirs) = fs::read_dir(self.objects()) else { return out };
+        let Ok(dirs) = fs::read_dir(self.objects()) else {
+            return out;
+        };
         for d in dirs.flatten() {
-            let Ok(files) = fs::read_dir(d.path()) else { continue };
+            let Ok(files) = fs::read_dir(d.path()) else {
+                continue;
+            };
             for f in files.flatten() {
                 if let Ok(m) = f.metadata() {
                     out.push((f.path(), m.len(), m.modified().unwrap_or(SystemTime::UNIX_EPOCH)));
@@ -191,7 +200,10 @@ impl DiskCache {
         if let Ok(d) = fs::read_dir(self.tmp()) {
             let now = SystemTime::now();
             for f in d.flatten() {
-                let old = f.metadata().and_then(|m| m.modified()).map(|t| now.duration_since(t).unwrap_or_default() > STALE_TMP);
+                let old = f
+                    .metadata()
+                    .and_then(|m| m.modified())
+                    .map(|t| now.duration_since(t).unwrap_or_default() > STALE_TMP);
                 if old.unwrap_or(false) {
                     let _ = fs::remove_file(f.path());
                 }
@@ -322,11 +334,15 @@ fn verify(d: &[u8], key: &Key) -> Result<(String, Vec<Key>, std::ops::Range<usiz
     Ok((node_type, refs, start..end))
 }
 
-fn read_type(path: &Path) -> Option<String> {
+fn read_header(path: &Path) -> Option<(String, Vec<Key>)> {
     use std::io::Read;
-    let mut buf = vec![0u8; 512];
-    let n = fs::File::open(path).ok()?.read(&mut buf).ok()?;
-    parse_header(&buf[..n]).ok().map(|h| h.0)
+    let mut buf = Vec::new();
+    fs::File::open(path).ok()?.take(64 * 1024).read_to_end(&mut buf).ok()?;
+    parse_header(&buf).ok().map(|h| (h.0, h.2))
+}
+
+fn read_type(path: &Path) -> Option<String> {
+    read_header(path).map(|h| h.0)
 }
 
 #[cfg(test)]

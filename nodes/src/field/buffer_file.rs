@@ -8,7 +8,10 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use pvr_engine::{ComputeCtx, Data, Decoder, Encoder, FileRecord, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, PortSpec, Value};
+use pvr_engine::{
+    ComputeCtx, Data, Decoder, Encoder, FileRecord, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, PortSpec,
+    Value,
+};
 
 use super::buffer::VoxelBuffer;
 use crate::render::write_image::write_atomic;
@@ -118,7 +121,10 @@ mod tests {
     use glam::DVec3;
 
     fn buffer() -> VoxelBuffer {
-        let mut b = VoxelBuffer::dense(Mapping::from_bounds(&BBox { min: DVec3::splat(-1.0), max: DVec3::new(1.0, 2.0, 3.0) }, [5, 6, 7]));
+        let mut b = VoxelBuffer::dense(Mapping::from_bounds(
+            &BBox { min: DVec3::splat(-1.0), max: DVec3::new(1.0, 2.0, 3.0) },
+            [5, 6, 7],
+        ));
         for (i, v) in b.data.iter_mut().enumerate() {
             *v = [i as f32 * 0.25, 1.0, 2.0];
         }
@@ -139,6 +145,8 @@ mod tests {
         let mut flipped = bytes.clone();
         flipped[100] ^= 4;
         assert!(decode_file(&flipped, Path::new("b")).unwrap_err().contains("checksum mismatch"));
-        assert!(decode_file(b"not a buffer at all, certainly not one that is long", Path::new("b")).unwrap_err().contains("bad magic"));
+        assert!(decode_file(b"not a buffer at all, certainly not one that is long", Path::new("b"))
+            .unwrap_err()
+            .contains("bad magic"));
     }
 }

@@ -3,7 +3,7 @@
 
 use glam::DVec3;
 
-use super::buffer::{VoxelBuffer, V3f};
+use super::buffer::{V3f, VoxelBuffer};
 
 /// Trilinear interpolation at continuous voxel-space position `vs`.
 #[inline]
@@ -35,7 +35,12 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
 #[inline]
 pub fn in_bounds(buf: &VoxelBuffer, vs: DVec3) -> bool {
     let r = buf.res();
-    vs.x >= 0.0 && vs.y >= 0.0 && vs.z >= 0.0 && vs.x <= (r[0] - 1) as f64 && vs.y <= (r[1] - 1) as f64 && vs.z <= (r[2] - 1) as f64
+    vs.x >= 0.0
+        && vs.y >= 0.0
+        && vs.z >= 0.0
+        && vs.x <= (r[0] - 1) as f64
+        && vs.y <= (r[1] - 1) as f64
+        && vs.z <= (r[2] - 1) as f64
 }
 
 #[cfg(test)]

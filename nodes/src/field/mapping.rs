@@ -18,7 +18,8 @@ pub struct Mapping {
 
 impl Mapping {
     pub fn uniform(local_to_world: DMat4, res: [usize; 3]) -> Mapping {
-        let mut m = Mapping { local_to_world, world_to_local: local_to_world.inverse(), res, ws_voxel_size: DVec3::ZERO };
+        let mut m =
+            Mapping { local_to_world, world_to_local: local_to_world.inverse(), res, ws_voxel_size: DVec3::ZERO };
         let o = m.voxel_to_world(DVec3::ZERO);
         m.ws_voxel_size = DVec3::new(
             (m.voxel_to_world(DVec3::X) - o).length(),

@@ -5,11 +5,20 @@
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum AttrData {
-    Int { size: usize, values: Vec<i32> },
-    Float { size: usize, values: Vec<f32> },
+    Int {
+        size: usize,
+        values: Vec<i32>,
+    },
+    Float {
+        size: usize,
+        values: Vec<f32>,
+    },
     Vector(Vec<[f32; 3]>),
     /// Index into `table`; entry 0 is "".
-    Str { table: Vec<String>, indices: Vec<i32> },
+    Str {
+        table: Vec<String>,
+        indices: Vec<i32>,
+    },
 }
 
 impl AttrData {
@@ -79,7 +88,12 @@ impl AttrTable {
     /// the warning PVR does not give: the attribute is ignored.
     pub fn mismatch_warning(&self, name: &str, want: AttrType, prim: &str) -> Option<String> {
         let a = self.get(name)?;
-        let ok = matches!((a, want), (AttrData::Int { size: 1, .. }, AttrType::Int) | (AttrData::Float { size: 1, .. }, AttrType::Float) | (AttrData::Vector(_), AttrType::Vector));
+        let ok = matches!(
+            (a, want),
+            (AttrData::Int { size: 1, .. }, AttrType::Int)
+                | (AttrData::Float { size: 1, .. }, AttrType::Float)
+                | (AttrData::Vector(_), AttrType::Vector)
+        );
         (!ok).then(|| {
             format!("attribute '{name}' is {} but {prim} reads '{name}' as {}; it is ignored (as in PVR) and the parameter is used", a.type_name(), want.name())
         })

@@ -20,7 +20,8 @@ impl Geometry {
 impl Data for Geometry {
     fn summary(&self) -> String {
         let p = self.particles.as_ref();
-        let attrs: Vec<String> = p.map(|t| t.attrs.iter().map(|(n, a)| format!("{n}:{}", a.type_name())).collect()).unwrap_or_default();
+        let attrs: Vec<String> =
+            p.map(|t| t.attrs.iter().map(|(n, a)| format!("{n}:{}", a.type_name())).collect()).unwrap_or_default();
         format!("{} points [{}]", self.num_points(), attrs.join(", "))
     }
     fn size_bytes(&self) -> usize {

@@ -37,8 +37,9 @@ impl NodeType for ParticlesNode {
     }
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
-        let table = columns_to_table(ctx.params.get("points").unwrap_or(&J::Null)).map_err(|e| {
-            NodeError::Param { path: format!("nodes.{}.params.points{}", ctx.node_id, e[0].0), message: e[0].1.clone() }
+        let table = columns_to_table(ctx.params.get("points").unwrap_or(&J::Null)).map_err(|e| NodeError::Param {
+            path: format!("nodes.{}.params.points{}", ctx.node_id, e[0].0),
+            message: e[0].1.clone(),
         })?;
         Ok(Arc::new(Geometry { particles: Some(table) }) as Arc<dyn Data>)
     }
@@ -50,10 +51,18 @@ pub fn validate_columns(v: &J) -> Result<J, Vec<(String, String)>> {
     let mut out = serde_json::Map::new();
     for (name, a) in &table.attrs {
         let col = match a {
-            AttrData::Int { size, values } => json!({"type": "int", "size": size, "values": values}),
-            AttrData::Float { size, values } => json!({"type": "float", "size": size, "values": values.iter().map(|x| *x as f64).collect::<Vec<_>>()}),
-            AttrData::Vector(v) => json!({"type": "vector", "values": v.iter().map(|p| p.iter().map(|x| *x as f64).collect::<Vec<_>>()).collect::<Vec<_>>()}),
-            AttrData::Str { table, indices } => json!({"type": "string", "values": indices.iter().map(|&i| table[i as usize].clone()).collect::<Vec<_>>()}),
+            AttrData::Int { size, values } => {
+                json!({"type": "int", "size": size, "values": values})
+            }
+            AttrData::Float { size, values } => {
+                json!({"type": "float", "size": size, "values": values.iter().map(|x| *x as f64).collect::<Vec<_>>()})
+            }
+            AttrData::Vector(v) => {
+                json!({"type": "vector", "values": v.iter().map(|p| p.iter().map(|x| *x as f64).collect::<Vec<_>>()).collect::<Vec<_>>()})
+            }
+            AttrData::Str { table, indices } => {
+                json!({"type": "string", "values": indices.iter().map(|&i| table[i as usize].clone()).collect::<Vec<_>>()})
+            }
         };
         out.insert(name.clone(), col);
     }
@@ -66,7 +75,8 @@ fn num(v: &J) -> Option<f64> {
 
 /// Parses columns (inferred or explicit types) into an attribute table.
 pub fn columns_to_table(v: &J) -> Result<AttrTable, Vec<(String, String)>> {
-    let obj = v.as_object().ok_or_else(|| vec![(String::new(), "expected an object of attribute columns".to_string())])?;
+    let obj =
+        v.as_object().ok_or_else(|| vec![(String::new(), "expected an object of attribute columns".to_string())])?;
     let mut errs = Vec::new();
     let mut attrs = Vec::new();
     let mut len: Option<usize> = None;
@@ -176,7 +186,10 @@ mod tests {
 
     #[test]
     fn column_types_are_inferred() {
-        let t = columns_to_table(&json!({"P": [[0, 0, 0], [1, 2, 3]], "radius": [0.5, 1], "seed": [1, 2], "name": ["a", "b"]})).unwrap();
+        let t = columns_to_table(
+            &json!({"P": [[0, 0, 0], [1, 2, 3]], "radius": [0.5, 1], "seed": [1, 2], "name": ["a", "b"]}),
+        )
+        .unwrap();
         assert_eq!(t.len, 2);
         assert_eq!(t.vector("P").unwrap()[1], [1.0, 2.0, 3.0]);
         assert_eq!(t.float("radius").unwrap(), &[0.5, 1.0]);

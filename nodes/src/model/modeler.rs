@@ -14,7 +14,10 @@
 use std::sync::Arc;
 
 use glam::DVec3;
-use pvr_engine::{CheckCtx, ComputeCtx, Data, Decoder, Diagnostic, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use pvr_engine::{
+    CheckCtx, ComputeCtx, Data, Decoder, Diagnostic, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params,
+    PortSpec, Value,
+};
 use serde_json::{json, Value as J};
 
 use super::primitive::Primitive;
@@ -25,10 +28,13 @@ pub struct ModelerNode;
 
 fn validate_bounds(v: &J) -> Result<J, Vec<(String, String)>> {
     let err = |m: &str| Err(vec![(String::new(), m.to_string())]);
-    let Some(a) = v.as_array().filter(|a| a.len() == 2) else { return err("expected [[min x, y, z], [max x, y, z]]") };
+    let Some(a) = v.as_array().filter(|a| a.len() == 2) else {
+        return err("expected [[min x, y, z], [max x, y, z]]");
+    };
     let mut out = Vec::new();
     for (i, c) in a.iter().enumerate() {
-        let p: Option<Vec<f64>> = c.as_array().filter(|c| c.len() == 3).and_then(|c| c.iter().map(|x| x.as_f64()).collect());
+        let p: Option<Vec<f64>> =
+            c.as_array().filter(|c| c.len() == 3).and_then(|c| c.iter().map(|x| x.as_f64()).collect());
         match p {
             Some(p) if p.iter().all(|x| x.is_finite()) => out.push(p),
             _ => return Err(vec![(format!("[{i}]"), "expected [x, y, z] of finite numbers".into())]),
@@ -49,11 +55,23 @@ impl NodeType for ModelerNode {
             inputs: vec![PortSpec::list("primitives", "Primitive", "primitives, rasterized in order")],
             output: "VoxelBuffer",
             params: vec![
-                ParamSpec::optional("resolution", ParamKind::IntOrVec3 { min: 1, max: 1 << 20 }, "voxels on the longest edge, or [x, y, z]"),
-                ParamSpec::optional("voxel_size", ParamKind::Float { min: 1e-9, max: f64::INFINITY }, "world-space voxel size (instead of resolution)"),
+                ParamSpec::optional(
+                    "resolution",
+                    ParamKind::IntOrVec3 { min: 1, max: 1 << 20 },
+                    "voxels on the longest edge, or [x, y, z]",
+                ),
+                ParamSpec::optional(
+                    "voxel_size",
+                    ParamKind::Float { min: 1e-9, max: f64::INFINITY },
+                    "world-space voxel size (instead of resolution)",
+                ),
                 ParamSpec::new("mapping", ParamKind::Enum(&["uniform"]), json!("uniform"), "buffer mapping"),
                 ParamSpec::new("structure", ParamKind::Enum(&["dense"]), json!("dense"), "voxel storage"),
-                ParamSpec::optional("bounds", ParamKind::Json { validator: validate_bounds, schema: "[[x, y, z], [x, y, z]]" }, "explicit world-space bounds"),
+                ParamSpec::optional(
+                    "bounds",
+                    ParamKind::Json { validator: validate_bounds, schema: "[[x, y, z], [x, y, z]]" },
+                    "explicit world-space bounds",
+                ),
             ],
             disk_cache: true,
             sink: false,
@@ -126,7 +144,11 @@ impl NodeType for ModelerNode {
 fn memory_message(res: [usize; 3], bytes: u128, limit: u64) -> String {
     format!(
         "a {}x{}x{} buffer needs {:.1} MB, more than --memory-limit {:.1} MB; lower the resolution or raise the limit",
-        res[0], res[1], res[2], bytes as f64 / 1e6, limit as f64 / 1e6
+        res[0],
+        res[1],
+        res[2],
+        bytes as f64 / 1e6,
+        limit as f64 / 1e6
     )
 }
 
@@ -220,8 +242,11 @@ mod trivial_tests {
 
     #[test]
     fn trivial_buffer_matches_original_pvr_voxels() {
-        let Some(dir) = reference_or_skip("trivial_buffer_matches_original_pvr_voxels") else { return };
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("values/voxel-values.json")).unwrap()).unwrap();
+        let Some(dir) = reference_or_skip("trivial_buffer_matches_original_pvr_voxels") else {
+            return;
+        };
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("values/voxel-values.json")).unwrap()).unwrap();
         let t = &v["trivial"];
         let b = trivial(200);
         for s in t["samples_i_j_k_value"].as_array().unwrap() {

@@ -49,18 +49,58 @@ impl NodeType for PyroclasticPointNode {
             params: vec![
                 ParamSpec::new("radius", pos.clone(), json!(1.0), "sphere radius"),
                 ParamSpec::new("density", ParamKind::Color, json!([1.0, 1.0, 1.0]), "density per channel"),
-                ParamSpec::new("orientation", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "Euler XYZ rotation of the noise space, radians"),
+                ParamSpec::new(
+                    "orientation",
+                    ParamKind::Vec3,
+                    json!([0.0, 0.0, 0.0]),
+                    "Euler XYZ rotation of the noise space, radians",
+                ),
                 ParamSpec::new("v", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "velocity; density is smeared along v·dt"),
-                ParamSpec::new("seed", ParamKind::Int { min: i32::MIN as i64, max: i32::MAX as i64 }, json!(1), "noise offset seed"),
-                ParamSpec::new("scale", ParamKind::Float { min: 1e-9, max: f64::INFINITY }, json!(1.0), "noise feature size"),
-                ParamSpec::new("octaves", ParamKind::Float { min: 0.0, max: 64.0 }, json!(8.0), "fBm octaves (fractional allowed)"),
+                ParamSpec::new(
+                    "seed",
+                    ParamKind::Int { min: i32::MIN as i64, max: i32::MAX as i64 },
+                    json!(1),
+                    "noise offset seed",
+                ),
+                ParamSpec::new(
+                    "scale",
+                    ParamKind::Float { min: 1e-9, max: f64::INFINITY },
+                    json!(1.0),
+                    "noise feature size",
+                ),
+                ParamSpec::new(
+                    "octaves",
+                    ParamKind::Float { min: 0.0, max: 64.0 },
+                    json!(8.0),
+                    "fBm octaves (fractional allowed)",
+                ),
                 ParamSpec::new("octave_gain", ANY, json!(0.5), "amplitude factor per octave"),
                 ParamSpec::new("lacunarity", ANY, json!(1.92), "frequency factor per octave"),
                 ParamSpec::new("amplitude", ANY, json!(1.0), "displacement amplitude, in radii"),
-                ParamSpec::new("gamma", ParamKind::Float { min: 1e-6, max: f64::INFINITY }, json!(1.0), "gamma applied to the noise value"),
-                ParamSpec::new("pyroclastic", ParamKind::Bool, json!(true), "thresholded (surface-like) density; else eroded puff"),
-                ParamSpec::new("pyroclastic_2d", ParamKind::Bool, json!(true), "2D displacement: noise looked up on the unit sphere"),
-                ParamSpec::new("absolute_noise", ParamKind::Bool, json!(true), "use |noise| (AbsPerlin) instead of signed Perlin"),
+                ParamSpec::new(
+                    "gamma",
+                    ParamKind::Float { min: 1e-6, max: f64::INFINITY },
+                    json!(1.0),
+                    "gamma applied to the noise value",
+                ),
+                ParamSpec::new(
+                    "pyroclastic",
+                    ParamKind::Bool,
+                    json!(true),
+                    "thresholded (surface-like) density; else eroded puff",
+                ),
+                ParamSpec::new(
+                    "pyroclastic_2d",
+                    ParamKind::Bool,
+                    json!(true),
+                    "2D displacement: noise looked up on the unit sphere",
+                ),
+                ParamSpec::new(
+                    "absolute_noise",
+                    ParamKind::Bool,
+                    json!(true),
+                    "use |noise| (AbsPerlin) instead of signed Perlin",
+                ),
                 ParamSpec::new("antialiased", ParamKind::Bool, json!(true), "read but unused, as in PVR"),
             ],
             disk_cache: false,
@@ -119,7 +159,8 @@ struct PointState {
     pyro_2d: bool,
 }
 
-const FLOATS: [&str; 8] = ["radius", "scale", "octaves", "octave_gain", "lacunarity", "amplitude", "gamma", "antialiased_unused"];
+const FLOATS: [&str; 8] =
+    ["radius", "scale", "octaves", "octave_gain", "lacunarity", "amplitude", "gamma", "antialiased_unused"];
 
 impl PyroclasticPoint {
     pub fn from_params(p: &Params) -> Self {
@@ -162,7 +203,9 @@ impl PyroclasticPoint {
         let to_d = |v: [f32; 3]| DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64);
         let o = vec("orientation", self.orientation);
         // Euler XYZ (X applied first), Imath convention; lsP = lsPUnrot · Rᵀ = R⁻¹ · lsPUnrot.
-        let rot = DQuat::from_rotation_z(o[2] as f64) * DQuat::from_rotation_y(o[1] as f64) * DQuat::from_rotation_x(o[0] as f64);
+        let rot = DQuat::from_rotation_z(o[2] as f64)
+            * DQuat::from_rotation_y(o[1] as f64)
+            * DQuat::from_rotation_x(o[0] as f64);
         let abs = int("absolute_noise", self.abs_noise) != 0;
         let pyro = int("pyroclastic", self.pyroclastic) != 0;
         PointState {
@@ -242,7 +285,9 @@ impl Rasterizer for PyroclasticPoint {
     }
 
     fn rasterize(&self, geo: &Geometry, buf: &mut VoxelBuffer, dt: f64, ctx: &ComputeCtx) -> Result<(), NodeError> {
-        let Some(t) = &geo.particles else { return Ok(()) };
+        let Some(t) = &geo.particles else {
+            return Ok(());
+        };
         for i in 0..t.len {
             ctx.check_cancel()?;
             let s = self.point(t, i);
@@ -313,7 +358,7 @@ mod tests {
         let f = s.fbm.eval([n.x as f32, n.y as f32, n.z as f32]);
         let w = (vsize.length() as f32) * 0.5;
         let d = ws.length() as f32 - 1.0 - f;
-        let expect = ((d + w) / (2.0 * w) * -1.0 + 1.0).clamp(0.0, 1.0);
+        let expect = (-((d + w) / (2.0 * w)) + 1.0).clamp(0.0, 1.0);
         let got = s.sample(ws, vsize).value[0];
         assert!((got - expect).abs() < 1e-5, "{got} vs {expect}");
     }

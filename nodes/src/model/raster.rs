@@ -43,12 +43,20 @@ pub fn discrete_bounds(vs: &BBox, res: [usize; 3]) -> Option<([usize; 3], [usize
 }
 
 /// Runs `sample(wsP, wsVoxelSize)` over the voxels of `vs_bounds` and adds the results.
-pub fn rasterize<F>(buf: &mut VoxelBuffer, vs_bounds: &BBox, dt: f64, ctx: &ComputeCtx, sample: F) -> Result<(), NodeError>
+pub fn rasterize<F>(
+    buf: &mut VoxelBuffer,
+    vs_bounds: &BBox,
+    dt: f64,
+    ctx: &ComputeCtx,
+    sample: F,
+) -> Result<(), NodeError>
 where
     F: Fn(DVec3, DVec3) -> Sample + Sync,
 {
     let res = buf.res();
-    let Some((lo, hi)) = discrete_bounds(vs_bounds, res) else { return Ok(()) };
+    let Some((lo, hi)) = discrete_bounds(vs_bounds, res) else {
+        return Ok(());
+    };
     let mapping = buf.mapping.clone();
     let ws_voxel_size = mapping.ws_voxel_size();
     let slice = res[0] * res[1];
@@ -106,7 +114,12 @@ pub fn write_antialiased_point(buf: &mut VoxelBuffer, vs_p: DVec3, value: V3f) {
         for j in 0..2 {
             for i in 0..2 {
                 let (x, y, z) = (c.x as i64 + i, c.y as i64 + j, c.z as i64 + k);
-                let inside = x >= 0 && y >= 0 && z >= 0 && (x as usize) < res[0] && (y as usize) < res[1] && (z as usize) < res[2];
+                let inside = x >= 0
+                    && y >= 0
+                    && z >= 0
+                    && (x as usize) < res[0]
+                    && (y as usize) < res[1]
+                    && (z as usize) < res[2];
                 if inside {
                     let w = (frac.x * frac.y * frac.z) as f32;
                     let idx = buf.index(x as usize, y as usize, z as usize);

@@ -87,21 +87,33 @@ mod tests {
     fn fractional_octave_weights_the_last_octave() {
         let f = Fbm { octaves: 1.5, ..default_abs() };
         let p = [0.3f32, 0.7, 0.1];
-        let expect = NoiseKind::AbsPerlin.eval(p) + NoiseKind::AbsPerlin.eval([p[0] * 1.92, p[1] * 1.92, p[2] * 1.92]) * 0.5 * 0.5;
+        let expect = NoiseKind::AbsPerlin.eval(p)
+            + NoiseKind::AbsPerlin.eval([p[0] * 1.92, p[1] * 1.92, p[2] * 1.92]) * 0.5 * 0.5;
         assert!((f.eval(p) - expect).abs() < 1e-7);
     }
 
     #[test]
     fn fbm_matches_original_pvr_values() {
-        let Some(dir) = reference_or_skip("fbm_matches_original_pvr_values") else { return };
+        let Some(dir) = reference_or_skip("fbm_matches_original_pvr_values") else {
+            return;
+        };
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(dir.join("values/noise-values.json")).unwrap()).unwrap();
         let points = v["points"].as_array().unwrap();
         let configs = [
-            ("fBm(Perlin, scale 1, octaves 8, gain 0.5, lacunarity 1.92)", Fbm { noise: NoiseKind::Perlin, ..default_abs() }),
+            (
+                "fBm(Perlin, scale 1, octaves 8, gain 0.5, lacunarity 1.92)",
+                Fbm { noise: NoiseKind::Perlin, ..default_abs() },
+            ),
             ("fBm(AbsPerlin, scale 1, octaves 8, gain 0.5, lacunarity 1.92)", default_abs()),
-            ("fBm(AbsPerlin, scale 1.5, octaves 5.5, gain 0.6, lacunarity 2.0)", Fbm { scale: 1.5, octaves: 5.5, gain: 0.6, lacunarity: 2.0, ..default_abs() }),
-            ("fBm(Perlin, scale 0.75, octaves 3.25, gain 0.75, lacunarity 1.75)", Fbm { noise: NoiseKind::Perlin, scale: 0.75, octaves: 3.25, gain: 0.75, lacunarity: 1.75 }),
+            (
+                "fBm(AbsPerlin, scale 1.5, octaves 5.5, gain 0.6, lacunarity 2.0)",
+                Fbm { scale: 1.5, octaves: 5.5, gain: 0.6, lacunarity: 2.0, ..default_abs() },
+            ),
+            (
+                "fBm(Perlin, scale 0.75, octaves 3.25, gain 0.75, lacunarity 1.75)",
+                Fbm { noise: NoiseKind::Perlin, scale: 0.75, octaves: 3.25, gain: 0.75, lacunarity: 1.75 },
+            ),
         ];
         for (name, f) in configs {
             let entry = &v["fBm"][name];
@@ -114,7 +126,10 @@ mod tests {
             }
             if let Some(r) = entry.get("range").and_then(|r| r.as_array()) {
                 let (lo, hi) = f.range();
-                assert!((lo as f64 - r[0].as_f64().unwrap()).abs() < 1e-6 && (hi as f64 - r[1].as_f64().unwrap()).abs() < 1e-6);
+                assert!(
+                    (lo as f64 - r[0].as_f64().unwrap()).abs() < 1e-6
+                        && (hi as f64 - r[1].as_f64().unwrap()).abs() < 1e-6
+                );
             }
         }
     }

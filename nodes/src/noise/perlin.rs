@@ -99,9 +99,8 @@ fn blend(h: impl Fn(i32, i32, i32) -> u32, p: [f32; 3]) -> f32 {
     let (yi, fy) = floorfrac(p[1]);
     let (zi, fz) = floorfrac(p[2]);
     let (u, v, w) = (fade(fx), fade(fy), fade(fz));
-    let g = |dx: i32, dy: i32, dz: i32| {
-        grad(h(xi + dx, yi + dy, zi + dz), fx - dx as f32, fy - dy as f32, fz - dz as f32)
-    };
+    let g =
+        |dx: i32, dy: i32, dz: i32| grad(h(xi + dx, yi + dy, zi + dz), fx - dx as f32, fy - dy as f32, fz - dz as f32);
     let r = lerp(
         w,
         lerp(v, lerp(u, g(0, 0, 0), g(1, 0, 0)), lerp(u, g(0, 1, 0), g(1, 1, 0))),
@@ -149,7 +148,9 @@ mod tests {
 
     #[test]
     fn noise_matches_original_pvr_values() {
-        let Some(dir) = reference_or_skip("noise_matches_original_pvr_values") else { return };
+        let Some(dir) = reference_or_skip("noise_matches_original_pvr_values") else {
+            return;
+        };
         let text = std::fs::read_to_string(dir.join("values/noise-values.json")).unwrap();
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
         let points = v["points"].as_array().unwrap();

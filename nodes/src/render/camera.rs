@@ -80,7 +80,13 @@ pub struct Camera {
 }
 
 impl Camera {
-    pub fn new(projection: Projection, position: Curve<DVec3>, orientation: Curve<DQuat>, resolution: [usize; 2], time_samples: usize) -> Camera {
+    pub fn new(
+        projection: Projection,
+        position: Curve<DVec3>,
+        orientation: Curve<DQuat>,
+        resolution: [usize; 2],
+        time_samples: usize,
+    ) -> Camera {
         let mut c = Camera {
             projection,
             position,
@@ -109,7 +115,8 @@ impl Camera {
     fn recompute(&mut self) {
         let (w, h) = (self.resolution[0] as f64, self.resolution[1] as f64);
         // screenToNdc = translate(1, 1, 0) · scale(0.5, 0.5, 1); ndcToRaster = scale(w, h, 1).
-        let screen_to_ndc = DMat4::from_scale(DVec3::new(0.5, 0.5, 1.0)) * DMat4::from_translation(DVec3::new(1.0, 1.0, 0.0));
+        let screen_to_ndc =
+            DMat4::from_scale(DVec3::new(0.5, 0.5, 1.0)) * DMat4::from_translation(DVec3::new(1.0, 1.0, 0.0));
         let ndc_to_raster = DMat4::from_scale(DVec3::new(w, h, 1.0));
         self.screen_to_raster = ndc_to_raster * screen_to_ndc;
         self.raster_to_screen = self.screen_to_raster.inverse();
@@ -125,7 +132,12 @@ impl Camera {
             if let Projection::Perspective { fov_degrees, near, far } = self.projection {
                 let inv_tan = 1.0 / (fov_degrees.to_radians() / 2.0).tan();
                 let aspect = w / h;
-                let persp = imath([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, far / (far - near), 1.0], [0.0, 0.0, -far * near / (far - near), 0.0]]);
+                let persp = imath([
+                    [1.0, 0.0, 0.0, 0.0],
+                    [0.0, 1.0, 0.0, 0.0],
+                    [0.0, 0.0, far / (far - near), 1.0],
+                    [0.0, 0.0, -far * near / (far - near), 0.0],
+                ]);
                 let fov = DMat4::from_scale(DVec3::new(inv_tan / aspect, inv_tan, 1.0));
                 let w2r = self.screen_to_raster * fov * persp * w2c;
                 self.world_to_raster.push(w2r);
@@ -189,7 +201,11 @@ impl Camera {
                 let rho = ss.z as f32;
                 let phi = (ss.x * std::f64::consts::PI) as f32;
                 let theta = (0.5 * std::f64::consts::PI - ss.y * std::f64::consts::FRAC_PI_2) as f32;
-                let cs = DVec3::new((rho * phi.sin() * theta.sin()) as f64, (rho * theta.cos()) as f64, (rho * phi.cos() * theta.sin()) as f64);
+                let cs = DVec3::new(
+                    (rho * phi.sin() * theta.sin()) as f64,
+                    (rho * theta.cos()) as f64,
+                    (rho * phi.cos() * theta.sin()) as f64,
+                );
                 self.camera_to_world(cs, time)
             }
         }
@@ -202,7 +218,9 @@ impl Camera {
 
     pub fn describe(&self) -> String {
         let kind = match self.projection {
-            Projection::Perspective { fov_degrees, .. } => format!("perspective, fov {fov_degrees}°"),
+            Projection::Perspective { fov_degrees, .. } => {
+                format!("perspective, fov {fov_degrees}°")
+            }
             Projection::Spherical => "spherical".into(),
         };
         format!("{kind}, {}x{}", self.resolution[0], self.resolution[1])
@@ -214,7 +232,13 @@ mod tests {
     use super::*;
 
     fn persp(pos: DVec3) -> Camera {
-        Camera::new(Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 }, Curve::constant(pos), Curve::constant(DQuat::IDENTITY), [320, 240], 2)
+        Camera::new(
+            Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 },
+            Curve::constant(pos),
+            Curve::constant(DQuat::IDENTITY),
+            [320, 240],
+            2,
+        )
     }
 
     #[test]
@@ -247,7 +271,13 @@ mod tests {
 
     #[test]
     fn spherical_camera_round_trips_directions() {
-        let c = Camera::new(Projection::Spherical, Curve::constant(DVec3::new(10.0, 10.0, 10.0)), Curve::constant(DQuat::IDENTITY), [640, 480], 2);
+        let c = Camera::new(
+            Projection::Spherical,
+            Curve::constant(DVec3::new(10.0, 10.0, 10.0)),
+            Curve::constant(DQuat::IDENTITY),
+            [640, 480],
+            2,
+        );
         let p = DVec3::new(0.5, -0.2, 0.1);
         let r = c.world_to_raster(p, 0.0);
         let dist = (p - DVec3::splat(10.0)).length();

@@ -12,7 +12,9 @@
 use std::sync::Arc;
 
 use glam::{DQuat, DVec3};
-use pvr_engine::{ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, Value};
+use pvr_engine::{
+    ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, Value,
+};
 use serde_json::{json, Value as J};
 
 use super::camera::{euler_xyz, Camera, Curve, Projection};
@@ -85,7 +87,8 @@ pub fn decode_camera(dec: &mut Decoder) -> Result<Camera, String> {
 }
 
 fn vec3_curve(p: &Params, name: &str) -> Curve<DVec3> {
-    let s: Vec<(f64, DVec3)> = p.curve(name).into_iter().map(|(t, v)| (t, DVec3::from_array(pvr_engine::param::json_vec3(&v)))).collect();
+    let s: Vec<(f64, DVec3)> =
+        p.curve(name).into_iter().map(|(t, v)| (t, DVec3::from_array(pvr_engine::param::json_vec3(&v)))).collect();
     if s.is_empty() {
         Curve::constant(DVec3::ZERO)
     } else {
@@ -94,23 +97,48 @@ fn vec3_curve(p: &Params, name: &str) -> Curve<DVec3> {
 }
 
 fn rotation_curve(p: &Params) -> Curve<DQuat> {
-    let s: Vec<(f64, DQuat)> = vec3_curve(p, "rotation").samples.into_iter().map(|(t, r)| (t, euler_xyz(r * (std::f64::consts::PI / 180.0)))).collect();
+    let s: Vec<(f64, DQuat)> = vec3_curve(p, "rotation")
+        .samples
+        .into_iter()
+        .map(|(t, r)| (t, euler_xyz(r * (std::f64::consts::PI / 180.0))))
+        .collect();
     Curve { samples: s }
 }
 
 fn common_params() -> Vec<ParamSpec> {
     let anim = |k| ParamKind::Animated(Box::new(k));
     vec![
-        ParamSpec::new("position", anim(ParamKind::Vec3), json!([0.0, 0.0, 0.0]), "world position (constant or curve over the shutter)"),
-        ParamSpec::new("rotation", anim(ParamKind::Vec3), json!([0.0, 0.0, 0.0]), "Euler XYZ rotation in degrees (constant or curve)"),
+        ParamSpec::new(
+            "position",
+            anim(ParamKind::Vec3),
+            json!([0.0, 0.0, 0.0]),
+            "world position (constant or curve over the shutter)",
+        ),
+        ParamSpec::new(
+            "rotation",
+            anim(ParamKind::Vec3),
+            json!([0.0, 0.0, 0.0]),
+            "Euler XYZ rotation in degrees (constant or curve)",
+        ),
         ParamSpec::new("resolution", ParamKind::Int2 { min: 1, max: 1 << 16 }, json!([640, 480]), "raster size [w, h]"),
-        ParamSpec::new("time_samples", ParamKind::Int { min: 1, max: 64 }, json!(2), "transform samples over the shutter"),
+        ParamSpec::new(
+            "time_samples",
+            ParamKind::Int { min: 1, max: 64 },
+            json!(2),
+            "transform samples over the shutter",
+        ),
     ]
 }
 
 fn build(p: &Params, projection: Projection) -> Camera {
     let r = p.int2("resolution");
-    Camera::new(projection, vec3_curve(p, "position"), rotation_curve(p), [r[0] as usize, r[1] as usize], p.i64("time_samples") as usize)
+    Camera::new(
+        projection,
+        vec3_curve(p, "position"),
+        rotation_curve(p),
+        [r[0] as usize, r[1] as usize],
+        p.i64("time_samples") as usize,
+    )
 }
 
 fn validate_clip(v: &J) -> Result<J, Vec<(String, String)>> {
@@ -126,8 +154,24 @@ pub struct PerspectiveCameraNode;
 impl NodeType for PerspectiveCameraNode {
     fn decl(&self) -> NodeDecl {
         let mut params = common_params();
-        params.insert(2, ParamSpec::new("fov", ParamKind::Animated(Box::new(ParamKind::Float { min: 1e-3, max: 179.999 })), json!(45.0), "vertical field of view, degrees"));
-        params.insert(3, ParamSpec::new("clip", ParamKind::Json { validator: validate_clip, schema: "[near, far]" }, json!([1.0, 100.0]), "clip planes [near, far]"));
+        params.insert(
+            2,
+            ParamSpec::new(
+                "fov",
+                ParamKind::Animated(Box::new(ParamKind::Float { min: 1e-3, max: 179.999 })),
+                json!(45.0),
+                "vertical field of view, degrees",
+            ),
+        );
+        params.insert(
+            3,
+            ParamSpec::new(
+                "clip",
+                ParamKind::Json { validator: validate_clip, schema: "[near, far]" },
+                json!([1.0, 100.0]),
+                "clip planes [near, far]",
+            ),
+        );
         NodeDecl {
             type_name: "PerspectiveCamera",
             doc: "A pinhole camera; unrotated it looks down world -Z (PVR 9.3).",
@@ -144,7 +188,11 @@ impl NodeType for PerspectiveCameraNode {
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let p = ctx.params;
         let fov = p.curve("fov").first().and_then(|(_, v)| v.as_f64()).unwrap_or(45.0);
-        let clip: Vec<f64> = p.get("clip").and_then(J::as_array).map(|a| a.iter().filter_map(J::as_f64).collect()).unwrap_or_else(|| vec![1.0, 100.0]);
+        let clip: Vec<f64> = p
+            .get("clip")
+            .and_then(J::as_array)
+            .map(|a| a.iter().filter_map(J::as_f64).collect())
+            .unwrap_or_else(|| vec![1.0, 100.0]);
         let camera = build(p, Projection::Perspective { fov_degrees: fov, near: clip[0], far: clip[1] });
         Ok(Arc::new(CameraValue { camera }))
     }
@@ -186,7 +234,13 @@ mod tests {
 
     #[test]
     fn camera_encoding_round_trips() {
-        let c = Camera::new(Projection::Perspective { fov_degrees: 30.0, near: 0.1, far: 10.0 }, Curve { samples: vec![(0.0, DVec3::ZERO), (1.0, DVec3::X)] }, Curve::constant(euler_xyz(DVec3::new(0.1, 0.2, 0.3))), [64, 48], 3);
+        let c = Camera::new(
+            Projection::Perspective { fov_degrees: 30.0, near: 0.1, far: 10.0 },
+            Curve { samples: vec![(0.0, DVec3::ZERO), (1.0, DVec3::X)] },
+            Curve::constant(euler_xyz(DVec3::new(0.1, 0.2, 0.3))),
+            [64, 48],
+            3,
+        );
         let mut e = Encoder::standalone();
         encode_camera(&c, &mut e);
         let b = e.into_bytes();

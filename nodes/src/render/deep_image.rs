@@ -62,7 +62,13 @@ impl DeepImage {
 /// PVR `DeepImage::lerp`'s bilinear blend of four pixel values: floor/ceil of the raster
 /// coordinate, clamped to the image.
 #[inline]
-pub fn bilinear(width: usize, height: usize, rs_x: f32, rs_y: f32, value: impl Fn(usize, usize) -> [f32; 3]) -> [f32; 3] {
+pub fn bilinear(
+    width: usize,
+    height: usize,
+    rs_x: f32,
+    rs_y: f32,
+    value: impl Fn(usize, usize) -> [f32; 3],
+) -> [f32; 3] {
     let clamp = |v: f32, n: usize| (v.max(0.0) as usize).min(n - 1);
     let (x0, x1) = (clamp(rs_x.floor(), width), clamp(rs_x.ceil(), width));
     let (y0, y1) = (clamp(rs_y.floor(), height), clamp(rs_y.ceil(), height));

@@ -75,7 +75,12 @@ pub struct LightValue(pub Arc<Light>);
 
 impl Data for LightValue {
     fn summary(&self) -> String {
-        format!("{} at {}, occluder {}", self.0.kind, crate::model::modeler::fmt_v3(self.0.position), self.0.occluder.name())
+        format!(
+            "{} at {}, occluder {}",
+            self.0.kind,
+            crate::model::modeler::fmt_v3(self.0.position),
+            self.0.occluder.name()
+        )
     }
     fn size_bytes(&self) -> usize {
         128
@@ -98,8 +103,18 @@ impl NodeType for PointLightNode {
             output: "Light",
             params: vec![
                 ParamSpec::new("position", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "world-space position"),
-                ParamSpec::new("intensity", ParamKind::Color, json!([1.0, 1.0, 1.0]), "intensity (stored ×4π, PVR's convention)"),
-                ParamSpec::new("falloff", ParamKind::Bool, json!(false), "inverse-square falloff (soft inside distance 1)"),
+                ParamSpec::new(
+                    "intensity",
+                    ParamKind::Color,
+                    json!([1.0, 1.0, 1.0]),
+                    "intensity (stored ×4π, PVR's convention)",
+                ),
+                ParamSpec::new(
+                    "falloff",
+                    ParamKind::Bool,
+                    json!(false),
+                    "inverse-square falloff (soft inside distance 1)",
+                ),
             ],
             disk_cache: false,
             sink: false,
@@ -134,7 +149,13 @@ mod tests {
     use super::*;
 
     fn light(falloff: bool) -> Light {
-        Light { kind: "PointLight", position: DVec3::ZERO, intensity: [2.0; 3], falloff, occluder: Arc::new(NullOccluder) }
+        Light {
+            kind: "PointLight",
+            position: DVec3::ZERO,
+            intensity: [2.0; 3],
+            falloff,
+            occluder: Arc::new(NullOccluder),
+        }
     }
 
     #[test]

@@ -34,7 +34,9 @@ impl Phase {
 
     pub fn from_json(v: &J) -> Phase {
         match v.get("type").and_then(J::as_str) {
-            Some("HenyeyGreenstein") => Phase::HenyeyGreenstein { g: v.get("g").and_then(J::as_f64).unwrap_or(0.0).clamp(-1.0, 1.0) as f32 },
+            Some("HenyeyGreenstein") => {
+                Phase::HenyeyGreenstein { g: v.get("g").and_then(J::as_f64).unwrap_or(0.0).clamp(-1.0, 1.0) as f32 }
+            }
             _ => Phase::Isotropic,
         }
     }
@@ -43,7 +45,9 @@ impl Phase {
 /// Validator for a volume's `phase` param.
 pub fn validate_phase(v: &J) -> Result<J, Vec<(String, String)>> {
     let err = |p: &str, m: &str| Err(vec![(p.to_string(), m.to_string())]);
-    let Some(obj) = v.as_object() else { return err("", "expected {\"type\": \"Isotropic\" | \"HenyeyGreenstein\", ...}") };
+    let Some(obj) = v.as_object() else {
+        return err("", "expected {\"type\": \"Isotropic\" | \"HenyeyGreenstein\", ...}");
+    };
     match obj.get("type").and_then(J::as_str) {
         Some("Isotropic") => {
             if let Some(k) = obj.keys().find(|k| *k != "type") {

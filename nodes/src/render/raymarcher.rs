@@ -40,7 +40,14 @@ pub struct UniformRaymarcher {
 
 impl Default for UniformRaymarcher {
     fn default() -> Self {
-        UniformRaymarcher { step_length: 1.0, use_volume_step_length: true, step_multiplier: 1.0, early_termination: true, threshold: 0.001, sampler: SamplerKind::Physical }
+        UniformRaymarcher {
+            step_length: 1.0,
+            use_volume_step_length: true,
+            step_multiplier: 1.0,
+            early_termination: true,
+            threshold: 0.001,
+            sampler: SamplerKind::Physical,
+        }
     }
 }
 
@@ -116,8 +123,13 @@ impl UniformRaymarcher {
                 (d, d)
             }
             SamplerKind::Physical => {
-                let sa = if volume.has(Attr::Absorption) { volume.sample(Attr::Absorption, ws_p, ray.time) } else { [0.0; 3] };
-                let mut l = if volume.has(Attr::Emission) { volume.sample(Attr::Emission, ws_p, ray.time) } else { [0.0; 3] };
+                let sa = if volume.has(Attr::Absorption) {
+                    volume.sample(Attr::Absorption, ws_p, ray.time)
+                } else {
+                    [0.0; 3]
+                };
+                let mut l =
+                    if volume.has(Attr::Emission) { volume.sample(Attr::Emission, ws_p, ray.time) } else { [0.0; 3] };
                 let ss = volume.sample(Attr::Scattering, ws_p, ray.time);
                 if max3(ss) > 0.0 && !ray.transmittance_only {
                     let wo = -ray.dir;
@@ -136,7 +148,13 @@ impl UniformRaymarcher {
         }
     }
 
-    pub fn integrate(&self, ray: &RayState, volume: &dyn Volume, lights: &[Arc<Light>], scratch: &mut Scratch) -> IntegrationResult {
+    pub fn integrate(
+        &self,
+        ray: &RayState,
+        volume: &dyn Volume,
+        lights: &[Arc<Light>],
+        scratch: &mut Scratch,
+    ) -> IntegrationResult {
         scratch.raw.clear();
         volume.intersect(ray, &mut scratch.raw);
         split_intervals(&scratch.raw, &mut scratch.split);
@@ -149,14 +167,15 @@ impl UniformRaymarcher {
         let mut lf = ray.deep_luminance.then(|| ColorCurve { samples: vec![(first_t, [0.0; 3])] });
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
-        let (mut l, mut t_e, mut t_h, mut t_m, mut t_alpha) = ([0.0f32; 3], [1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
+        let (mut l, mut t_e, mut t_h, mut t_m, mut t_alpha) =
+            ([0.0f32; 3], [1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
         'intervals: for iv in intervals {
             let t_start = iv.t0.max(ray.t_min);
             let t_end = iv.t1.min(ray.t_max);
             let step = if self.use_volume_step_length { iv.step * self.step_multiplier } else { self.step_length };
             let base = step.min(t_end - t_start);
             let (mut t0, mut t1) = (t_start, t_start + base);
-            if t0 == t1 || !(base > 0.0) {
+            if t0 == t1 || base.is_nan() || base <= 0.0 {
                 continue;
             }
             while t0 < t_end {
@@ -230,11 +249,31 @@ pub struct UniformRaymarcherNode;
 
 pub fn raymarcher_params() -> Vec<ParamSpec> {
     vec![
-        ParamSpec::new("step_length", ParamKind::Float { min: 1e-9, max: f64::INFINITY }, json!(1.0), "fixed step length (when use_volume_step_length is off)"),
+        ParamSpec::new(
+            "step_length",
+            ParamKind::Float { min: 1e-9, max: f64::INFINITY },
+            json!(1.0),
+            "fixed step length (when use_volume_step_length is off)",
+        ),
         ParamSpec::new("use_volume_step_length", ParamKind::Bool, json!(true), "use each interval's own step length"),
-        ParamSpec::new("volume_step_length_multiplier", ParamKind::Float { min: 1e-9, max: f64::INFINITY }, json!(1.0), "multiplier on volume step lengths"),
-        ParamSpec::new("do_early_termination", ParamKind::Bool, json!(true), "stop once transmittance falls below the threshold"),
-        ParamSpec::new("early_termination_threshold", ParamKind::Float { min: 0.0, max: 1.0 }, json!(0.001), "early-termination threshold"),
+        ParamSpec::new(
+            "volume_step_length_multiplier",
+            ParamKind::Float { min: 1e-9, max: f64::INFINITY },
+            json!(1.0),
+            "multiplier on volume step lengths",
+        ),
+        ParamSpec::new(
+            "do_early_termination",
+            ParamKind::Bool,
+            json!(true),
+            "stop once transmittance falls below the threshold",
+        ),
+        ParamSpec::new(
+            "early_termination_threshold",
+            ParamKind::Float { min: 0.0, max: 1.0 },
+            json!(0.001),
+            "early-termination threshold",
+        ),
         ParamSpec::new("sampler", ParamKind::Enum(&["physical", "density"]), json!("physical"), "raymarch sampler"),
     ]
 }
@@ -336,7 +375,17 @@ mod tests {
     #[test]
     fn split_intervals_takes_the_smallest_step() {
         let mut out = Vec::new();
-        split_intervals(&[Interval { t0: 0.0, t1: 2.0, step: 0.5 }, Interval { t0: 1.0, t1: 3.0, step: 0.1 }], &mut out);
-        assert_eq!(out, vec![Interval { t0: 0.0, t1: 1.0, step: 0.5 }, Interval { t0: 1.0, t1: 2.0, step: 0.1 }, Interval { t0: 2.0, t1: 3.0, step: 0.1 }]);
+        split_intervals(
+            &[Interval { t0: 0.0, t1: 2.0, step: 0.5 }, Interval { t0: 1.0, t1: 3.0, step: 0.1 }],
+            &mut out,
+        );
+        assert_eq!(
+            out,
+            vec![
+                Interval { t0: 0.0, t1: 1.0, step: 0.5 },
+                Interval { t0: 1.0, t1: 2.0, step: 0.1 },
+                Interval { t0: 2.0, t1: 3.0, step: 0.1 }
+            ]
+        );
     }
 }

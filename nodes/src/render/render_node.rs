@@ -16,7 +16,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use glam::DVec3;
-use pvr_engine::{ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, PortSpec, Value};
+use pvr_engine::{
+    ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, PortSpec, Value,
+};
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -52,7 +54,9 @@ impl Data for Image {
         format!("image {}x{}{deep}, {:.1} MB", self.width, self.height, self.size_bytes() as f64 / 1e6)
     }
     fn size_bytes(&self) -> usize {
-        self.rgba.len() * 16 + self.deep_t.as_ref().map_or(0, DeepImage::bytes) + self.deep_l.as_ref().map_or(0, DeepImage::bytes)
+        self.rgba.len() * 16
+            + self.deep_t.as_ref().map_or(0, DeepImage::bytes)
+            + self.deep_l.as_ref().map_or(0, DeepImage::bytes)
     }
     fn encode(&self, enc: &mut Encoder) -> bool {
         enc.u64(self.width as u64);
@@ -100,14 +104,39 @@ impl NodeType for RenderNode {
             inputs: vec![
                 PortSpec::one("camera", "Camera", "render camera"),
                 PortSpec::one("volume", "Volume", "the scene volume"),
-                PortSpec { name: "lights", ty: "Light", list: true, required: false, doc: "lights (shadowed through occluder nodes)" },
-                PortSpec::optional("raymarcher", "Raymarcher", "raymarcher (default: UniformRaymarcher with PVR defaults)"),
+                PortSpec {
+                    name: "lights",
+                    ty: "Light",
+                    list: true,
+                    required: false,
+                    doc: "lights (shadowed through occluder nodes)",
+                },
+                PortSpec::optional(
+                    "raymarcher",
+                    "Raymarcher",
+                    "raymarcher (default: UniformRaymarcher with PVR defaults)",
+                ),
             ],
             output: "Image",
             params: vec![
-                ParamSpec::new("pixel_samples", ParamKind::Int { min: 1, max: 64 }, json!(1), "N: N² rays per pixel, stratified in time"),
-                ParamSpec::new("randomize_pixel_samples", ParamKind::Bool, json!(false), "jitter ray positions inside the pixel"),
-                ParamSpec::new("deep_transmittance", ParamKind::Bool, json!(false), "also output deep transmittance curves"),
+                ParamSpec::new(
+                    "pixel_samples",
+                    ParamKind::Int { min: 1, max: 64 },
+                    json!(1),
+                    "N: N² rays per pixel, stratified in time",
+                ),
+                ParamSpec::new(
+                    "randomize_pixel_samples",
+                    ParamKind::Bool,
+                    json!(false),
+                    "jitter ray positions inside the pixel",
+                ),
+                ParamSpec::new(
+                    "deep_transmittance",
+                    ParamKind::Bool,
+                    json!(false),
+                    "also output deep transmittance curves",
+                ),
                 ParamSpec::new("deep_luminance", ParamKind::Bool, json!(false), "also output deep luminance curves"),
             ],
             disk_cache: true,
@@ -118,7 +147,11 @@ impl NodeType for RenderNode {
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let camera = ctx.input::<CameraValue>("camera")?;
-        let volume = ctx.values("volume").first().and_then(as_volume).ok_or_else(|| NodeError::msg("input 'volume' is not a volume"))?;
+        let volume = ctx
+            .values("volume")
+            .first()
+            .and_then(as_volume)
+            .ok_or_else(|| NodeError::msg("input 'volume' is not a volume"))?;
         let lights: Vec<Arc<Light>> = ctx.list::<LightValue>("lights")?.into_iter().map(|l| l.0.clone()).collect();
         let rm = input_raymarcher(ctx)?;
         let p = ctx.params;
@@ -188,7 +221,13 @@ impl NodeType for RenderNode {
 }
 
 #[allow(clippy::type_complexity)]
-fn assemble(w: usize, h: usize, rows: Vec<Vec<([f32; 4], Option<ColorCurve>, Option<ColorCurve>)>>, want_t: bool, want_l: bool) -> Image {
+fn assemble(
+    w: usize,
+    h: usize,
+    rows: Vec<Vec<([f32; 4], Option<ColorCurve>, Option<ColorCurve>)>>,
+    want_t: bool,
+    want_l: bool,
+) -> Image {
     let mut rgba = Vec::with_capacity(w * h);
     let mut deep_t = want_t.then(|| DeepImage::new(w, h, 32));
     let mut deep_l = want_l.then(|| DeepImage::new(w, h, 32));
@@ -239,15 +278,40 @@ mod tests {
     fn one_pixel_of_a_tiny_render_matches_a_hand_computation() {
         // A 4³ buffer of ones over [-1, 1]³, scattering 1, lit by an unshadowed point light
         // of intensity 1; one pixel looking straight through the centre along -z.
-        let mut buf = VoxelBuffer::dense(Mapping::from_bounds(&BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) }, [4, 4, 4]));
+        let mut buf = VoxelBuffer::dense(Mapping::from_bounds(
+            &BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) },
+            [4, 4, 4],
+        ));
         buf.data.iter_mut().for_each(|v| *v = [1.0; 3]);
         let vp = params(&crate::render::voxel_volume::VoxelVolumeNode.decl(), json!({"attributes": {"scattering": 1}}));
         let volume: Value = Arc::new(VolumeEntry { volume: Arc::new(VoxelVolume::new(Arc::new(buf), &vp)) });
-        let cam = Camera::new(Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 }, Curve::constant(DVec3::new(0.0, 0.0, 5.0)), Curve::constant(DQuat::IDENTITY), [1, 1], 2);
-        let light = light_value(Light { kind: "PointLight", position: DVec3::new(0.0, 0.0, 100.0), intensity: [1.0 / K_ISOTROPIC; 3], falloff: false, occluder: Arc::new(NullOccluder) });
+        let cam = Camera::new(
+            Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 },
+            Curve::constant(DVec3::new(0.0, 0.0, 5.0)),
+            Curve::constant(DQuat::IDENTITY),
+            [1, 1],
+            2,
+        );
+        let light = light_value(Light {
+            kind: "PointLight",
+            position: DVec3::new(0.0, 0.0, 100.0),
+            intensity: [1.0 / K_ISOTROPIC; 3],
+            falloff: false,
+            occluder: Arc::new(NullOccluder),
+        });
         let rp = params(&RenderNode.decl(), json!({}));
         let globals = Globals::default();
-        let ctx = ComputeCtx::for_test(&rp, vec![("camera", vec![Arc::new(CameraValue { camera: cam })]), ("volume", vec![volume]), ("lights", vec![light]), ("raymarcher", vec![])], &globals, &NullSink);
+        let ctx = ComputeCtx::for_test(
+            &rp,
+            vec![
+                ("camera", vec![Arc::new(CameraValue { camera: cam })]),
+                ("volume", vec![volume]),
+                ("lights", vec![light]),
+                ("raymarcher", vec![]),
+            ],
+            &globals,
+            &NullSink,
+        );
         let img = pvr_engine::downcast::<Image>(&RenderNode.compute(&ctx).unwrap()).unwrap();
         // Four one-voxel steps of 0.5; the first lies in the cut-off last half-voxel (σ = 0),
         // the others each attenuate themselves: L = Σ_{j=1..3} σs·I·e^{-0.5 j}·0.5.

@@ -16,7 +16,9 @@
 use std::sync::{Arc, OnceLock};
 
 use glam::{DQuat, DVec3};
-use pvr_engine::{ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use pvr_engine::{
+    ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value,
+};
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -32,8 +34,18 @@ use crate::util::rand::Rand48;
 
 fn map_params() -> Vec<ParamSpec> {
     vec![
-        ParamSpec::new("resolution", ParamKind::Int2 { min: 1, max: 1 << 15 }, json!([640, 480]), "map size when the default camera is used"),
-        ParamSpec::new("samples", ParamKind::Int { min: 2, max: 4096 }, json!(32), "deep samples per pixel (PVR numSamples)"),
+        ParamSpec::new(
+            "resolution",
+            ParamKind::Int2 { min: 1, max: 1 << 15 },
+            json!([640, 480]),
+            "map size when the default camera is used",
+        ),
+        ParamSpec::new(
+            "samples",
+            ParamKind::Int { min: 2, max: 4096 },
+            json!(32),
+            "deep samples per pixel (PVR numSamples)",
+        ),
         ParamSpec::new("pixel_samples", ParamKind::Int { min: 1, max: 64 }, json!(1), "N: N² rays per map pixel"),
     ]
 }
@@ -58,7 +70,11 @@ pub struct MapSetup {
 
 impl MapSetup {
     fn from_ctx(ctx: &ComputeCtx, light: &Light) -> Result<MapSetup, NodeError> {
-        let volume = ctx.values("volume").first().and_then(as_volume).ok_or_else(|| NodeError::msg("input 'volume' is not a volume"))?;
+        let volume = ctx
+            .values("volume")
+            .first()
+            .and_then(as_volume)
+            .ok_or_else(|| NodeError::msg("input 'volume' is not a volume"))?;
         let camera = match ctx.input_opt::<CameraValue>("camera")? {
             Some(c) => c.camera.clone(),
             None => default_camera(light, ctx.params),
@@ -95,13 +111,23 @@ impl MapSetup {
     }
 
     /// Lookup shared by both occluders (PVR `TransmittanceMapOccluder::sample`).
-    fn lookup(&self, ws_p: DVec3, ray: &RayState, inclusive: bool, value: impl Fn(f32, f32, f32) -> [f32; 3]) -> [f32; 3] {
+    fn lookup(
+        &self,
+        ws_p: DVec3,
+        ray: &RayState,
+        inclusive: bool,
+        value: impl Fn(f32, f32, f32) -> [f32; 3],
+    ) -> [f32; 3] {
         let (w, h) = (self.camera.resolution[0] as f64, self.camera.resolution[1] as f64);
         if self.camera.clips_behind() && self.camera.world_to_camera(ws_p, ray.time).z < 0.0 {
             return [1.0; 3];
         }
         let rs = self.camera.world_to_raster(ws_p, ray.time);
-        let outside = if inclusive { rs.x < 0.0 || rs.x > w || rs.y < 0.0 || rs.y > h } else { rs.x < 0.0 || rs.x >= w || rs.y < 0.0 || rs.y >= h };
+        let outside = if inclusive {
+            rs.x < 0.0 || rs.x > w || rs.y < 0.0 || rs.y > h
+        } else {
+            rs.x < 0.0 || rs.x >= w || rs.y < 0.0 || rs.y >= h
+        };
         if outside || !rs.x.is_finite() || !rs.y.is_finite() {
             return [1.0; 3];
         }
@@ -112,7 +138,13 @@ impl MapSetup {
 
 fn default_camera(light: &Light, p: &Params) -> Camera {
     let r = p.int2("resolution");
-    Camera::new(Projection::Spherical, Curve::constant(light.position), Curve::constant(DQuat::IDENTITY), [r[0] as usize, r[1] as usize], 2)
+    Camera::new(
+        Projection::Spherical,
+        Curve::constant(light.position),
+        Curve::constant(DQuat::IDENTITY),
+        [r[0] as usize, r[1] as usize],
+        2,
+    )
 }
 
 /// The `TransmittanceMap` output: the deep map and the camera it was rendered from.
@@ -123,8 +155,15 @@ pub struct TransmittanceMapValue {
 
 impl Data for TransmittanceMapValue {
     fn summary(&self) -> String {
-        let avg = self.map.pixels.iter().map(|p| p.samples.len()).sum::<usize>() as f64 / self.map.pixels.len().max(1) as f64;
-        format!("deep {}x{}, {:.1} samples/pixel, {:.1} MB", self.map.width, self.map.height, avg, self.map.bytes() as f64 / 1e6)
+        let avg =
+            self.map.pixels.iter().map(|p| p.samples.len()).sum::<usize>() as f64 / self.map.pixels.len().max(1) as f64;
+        format!(
+            "deep {}x{}, {:.1} samples/pixel, {:.1} MB",
+            self.map.width,
+            self.map.height,
+            avg,
+            self.map.bytes() as f64 / 1e6
+        )
     }
     fn size_bytes(&self) -> usize {
         self.map.bytes()
@@ -158,7 +197,10 @@ impl NodeType for TransmittanceMapNode {
         let setup = MapSetup::from_ctx(ctx, &light)?;
         let [w, h] = setup.camera.resolution;
         let n2 = setup.pixel_samples * setup.pixel_samples;
-        ctx.detail(format!("Rendering transmittance map ({w} {h}) ({} x {})", setup.pixel_samples, setup.pixel_samples));
+        ctx.detail(format!(
+            "Rendering transmittance map ({w} {h}) ({} x {})",
+            setup.pixel_samples, setup.pixel_samples
+        ));
         let done = std::sync::atomic::AtomicU64::new(0);
         let rows: Vec<Vec<(ColorCurve, bool)>> = (0..h)
             .into_par_iter()
@@ -323,12 +365,24 @@ mod tests {
         let mut p = Map::new();
         p.insert("attributes".into(), json!({"scattering": [0.5, 0.5, 0.5]}));
         let vol = VoxelVolume::new(Arc::new(b), &Params::new(p, ".".into()));
-        MapSetup { camera, volume: Arc::new(vol), raymarcher: UniformRaymarcher { early_termination: false, ..Default::default() }, samples: 16, pixel_samples: 1 }
+        MapSetup {
+            camera,
+            volume: Arc::new(vol),
+            raymarcher: UniformRaymarcher { early_termination: false, ..Default::default() },
+            samples: 16,
+            pixel_samples: 1,
+        }
     }
 
     #[test]
     fn otf_map_transmittance_follows_beer_lambert() {
-        let cam = Camera::new(Projection::Spherical, Curve::constant(DVec3::new(0.0, 0.0, 10.0)), Curve::constant(DQuat::IDENTITY), [64, 32], 2);
+        let cam = Camera::new(
+            Projection::Spherical,
+            Curve::constant(DVec3::new(0.0, 0.0, 10.0)),
+            Curve::constant(DQuat::IDENTITY),
+            [64, 32],
+            2,
+        );
         let setup = slab_setup(cam);
         let n = 64 * 32;
         let occ = OtfMapOccluder { setup, pixels: (0..n).map(|_| OnceLock::new()).collect() };

@@ -54,7 +54,17 @@ pub struct RayState {
 
 impl RayState {
     pub fn primary(origin: DVec3, dir: DVec3, time: f64) -> Self {
-        RayState { origin, dir, t_min: 0.0, t_max: f64::MAX, depth: 0, time, transmittance_only: false, deep_transmittance: false, deep_luminance: false }
+        RayState {
+            origin,
+            dir,
+            t_min: 0.0,
+            t_max: f64::MAX,
+            depth: 0,
+            time,
+            transmittance_only: false,
+            deep_transmittance: false,
+            deep_luminance: false,
+        }
     }
     #[inline]
     pub fn at(&self, t: f64) -> DVec3 {

@@ -13,7 +13,9 @@
 use std::sync::Arc;
 
 use glam::DVec3;
-use pvr_engine::{ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use pvr_engine::{
+    ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value,
+};
 use serde_json::{json, Map, Value as J};
 
 use super::phase::{validate_phase, Phase};
@@ -26,14 +28,21 @@ use crate::util::bbox::{intersect_box, BBox};
 pub struct VoxelVolumeNode;
 
 fn validate_attributes(v: &J) -> Result<J, Vec<(String, String)>> {
-    let Some(obj) = v.as_object() else { return Err(vec![(String::new(), "expected {attribute: scale colour}".into())]) };
+    let Some(obj) = v.as_object() else {
+        return Err(vec![(String::new(), "expected {attribute: scale colour}".into())]);
+    };
     let mut out = Map::new();
     let mut errs = Vec::new();
     for (name, scale) in obj {
         if Attr::from_name(name).is_none() {
             let names = Attr::ALL.map(Attr::name);
-            let hint = pvr_engine::param::suggest(name, names.iter().copied()).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
-            errs.push((format!(".{name}"), format!("unknown attribute '{name}'{hint}; volumes have {}", names.join(", "))));
+            let hint = pvr_engine::param::suggest(name, names.iter().copied())
+                .map(|s| format!(" (did you mean '{s}'?)"))
+                .unwrap_or_default();
+            errs.push((
+                format!(".{name}"),
+                format!("unknown attribute '{name}'{hint}; volumes have {}", names.join(", ")),
+            ));
             continue;
         }
         match pvr_engine::param::normalize(&ParamKind::Color, scale) {
@@ -96,7 +105,9 @@ impl Volume for VoxelVolume {
 
     #[inline]
     fn sample(&self, attr: Attr, ws_p: DVec3, _time: f64) -> [f32; 3] {
-        let Some(s) = self.scale(attr) else { return [0.0; 3] };
+        let Some(s) = self.scale(attr) else {
+            return [0.0; 3];
+        };
         let vs = self.buffer.mapping.world_to_voxel(ws_p);
         if !in_bounds(&self.buffer, vs) {
             return [0.0; 3];
@@ -118,7 +129,9 @@ impl Volume for VoxelVolume {
         let o = m.world_to_local(ray.origin);
         let d = m.world_to_local.transform_vector3(ray.dir);
         let unit = BBox { min: DVec3::ZERO, max: DVec3::ONE };
-        let Some((t0, t1)) = intersect_box(o, d, &unit) else { return };
+        let Some((t0, t1)) = intersect_box(o, d, &unit) else {
+            return;
+        };
         let vs_near = m.world_to_voxel(ray.at(t0));
         let vs_far = m.world_to_voxel(ray.at(t1));
         let voxels = (vs_far - vs_near).length();
@@ -137,7 +150,13 @@ impl Volume for VoxelVolume {
     fn info(&self) -> Vec<String> {
         let mut lines: Vec<String> = self.attrs.iter().map(|(a, _)| format!("a {}", a.name())).collect();
         for (a, c) in &self.attrs {
-            lines.push(format!("i {} : ({} {} {})", a.name(), fmt_g(c[0] as f64), fmt_g(c[1] as f64), fmt_g(c[2] as f64)));
+            lines.push(format!(
+                "i {} : ({} {} {})",
+                a.name(),
+                fmt_g(c[0] as f64),
+                fmt_g(c[1] as f64),
+                fmt_g(c[2] as f64)
+            ));
         }
         lines.push("i Empty space optimization disabled".into());
         lines.push(format!("p {}", self.phase.name()));
@@ -154,10 +173,30 @@ impl NodeType for VoxelVolumeNode {
             inputs: vec![PortSpec::one("buffer", "VoxelBuffer", "the voxel data")],
             output: "Volume",
             params: vec![
-                ParamSpec::new("attributes", ParamKind::Json { validator: validate_attributes, schema: "{attribute: colour}" }, json!({"scattering": [1.0, 1.0, 1.0]}), "attribute scales"),
-                ParamSpec::new("interpolation", ParamKind::Enum(&["none", "linear"]), json!("linear"), "voxel interpolation"),
-                ParamSpec::new("empty_space_optimization", ParamKind::Bool, json!(true), "skip empty blocks of sparse buffers"),
-                ParamSpec::new("phase", ParamKind::Json { validator: validate_phase, schema: "{type, ...}" }, json!({"type": "Isotropic"}), "phase function"),
+                ParamSpec::new(
+                    "attributes",
+                    ParamKind::Json { validator: validate_attributes, schema: "{attribute: colour}" },
+                    json!({"scattering": [1.0, 1.0, 1.0]}),
+                    "attribute scales",
+                ),
+                ParamSpec::new(
+                    "interpolation",
+                    ParamKind::Enum(&["none", "linear"]),
+                    json!("linear"),
+                    "voxel interpolation",
+                ),
+                ParamSpec::new(
+                    "empty_space_optimization",
+                    ParamKind::Bool,
+                    json!(true),
+                    "skip empty blocks of sparse buffers",
+                ),
+                ParamSpec::new(
+                    "phase",
+                    ParamKind::Json { validator: validate_phase, schema: "{type, ...}" },
+                    json!({"type": "Isotropic"}),
+                    "phase function",
+                ),
             ],
             disk_cache: true,
             sink: false,
@@ -171,7 +210,8 @@ impl NodeType for VoxelVolumeNode {
     }
 
     fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
-        let buffer = pvr_engine::downcast::<VoxelBuffer>(&dec.get_ref()?).ok_or("referenced value is not a voxel buffer")?;
+        let buffer =
+            pvr_engine::downcast::<VoxelBuffer>(&dec.get_ref()?).ok_or("referenced value is not a voxel buffer")?;
         let params: Map<String, J> = serde_json::from_str(&dec.string()?).map_err(|e| e.to_string())?;
         Ok(volume_value(VoxelVolume::new(buffer, &Params::new(params, ".".into()))))
     }

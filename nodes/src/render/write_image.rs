@@ -6,7 +6,10 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use pvr_engine::{CheckCtx, ComputeCtx, Diagnostic, FileRecord, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use pvr_engine::{
+    CheckCtx, ComputeCtx, Diagnostic, FileRecord, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params,
+    PortSpec, Value,
+};
 use pvr_imageio::{encode_exr, encode_png, linear_to_srgb, quantize8};
 
 use super::render_node::Image;
@@ -24,7 +27,17 @@ pub fn encode(img: &Image, path: &Path) -> Result<Vec<u8>, String> {
     match ext.as_deref() {
         Some("exr") => encode_exr(img.width, img.height, &top_down).map_err(|e| e.to_string()),
         Some("png") => {
-            let bytes = top_down.iter().flat_map(|p| [quantize8(linear_to_srgb(p[0])), quantize8(linear_to_srgb(p[1])), quantize8(linear_to_srgb(p[2])), 255]).collect();
+            let bytes = top_down
+                .iter()
+                .flat_map(|p| {
+                    [
+                        quantize8(linear_to_srgb(p[0])),
+                        quantize8(linear_to_srgb(p[1])),
+                        quantize8(linear_to_srgb(p[2])),
+                        255,
+                    ]
+                })
+                .collect();
             encode_png(img.width, img.height, bytes).map_err(|e| e.to_string())
         }
         _ => Err(format!("{}: the extension must be .exr or .png", path.display())),
@@ -50,7 +63,11 @@ impl NodeType for WriteImageNode {
             version: 1,
             inputs: vec![PortSpec::one("image", "Image", "the image to write")],
             output: "File",
-            params: vec![ParamSpec::required("path", ParamKind::OutputPath, "output file (.exr or .png), relative to the graph file")],
+            params: vec![ParamSpec::required(
+                "path",
+                ParamKind::OutputPath,
+                "output file (.exr or .png), relative to the graph file",
+            )],
             disk_cache: true,
             sink: true,
             globals: &[],
@@ -61,7 +78,9 @@ impl NodeType for WriteImageNode {
         let path = p.path("path");
         match path.extension().and_then(|e| e.to_str()).map(str::to_lowercase).as_deref() {
             Some("exr") | Some("png") => vec![],
-            _ => vec![ctx.error("path", format!("cannot write '{}': the extension must be .exr or .png", p.str("path")))],
+            _ => {
+                vec![ctx.error("path", format!("cannot write '{}': the extension must be .exr or .png", p.str("path")))]
+            }
         }
     }
 
@@ -84,7 +103,8 @@ mod tests {
     #[test]
     fn png_is_flipped_srgb_with_opaque_alpha() {
         // Raster row 0 (bottom) is black, row 1 (top) is linear 0.18 with alpha 0.5.
-        let img = Image { width: 1, height: 2, rgba: vec![[0.0; 4], [0.18, 0.18, 0.18, 0.5]], deep_t: None, deep_l: None };
+        let img =
+            Image { width: 1, height: 2, rgba: vec![[0.0; 4], [0.18, 0.18, 0.18, 0.5]], deep_t: None, deep_l: None };
         let bytes = encode(&img, Path::new("x.png")).unwrap();
         let (_, _, px) = pvr_imageio::decode_png(&bytes).unwrap();
         assert_eq!(&px[0..4], &[118, 118, 118, 255]); // top row first: 0.18 → sRGB 0.4614 → 118
