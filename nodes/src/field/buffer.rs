@@ -1,6 +1,11 @@
-//! Voxel buffers (PVR `VoxelBuffer`, Field3D `DenseField<V3f>`): float32 RGB voxels over
-//! a mapping, with the buffer-file encoding the disk cache uses (one bulk copy, no
-//! per-voxel serialisation).
+//! Voxel buffers (PVR `VoxelBuffer`; Field3D `DenseField<V3f>` and `SparseField<V3f>`):
+//! float32 RGB voxels over a mapping, stored densely or in blocks of 8³, 16³ or 32³ that
+//! are allocated on first write (PVR's semantics: any write, even of zero, allocates, and
+//! that decides empty-space runs). Unallocated blocks read as zero. Both storages return
+//! identical values for the same writes.
+//!
+//! The buffer-file / disk-cache encoding is one bulk copy of the voxel data (no per-voxel
+//! serialisation).
 
 use glam::DMat4;
 use pvr_engine::{Data, Decoder, Encoder};
@@ -9,21 +14,107 @@ use super::mapping::Mapping;
 
 pub type V3f = [f32; 3];
 
+/// Blocks of 2^order voxels per edge, allocated on first write.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Blocks {
+    pub order: u32,
+    /// Blocks per axis.
+    pub bres: [usize; 3],
+    pub blocks: Vec<Option<Box<[V3f]>>>,
+}
+
+impl Blocks {
+    fn new(res: [usize; 3], order: u32) -> Blocks {
+        let bs = 1usize << order;
+        let bres = res.map(|r| r.div_ceil(bs));
+        Blocks { order, bres, blocks: vec![None; bres.iter().product()] }
+    }
+    #[inline]
+    pub fn block_size(&self) -> usize {
+        1 << self.order
+    }
+    #[inline]
+    fn locate(&self, i: usize, j: usize, k: usize) -> (usize, usize) {
+        let (o, m) = (self.order, (1usize << self.order) - 1);
+        let b = (i >> o) + self.bres[0] * ((j >> o) + self.bres[1] * (k >> o));
+        let v = (i & m) + ((j & m) << o) + ((k & m) << (2 * o));
+        (b, v)
+    }
+    #[inline]
+    pub fn is_allocated(&self, bi: usize, bj: usize, bk: usize) -> bool {
+        self.blocks[bi + self.bres[0] * (bj + self.bres[1] * bk)].is_some()
+    }
+    pub fn allocated(&self) -> usize {
+        self.blocks.iter().filter(|b| b.is_some()).count()
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Storage {
+    /// x fastest, then y, then z.
+    Dense(Vec<V3f>),
+    Sparse(Blocks),
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct VoxelBuffer {
     pub mapping: Mapping,
-    /// x fastest, then y, then z.
-    pub data: Vec<V3f>,
+    pub storage: Storage,
+}
+
+/// A mutable view of the voxels with k in `k0..k1`, disjoint from other slabs, so
+/// slabs can be written in parallel.
+pub enum SlabMut<'a> {
+    Dense { res: [usize; 3], k0: usize, data: &'a mut [V3f] },
+    Sparse { res: [usize; 3], k0: usize, order: u32, bres: [usize; 3], blocks: &'a mut [Option<Box<[V3f]>>] },
+}
+
+impl SlabMut<'_> {
+    /// Adds to a voxel (allocating its block).
+    #[inline]
+    pub fn add(&mut self, i: usize, j: usize, k: usize, v: V3f) {
+        let cell = match self {
+            SlabMut::Dense { res, k0, data } => &mut data[i + res[0] * (j + res[1] * (k - *k0))],
+            SlabMut::Sparse { k0, order, bres, blocks, .. } => {
+                let (o, m) = (*order, (1usize << *order) - 1);
+                let b = (i >> o) + bres[0] * ((j >> o) + bres[1] * ((k - *k0) >> o));
+                let block = blocks[b].get_or_insert_with(|| vec![[0.0; 3]; 1 << (3 * o)].into_boxed_slice());
+                &mut block[(i & m) + ((j & m) << o) + ((k & m) << (2 * o))]
+            }
+        };
+        for c in 0..3 {
+            cell[c] += v[c];
+        }
+    }
+    pub fn res(&self) -> [usize; 3] {
+        match self {
+            SlabMut::Dense { res, .. } | SlabMut::Sparse { res, .. } => *res,
+        }
+    }
+    /// The slab's k range (inclusive), clipped to the buffer.
+    pub fn k_range(&self) -> (usize, usize) {
+        match self {
+            SlabMut::Dense { k0, .. } => (*k0, *k0),
+            SlabMut::Sparse { res, k0, order, .. } => (*k0, (*k0 + (1 << order) - 1).min(res[2] - 1)),
+        }
+    }
 }
 
 impl VoxelBuffer {
     /// A zeroed dense buffer.
     pub fn dense(mapping: Mapping) -> VoxelBuffer {
         let n = mapping.res.iter().product();
-        VoxelBuffer { mapping, data: vec![[0.0; 3]; n] }
+        VoxelBuffer { mapping, storage: Storage::Dense(vec![[0.0; 3]; n]) }
     }
 
-    /// Bytes of voxel data for a resolution (for memory checks before allocating).
+    /// An empty sparse buffer with blocks of `block_size`³ (8, 16 or 32).
+    pub fn sparse(mapping: Mapping, block_size: usize) -> VoxelBuffer {
+        let order = block_size.trailing_zeros();
+        let blocks = Blocks::new(mapping.res, order);
+        VoxelBuffer { mapping, storage: Storage::Sparse(blocks) }
+    }
+
+    /// Bytes of voxel data for a dense resolution (for memory checks before allocating).
     pub fn dense_bytes(res: [usize; 3]) -> u128 {
         res.iter().map(|&r| r as u128).product::<u128>() * std::mem::size_of::<V3f>() as u128
     }
@@ -34,18 +125,100 @@ impl VoxelBuffer {
     }
 
     #[inline]
-    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
-        let r = self.mapping.res;
-        i + r[0] * (j + r[1] * k)
-    }
-
-    #[inline]
     pub fn value(&self, i: usize, j: usize, k: usize) -> V3f {
-        self.data[self.index(i, j, k)]
+        match &self.storage {
+            Storage::Dense(d) => {
+                let r = self.mapping.res;
+                d[i + r[0] * (j + r[1] * k)]
+            }
+            Storage::Sparse(b) => {
+                let (bi, vi) = b.locate(i, j, k);
+                match &b.blocks[bi] {
+                    Some(block) => block[vi],
+                    None => [0.0; 3],
+                }
+            }
+        }
     }
 
+    /// Sets a voxel (allocating its block).
+    pub fn set(&mut self, i: usize, j: usize, k: usize, v: V3f) {
+        let r = self.mapping.res;
+        match &mut self.storage {
+            Storage::Dense(d) => d[i + r[0] * (j + r[1] * k)] = v,
+            Storage::Sparse(b) => {
+                let (bi, vi) = b.locate(i, j, k);
+                let n = 1 << (3 * b.order);
+                b.blocks[bi].get_or_insert_with(|| vec![[0.0; 3]; n].into_boxed_slice())[vi] = v;
+            }
+        }
+    }
+
+    /// Adds to a voxel (allocating its block).
+    pub fn add(&mut self, i: usize, j: usize, k: usize, v: V3f) {
+        let old = self.value(i, j, k);
+        self.set(i, j, k, [old[0] + v[0], old[1] + v[1], old[2] + v[2]]);
+    }
+
+    /// Disjoint z-slabs for parallel writing: single slices for dense storage, block
+    /// layers for sparse storage. Only slabs touching `k_lo..=k_hi` are returned.
+    pub fn slabs_mut(&mut self, k_lo: usize, k_hi: usize) -> Vec<SlabMut<'_>> {
+        let res = self.mapping.res;
+        match &mut self.storage {
+            Storage::Dense(d) => {
+                let slice = res[0] * res[1];
+                d[k_lo * slice..(k_hi + 1) * slice]
+                    .chunks_mut(slice)
+                    .enumerate()
+                    .map(|(dk, data)| SlabMut::Dense { res, k0: k_lo + dk, data })
+                    .collect()
+            }
+            Storage::Sparse(b) => {
+                let (o, bres) = (b.order, b.bres);
+                let layer = bres[0] * bres[1];
+                let (b_lo, b_hi) = (k_lo >> o, k_hi >> o);
+                b.blocks[b_lo * layer..(b_hi + 1) * layer]
+                    .chunks_mut(layer)
+                    .enumerate()
+                    .map(|(dk, blocks)| SlabMut::Sparse { res, k0: (b_lo + dk) << o, order: o, bres, blocks })
+                    .collect()
+            }
+        }
+    }
+
+    /// Calls `f(i, j, k, value)` for every voxel, x fastest (unallocated blocks read 0).
+    pub fn for_each(&self, mut f: impl FnMut(usize, usize, usize, V3f)) {
+        let r = self.res();
+        for k in 0..r[2] {
+            for j in 0..r[1] {
+                for i in 0..r[0] {
+                    f(i, j, k, self.value(i, j, k));
+                }
+            }
+        }
+    }
+
+    /// Allocated blocks as (block index (bi, bj, bk), voxels); dense storage is one block.
+    pub fn blocks(&self) -> Option<&Blocks> {
+        match &self.storage {
+            Storage::Sparse(b) => Some(b),
+            Storage::Dense(_) => None,
+        }
+    }
+
+    pub fn is_sparse(&self) -> bool {
+        matches!(self.storage, Storage::Sparse(_))
+    }
+
+    /// Bytes actually held: voxel data plus, for sparse buffers, the block table.
     pub fn memory_bytes(&self) -> usize {
-        self.data.len() * std::mem::size_of::<V3f>()
+        match &self.storage {
+            Storage::Dense(d) => d.len() * std::mem::size_of::<V3f>(),
+            Storage::Sparse(b) => {
+                let per_block = std::mem::size_of::<V3f>() << (3 * b.order);
+                b.allocated() * per_block + b.blocks.len() * std::mem::size_of::<Option<Box<[V3f]>>>()
+            }
+        }
     }
 
     /// PVR's log line value: `Voxel buffer memory use: <MB>MB` (MiB, truncated).
@@ -53,40 +226,119 @@ impl VoxelBuffer {
         self.memory_bytes() / (1024 * 1024)
     }
 
+    pub fn structure_text(&self) -> String {
+        let r = self.res();
+        match &self.storage {
+            Storage::Dense(_) => format!("dense {}x{}x{}", r[0], r[1], r[2]),
+            Storage::Sparse(b) => format!(
+                "sparse {}x{}x{} ({}³ blocks, {} of {} allocated)",
+                r[0],
+                r[1],
+                r[2],
+                b.block_size(),
+                b.allocated(),
+                b.blocks.len()
+            ),
+        }
+    }
+
     pub fn encode_into(&self, enc: &mut Encoder) {
-        enc.u32(1); // layout version: dense uniform
+        enc.u32(2); // layout version
         for r in self.mapping.res {
             enc.u64(r as u64);
         }
         enc.f64s(&self.mapping.local_to_world.to_cols_array());
-        enc.raw_aligned(bytemuck::cast_slice(&self.data));
+        match &self.storage {
+            Storage::Dense(d) => {
+                enc.u8(0);
+                enc.raw_aligned(bytemuck::cast_slice(d));
+            }
+            Storage::Sparse(b) => {
+                enc.u8(1);
+                enc.u32(b.order);
+                let present: Vec<u8> = b.blocks.iter().map(|x| x.is_some() as u8).collect();
+                enc.raw_aligned(&present);
+                let mut data: Vec<V3f> = Vec::with_capacity(b.allocated() << (3 * b.order));
+                for block in b.blocks.iter().flatten() {
+                    data.extend_from_slice(block);
+                }
+                enc.raw_aligned(bytemuck::cast_slice(&data));
+            }
+        }
     }
 
     pub fn decode_from(dec: &mut Decoder) -> Result<VoxelBuffer, String> {
         let layout = dec.u32()?;
-        if layout != 1 {
+        if layout != 2 {
             return Err(format!("unknown buffer layout {layout}"));
         }
         let mut res = [0usize; 3];
         for r in res.iter_mut() {
             *r = dec.u64()? as usize;
         }
-        let ltw = DMat4::from_cols_array(&dec.f64s::<16>()?);
-        let bytes = dec.raw_aligned()?;
-        let n = res.iter().try_fold(1usize, |a, &r| a.checked_mul(r)).ok_or("resolution overflows")?;
-        if bytes.len() != n * std::mem::size_of::<V3f>() {
-            return Err(format!("voxel data is {} bytes, resolution needs {}", bytes.len(), n * 12));
+        if res.contains(&0) {
+            return Err("zero resolution".into());
         }
-        let mut data = vec![[0.0f32; 3]; n];
-        bytemuck::cast_slice_mut::<V3f, u8>(&mut data).copy_from_slice(bytes);
-        Ok(VoxelBuffer { mapping: Mapping::uniform(ltw, res), data })
+        let ltw = DMat4::from_cols_array(&dec.f64s::<16>()?);
+        let mapping = Mapping::uniform(ltw, res);
+        let n = res.iter().try_fold(1usize, |a, &r| a.checked_mul(r)).ok_or("resolution overflows")?;
+        match dec.u8()? {
+            0 => {
+                let bytes = dec.raw_aligned()?;
+                if bytes.len() != n * 12 {
+                    return Err(format!("voxel data is {} bytes, resolution needs {}", bytes.len(), n * 12));
+                }
+                let mut data = vec![[0.0f32; 3]; n];
+                bytemuck::cast_slice_mut::<V3f, u8>(&mut data).copy_from_slice(bytes);
+                Ok(VoxelBuffer { mapping, storage: Storage::Dense(data) })
+            }
+            1 => {
+                let order = dec.u32()?;
+                if !(3..=5).contains(&order) {
+                    return Err(format!("bad block order {order}"));
+                }
+                let mut blocks = Blocks::new(res, order);
+                let present = dec.raw_aligned()?;
+                if present.len() != blocks.blocks.len() {
+                    return Err("block table does not match the resolution".into());
+                }
+                let bytes = dec.raw_aligned()?;
+                let per = 1usize << (3 * order);
+                let count = present.iter().filter(|&&p| p == 1).count();
+                if bytes.len() != count * per * 12 {
+                    return Err("sparse voxel data does not match its block table".into());
+                }
+                let mut chunks = bytes.chunks_exact(per * 12);
+                for (slot, &p) in blocks.blocks.iter_mut().zip(present) {
+                    if p == 1 {
+                        let mut block = vec![[0.0f32; 3]; per].into_boxed_slice();
+                        bytemuck::cast_slice_mut::<V3f, u8>(&mut block)
+                            .copy_from_slice(chunks.next().ok_or("missing block")?);
+                        *slot = Some(block);
+                    }
+                }
+                Ok(VoxelBuffer { mapping, storage: Storage::Sparse(blocks) })
+            }
+            s => Err(format!("unknown storage {s}")),
+        }
+    }
+}
+
+/// Sets every voxel to `f(linear index)` (x fastest); for tests and procedural fills.
+pub fn fill(buf: &mut VoxelBuffer, f: impl Fn(usize) -> V3f) {
+    let r = buf.res();
+    for k in 0..r[2] {
+        for j in 0..r[1] {
+            for i in 0..r[0] {
+                buf.set(i, j, k, f(i + r[0] * (j + r[1] * k)));
+            }
+        }
     }
 }
 
 impl Data for VoxelBuffer {
     fn summary(&self) -> String {
-        let r = self.res();
-        format!("dense {}x{}x{}, {:.1} MB", r[0], r[1], r[2], self.memory_bytes() as f64 / 1e6)
+        format!("{}, {:.1} MB", self.structure_text(), self.memory_bytes() as f64 / 1e6)
     }
     fn size_bytes(&self) -> usize {
         self.memory_bytes()
@@ -101,20 +353,88 @@ impl Data for VoxelBuffer {
 mod tests {
     use super::*;
     use crate::util::bbox::BBox;
+    use crate::util::rand::Rand48;
     use glam::DVec3;
+
+    fn mapping(res: [usize; 3]) -> Mapping {
+        Mapping::from_bounds(&BBox { min: DVec3::splat(-1.5), max: DVec3::new(2.0, 1.0, 0.3) }, res)
+    }
+
+    fn random_writes(b: &mut VoxelBuffer, seed: u64) {
+        let r = b.res();
+        let mut rng = Rand48::new(seed);
+        for _ in 0..500 {
+            let (i, j, k) = (
+                (rng.nextf() * r[0] as f64) as usize,
+                (rng.nextf() * r[1] as f64) as usize,
+                (rng.nextf() * r[2] as f64) as usize,
+            );
+            b.add(i, j, k, [rng.nextf() as f32, 0.5, -1.0]);
+        }
+    }
 
     #[test]
     fn encoding_round_trips_exactly() {
-        let m = Mapping::from_bounds(&BBox { min: DVec3::splat(-1.5), max: DVec3::new(2.0, 1.0, 0.3) }, [3, 4, 5]);
-        let mut b = VoxelBuffer::dense(m);
-        for (i, v) in b.data.iter_mut().enumerate() {
-            *v = [i as f32, 0.5, -(i as f32) * 1e-3];
+        for sparse in [None, Some(8), Some(16)] {
+            let m = mapping([19, 24, 5]);
+            let mut b = match sparse {
+                None => VoxelBuffer::dense(m),
+                Some(bs) => VoxelBuffer::sparse(m, bs),
+            };
+            random_writes(&mut b, 1);
+            let mut enc = Encoder::standalone();
+            b.encode_into(&mut enc);
+            let bytes = enc.into_bytes();
+            assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap(), b);
+            assert!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes[..bytes.len() - 4], vec![])).is_err());
         }
-        let mut enc = Encoder::standalone();
-        b.encode_into(&mut enc);
-        let bytes = enc.into_bytes();
-        let back = VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap();
-        assert_eq!(back, b);
-        assert!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes[..bytes.len() - 4], vec![])).is_err());
+    }
+
+    #[test]
+    fn dense_and_sparse_hold_identical_values_for_the_same_writes() {
+        for bs in [8, 16, 32] {
+            let mut d = VoxelBuffer::dense(mapping([40, 33, 17]));
+            let mut s = VoxelBuffer::sparse(mapping([40, 33, 17]), bs);
+            random_writes(&mut d, 9);
+            random_writes(&mut s, 9);
+            let mut dv = Vec::new();
+            d.for_each(|_, _, _, v| dv.push(v));
+            let mut sv = Vec::new();
+            s.for_each(|_, _, _, v| sv.push(v));
+            assert_eq!(dv, sv, "block size {bs}");
+        }
+    }
+
+    #[test]
+    fn blocks_are_allocated_on_first_write_even_of_zero() {
+        let mut s = VoxelBuffer::sparse(mapping([40, 40, 40]), 16);
+        assert_eq!(s.blocks().unwrap().allocated(), 0);
+        s.add(17, 0, 33, [0.0; 3]);
+        let b = s.blocks().unwrap();
+        assert_eq!(b.allocated(), 1);
+        assert!(b.is_allocated(1, 0, 2));
+        assert_eq!(b.bres, [3, 3, 3]);
+        assert_eq!(s.memory_bytes(), 16 * 16 * 16 * 12 + 27 * std::mem::size_of::<Option<Box<[V3f]>>>());
+    }
+
+    #[test]
+    fn slabs_write_the_same_voxels_as_direct_writes() {
+        for bs in [None, Some(8)] {
+            let m = mapping([20, 12, 30]);
+            let mut b = match bs {
+                None => VoxelBuffer::dense(m),
+                Some(bs) => VoxelBuffer::sparse(m, bs),
+            };
+            for mut slab in b.slabs_mut(3, 25) {
+                let (k0, k1) = slab.k_range();
+                for k in k0.max(3)..=k1.min(25) {
+                    slab.add(5, 7, k, [k as f32; 3]);
+                }
+            }
+            for k in 0..30 {
+                let expect = if (3..=25).contains(&k) { k as f32 } else { 0.0 };
+                assert_eq!(b.value(5, 7, k)[0], expect);
+            }
+        }
     }
 }

@@ -125,9 +125,7 @@ mod tests {
             &BBox { min: DVec3::splat(-1.0), max: DVec3::new(1.0, 2.0, 3.0) },
             [5, 6, 7],
         ));
-        for (i, v) in b.data.iter_mut().enumerate() {
-            *v = [i as f32 * 0.25, 1.0, 2.0];
-        }
+        crate::field::buffer::fill(&mut b, |i| [i as f32 * 0.25, 1.0, 2.0]);
         b
     }
 

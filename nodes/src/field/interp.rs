@@ -1,9 +1,65 @@
-//! Voxel interpolation (PVR 3.6; Field3D `LinearFieldInterp`): sample points sit at
-//! voxel centres, so `p = vsP - 0.5`; indices are clamped to the data window.
+//! Voxel interpolation (PVR 3.6; Field3D `FieldInterp.h`, PVR `CubicInterp.h`,
+//! `GaussianInterp.h`, `MitchellInterp.h`). Sample points sit at voxel centres, so every
+//! scheme works on `p = vsP - 0.5`, and indices are clamped to the data window.
 
 use glam::DVec3;
 
 use super::buffer::{V3f, VoxelBuffer};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Interpolation {
+    /// `value(floor(vsP))`.
+    None,
+    /// Field3D trilinear.
+    Linear,
+    /// Catmull-Rom over 4³ voxels (PVR `TriCubicFieldInterp`).
+    Cubic,
+    /// Field3D `CubicFieldInterp`: cubic Hermite with central-difference slopes, flat
+    /// where neighbours are equal. Field3D stops there and still overshoots (e.g. on
+    /// 0, 0.95, 1, 0); here slopes are also limited as Fritsch–Carlson prescribe, which
+    /// changes nothing where Field3D is already monotone.
+    MonotonicCubic,
+    /// Normalised 4³ Gaussian, α = 2, width 2.
+    Gaussian,
+    /// Normalised 4³ Mitchell–Netravali, B = C = 1/3.
+    Mitchell,
+}
+
+impl Interpolation {
+    pub const NAMES: &'static [&'static str] = &["none", "linear", "cubic", "monotonic_cubic", "gaussian", "mitchell"];
+
+    pub fn from_name(s: &str) -> Interpolation {
+        match s {
+            "none" => Interpolation::None,
+            "cubic" => Interpolation::Cubic,
+            "monotonic_cubic" => Interpolation::MonotonicCubic,
+            "gaussian" => Interpolation::Gaussian,
+            "mitchell" => Interpolation::Mitchell,
+            _ => Interpolation::Linear,
+        }
+    }
+
+    #[inline]
+    pub fn sample(self, buf: &VoxelBuffer, vs: DVec3) -> V3f {
+        match self {
+            Interpolation::None => {
+                let r = buf.res();
+                let c = |v: f64, n: usize| (v.floor().max(0.0) as usize).min(n - 1);
+                buf.value(c(vs.x, r[0]), c(vs.y, r[1]), c(vs.z, r[2]))
+            }
+            Interpolation::Linear => linear(buf, vs),
+            Interpolation::Cubic => catmull_rom(buf, vs),
+            Interpolation::MonotonicCubic => monotonic_cubic(buf, vs),
+            Interpolation::Gaussian => filtered(buf, vs, gaussian),
+            Interpolation::Mitchell => filtered(buf, vs, mitchell),
+        }
+    }
+}
+
+#[inline]
+fn clamp_idx(v: i64, n: usize) -> usize {
+    v.clamp(0, n as i64 - 1) as usize
+}
 
 /// Trilinear interpolation at continuous voxel-space position `vs`.
 #[inline]
@@ -15,10 +71,9 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
     let f1 = [(c1[0] + 1) as f64 - p.x, (c1[1] + 1) as f64 - p.y, (c1[2] + 1) as f64 - p.z];
     let f1 = [f1[0] as f32, f1[1] as f32, f1[2] as f32];
     let f2 = [1.0 - f1[0], 1.0 - f1[1], 1.0 - f1[2]];
-    let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
-    let (x1, x2) = (clamp(c1[0], r[0]), clamp(c1[0] + 1, r[0]));
-    let (y1, y2) = (clamp(c1[1], r[1]), clamp(c1[1] + 1, r[1]));
-    let (z1, z2) = (clamp(c1[2], r[2]), clamp(c1[2] + 1, r[2]));
+    let (x1, x2) = (clamp_idx(c1[0], r[0]), clamp_idx(c1[0] + 1, r[0]));
+    let (y1, y2) = (clamp_idx(c1[1], r[1]), clamp_idx(c1[1] + 1, r[1]));
+    let (z1, z2) = (clamp_idx(c1[2], r[2]), clamp_idx(c1[2] + 1, r[2]));
     let v = |i, j, k| buf.value(i, j, k);
     let mut out = [0.0f32; 3];
     let (a, b, c, d) = (v(x1, y1, z1), v(x1, y1, z2), v(x1, y2, z1), v(x1, y2, z2));
@@ -28,6 +83,144 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
             + f2[0] * (f1[1] * (f1[2] * e[ch] + f2[2] * f[ch]) + f2[1] * (f1[2] * g[ch] + f2[2] * h[ch]));
     }
     out
+}
+
+/// The 4³ neighbourhood starting at `c` (clamped), indexed [x][y][z].
+#[inline]
+fn gather(buf: &VoxelBuffer, c: [i64; 3]) -> [[[V3f; 4]; 4]; 4] {
+    let r = buf.res();
+    let mut v = [[[[0.0f32; 3]; 4]; 4]; 4];
+    for (ii, plane) in v.iter_mut().enumerate() {
+        for (ji, row) in plane.iter_mut().enumerate() {
+            for (ki, cell) in row.iter_mut().enumerate() {
+                let (i, j, k) = (
+                    clamp_idx(c[0] + ii as i64, r[0]),
+                    clamp_idx(c[1] + ji as i64, r[1]),
+                    clamp_idx(c[2] + ki as i64, r[2]),
+                );
+                *cell = buf.value(i, j, k);
+            }
+        }
+    }
+    v
+}
+
+/// One-dimensional Catmull-Rom (PVR `cubicInterp`).
+#[inline]
+fn cubic1(x: f32, p: [f32; 4]) -> f32 {
+    p[1] + 0.5
+        * x
+        * (p[2] - p[0] + x * (2.0 * p[0] - 5.0 * p[1] + 4.0 * p[2] - p[3] + x * (3.0 * (p[1] - p[2]) + p[3] - p[0])))
+}
+
+/// Field3D `monotonicCubicInterpolant` (per channel) with the Fritsch–Carlson slope
+/// limiter, so the result stays between f[1] and f[2].
+#[inline]
+fn monotonic1(t: f32, f: [f32; 4]) -> f32 {
+    let (mut d_k, mut d_k1) = (0.5 * (f[2] - f[0]), 0.5 * (f[3] - f[1]));
+    let delta = f[2] - f[1];
+    if delta == 0.0 {
+        d_k = 0.0;
+        d_k1 = 0.0;
+    } else {
+        let (alpha, beta) = ((d_k / delta).max(0.0), (d_k1 / delta).max(0.0));
+        let r2 = alpha * alpha + beta * beta;
+        let tau = if r2 > 9.0 { 3.0 / r2.sqrt() } else { 1.0 };
+        d_k = tau * alpha * delta;
+        d_k1 = tau * beta * delta;
+    }
+    let (a0, a1) = (f[1], d_k);
+    let a2 = 3.0 * delta - 2.0 * d_k - d_k1;
+    let a3 = d_k + d_k1 - 2.0 * delta;
+    let (t2, t3) = (t * t, t * t * t);
+    a3 * t3 + a2 * t2 + a1 * t + a0
+}
+
+/// Separable 4×4×4 interpolation: z, then y, then x.
+#[inline]
+fn tri(v: &[[[V3f; 4]; 4]; 4], t: [f32; 3], f: impl Fn(f32, [f32; 4]) -> f32) -> V3f {
+    let mut out = [0.0f32; 3];
+    for ch in 0..3 {
+        let mut xs = [0.0f32; 4];
+        for (ii, x) in xs.iter_mut().enumerate() {
+            let mut ys = [0.0f32; 4];
+            for (ji, y) in ys.iter_mut().enumerate() {
+                let c = &v[ii][ji];
+                *y = f(t[2], [c[0][ch], c[1][ch], c[2][ch], c[3][ch]]);
+            }
+            *x = f(t[1], ys);
+        }
+        out[ch] = f(t[0], xs);
+    }
+    out
+}
+
+fn catmull_rom(buf: &VoxelBuffer, vs: DVec3) -> V3f {
+    let p = vs - DVec3::splat(0.5);
+    let c = [p.x.floor() as i64 - 1, p.y.floor() as i64 - 1, p.z.floor() as i64 - 1];
+    let t = [(p.x - p.x.floor()) as f32, (p.y - p.y.floor()) as f32, (p.z - p.z.floor()) as f32];
+    tri(&gather(buf, c), t, cubic1)
+}
+
+fn monotonic_cubic(buf: &VoxelBuffer, vs: DVec3) -> V3f {
+    let p = vs - DVec3::splat(0.5);
+    let f = p.floor();
+    let c = [f.x as i64 - 1, f.y as i64 - 1, f.z as i64 - 1];
+    let t = [(p.x - f.x) as f32, (p.y - f.y) as f32, (p.z - f.z) as f32];
+    tri(&gather(buf, c), t, monotonic1)
+}
+
+#[inline]
+fn gaussian(x: f32) -> f32 {
+    const ALPHA: f32 = 2.0;
+    let edge = (-ALPHA * 2.0 * 2.0).exp();
+    ((-ALPHA * x * x).exp() - edge).max(0.0)
+}
+
+#[inline]
+fn mitchell(x: f32) -> f32 {
+    const B: f32 = 1.0 / 3.0;
+    const C: f32 = 1.0 / 3.0;
+    let ax = x.abs();
+    if ax < 1.0 {
+        ((12.0 - 9.0 * B - 6.0 * C) * ax * ax * ax + (-18.0 + 12.0 * B + 6.0 * C) * ax * ax + (6.0 - 2.0 * B)) / 6.0
+    } else if ax < 2.0 {
+        ((-B - 6.0 * C) * ax * ax * ax
+            + (6.0 * B + 30.0 * C) * ax * ax
+            + (-12.0 * B - 48.0 * C) * ax
+            + (8.0 * B + 24.0 * C))
+            / 6.0
+    } else {
+        0.0
+    }
+}
+
+/// Normalised 4³ filter around `vs` (PVR `GaussianFieldInterp`, `MitchellFieldInterp`):
+/// the position is clamped to ≥ 0.5, weights use voxel centres, indices are clamped.
+fn filtered(buf: &VoxelBuffer, vs: DVec3, kernel: fn(f32) -> f32) -> V3f {
+    let cv = vs.max(DVec3::splat(0.5));
+    let p = cv - DVec3::splat(0.5);
+    let c = [p.x.floor() as i64 - 1, p.y.floor() as i64 - 1, p.z.floor() as i64 - 1];
+    let v = gather(buf, c);
+    let w = |a: usize, i: i64, x: f64| kernel((i + a as i64) as f32 + 0.5 - x as f32);
+    let (wx, wy, wz) = (
+        [0, 1, 2, 3].map(|a| w(a, c[0], cv.x)),
+        [0, 1, 2, 3].map(|a| w(a, c[1], cv.y)),
+        [0, 1, 2, 3].map(|a| w(a, c[2], cv.z)),
+    );
+    let (mut out, mut norm) = ([0.0f32; 3], 0.0f32);
+    for k in 0..4 {
+        for j in 0..4 {
+            for i in 0..4 {
+                let weight = wx[i] * wy[j] * wz[k];
+                for ch in 0..3 {
+                    out[ch] += weight * v[i][j][k][ch];
+                }
+                norm += weight;
+            }
+        }
+    }
+    out.map(|x| x / norm)
 }
 
 /// PVR `Math::isInBounds`: continuous vsP within [0, res - 1] (so the upper half-voxel
@@ -48,24 +241,97 @@ mod tests {
     use super::*;
     use crate::field::mapping::Mapping;
     use crate::util::bbox::BBox;
+    use crate::util::rand::Rand48;
 
-    #[test]
-    fn trilinear_reproduces_a_linear_field() {
-        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, [6, 5, 4]);
-        let mut b = VoxelBuffer::dense(m);
-        let f = |p: DVec3| (1.0 + 2.0 * p.x - 0.5 * p.y + 0.25 * p.z) as f32;
-        for k in 0..4 {
-            for j in 0..5 {
-                for i in 0..6 {
-                    let idx = b.index(i, j, k);
-                    b.data[idx] = [f(DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5)); 3];
+    fn filled(res: [usize; 3], f: impl Fn(usize, usize, usize) -> f32) -> VoxelBuffer {
+        let mut b = VoxelBuffer::dense(Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, res));
+        for k in 0..res[2] {
+            for j in 0..res[1] {
+                for i in 0..res[0] {
+                    b.set(i, j, k, [f(i, j, k); 3]);
                 }
             }
         }
-        for p in [DVec3::new(0.7, 1.3, 2.2), DVec3::new(3.9, 2.5, 0.6), DVec3::new(5.5, 4.5, 3.5)] {
-            assert!((linear(&b, p)[0] - f(p)).abs() < 1e-5, "{p}");
+        b
+    }
+
+    #[test]
+    fn trilinear_reproduces_a_linear_field() {
+        let f = |p: DVec3| (1.0 + 2.0 * p.x - 0.5 * p.y + 0.25 * p.z) as f32;
+        let b = filled([6, 5, 4], |i, j, k| f(DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5)));
+        let mut rng = Rand48::new(3);
+        for _ in 0..100 {
+            let p = DVec3::new(rng.nextf_range(0.5, 5.5), rng.nextf_range(0.5, 4.5), rng.nextf_range(0.5, 3.5));
+            assert!((linear(&b, p)[0] - f(p)).abs() < 2e-5, "{p}");
         }
-        assert!(in_bounds(&b, DVec3::new(5.0, 4.0, 3.0)));
-        assert!(!in_bounds(&b, DVec3::new(5.2, 1.0, 1.0)), "last half-voxel is cut off");
+    }
+
+    #[test]
+    fn voxel_centre_convention_and_last_half_voxel_cut_off() {
+        let b = filled([4, 4, 4], |i, _, _| i as f32);
+        // At a voxel centre every scheme returns that voxel's value.
+        for interp in [Interpolation::None, Interpolation::Linear, Interpolation::Cubic, Interpolation::MonotonicCubic]
+        {
+            assert!((interp.sample(&b, DVec3::new(2.5, 1.5, 1.5))[0] - 2.0).abs() < 1e-6, "{interp:?}");
+        }
+        assert_eq!(linear(&b, DVec3::new(2.0, 1.5, 1.5))[0], 1.5, "halfway between centres 1.5 and 2.5");
+        assert!(in_bounds(&b, DVec3::new(3.0, 3.0, 3.0)));
+        assert!(!in_bounds(&b, DVec3::new(3.01, 1.0, 1.0)), "the last half-voxel is outside");
+        assert!(!in_bounds(&b, DVec3::new(-0.01, 1.0, 1.0)));
+    }
+
+    #[test]
+    fn monotonic_cubic_never_overshoots_on_random_step_data() {
+        let mut rng = Rand48::new(11);
+        let b = filled([9, 9, 9], |_, _, _| if rng_bit() { 1.0 } else { 0.0 });
+        fn rng_bit() -> bool {
+            thread_local!(static R: std::cell::RefCell<Rand48> = std::cell::RefCell::new(Rand48::new(5)));
+            R.with(|r| r.borrow_mut().nextf() < 0.5)
+        }
+        for _ in 0..2000 {
+            let p = DVec3::new(rng.nextf_range(0.0, 9.0), rng.nextf_range(0.0, 9.0), rng.nextf_range(0.0, 9.0));
+            let v = Interpolation::MonotonicCubic.sample(&b, p)[0];
+            assert!((-1e-6..=1.0 + 1e-6).contains(&v), "{v} at {p}");
+        }
+    }
+
+    #[test]
+    fn filters_are_normalised_and_smooth() {
+        let b = filled([6, 6, 6], |_, _, _| 3.0);
+        for interp in [Interpolation::Gaussian, Interpolation::Mitchell, Interpolation::Cubic] {
+            assert!((interp.sample(&b, DVec3::new(2.7, 3.1, 0.2))[0] - 3.0).abs() < 1e-5, "{interp:?}");
+        }
+        assert!((mitchell(0.0) - 8.0 / 9.0).abs() < 1e-6);
+        assert_eq!(gaussian(2.0), 0.0);
+    }
+}
+
+#[cfg(test)]
+mod storage_tests {
+    use super::*;
+    use crate::field::mapping::Mapping;
+    use crate::util::bbox::BBox;
+    use crate::util::rand::Rand48;
+
+    #[test]
+    fn dense_and_sparse_interpolate_identically_for_every_scheme() {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, [37, 21, 18]);
+        let (mut dense, mut sparse) = (VoxelBuffer::dense(m.clone()), VoxelBuffer::sparse(m, 8));
+        let mut rng = Rand48::new(42);
+        for _ in 0..3000 {
+            let (i, j, k) =
+                ((rng.nextf() * 37.0) as usize, (rng.nextf() * 21.0) as usize, (rng.nextf() * 18.0) as usize);
+            let v = [rng.nextf() as f32, rng.nextf() as f32 * 2.0, 0.5];
+            dense.add(i, j, k, v);
+            sparse.add(i, j, k, v);
+        }
+        for name in Interpolation::NAMES {
+            let interp = Interpolation::from_name(name);
+            for _ in 0..500 {
+                let p =
+                    DVec3::new(rng.nextf_range(-1.0, 38.0), rng.nextf_range(-1.0, 22.0), rng.nextf_range(-1.0, 19.0));
+                assert_eq!(interp.sample(&dense, p), interp.sample(&sparse, p), "{name} at {p}");
+            }
+        }
     }
 }

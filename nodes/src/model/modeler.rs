@@ -6,7 +6,8 @@
 //! | `resolution` | int or [x, y, z] | — | int: voxels along the longest edge (PVR `setResolution(res)`); list: exact |
 //! | `voxel_size` | float | — | world-space voxel edge (PVR `setVoxelSize`); give this or `resolution` |
 //! | `mapping` | `uniform` | uniform | buffer mapping |
-//! | `structure` | `dense` | dense | voxel storage |
+//! | `structure` | `dense`\|`sparse` | dense | voxel storage |
+//! | `block_size` | 8\|16\|32 | 16 | sparse block edge (blocks are allocated on first write) |
 //! | `bounds` | [[x,y,z],[x,y,z]] | — | explicit world bounds instead of the primitives' |
 //!
 //! Reads `dt` (motion-blur smearing). Output is disk-cached.
@@ -66,7 +67,13 @@ impl NodeType for ModelerNode {
                     "world-space voxel size (instead of resolution)",
                 ),
                 ParamSpec::new("mapping", ParamKind::Enum(&["uniform"]), json!("uniform"), "buffer mapping"),
-                ParamSpec::new("structure", ParamKind::Enum(&["dense"]), json!("dense"), "voxel storage"),
+                ParamSpec::new("structure", ParamKind::Enum(&["dense", "sparse"]), json!("dense"), "voxel storage"),
+                ParamSpec::new(
+                    "block_size",
+                    ParamKind::Int { min: 8, max: 32 },
+                    json!(16),
+                    "sparse block edge: 8, 16 or 32 voxels",
+                ),
                 ParamSpec::optional(
                     "bounds",
                     ParamKind::Json { validator: validate_bounds, schema: "[[x, y, z], [x, y, z]]" },
@@ -86,7 +93,11 @@ impl NodeType for ModelerNode {
             let m = if res { "give either resolution or voxel_size, not both" } else { "set resolution or voxel_size" };
             errs.push(ctx.error("resolution", m));
         }
-        if let Some(J::Array(_)) = p.get("resolution") {
+        if ![8, 16, 32].contains(&p.i64("block_size")) {
+            errs.push(ctx.error("block_size", format!("block size {} is not one of 8, 16, 32", p.i64("block_size"))));
+        }
+        let sparse = p.str("structure") == "sparse";
+        if let (Some(J::Array(_)), false) = (p.get("resolution"), sparse) {
             let r = p.ivec3("resolution").map(|x| x as usize);
             let bytes = VoxelBuffer::dense_bytes(r);
             if bytes > ctx.memory_limit as u128 {
@@ -116,18 +127,26 @@ impl NodeType for ModelerNode {
             return Err(NodeError::msg("the primitives have empty bounds: nothing to model"));
         }
         ctx.detail(format!("Updated bounds to: ({}, {})", fmt_v3(bounds.min), fmt_v3(bounds.max)));
-        ctx.detail("Creating dense buffer");
+        let sparse = ctx.params.str("structure") == "sparse";
+        let block_size = ctx.params.i64("block_size") as usize;
+        if sparse {
+            ctx.detail("Creating sparse buffer");
+            ctx.detail(format!("  Setting block size to {block_size}"));
+        } else {
+            ctx.detail("Creating dense buffer");
+        }
         ctx.detail("Using uniform/matrix mapping");
         let res = resolution(ctx.params, &bounds);
         let bytes = VoxelBuffer::dense_bytes(res);
-        if bytes > ctx.memory_limit as u128 {
+        if !sparse && bytes > ctx.memory_limit as u128 {
             return Err(NodeError::Param {
                 path: format!("nodes.{}.params.resolution", ctx.node_id),
                 message: memory_message(res, bytes, ctx.memory_limit),
             });
         }
         ctx.detail(format!("Setting voxel buffer resolution to: ({} {} {})", res[0], res[1], res[2]));
-        let mut buf = VoxelBuffer::dense(Mapping::from_bounds(&bounds, res));
+        let mapping = Mapping::from_bounds(&bounds, res);
+        let mut buf = if sparse { VoxelBuffer::sparse(mapping, block_size) } else { VoxelBuffer::dense(mapping) };
         for p in &prims {
             ctx.detail(p.raster.describe(&p.geometry));
             p.raster.rasterize(&p.geometry, &mut buf, dt, ctx)?;
@@ -254,8 +273,11 @@ mod trivial_tests {
             let got = b.value(s[0] as usize, s[1] as usize, s[2] as usize)[0] as f64;
             assert!((got - s[3]).abs() <= 1e-6 * s[3].abs().max(1e-3), "voxel {:?}: {got} vs {}", &s[..3], s[3]);
         }
-        let nonzero = b.data.iter().filter(|v| v[0] != 0.0).count() as u64;
-        let sum: f64 = b.data.iter().map(|v| v[0] as f64).sum();
+        let (mut nonzero, mut sum) = (0u64, 0f64);
+        b.for_each(|_, _, _, v| {
+            nonzero += (v[0] != 0.0) as u64;
+            sum += v[0] as f64;
+        });
         assert_eq!(nonzero, t["nonzero_voxels"].as_u64().unwrap());
         assert!((sum - t["sum_of_values"].as_f64().unwrap()).abs() < 1e-3, "sum {sum}");
     }

@@ -59,35 +59,32 @@ where
     };
     let mapping = buf.mapping.clone();
     let ws_voxel_size = mapping.ws_voxel_size();
-    let slice = res[0] * res[1];
     let done = std::sync::atomic::AtomicU64::new(0);
-    let total = (hi[2] - lo[2] + 1) as u64;
-    let slab = &mut buf.data[lo[2] * slice..(hi[2] + 1) * slice];
-    let moving: Vec<Vec<(DVec3, DVec3, V3f)>> = slab
-        .par_chunks_mut(slice)
-        .enumerate()
-        .map(|(dk, plane)| {
-            let k = lo[2] + dk;
+    let slabs = buf.slabs_mut(lo[2], hi[2]);
+    let total = slabs.len() as u64;
+    let moving: Vec<Vec<(DVec3, DVec3, V3f)>> = slabs
+        .into_par_iter()
+        .map(|mut slab| {
             let mut moves = Vec::new();
             if ctx.cancelled() {
                 return moves;
             }
-            for j in lo[1]..=hi[1] {
-                for i in lo[0]..=hi[0] {
-                    let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);
-                    let ws_p = mapping.voxel_to_world(vs_p);
-                    let s = sample(ws_p, ws_voxel_size);
-                    if max3(s.value) <= 0.0 {
-                        continue;
-                    }
-                    if s.ws_velocity.length_squared() == 0.0 {
-                        let v = &mut plane[i + res[0] * j];
-                        for c in 0..3 {
-                            v[c] += s.value[c];
+            let (k0, k1) = slab.k_range();
+            for k in k0.max(lo[2])..=k1.min(hi[2]) {
+                for j in lo[1]..=hi[1] {
+                    for i in lo[0]..=hi[0] {
+                        let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);
+                        let ws_p = mapping.voxel_to_world(vs_p);
+                        let s = sample(ws_p, ws_voxel_size);
+                        if max3(s.value) <= 0.0 {
+                            continue;
                         }
-                    } else {
-                        let vs_end = mapping.world_to_voxel(ws_p + s.ws_velocity * dt);
-                        moves.push((vs_p, vs_end, s.value));
+                        if s.ws_velocity.length_squared() == 0.0 {
+                            slab.add(i, j, k, s.value);
+                        } else {
+                            let vs_end = mapping.world_to_voxel(ws_p + s.ws_velocity * dt);
+                            moves.push((vs_p, vs_end, s.value));
+                        }
                     }
                 }
             }
@@ -122,10 +119,7 @@ pub fn write_antialiased_point(buf: &mut VoxelBuffer, vs_p: DVec3, value: V3f) {
                     && (z as usize) < res[2];
                 if inside {
                     let w = (frac.x * frac.y * frac.z) as f32;
-                    let idx = buf.index(x as usize, y as usize, z as usize);
-                    for ch in 0..3 {
-                        buf.data[idx][ch] += value[ch] * w;
-                    }
+                    buf.add(x as usize, y as usize, z as usize, [value[0] * w, value[1] * w, value[2] * w]);
                 }
                 frac.x = 1.0 - frac.x;
             }
@@ -158,7 +152,8 @@ mod tests {
     fn antialiased_splat_deposits_its_whole_value() {
         let mut b = buffer(4);
         write_antialiased_point(&mut b, DVec3::new(1.7, 2.2, 1.5), [1.0, 2.0, 4.0]);
-        let sum: f32 = b.data.iter().map(|v| v[0]).sum();
+        let mut sum = 0.0f32;
+        b.for_each(|_, _, _, v| sum += v[0]);
         assert!((sum - 1.0).abs() < 1e-6);
         // At a voxel centre, everything lands in that voxel.
         let mut b = buffer(4);
@@ -171,7 +166,8 @@ mod tests {
         let mut b = buffer(8);
         write_line(&mut b, DVec3::new(1.5, 1.5, 1.5), DVec3::new(5.5, 1.5, 1.5), [5.0; 3]);
         // n = 4 splats of 1.25 at x = 1.5, 2.83, 4.17, 5.5.
-        let sum: f32 = b.data.iter().map(|v| v[0]).sum();
+        let mut sum = 0.0f32;
+        b.for_each(|_, _, _, v| sum += v[0]);
         assert!((sum - 5.0).abs() < 1e-5);
         assert!((b.value(1, 1, 1)[0] - 1.25).abs() < 1e-6);
         assert!((b.value(5, 1, 1)[0] - 1.25).abs() < 1e-6);

@@ -282,7 +282,7 @@ mod tests {
             &BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) },
             [4, 4, 4],
         ));
-        buf.data.iter_mut().for_each(|v| *v = [1.0; 3]);
+        crate::field::buffer::fill(&mut buf, |_| [1.0; 3]);
         let vp = params(&crate::render::voxel_volume::VoxelVolumeNode.decl(), json!({"attributes": {"scattering": 1}}));
         let volume: Value = Arc::new(VolumeEntry { volume: Arc::new(VoxelVolume::new(Arc::new(buf), &vp)) });
         let cam = Camera::new(

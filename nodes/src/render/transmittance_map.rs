@@ -361,7 +361,7 @@ mod tests {
     fn slab_setup(camera: Camera) -> MapSetup {
         let m = Mapping::from_bounds(&BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) }, [8, 8, 8]);
         let mut b = VoxelBuffer::dense(m);
-        b.data.iter_mut().for_each(|v| *v = [1.0; 3]);
+        crate::field::buffer::fill(&mut b, |_| [1.0; 3]);
         let mut p = Map::new();
         p.insert("attributes".into(), json!({"scattering": [0.5, 0.5, 0.5]}));
         let vol = VoxelVolume::new(Arc::new(b), &Params::new(p, ".".into()));
@@ -394,5 +394,69 @@ mod tests {
         assert!((t[0] - expect).abs() < 1e-2, "{t:?} vs {expect}");
         let front = occ.sample(DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 10.0), &ray);
         assert!((front[0] - 1.0).abs() < 1e-6);
+    }
+}
+
+#[cfg(test)]
+mod equality_tests {
+    use super::tests_support::*;
+    use super::*;
+
+    #[test]
+    fn otf_occluder_matches_the_precomputed_map() {
+        let cam = Camera::new(
+            Projection::Spherical,
+            Curve::constant(DVec3::new(3.0, 4.0, 5.0)),
+            Curve::constant(DQuat::IDENTITY),
+            [48, 32],
+            2,
+        );
+        let setup = || slab(cam.clone());
+        // Eager map: every pixel traced up front.
+        let s = setup();
+        let mut map = DeepImage::new(48, 32, s.samples);
+        let mut scratch = Scratch::default();
+        for y in 0..32 {
+            for x in 0..48 {
+                map.pixels[x + y * 48] = s.pixel(x, y, std::iter::once(0.5), &mut scratch).0;
+            }
+        }
+        let eager = MapOccluder { map: Arc::new(TransmittanceMapValue { camera: cam.clone(), map }) };
+        let otf = OtfMapOccluder { setup: setup(), pixels: (0..48 * 32).map(|_| OnceLock::new()).collect() };
+        let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
+        let mut rng = crate::util::rand::Rand48::new(7);
+        for _ in 0..200 {
+            let p = DVec3::new(rng.nextf_range(-1.2, 1.2), rng.nextf_range(-1.2, 1.2), rng.nextf_range(-1.2, 1.2));
+            let (a, b) = (eager.sample(p, cam.position_at(0.0), &ray), otf.sample(p, cam.position_at(0.0), &ray));
+            for c in 0..3 {
+                assert!((a[c] - b[c]).abs() < 1e-6, "at {p}: {a:?} vs {b:?}");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests_support {
+    use super::*;
+    use crate::field::{Mapping, VoxelBuffer};
+    use crate::render::voxel_volume::VoxelVolume;
+    use crate::util::bbox::BBox;
+
+    /// A slab of scattering 0.5 over [-1, 1]³, seen by `camera`.
+    pub fn slab(camera: Camera) -> MapSetup {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) }, [8, 8, 8]);
+        let mut b = VoxelBuffer::dense(m);
+        crate::field::buffer::fill(&mut b, |i| [(i % 7) as f32 * 0.3; 3]);
+        let p = crate::testing::params(
+            &crate::render::voxel_volume::VoxelVolumeNode.decl(),
+            json!({"attributes": {"scattering": 0.5}}),
+        );
+        MapSetup {
+            camera,
+            volume: Arc::new(VoxelVolume::new(Arc::new(b), &p)),
+            raymarcher: UniformRaymarcher::default(),
+            samples: 16,
+            pixel_samples: 1,
+        }
     }
 }

@@ -3,7 +3,7 @@
 //! | param | type | default | meaning |
 //! |---|---|---|---|
 //! | `attributes` | {name: color} | `{"scattering": 1}` | each attribute reads the buffer scaled by this colour (`scattering`, `absorption`, `emission`, `holdout`, `density`) |
-//! | `interpolation` | none\|linear | linear | voxel interpolation |
+//! | `interpolation` | none\|linear\|cubic\|monotonic_cubic\|gaussian\|mitchell | linear | voxel interpolation (PVR's kernels) |
 //! | `empty_space_optimization` | bool | true | skip empty blocks of sparse buffers (dense buffers have none, so it is reported disabled) |
 //! | `phase` | object | `{"type": "Isotropic"}` | phase function |
 //!
@@ -20,7 +20,7 @@ use serde_json::{json, Map, Value as J};
 
 use super::phase::{validate_phase, Phase};
 use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
-use crate::field::interp::{in_bounds, linear};
+use crate::field::interp::{in_bounds, Interpolation};
 use crate::field::VoxelBuffer;
 use crate::model::modeler::fmt_g;
 use crate::util::bbox::{intersect_box, BBox};
@@ -59,16 +59,10 @@ fn validate_attributes(v: &J) -> Result<J, Vec<(String, String)>> {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Interp {
-    None,
-    Linear,
-}
-
 pub struct VoxelVolume {
     buffer: Arc<VoxelBuffer>,
     attrs: Vec<(Attr, [f32; 3])>,
-    interp: Interp,
+    interp: Interpolation,
     phase: Phase,
     params: Map<String, J>,
 }
@@ -88,7 +82,7 @@ impl VoxelVolume {
                 }
             }
         }
-        let interp = if p.str("interpolation") == "none" { Interp::None } else { Interp::Linear };
+        let interp = Interpolation::from_name(p.str("interpolation"));
         let phase = p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic);
         VoxelVolume { buffer, attrs, interp, phase, params: p.values.clone() }
     }
@@ -112,10 +106,7 @@ impl Volume for VoxelVolume {
         if !in_bounds(&self.buffer, vs) {
             return [0.0; 3];
         }
-        let v = match self.interp {
-            Interp::Linear => linear(&self.buffer, vs),
-            Interp::None => self.buffer.value(vs.x as usize, vs.y as usize, vs.z as usize),
-        };
+        let v = self.interp.sample(&self.buffer, vs);
         [s[0] * v[0], s[1] * v[1], s[2] * v[2]]
     }
 
@@ -181,7 +172,7 @@ impl NodeType for VoxelVolumeNode {
                 ),
                 ParamSpec::new(
                     "interpolation",
-                    ParamKind::Enum(&["none", "linear"]),
+                    ParamKind::Enum(Interpolation::NAMES),
                     json!("linear"),
                     "voxel interpolation",
                 ),
@@ -259,7 +250,7 @@ mod tests {
     fn unit_volume(value: f32) -> VoxelVolume {
         let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, [4, 4, 4]);
         let mut b = VoxelBuffer::dense(m);
-        b.data.iter_mut().for_each(|v| *v = [value; 3]);
+        crate::field::buffer::fill(&mut b, |_| [value; 3]);
         let mut p = Map::new();
         p.insert("attributes".into(), json!({"scattering": [4.0, 6.0, 8.0]}));
         VoxelVolume::new(Arc::new(b), &Params::new(p, ".".into()))
