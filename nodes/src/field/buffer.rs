@@ -7,7 +7,6 @@
 //! The buffer-file / disk-cache encoding is one bulk copy of the voxel data (no per-voxel
 //! serialisation).
 
-use glam::DMat4;
 use pvr_engine::{Data, Decoder, Encoder};
 
 use super::mapping::Mapping;
@@ -243,11 +242,8 @@ impl VoxelBuffer {
     }
 
     pub fn encode_into(&self, enc: &mut Encoder) {
-        enc.u32(2); // layout version
-        for r in self.mapping.res {
-            enc.u64(r as u64);
-        }
-        enc.f64s(&self.mapping.local_to_world.to_cols_array());
+        enc.u32(3); // layout version
+        self.mapping.encode_into(enc);
         match &self.storage {
             Storage::Dense(d) => {
                 enc.u8(0);
@@ -269,18 +265,11 @@ impl VoxelBuffer {
 
     pub fn decode_from(dec: &mut Decoder) -> Result<VoxelBuffer, String> {
         let layout = dec.u32()?;
-        if layout != 2 {
+        if layout != 3 {
             return Err(format!("unknown buffer layout {layout}"));
         }
-        let mut res = [0usize; 3];
-        for r in res.iter_mut() {
-            *r = dec.u64()? as usize;
-        }
-        if res.contains(&0) {
-            return Err("zero resolution".into());
-        }
-        let ltw = DMat4::from_cols_array(&dec.f64s::<16>()?);
-        let mapping = Mapping::uniform(ltw, res);
+        let mapping = Mapping::decode_from(dec)?;
+        let res = mapping.res;
         let n = res.iter().try_fold(1usize, |a, &r| a.checked_mul(r)).ok_or("resolution overflows")?;
         match dec.u8()? {
             0 => {

@@ -1,38 +1,119 @@
-//! Field mappings (PVR 3.4; Field3D `MatrixFieldMapping`). Voxel space is continuous:
-//! voxel i covers [i, i+1) and its centre is i + 0.5. Local space is [0, 1]³ over the
-//! buffer; world space is where primitives live.
+//! Field mappings (PVR 3.4, 5.2; Field3D `MatrixFieldMapping`, `FrustumFieldMapping`).
+//! Voxel space is continuous: voxel i covers [i, i+1) and its centre is i + 0.5. Local
+//! space is [0, 1]³ over the buffer; world space is where primitives live.
+//!
+//! * Uniform: `localToWorld` is an affine matrix (the Modeler's `scale(size) ·
+//!   translate(min)`, so local [0,1]³ is the bounding box).
+//! * Frustum: local x, y are the camera's NDC and local z its projective screen depth
+//!   `f/(f-n)·(1 - n/z)` (Field3D's PerspectiveDistribution) between near and far planes
+//!   fitted to the bounds. One local→world matrix per camera time sample; at a shutter
+//!   time the matrices are lerped element-wise and inverted, so a moving camera gives a
+//!   moving buffer. Voxel size depends on depth only, measured at the centre column.
 
 use glam::{DMat4, DVec3};
+use pvr_engine::{Decoder, Encoder};
 
 use crate::util::bbox::BBox;
 
-/// A uniform mapping: `localToWorld` is an affine matrix (the Modeler's
-/// `scale(size) · translate(min)`, so local [0,1]³ is the bounding box).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Kind {
+    Uniform {
+        local_to_world: DMat4,
+        world_to_local: DMat4,
+    },
+    Frustum {
+        /// Local-perspective → world, one per time sample (t = i / (n - 1)).
+        lps_to_ws: Vec<DMat4>,
+        ws_to_lps: Vec<DMat4>,
+        /// Camera → world per time sample (kept for completeness and encoding).
+        cs_to_ws: Vec<DMat4>,
+        near: f64,
+        far: f64,
+        /// Whether the samples differ (a moving camera).
+        moving: bool,
+    },
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mapping {
-    pub local_to_world: DMat4,
-    pub world_to_local: DMat4,
     pub res: [usize; 3],
-    ws_voxel_size: DVec3,
+    pub kind: Kind,
+    /// World-space voxel size: one entry for uniform mappings, one per z slice for
+    /// frustum mappings.
+    ws_voxel_size: Vec<DVec3>,
+}
+
+fn lerp_matrix(m: &[DMat4], t: f64) -> DMat4 {
+    if m.len() == 1 {
+        return m[0];
+    }
+    let pos = (t.clamp(0.0, 1.0) * (m.len() - 1) as f64).min((m.len() - 1) as f64);
+    let i = (pos.floor() as usize).min(m.len() - 2);
+    let f = pos - i as f64;
+    let (a, b) = (m[i].to_cols_array(), m[i + 1].to_cols_array());
+    let mut out = [0.0; 16];
+    for k in 0..16 {
+        out[k] = a[k] * (1.0 - f) + b[k] * f;
+    }
+    DMat4::from_cols_array(&out)
+}
+
+/// Local perspective space → screen space: x, y ↦ 2x - 1, 2y - 1 (scale, then translate).
+fn lps_to_ss() -> DMat4 {
+    DMat4::from_translation(DVec3::new(-1.0, -1.0, 0.0)) * DMat4::from_scale(DVec3::new(2.0, 2.0, 1.0))
 }
 
 impl Mapping {
     pub fn uniform(local_to_world: DMat4, res: [usize; 3]) -> Mapping {
-        let mut m =
-            Mapping { local_to_world, world_to_local: local_to_world.inverse(), res, ws_voxel_size: DVec3::ZERO };
-        let o = m.voxel_to_world(DVec3::ZERO);
-        m.ws_voxel_size = DVec3::new(
-            (m.voxel_to_world(DVec3::X) - o).length(),
-            (m.voxel_to_world(DVec3::Y) - o).length(),
-            (m.voxel_to_world(DVec3::Z) - o).length(),
-        );
-        m
+        let kind = Kind::Uniform { local_to_world, world_to_local: local_to_world.inverse() };
+        Mapping { res, kind, ws_voxel_size: vec![] }.with_res(res)
     }
 
     /// The Modeler's uniform mapping over a world-space box (PVR 6.2.2).
     pub fn from_bounds(b: &BBox, res: [usize; 3]) -> Mapping {
-        let ltw = DMat4::from_translation(b.min) * DMat4::from_scale(b.size());
-        Mapping::uniform(ltw, res)
+        Mapping::uniform(DMat4::from_translation(b.min) * DMat4::from_scale(b.size()), res)
+    }
+
+    /// A frustum mapping from per-time-sample screen→world and camera→world matrices
+    /// (Field3D `FrustumFieldMapping::setTransforms`).
+    pub fn frustum(ss_to_ws: &[DMat4], cs_to_ws: &[DMat4], near: f64, far: f64, res: [usize; 3]) -> Mapping {
+        let lps_to_ws: Vec<DMat4> = ss_to_ws.iter().map(|m| *m * lps_to_ss()).collect();
+        let ws_to_lps = lps_to_ws.iter().map(|m| m.inverse()).collect();
+        let moving = lps_to_ws.windows(2).any(|w| w[0] != w[1]);
+        let kind = Kind::Frustum { lps_to_ws, ws_to_lps, cs_to_ws: cs_to_ws.to_vec(), near, far, moving };
+        Mapping { res, kind, ws_voxel_size: vec![] }.with_res(res)
+    }
+
+    /// The same mapping over another resolution (voxel sizes recomputed).
+    pub fn with_res(mut self, res: [usize; 3]) -> Mapping {
+        self.res = res;
+        self.ws_voxel_size = match &self.kind {
+            Kind::Uniform { .. } => {
+                let o = self.voxel_to_world(DVec3::ZERO);
+                vec![DVec3::new(
+                    (self.voxel_to_world(DVec3::X) - o).length(),
+                    (self.voxel_to_world(DVec3::Y) - o).length(),
+                    (self.voxel_to_world(DVec3::Z) - o).length(),
+                )]
+            }
+            Kind::Frustum { .. } => (0..res[2])
+                .map(|k| {
+                    // Field3D computeVoxelSize: neighbours of the centre column's voxel k.
+                    let c = DVec3::new((res[0] / 2) as f64 + 0.5, (res[1] / 2) as f64 + 0.5, k as f64 + 0.5);
+                    let p = self.voxel_to_world(c);
+                    DVec3::new(
+                        (self.voxel_to_world(c + DVec3::X) - p).length(),
+                        (self.voxel_to_world(c + DVec3::Y) - p).length(),
+                        (self.voxel_to_world(c + DVec3::Z) - p).length(),
+                    )
+                })
+                .collect(),
+        };
+        self
+    }
+
+    pub fn is_frustum(&self) -> bool {
+        matches!(self.kind, Kind::Frustum { .. })
     }
 
     fn res_f(&self) -> DVec3 {
@@ -47,26 +128,69 @@ impl Mapping {
     pub fn local_to_voxel(&self, ls: DVec3) -> DVec3 {
         ls * self.res_f()
     }
+
+    /// World → local at shutter time 0.
     #[inline]
     pub fn world_to_local(&self, ws: DVec3) -> DVec3 {
-        self.world_to_local.transform_point3(ws)
+        match &self.kind {
+            Kind::Uniform { world_to_local, .. } => world_to_local.transform_point3(ws),
+            Kind::Frustum { ws_to_lps, .. } => ws_to_lps[0].project_point3(ws),
+        }
     }
+
+    /// World → local at a shutter time (frustum buffers move with their camera).
+    #[inline]
+    pub fn world_to_local_at(&self, ws: DVec3, time: f64) -> DVec3 {
+        match &self.kind {
+            Kind::Frustum { lps_to_ws, moving: true, .. } => lerp_matrix(lps_to_ws, time).inverse().project_point3(ws),
+            _ => self.world_to_local(ws),
+        }
+    }
+
     #[inline]
     pub fn local_to_world(&self, ls: DVec3) -> DVec3 {
-        self.local_to_world.transform_point3(ls)
+        match &self.kind {
+            Kind::Uniform { local_to_world, .. } => local_to_world.transform_point3(ls),
+            Kind::Frustum { lps_to_ws, .. } => lps_to_ws[0].project_point3(ls),
+        }
     }
+
+    pub fn local_to_world_at(&self, ls: DVec3, time: f64) -> DVec3 {
+        match &self.kind {
+            Kind::Frustum { lps_to_ws, .. } => lerp_matrix(lps_to_ws, time).project_point3(ls),
+            _ => self.local_to_world(ls),
+        }
+    }
+
     #[inline]
     pub fn world_to_voxel(&self, ws: DVec3) -> DVec3 {
         self.local_to_voxel(self.world_to_local(ws))
     }
     #[inline]
+    pub fn world_to_voxel_at(&self, ws: DVec3, time: f64) -> DVec3 {
+        self.local_to_voxel(self.world_to_local_at(ws, time))
+    }
+    #[inline]
     pub fn voxel_to_world(&self, vs: DVec3) -> DVec3 {
         self.local_to_world(self.voxel_to_local(vs))
     }
-    /// World-space size of one voxel along each axis (constant for uniform mappings).
+
+    /// World-space size of voxel slice k (constant for uniform mappings).
     #[inline]
-    pub fn ws_voxel_size(&self) -> DVec3 {
-        self.ws_voxel_size
+    pub fn ws_voxel_size(&self, k: usize) -> DVec3 {
+        match self.ws_voxel_size.len() {
+            0 => DVec3::ZERO,
+            1 => self.ws_voxel_size[0],
+            n => self.ws_voxel_size[k.min(n - 1)],
+        }
+    }
+
+    /// Direction (vector) world → local for uniform mappings.
+    pub fn world_to_local_dir(&self, d: DVec3) -> DVec3 {
+        match &self.kind {
+            Kind::Uniform { world_to_local, .. } => world_to_local.transform_vector3(d),
+            Kind::Frustum { .. } => d,
+        }
     }
 
     /// Voxel-space bounds of a world-space sphere (PVR `vsSphereBounds`).
@@ -87,6 +211,74 @@ impl Mapping {
         }
         b
     }
+
+    /// World-space edge lengths between opposite face centres (PVR
+    /// `computeBufferEdgeLengths`).
+    pub fn edge_lengths(&self) -> DVec3 {
+        let h = DVec3::splat(0.5);
+        let edge = |a: DVec3, b: DVec3| (self.local_to_world(b) - self.local_to_world(a)).length();
+        DVec3::new(
+            edge(DVec3::new(0.0, h.y, h.z), DVec3::new(1.0, h.y, h.z)),
+            edge(DVec3::new(h.x, 0.0, h.z), DVec3::new(h.x, 1.0, h.z)),
+            edge(DVec3::new(h.x, h.y, 0.0), DVec3::new(h.x, h.y, 1.0)),
+        )
+    }
+
+    pub fn describe(&self) -> &'static str {
+        match self.kind {
+            Kind::Uniform { .. } => "uniform",
+            Kind::Frustum { .. } => "frustum",
+        }
+    }
+
+    pub fn encode_into(&self, enc: &mut Encoder) {
+        for r in self.res {
+            enc.u64(r as u64);
+        }
+        match &self.kind {
+            Kind::Uniform { local_to_world, .. } => {
+                enc.u8(0);
+                enc.f64s(&local_to_world.to_cols_array());
+            }
+            Kind::Frustum { lps_to_ws, cs_to_ws, near, far, .. } => {
+                enc.u8(1);
+                enc.f64s(&[*near, *far]);
+                enc.u32(lps_to_ws.len() as u32);
+                for (a, b) in lps_to_ws.iter().zip(cs_to_ws) {
+                    enc.f64s(&a.to_cols_array());
+                    enc.f64s(&b.to_cols_array());
+                }
+            }
+        }
+    }
+
+    pub fn decode_from(dec: &mut Decoder) -> Result<Mapping, String> {
+        let mut res = [0usize; 3];
+        for r in res.iter_mut() {
+            *r = dec.u64()? as usize;
+        }
+        if res.contains(&0) {
+            return Err("zero resolution".into());
+        }
+        match dec.u8()? {
+            0 => Ok(Mapping::uniform(DMat4::from_cols_array(&dec.f64s::<16>()?), res)),
+            1 => {
+                let [near, far] = dec.f64s::<2>()?;
+                let n = dec.u32()? as usize;
+                if n == 0 || n > 64 {
+                    return Err(format!("bad frustum sample count {n}"));
+                }
+                let (mut lps, mut cs) = (Vec::new(), Vec::new());
+                for _ in 0..n {
+                    lps.push(DMat4::from_cols_array(&dec.f64s::<16>()?));
+                    cs.push(DMat4::from_cols_array(&dec.f64s::<16>()?));
+                }
+                let ss_to_ws: Vec<DMat4> = lps.iter().map(|m| *m * lps_to_ss().inverse()).collect();
+                Ok(Mapping::frustum(&ss_to_ws, &cs, near, far, res))
+            }
+            k => Err(format!("unknown mapping kind {k}")),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -99,11 +291,11 @@ mod tests {
         let m = Mapping::from_bounds(&b, [4, 4, 4]);
         assert_eq!(m.voxel_to_world(DVec3::splat(0.5)), DVec3::splat(-0.75));
         assert_eq!(m.world_to_voxel(DVec3::ZERO), DVec3::splat(2.0));
-        assert_eq!(m.ws_voxel_size(), DVec3::splat(0.5));
+        assert_eq!(m.ws_voxel_size(0), DVec3::splat(0.5));
     }
 
     #[test]
-    fn world_voxel_round_trip() {
+    fn uniform_world_voxel_round_trip() {
         let b = BBox { min: DVec3::new(-2.0, 0.5, 3.0), max: DVec3::new(1.0, 4.0, 3.7) };
         let m = Mapping::from_bounds(&b, [30, 17, 9]);
         for p in [DVec3::new(0.1, 1.2, 3.3), DVec3::new(-1.9, 3.9, 3.69)] {

@@ -23,6 +23,7 @@ use serde_json::{json, Value as J};
 
 use super::primitive::Primitive;
 use crate::field::{Mapping, VoxelBuffer};
+use crate::render::camera_nodes::CameraValue;
 use crate::util::bbox::BBox;
 
 pub struct ModelerNode;
@@ -53,7 +54,10 @@ impl NodeType for ModelerNode {
             type_name: "Modeler",
             doc: "Rasterizes primitives into a voxel buffer fitted to their bounds (PVR 6).",
             version: 1,
-            inputs: vec![PortSpec::list("primitives", "Primitive", "primitives, rasterized in order")],
+            inputs: vec![
+                PortSpec::list("primitives", "Primitive", "primitives, rasterized in order"),
+                PortSpec::optional("camera", "Camera", "perspective camera (required for frustum mapping)"),
+            ],
             output: "VoxelBuffer",
             params: vec![
                 ParamSpec::optional(
@@ -66,7 +70,7 @@ impl NodeType for ModelerNode {
                     ParamKind::Float { min: 1e-9, max: f64::INFINITY },
                     "world-space voxel size (instead of resolution)",
                 ),
-                ParamSpec::new("mapping", ParamKind::Enum(&["uniform"]), json!("uniform"), "buffer mapping"),
+                ParamSpec::new("mapping", ParamKind::Enum(&["uniform", "frustum"]), json!("uniform"), "buffer mapping"),
                 ParamSpec::new("structure", ParamKind::Enum(&["dense", "sparse"]), json!("dense"), "voxel storage"),
                 ParamSpec::new(
                     "block_size",
@@ -135,8 +139,8 @@ impl NodeType for ModelerNode {
         } else {
             ctx.detail("Creating dense buffer");
         }
-        ctx.detail("Using uniform/matrix mapping");
-        let res = resolution(ctx.params, &bounds);
+        let mapping = build_mapping(ctx, &bounds)?;
+        let res = resolution(ctx.params, &mapping);
         let bytes = VoxelBuffer::dense_bytes(res);
         if !sparse && bytes > ctx.memory_limit as u128 {
             return Err(NodeError::Param {
@@ -145,7 +149,7 @@ impl NodeType for ModelerNode {
             });
         }
         ctx.detail(format!("Setting voxel buffer resolution to: ({} {} {})", res[0], res[1], res[2]));
-        let mapping = Mapping::from_bounds(&bounds, res);
+        let mapping = mapping.with_res(res);
         let mut buf = if sparse { VoxelBuffer::sparse(mapping, block_size) } else { VoxelBuffer::dense(mapping) };
         for p in &prims {
             ctx.detail(p.raster.describe(&p.geometry));
@@ -195,16 +199,51 @@ pub fn fmt_g(x: f64) -> String {
     }
 }
 
+/// The uniform mapping over the bounds, or a frustum fitted to them (PVR
+/// `setupUniformMapping`, `setupFrustumMapping`), at a placeholder resolution.
+fn build_mapping(ctx: &ComputeCtx, bounds: &BBox) -> Result<Mapping, NodeError> {
+    if ctx.params.str("mapping") != "frustum" {
+        ctx.detail("Using uniform/matrix mapping");
+        return Ok(Mapping::from_bounds(bounds, [1, 1, 1]));
+    }
+    let param_err =
+        |m: &str| NodeError::Param { path: format!("nodes.{}.inputs.camera", ctx.node_id), message: m.to_string() };
+    let cam =
+        ctx.input_opt::<CameraValue>("camera")?.ok_or_else(|| param_err("frustum mapping needs a camera input"))?;
+    let cam = &cam.camera;
+    if !cam.clips_behind() {
+        return Err(param_err("frustum mapping needs a PerspectiveCamera"));
+    }
+    // Near and far: camera-space depth range of the bounds' corners, clamped at 0.
+    let (mut near, mut far) = (f64::MAX, 0.0f64);
+    for c in bounds.corners() {
+        let z = cam.world_to_camera(c, 0.0).z;
+        near = near.min(z);
+        far = far.max(z);
+    }
+    let (near, far) = (near.max(0.0), far.max(0.0));
+    if near <= 0.0 || far <= near {
+        return Err(param_err(
+            "the primitives' bounds reach behind the frustum camera; a frustum buffer must lie in front of it",
+        ));
+    }
+    let fitted = cam.with_clip(near, far);
+    ctx.detail("Using frustum mapping");
+    Ok(Mapping::frustum(&fitted.screen_to_world_matrices(), fitted.camera_to_world_matrices(), near, far, [1, 1, 1]))
+}
+
 /// PVR `setResolution` / `setVoxelSize`: edge lengths between face centres; an int
-/// resolution sets the voxel size from the longest edge, then `floor(edge / size)`.
-fn resolution(p: &Params, b: &BBox) -> [usize; 3] {
-    let edges = b.size();
+/// resolution sets the voxel size from the longest edge (x and y only for frustum
+/// mappings), then `floor(edge / size)` per axis.
+fn resolution(p: &Params, m: &Mapping) -> [usize; 3] {
+    let edges = m.edge_lengths();
     let from_size = |s: f64| [0, 1, 2].map(|a| ((edges[a] / s).floor() as usize).max(1));
     match p.get("resolution") {
         Some(J::Array(_)) => p.ivec3("resolution").map(|x| x as usize),
         Some(_) => {
             let r = p.ivec3("resolution")[0] as f64;
-            from_size((0..3).map(|a| edges[a] / r).fold(0.0, f64::max))
+            let axes = if m.is_frustum() { 2 } else { 3 };
+            from_size((0..axes).map(|a| edges[a] / r).fold(0.0, f64::max))
         }
         None => from_size(p.f64("voxel_size")),
     }
@@ -216,16 +255,16 @@ mod tests {
 
     #[test]
     fn int_resolution_fits_the_longest_edge() {
-        let p = Params::new(serde_json::from_value(json!({"resolution": [200, 200, 200]})).unwrap(), ".".into());
+        let mut m = serde_json::Map::new();
+        m.insert("resolution".into(), json!(200));
+        let p = Params::new(m, ".".into());
         let b = BBox { min: DVec3::splat(-2.9921875), max: DVec3::splat(2.9921875) };
-        assert_eq!(resolution(&p, &b), [200, 200, 200]);
-        let p = Params::new(serde_json::from_value(json!({"resolution": [100, 100, 100]})).unwrap(), ".".into());
-        let _ = p;
+        assert_eq!(resolution(&p, &Mapping::from_bounds(&b, [1, 1, 1])), [200, 200, 200]);
         let mut m = serde_json::Map::new();
         m.insert("resolution".into(), json!(100));
         let p = Params::new(m, ".".into());
         let b = BBox { min: DVec3::ZERO, max: DVec3::new(2.0, 1.0, 0.5) };
-        assert_eq!(resolution(&p, &b), [100, 50, 25]);
+        assert_eq!(resolution(&p, &Mapping::from_bounds(&b, [1, 1, 1])), [100, 50, 25]);
     }
 
     #[test]
@@ -280,5 +319,63 @@ mod trivial_tests {
         });
         assert_eq!(nonzero, t["nonzero_voxels"].as_u64().unwrap());
         assert!((sum - t["sum_of_values"].as_f64().unwrap()).abs() < 1e-3, "sum {sum}");
+    }
+}
+
+#[cfg(test)]
+mod frustum_tests {
+    use crate::field::VoxelBuffer;
+    use crate::testing::eval_graph;
+    use crate::util::reference::reference_or_skip;
+    use serde_json::json;
+
+    /// rendering/phase_isotropic's buffer: the standard ¼ camera and a PyroclasticPoint.
+    fn phase_isotropic(structure: &str) -> std::sync::Arc<VoxelBuffer> {
+        let fov = (2.0 * ((389.0 * 24.0 / 512.0) / 2.0 / 45.0f64).atan()).to_degrees();
+        let g = json!({"format": "pvr-graph/1", "nodes": {
+            "points": {"type": "Particles", "params": {"points": {"P": [[0, 0, 0]]}}},
+            "puff": {"type": "PyroclasticPoint", "inputs": {"geometry": "points"}, "params": {
+                "radius": 1.0, "orientation": [0.0, 5f64.to_radians(), 5f64.to_radians()], "density": 5.0,
+                "scale": 1.5, "octaves": 8.0, "octave_gain": 0.5, "lacunarity": 1.92, "amplitude": 1.0}},
+            "camera": {"type": "PerspectiveCamera", "params": {"position": [0, 0, 10], "fov": fov, "clip": [0.1, 1.0], "resolution": [512, 389]}},
+            "density": {"type": "Modeler", "inputs": {"primitives": ["puff"], "camera": "camera"},
+                "params": {"mapping": "frustum", "structure": structure, "block_size": 16, "resolution": [512, 389, 50]}}}});
+        pvr_engine::downcast::<VoxelBuffer>(&eval_graph(g, &["density"])[0]).unwrap()
+    }
+
+    #[test]
+    fn frustum_buffer_matches_original_pvr_voxels() {
+        let Some(dir) = reference_or_skip("frustum_buffer_matches_original_pvr_voxels") else { return };
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("values/voxel-values.json")).unwrap()).unwrap();
+        let t = &v["phase_isotropic_dense"];
+        let b = phase_isotropic("dense");
+        let mut bad = Vec::new();
+        for s in t["samples_i_j_k_value"].as_array().unwrap() {
+            let s: Vec<f64> = s.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let got = b.value(s[0] as usize, s[1] as usize, s[2] as usize)[0] as f64;
+            // 1e-6 of the density range (5): surface voxels amplify float32 rounding of the
+            // noise through the pyroclastic threshold's steep slope.
+            if (got - s[3]).abs() > 5e-6 {
+                bad.push(format!("{:?}: {got} vs {}", &s[..3], s[3]));
+            }
+        }
+        assert!(bad.is_empty(), "{} of 380 voxels differ, e.g. {:?}", bad.len(), &bad[..bad.len().min(5)]);
+        let (mut nonzero, mut sum) = (0u64, 0f64);
+        b.for_each(|_, _, _, v| {
+            nonzero += (v[0] != 0.0) as u64;
+            sum += v[0] as f64;
+        });
+        assert_eq!(nonzero, t["nonzero_voxels"].as_u64().unwrap());
+        assert!((sum / t["sum_of_values"].as_f64().unwrap() - 1.0).abs() < 1e-6, "sum {sum}");
+        // The sparse buffer of the scene holds the same values.
+        let s = phase_isotropic("sparse");
+        for k in (0..50).step_by(7) {
+            for j in (0..389).step_by(13) {
+                for i in (0..512).step_by(11) {
+                    assert_eq!(s.value(i, j, k), b.value(i, j, k));
+                }
+            }
+        }
     }
 }

@@ -58,7 +58,6 @@ where
         return Ok(());
     };
     let mapping = buf.mapping.clone();
-    let ws_voxel_size = mapping.ws_voxel_size();
     let done = std::sync::atomic::AtomicU64::new(0);
     let slabs = buf.slabs_mut(lo[2], hi[2]);
     let total = slabs.len() as u64;
@@ -71,6 +70,7 @@ where
             }
             let (k0, k1) = slab.k_range();
             for k in k0.max(lo[2])..=k1.min(hi[2]) {
+                let ws_voxel_size = mapping.ws_voxel_size(k);
                 for j in lo[1]..=hi[1] {
                     for i in lo[0]..=hi[0] {
                         let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);

@@ -73,6 +73,7 @@ pub struct Camera {
     pub time_samples: usize,
     camera_to_world: Vec<DMat4>,
     world_to_camera: Vec<DMat4>,
+    world_to_screen: Vec<DMat4>,
     world_to_raster: Vec<DMat4>,
     raster_to_world: Vec<DMat4>,
     screen_to_raster: DMat4,
@@ -95,6 +96,7 @@ impl Camera {
             time_samples: time_samples.max(1),
             camera_to_world: vec![],
             world_to_camera: vec![],
+            world_to_screen: vec![],
             world_to_raster: vec![],
             raster_to_world: vec![],
             screen_to_raster: DMat4::IDENTITY,
@@ -139,7 +141,9 @@ impl Camera {
                     [0.0, 0.0, -far * near / (far - near), 0.0],
                 ]);
                 let fov = DMat4::from_scale(DVec3::new(inv_tan / aspect, inv_tan, 1.0));
-                let w2r = self.screen_to_raster * fov * persp * w2c;
+                let w2s = fov * persp * w2c;
+                self.world_to_screen.push(w2s);
+                let w2r = self.screen_to_raster * w2s;
                 self.world_to_raster.push(w2r);
                 self.raster_to_world.push(w2r.inverse());
             }
@@ -209,6 +213,24 @@ impl Camera {
                 self.camera_to_world(cs, time)
             }
         }
+    }
+
+    /// The same camera with other clip planes (the Modeler's frustum fitting).
+    pub fn with_clip(&self, near: f64, far: f64) -> Camera {
+        let projection = match self.projection {
+            Projection::Perspective { fov_degrees, .. } => Projection::Perspective { fov_degrees, near, far },
+            Projection::Spherical => Projection::Spherical,
+        };
+        Camera::new(projection, self.position.clone(), self.orientation.clone(), self.resolution, self.time_samples)
+    }
+
+    /// Screen → world per time sample (perspective cameras).
+    pub fn screen_to_world_matrices(&self) -> Vec<DMat4> {
+        self.world_to_screen.iter().map(|m| m.inverse()).collect()
+    }
+
+    pub fn camera_to_world_matrices(&self) -> &[DMat4] {
+        &self.camera_to_world
     }
 
     /// Perspective cameras cannot see behind themselves (PVR `canTransformNegativeCamZ`).

@@ -10,5 +10,6 @@ pub mod raymarcher;
 pub mod render_node;
 pub mod transmittance_map;
 pub mod volume;
+pub mod voxel_intersect;
 pub mod voxel_volume;
 pub mod write_image;

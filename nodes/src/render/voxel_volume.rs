@@ -20,10 +20,11 @@ use serde_json::{json, Map, Value as J};
 
 use super::phase::{validate_phase, Phase};
 use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
+use super::voxel_intersect;
 use crate::field::interp::{in_bounds, Interpolation};
 use crate::field::VoxelBuffer;
 use crate::model::modeler::fmt_g;
-use crate::util::bbox::{intersect_box, BBox};
+use crate::util::bbox::BBox;
 
 pub struct VoxelVolumeNode;
 
@@ -63,6 +64,8 @@ pub struct VoxelVolume {
     buffer: Arc<VoxelBuffer>,
     attrs: Vec<(Attr, [f32; 3])>,
     interp: Interpolation,
+    /// Empty-space optimisation: on when asked for and the buffer is sparse.
+    eso: bool,
     phase: Phase,
     params: Map<String, J>,
 }
@@ -84,7 +87,8 @@ impl VoxelVolume {
         }
         let interp = Interpolation::from_name(p.str("interpolation"));
         let phase = p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic);
-        VoxelVolume { buffer, attrs, interp, phase, params: p.values.clone() }
+        let eso = p.bool("empty_space_optimization") && buffer.is_sparse();
+        VoxelVolume { buffer, attrs, interp, eso, phase, params: p.values.clone() }
     }
 
     fn scale(&self, attr: Attr) -> Option<[f32; 3]> {
@@ -98,11 +102,11 @@ impl Volume for VoxelVolume {
     }
 
     #[inline]
-    fn sample(&self, attr: Attr, ws_p: DVec3, _time: f64) -> [f32; 3] {
+    fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
         let Some(s) = self.scale(attr) else {
             return [0.0; 3];
         };
-        let vs = self.buffer.mapping.world_to_voxel(ws_p);
+        let vs = self.buffer.mapping.world_to_voxel_at(ws_p, time);
         if !in_bounds(&self.buffer, vs) {
             return [0.0; 3];
         }
@@ -115,19 +119,16 @@ impl Volume for VoxelVolume {
     }
 
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
-        let m = &self.buffer.mapping;
-        // Local space with an unnormalised direction, so t stays world t (PVR §5.13).
-        let o = m.world_to_local(ray.origin);
-        let d = m.world_to_local.transform_vector3(ray.dir);
-        let unit = BBox { min: DVec3::ZERO, max: DVec3::ONE };
-        let Some((t0, t1)) = intersect_box(o, d, &unit) else {
-            return;
-        };
-        let vs_near = m.world_to_voxel(ray.at(t0));
-        let vs_far = m.world_to_voxel(ray.at(t1));
-        let voxels = (vs_far - vs_near).length();
-        let step = if voxels > 0.0 { (t1 - t0) / voxels } else { t1 - t0 };
-        out.push(Interval { t0, t1, step });
+        let Some(iv) = voxel_intersect::intersect(&self.buffer, ray) else { return };
+        match (self.eso, self.buffer.blocks()) {
+            (true, Some(blocks)) if self.buffer.mapping.is_frustum() => {
+                if !voxel_intersect::optimize_frustum(&self.buffer, blocks, ray, iv, out) {
+                    out.push(iv);
+                }
+            }
+            (true, Some(blocks)) => voxel_intersect::optimize_uniform(&self.buffer, blocks, ray, iv, out),
+            _ => out.push(iv),
+        }
     }
 
     fn ws_bounds(&self) -> BBox {
@@ -149,7 +150,11 @@ impl Volume for VoxelVolume {
                 fmt_g(c[2] as f64)
             ));
         }
-        lines.push("i Empty space optimization disabled".into());
+        lines.push(match (self.eso, self.buffer.mapping.is_frustum()) {
+            (true, false) => "i Empty space optimization: SparseUniformOptimizer".into(),
+            (true, true) => "i Empty space optimization: SparseFrustumOptimizer".into(),
+            _ => "i Empty space optimization disabled".into(),
+        });
         lines.push(format!("p {}", self.phase.name()));
         lines
     }
