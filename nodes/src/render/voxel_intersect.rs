@@ -73,7 +73,10 @@ fn intersect_frustum(m: &Mapping, ray: &RayState) -> Option<(f64, f64)> {
             }
         }
     }
-    (t0 < t1).then_some((t0.max(0.0), t1))
+    // PVR clamps t0 after the t0 < t1 test, so a frustum behind the ray yields an empty
+    // (t0 > t1) interval that marches nothing; it is dropped here instead.
+    let t0 = t0.max(0.0);
+    (t0 < t1).then_some((t0, t1))
 }
 
 /// PVR `handleNaN`: NaN and inf become DBL_MAX.
@@ -207,4 +210,204 @@ pub fn optimize_frustum(
         out.push(interval(start_run, last));
     }
     true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::util::rand::Rand48;
+
+    /// A sparse uniform buffer over [-1, 1]³ with a random set of allocated blocks.
+    fn random_sparse(seed: u64, res: [usize; 3], block: usize, fill: f64) -> VoxelBuffer {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::new(-1.0, -0.8, -1.2), max: DVec3::new(1.0, 0.9, 1.1) }, res);
+        let mut b = VoxelBuffer::sparse(m, block);
+        let mut rng = Rand48::new(seed);
+        let bres = b.blocks().unwrap().bres;
+        for bk in 0..bres[2] {
+            for bj in 0..bres[1] {
+                for bi in 0..bres[0] {
+                    if rng.nextf() < fill {
+                        b.set(bi * block, bj * block, bk * block, [1.0; 3]);
+                    }
+                }
+            }
+        }
+        b
+    }
+
+    fn random_ray(rng: &mut Rand48, kind: usize) -> RayState {
+        let o = DVec3::new(rng.nextf_range(-3.0, 3.0), rng.nextf_range(-3.0, 3.0), rng.nextf_range(-3.0, 3.0));
+        let target = DVec3::new(rng.nextf_range(-0.9, 0.9), rng.nextf_range(-0.7, 0.8), rng.nextf_range(-1.1, 1.0));
+        let mut dir = (target - o).normalize();
+        match kind {
+            // Axis-aligned rays, from outside or inside.
+            1 => dir = [DVec3::X, DVec3::NEG_Y, DVec3::Z, DVec3::NEG_X][(rng.nextf() * 4.0) as usize % 4],
+            // Grazing: nearly parallel to a face.
+            2 => dir = DVec3::new(1.0, 1e-7, rng.nextf_range(-1e-6, 1e-6)).normalize(),
+            _ => {}
+        }
+        let origin = if kind == 1 { target } else { o };
+        RayState::primary(origin, dir, 0.0)
+    }
+
+    /// The blocks the ray passes through between t0 and t1, sampled finely.
+    fn crossed(buf: &VoxelBuffer, ray: &RayState, t0: f64, t1: f64) -> Vec<(f64, [usize; 3], bool)> {
+        let blocks = buf.blocks().unwrap();
+        let bs = blocks.block_size() as f64;
+        let n = 4000;
+        let mut out = Vec::new();
+        for s in 0..n {
+            let t = t0 + (t1 - t0) * (s as f64 + 0.5) / n as f64;
+            let vs = buf.mapping.world_to_voxel(ray.at(t));
+            let r = buf.res();
+            if vs.min_element() < 0.0 || vs.x >= r[0] as f64 || vs.y >= r[1] as f64 || vs.z >= r[2] as f64 {
+                continue;
+            }
+            let b = [(vs.x / bs) as usize, (vs.y / bs) as usize, (vs.z / bs) as usize];
+            out.push((t, b, blocks.is_allocated(b[0], b[1], b[2])));
+        }
+        out
+    }
+
+    #[test]
+    fn uniform_eso_covers_every_allocated_block_and_skips_empty_runs() {
+        let mut rng = Rand48::new(1);
+        for case in 0..300 {
+            let block = [8, 16][case % 2];
+            let buf = random_sparse(case as u64, [37, 29, 45], block, 0.35);
+            let ray = random_ray(&mut rng, case % 3);
+            let Some(full) = intersect(&buf, &ray) else { continue };
+            let mut ivs = Vec::new();
+            optimize_uniform(&buf, buf.blocks().unwrap(), &ray, full, &mut ivs);
+            let tol = 1e-9 * (1.0 + full.t1.abs());
+            for (t, b, alloc) in crossed(&buf, &ray, full.t0, full.t1) {
+                let inside = ivs.iter().any(|iv| t >= iv.t0 - tol && t <= iv.t1 + tol);
+                if alloc {
+                    assert!(inside, "case {case}: allocated block {b:?} at t={t} not covered by {ivs:?}");
+                }
+            }
+            // Inside an interval the ray never crosses more than one unallocated block in a row.
+            for iv in &ivs {
+                let mut run: Vec<[usize; 3]> = Vec::new();
+                for (_, b, alloc) in crossed(&buf, &ray, iv.t0, iv.t1) {
+                    if alloc {
+                        run.clear();
+                    } else if !run.contains(&b) {
+                        run.push(b);
+                        assert!(run.len() <= 1, "case {case}: empty run {run:?} inside {iv:?}");
+                    }
+                }
+                assert!(iv.t1 >= iv.t0 && iv.step > 0.0, "{iv:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn uniform_eso_terminates_for_degenerate_rays() {
+        let buf = random_sparse(3, [16, 16, 16], 8, 0.5);
+        for dir in [DVec3::X, DVec3::Y, DVec3::Z, DVec3::new(1e-300, 0.0, 1.0).normalize()] {
+            let ray = RayState::primary(DVec3::new(0.1, 0.1, 0.1), dir, 0.0);
+            let full = intersect(&buf, &ray).unwrap();
+            let mut ivs = Vec::new();
+            optimize_uniform(&buf, buf.blocks().unwrap(), &ray, full, &mut ivs);
+            assert!(ivs.len() <= 16);
+        }
+    }
+
+    #[test]
+    fn frustum_intersection_spans_near_to_far() {
+        use crate::render::camera::{Camera, Curve, Projection};
+        let cam = Camera::new(
+            Projection::Perspective { fov_degrees: 30.0, near: 2.0, far: 6.0 },
+            Curve::constant(DVec3::new(0.0, 0.0, 10.0)),
+            Curve::constant(glam::DQuat::IDENTITY),
+            [64, 48],
+            2,
+        );
+        let m =
+            Mapping::frustum(&cam.screen_to_world_matrices(), cam.camera_to_world_matrices(), 2.0, 6.0, [64, 48, 20]);
+        let buf = VoxelBuffer::dense(m);
+        let ray = RayState::primary(DVec3::new(0.0, 0.0, 10.0), DVec3::NEG_Z, 0.0);
+        let iv = intersect(&buf, &ray).unwrap();
+        assert!((iv.t0 - 2.0).abs() < 1e-9 && (iv.t1 - 6.0).abs() < 1e-9, "{iv:?}");
+        // The near and far planes land on the ends of the voxel z range.
+        let (near, far) = (buf.mapping.world_to_voxel(ray.at(2.0)), buf.mapping.world_to_voxel(ray.at(6.0)));
+        assert!(near.z.abs() < 1e-9 && (far.z - 20.0).abs() < 1e-9, "{near} {far}");
+        assert!((near.x - 32.0).abs() < 1e-9 && (near.y - 24.0).abs() < 1e-9);
+        // A ray outside the frustum misses.
+        assert!(intersect(&buf, &RayState::primary(DVec3::new(0.0, 0.0, 10.0), DVec3::Z, 0.0)).is_none());
+    }
+
+    #[test]
+    fn frustum_world_voxel_round_trip() {
+        use crate::render::camera::{euler_xyz, Camera, Curve, Projection};
+        let cam = Camera::new(
+            Projection::Perspective { fov_degrees: 40.0, near: 1.0, far: 9.0 },
+            Curve::constant(DVec3::new(1.0, 2.0, 10.0)),
+            Curve::constant(euler_xyz(DVec3::new(0.1, -0.2, 0.05))),
+            [80, 60],
+            2,
+        );
+        let m =
+            Mapping::frustum(&cam.screen_to_world_matrices(), cam.camera_to_world_matrices(), 1.0, 9.0, [80, 60, 30]);
+        let mut rng = Rand48::new(8);
+        for _ in 0..200 {
+            let vs = DVec3::new(rng.nextf_range(0.0, 80.0), rng.nextf_range(0.0, 60.0), rng.nextf_range(0.0, 30.0));
+            let ws = m.voxel_to_world(vs);
+            let back = m.voxel_to_world(m.world_to_voxel(ws));
+            assert!((back - ws).length() <= 1e-9 * ws.length().max(1.0), "{ws} vs {back}");
+        }
+        // Voxels grow with depth.
+        assert!(m.ws_voxel_size(29).x > m.ws_voxel_size(0).x);
+        // The mapping survives the buffer encoding exactly.
+        let mut enc = pvr_engine::Encoder::standalone();
+        m.encode_into(&mut enc);
+        let bytes = enc.into_bytes();
+        let back = Mapping::decode_from(&mut pvr_engine::Decoder::new(&bytes, vec![])).unwrap();
+        let p = DVec3::new(0.3, 1.7, 4.0);
+        assert!((back.world_to_voxel(p) - m.world_to_voxel(p)).length() < 1e-9);
+    }
+
+    #[test]
+    fn frustum_eso_covers_allocated_blocks_along_primary_rays() {
+        use crate::render::camera::{Camera, Curve, Projection};
+        let cam = Camera::new(
+            Projection::Perspective { fov_degrees: 30.0, near: 2.0, far: 6.0 },
+            Curve::constant(DVec3::new(0.0, 0.0, 10.0)),
+            Curve::constant(glam::DQuat::IDENTITY),
+            [64, 48],
+            2,
+        );
+        let m =
+            Mapping::frustum(&cam.screen_to_world_matrices(), cam.camera_to_world_matrices(), 2.0, 6.0, [64, 48, 40]);
+        let mut buf = VoxelBuffer::sparse(m, 8);
+        let mut rng = Rand48::new(4);
+        for bk in 0..5 {
+            for bj in 0..6 {
+                for bi in 0..8 {
+                    if rng.nextf() < 0.4 {
+                        buf.set(bi * 8 + 3, bj * 8 + 3, bk * 8 + 3, [1.0; 3]);
+                    }
+                }
+            }
+        }
+        for _ in 0..300 {
+            let raster = DVec3::new(rng.nextf_range(0.0, 64.0), rng.nextf_range(0.0, 48.0), 1.0);
+            let target = cam.raster_to_world(raster, 0.0);
+            let ray = RayState::primary(cam.position_at(0.0), (target - cam.position_at(0.0)).normalize(), 0.0);
+            let Some(full) = intersect(&buf, &ray) else { continue };
+            let mut ivs = Vec::new();
+            if !optimize_frustum(&buf, buf.blocks().unwrap(), &ray, full, &mut ivs) {
+                continue;
+            }
+            for (t, b, alloc) in crossed(&buf, &ray, full.t0, full.t1) {
+                if alloc {
+                    assert!(
+                        ivs.iter().any(|iv| t >= iv.t0 - 1e-6 && t <= iv.t1 + 1e-6),
+                        "block {b:?} at {t} not in {ivs:?}"
+                    );
+                }
+            }
+        }
+    }
 }
