@@ -264,3 +264,37 @@ fn catalogue_schema_and_dot_come_from_the_declarations() {
     let dot = stdout(&run(dir.path(), &["dot", "smoke.json"]));
     assert!(dot.starts_with("digraph") && dot.contains("\"density\" -> \"smoke\""), "{dot}");
 }
+
+/// Our Modeler's `-v` lines against the original's log: bounds, structure, block size,
+/// mapping, resolution exactly, and memory within 10%.
+fn assert_modeler_log_matches(graph: &str, scene: &str) {
+    let Some(refdir) = reference_dir() else {
+        eprintln!("SKIP {scene}: ../shared/reference not found");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let o = run(dir.path(), &["eval", repo().join(graph).to_str().unwrap(), "--node", "density", "-v", "--no-cache"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ours: Vec<String> = stderr(&o).lines().filter(|l| l.starts_with("[pvr] ")).map(String::from).collect();
+    let theirs = std::fs::read_to_string(refdir.join(scene).join("pvr-log.txt")).unwrap();
+    let mem = |l: &str| {
+        l.strip_prefix("[pvr] Voxel buffer memory use: ").and_then(|m| m.trim_end_matches("MB").parse::<f64>().ok())
+    };
+    for line in theirs.lines().take_while(|l| !l.contains("Scene info")) {
+        if ["Updated bounds", "Creating", "Setting block size", "mapping", "Setting voxel buffer resolution"]
+            .iter()
+            .any(|k| line.contains(k))
+        {
+            assert!(ours.iter().any(|l| l == line), "missing '{line}' in\n{}", ours.join("\n"));
+        }
+        if let Some(m) = mem(line) {
+            let got = ours.iter().find_map(|l| mem(l)).expect("memory line");
+            assert!((got - m).abs() <= 0.1 * m, "memory {got} MB vs PVR {m} MB");
+        }
+    }
+}
+
+#[test]
+fn phase_isotropic_buffer_matches_pvr_log() {
+    assert_modeler_log_matches("tests/graphs/phase_isotropic_buffer.json", "rendering/phase_isotropic");
+}

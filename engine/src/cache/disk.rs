@@ -113,10 +113,7 @@ impl DiskCache {
         let dir = path.parent().unwrap_or(&self.root).to_path_buf();
         fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
         let header = header(key, node_type, refs, payload.len() as u64);
-        let mut hasher = blake3::Hasher::new();
-        hasher.update(&header);
-        hasher.update(payload);
-        let sum = hasher.finalize();
+        let sum = checksum(&[&header, payload]);
         let mut tmp = tempfile::NamedTempFile::new_in(self.tmp()).map_err(|e| io_err(&self.tmp(), e))?;
         let w = tmp.as_file_mut();
         w.write_all(&header)
@@ -327,11 +324,24 @@ fn verify(d: &[u8], key: &Key) -> Result<(String, Vec<Key>, std::ops::Range<usiz
         return Err(format!("truncated or padded: {} bytes, header says {}", d.len(), end + 32));
     }
     let end = end as usize;
-    let sum = blake3::hash(&d[..end]);
+    let sum = checksum(&[&d[..end]]);
     if sum.as_bytes() != &d[end..] {
         return Err("checksum mismatch".into());
     }
     Ok((node_type, refs, start..end))
+}
+
+/// blake3 of the parts in order; large payloads are hashed on all cores.
+fn checksum(parts: &[&[u8]]) -> blake3::Hash {
+    let mut h = blake3::Hasher::new();
+    for p in parts {
+        if p.len() > 1 << 20 {
+            h.update_rayon(p);
+        } else {
+            h.update(p);
+        }
+    }
+    h.finalize()
 }
 
 fn read_header(path: &Path) -> Option<(String, Vec<Key>)> {
