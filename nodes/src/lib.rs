@@ -21,6 +21,10 @@ use pvr_engine::Registry;
 pub fn registry() -> Registry {
     let mut r = Registry::new();
     r.register(geo::particles::ParticlesNode);
+    r.register(geo::inline::PolygonsNode);
+    r.register(geo::inline::MeshesNode);
+    r.register(geo::read_geometry::ReadGeometryNode);
+    r.register(geo::read_geometry::MergeGeometryNode);
     r.register(model::pyroclastic_point::PyroclasticPointNode);
     r.register(model::modeler::ModelerNode);
     r.register(field::buffer_file::WriteVoxelBufferNode);

@@ -1,8 +1,13 @@
-//! Geometry (PVR chapter 2): attribute tables and the Geometry value.
+//! Geometry (PVR chapter 2): attribute tables, particles, polygons and meshes, and the
+//! nodes that make or read them.
 
 pub mod attr;
+pub mod bgeo;
 pub mod geometry;
+pub mod inline;
 pub mod particles;
+pub mod read_geometry;
 
 pub use attr::{AttrData, AttrTable};
+pub use bgeo::select as bgeo_select;
 pub use geometry::Geometry;

@@ -41,7 +41,7 @@ impl NodeType for ParticlesNode {
             path: format!("nodes.{}.params.points{}", ctx.node_id, e[0].0),
             message: e[0].1.clone(),
         })?;
-        Ok(Arc::new(Geometry { particles: Some(table) }) as Arc<dyn Data>)
+        Ok(Arc::new(Geometry::particles_only(table)) as Arc<dyn Data>)
     }
 }
 

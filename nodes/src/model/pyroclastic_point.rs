@@ -327,7 +327,7 @@ mod tests {
     }
 
     fn origin() -> Geometry {
-        Geometry { particles: Some(AttrTable { len: 1, attrs: vec![("P".into(), AttrData::Vector(vec![[0.0; 3]]))] }) }
+        Geometry::particles_only(AttrTable { len: 1, attrs: vec![("P".into(), AttrData::Vector(vec![[0.0; 3]]))] })
     }
 
     #[test]
