@@ -26,6 +26,7 @@ pub fn registry() -> Registry {
     r.register(geo::read_geometry::ReadGeometryNode);
     r.register(geo::read_geometry::MergeGeometryNode);
     r.register(model::pyroclastic_point::PyroclasticPointNode);
+    r.register(model::point::PointNode);
     r.register(model::modeler::ModelerNode);
     r.register(field::buffer_file::WriteVoxelBufferNode);
     r.register(field::buffer_file::ReadVoxelBufferNode);

@@ -21,7 +21,7 @@ use pvr_engine::{
 };
 use serde_json::{json, Value as J};
 
-use super::primitive::Primitive;
+use super::primitive::{Kind, Primitive, Rasterizer};
 use crate::field::{Mapping, VoxelBuffer};
 use crate::render::camera_nodes::CameraValue;
 use crate::util::bbox::BBox;
@@ -122,7 +122,7 @@ impl NodeType for ModelerNode {
             None => {
                 let mut b = BBox::EMPTY;
                 for p in &prims {
-                    b.union(&p.raster.ws_bounds(&p.geometry, dt));
+                    b.union(&p.ws_bounds(dt));
                 }
                 b
             }
@@ -152,8 +152,22 @@ impl NodeType for ModelerNode {
         let mapping = mapping.with_res(res);
         let mut buf = if sparse { VoxelBuffer::sparse(mapping, block_size) } else { VoxelBuffer::dense(mapping) };
         for p in &prims {
-            ctx.detail(p.raster.describe(&p.geometry));
-            p.raster.rasterize(&p.geometry, &mut buf, dt, ctx)?;
+            match &p.kind {
+                Kind::Raster(r) => {
+                    ctx.detail(r.describe(&p.geometry));
+                    r.rasterize(&p.geometry, &mut buf, dt, ctx)?;
+                }
+                Kind::Instancer(inst) => {
+                    // PVR: the instances go through a Point primitive with no params,
+                    // into the same buffer.
+                    ctx.detail(inst.describe(&p.geometry));
+                    let points = inst.instantiate(&p.geometry, ctx)?;
+                    ctx.detail(format!("  Output: {} points", points.num_points()));
+                    let point = super::point::Point::default();
+                    ctx.detail(point.describe(&points));
+                    point.rasterize(&points, &mut buf, dt, ctx)?;
+                }
+            }
         }
         ctx.detail(format!("Voxel buffer memory use: {}MB", buf.memory_mb()));
         Ok(Arc::new(buf) as Arc<dyn Data>)

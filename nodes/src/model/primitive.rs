@@ -20,14 +20,51 @@ pub trait Rasterizer: Send + Sync {
     fn describe(&self, geo: &Geometry) -> String;
 }
 
+/// An instantiation primitive (PVR `InstantiationPrim`): it turns its input into a point
+/// cloud, which the Modeler rasterizes with a default `Point` into the same buffer.
+pub trait Instancer: Send + Sync {
+    fn type_name(&self) -> &'static str;
+    fn ws_bounds(&self, geo: &Geometry, dt: f64) -> BBox;
+    fn instantiate(&self, geo: &Geometry, ctx: &ComputeCtx) -> Result<Geometry, NodeError>;
+    /// PVR's log line, e.g. `Surface processing 6 input meshes`.
+    fn describe(&self, geo: &Geometry) -> String;
+}
+
+#[derive(Clone)]
+pub enum Kind {
+    Raster(Arc<dyn Rasterizer>),
+    Instancer(Arc<dyn Instancer>),
+}
+
 pub struct Primitive {
     pub geometry: Arc<Geometry>,
-    pub raster: Arc<dyn Rasterizer>,
+    pub kind: Kind,
+}
+
+impl Primitive {
+    pub fn raster(geometry: Arc<Geometry>, r: Arc<dyn Rasterizer>) -> Primitive {
+        Primitive { geometry, kind: Kind::Raster(r) }
+    }
+    pub fn instancer(geometry: Arc<Geometry>, i: Arc<dyn Instancer>) -> Primitive {
+        Primitive { geometry, kind: Kind::Instancer(i) }
+    }
+    pub fn type_name(&self) -> &'static str {
+        match &self.kind {
+            Kind::Raster(r) => r.type_name(),
+            Kind::Instancer(i) => i.type_name(),
+        }
+    }
+    pub fn ws_bounds(&self, dt: f64) -> BBox {
+        match &self.kind {
+            Kind::Raster(r) => r.ws_bounds(&self.geometry, dt),
+            Kind::Instancer(i) => i.ws_bounds(&self.geometry, dt),
+        }
+    }
 }
 
 impl Data for Primitive {
     fn summary(&self) -> String {
-        format!("{} on {} points", self.raster.type_name(), self.geometry.num_points())
+        format!("{} on {}", self.type_name(), self.geometry.summary())
     }
     fn size_bytes(&self) -> usize {
         256

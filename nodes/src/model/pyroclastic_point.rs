@@ -117,7 +117,7 @@ impl NodeType for PyroclasticPointNode {
                 ctx.warn(w);
             }
         }
-        Ok(Arc::new(Primitive { geometry, raster: Arc::new(prim) }) as Arc<dyn Data>)
+        Ok(Arc::new(Primitive::raster(geometry, Arc::new(prim))) as Arc<dyn Data>)
     }
 }
 

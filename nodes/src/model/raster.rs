@@ -129,13 +129,31 @@ pub fn write_antialiased_point(buf: &mut VoxelBuffer, vs_p: DVec3, value: V3f) {
     }
 }
 
+/// Non-antialiased splat (PVR `writePoint`): the whole value into voxel floor(vsP).
+pub fn write_point(buf: &mut VoxelBuffer, vs_p: DVec3, value: V3f) {
+    let r = buf.res();
+    let c = vs_p.floor();
+    if c.min_element() >= 0.0 && (c.x as usize) < r[0] && (c.y as usize) < r[1] && (c.z as usize) < r[2] {
+        buf.add(c.x as usize, c.y as usize, c.z as usize, value);
+    }
+}
+
 /// Motion smear (PVR `writeLine<true>`): n = max(2, ceil(length)) splats of value / n.
 pub fn write_line(buf: &mut VoxelBuffer, start: DVec3, end: DVec3, value: V3f) {
+    write_line_with(buf, start, end, value, true);
+}
+
+/// PVR `writeLine<Antialiased>`.
+pub fn write_line_with(buf: &mut VoxelBuffer, start: DVec3, end: DVec3, value: V3f, antialiased: bool) {
     let n = ((end - start).length().ceil() as usize).max(2);
     let v = [value[0] / n as f32, value[1] / n as f32, value[2] / n as f32];
     for i in 0..n {
-        let t = i as f64 / (n - 1) as f64;
-        write_antialiased_point(buf, start.lerp(end, t), v);
+        let p = start.lerp(end, i as f64 / (n - 1) as f64);
+        if antialiased {
+            write_antialiased_point(buf, p, v);
+        } else {
+            write_point(buf, p, v);
+        }
     }
 }
 

@@ -42,6 +42,12 @@ pub fn fit32(v: f32, old_min: f32, old_max: f32, new_min: f32, new_max: f32) -> 
     lerp32(new_min, new_max, lerpfactor32(v, old_min, old_max))
 }
 
+/// `Math::fit` in double precision (unclamped).
+#[inline]
+pub fn fit64(v: f64, old_min: f64, old_max: f64, new_min: f64, new_max: f64) -> f64 {
+    lerp64(new_min, new_max, lerpfactor64(v, old_min, old_max))
+}
+
 /// PVR `Math::gamma`: sign(x)·|x|^(1/g).
 #[inline]
 pub fn gamma64(x: f64, g: f64) -> f64 {

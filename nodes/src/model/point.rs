@@ -1,0 +1,283 @@
+//! `Point` (PVR 7.4): spheres of constant density, one per input point. Points larger
+//! than a voxel are rasterized with an antialiased edge; smaller ones are splatted,
+//! depositing density · sphere volume / voxel volume (trilinear weights when
+//! antialiased, one voxel otherwise); moving points are smeared along v·dt.
+//!
+//! Per-point attributes (same name and type) override the params: `v` (vector),
+//! `radius` (float), `density` (vector), `antialiased` (int).
+//!
+//! | param | type | default | meaning |
+//! |---|---|---|---|
+//! | `radius` | float | 0.1 | sphere radius |
+//! | `density` | color | 1 | density |
+//! | `v` | vec3 | 0 | velocity |
+//! | `antialiased` | bool | true | antialiased edges and splats |
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use serde_json::json;
+
+use super::primitive::{Primitive, Rasterizer};
+use super::raster::{rasterize, write_antialiased_point, write_line_with, write_point, Sample};
+use crate::field::VoxelBuffer;
+use crate::geo::attr::{AttrTable, AttrType};
+use crate::geo::Geometry;
+use crate::util::bbox::BBox;
+use crate::util::math::{fit64, max3};
+
+/// Primitive-level values (the fallback for per-point attributes).
+#[derive(Clone, Debug)]
+pub struct Point {
+    pub radius: f32,
+    pub density: [f32; 3],
+    pub v: [f32; 3],
+    pub antialiased: i32,
+}
+
+impl Default for Point {
+    /// PVR's defaults: what instancers rasterize with.
+    fn default() -> Self {
+        Point { radius: 0.1, density: [1.0; 3], v: [0.0; 3], antialiased: 1 }
+    }
+}
+
+struct PointState {
+    center: DVec3,
+    velocity: DVec3,
+    radius: f64,
+    density: [f32; 3],
+    antialiased: bool,
+}
+
+fn to_d(v: [f32; 3]) -> DVec3 {
+    DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+}
+
+/// 4/3·π·r³.
+fn sphere_volume(r: f64) -> f64 {
+    4.0 / 3.0 * std::f64::consts::PI * r * r * r
+}
+
+impl Point {
+    pub fn from_params(p: &Params) -> Point {
+        let f3 = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+        Point {
+            radius: p.f32("radius"),
+            density: f3(p.vec3("density")),
+            v: f3(p.vec3("v")),
+            antialiased: p.bool("antialiased") as i32,
+        }
+    }
+
+    pub fn type_warnings(t: &AttrTable) -> Vec<String> {
+        let mut w: Vec<String> =
+            ["P", "v", "density"].iter().filter_map(|n| t.mismatch_warning(n, AttrType::Vector, "Point")).collect();
+        w.extend(t.mismatch_warning("radius", AttrType::Float, "Point"));
+        w.extend(t.mismatch_warning("antialiased", AttrType::Int, "Point"));
+        w
+    }
+
+    fn point(&self, t: &AttrTable, i: usize) -> PointState {
+        PointState {
+            center: to_d(t.lookup_vector("P", [0.0; 3]).at(i)),
+            velocity: to_d(t.lookup_vector("v", self.v).at(i)),
+            radius: t.lookup_float("radius", self.radius).at(i) as f64,
+            density: t.lookup_vector("density", self.density).at(i),
+            antialiased: t.lookup_int("antialiased", self.antialiased).at(i) != 0,
+        }
+    }
+}
+
+impl PointState {
+    /// PVR `Point::getSample`: a linear cone `fit(d, f·R, R, 1, 0)` (unclamped, so it
+    /// exceeds 1 inside and is negative outside R), R = r + h, f = (r - h)/r, scaled by
+    /// 1/(1 + (h/r)³) with h half the voxel diagonal.
+    fn sample(&self, ws_p: DVec3, ws_voxel_size: DVec3) -> Sample {
+        let h = 0.5 * (ws_voxel_size.length() as f32) as f64;
+        let r = self.radius;
+        let factor = (1.0 / (1.0 + (h / r).powi(3))) as f32;
+        let big_r = r + h;
+        let falloff = (r - h) / r;
+        let d = (ws_p - self.center).length();
+        let w = fit64(d, falloff * big_r, big_r, 1.0, 0.0) as f32;
+        Sample { value: self.density.map(|x| x * factor * w), ws_velocity: self.velocity }
+    }
+}
+
+impl Rasterizer for Point {
+    fn type_name(&self) -> &'static str {
+        "Point"
+    }
+
+    fn ws_bounds(&self, geo: &Geometry, dt: f64) -> BBox {
+        let mut b = BBox::EMPTY;
+        let Some(t) = &geo.particles else { return b };
+        for i in 0..t.len {
+            let s = self.point(t, i);
+            let r = DVec3::splat(s.radius);
+            for c in [s.center, s.center + s.velocity * dt] {
+                b.extend(c + r);
+                b.extend(c - r);
+            }
+        }
+        b
+    }
+
+    fn rasterize(&self, geo: &Geometry, buf: &mut VoxelBuffer, dt: f64, ctx: &ComputeCtx) -> Result<(), NodeError> {
+        let Some(t) = &geo.particles else { return Ok(()) };
+        let n = t.len;
+        for i in 0..n {
+            if i % 4096 == 0 {
+                ctx.check_cancel()?;
+                ctx.progress(i as u64, n as u64);
+            }
+            let s = self.point(t, i);
+            if max3(s.density) <= 0.0 {
+                continue;
+            }
+            let m = &buf.mapping;
+            let vs_p = m.world_to_voxel(s.center);
+            let vsize = m.ws_voxel_size(vs_p.z.floor().max(0.0) as usize);
+            if s.radius / vsize.min_element() > 1.0 {
+                let filter_width = vsize.length() as f32;
+                let bounds = m.vs_sphere_bounds(s.center, (s.radius as f32 + filter_width * 0.5) as f64);
+                rasterize(buf, &bounds, dt, ctx, |ws_p, vsize| s.sample(ws_p, vsize))?;
+                continue;
+            }
+            let voxel_volume = (vsize.x * vsize.y * vsize.z) as f32;
+            let vol = sphere_volume(s.radius) as f32;
+            let value = s.density.map(|d| d / voxel_volume * vol);
+            if s.velocity.length() == 0.0 {
+                if s.antialiased {
+                    write_antialiased_point(buf, vs_p, value);
+                } else {
+                    write_point(buf, vs_p, value);
+                }
+            } else {
+                let vs_end = m.world_to_voxel(s.center + s.velocity * dt);
+                write_line_with(buf, vs_p, vs_end, value, s.antialiased);
+            }
+        }
+        Ok(())
+    }
+
+    fn describe(&self, geo: &Geometry) -> String {
+        format!("Point primitive processing {} input points", geo.num_points())
+    }
+}
+
+pub struct PointNode;
+
+impl NodeType for PointNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "Point",
+            doc: "Constant-density spheres, rasterized when larger than a voxel, splatted otherwise (PVR 7.4).",
+            version: 1,
+            inputs: vec![PortSpec::one("geometry", "Geometry", "particles")],
+            output: "Primitive",
+            params: vec![
+                ParamSpec::new(
+                    "radius",
+                    ParamKind::Float { min: 0.0, max: f64::INFINITY },
+                    json!(0.1),
+                    "sphere radius",
+                ),
+                ParamSpec::new("density", ParamKind::Color, json!([1.0, 1.0, 1.0]), "density"),
+                ParamSpec::new("v", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "velocity; density is smeared along v·dt"),
+                ParamSpec::new("antialiased", ParamKind::Bool, json!(true), "antialiased edges and splats"),
+            ],
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let geometry: Arc<Geometry> = ctx.input("geometry")?;
+        if let Some(t) = &geometry.particles {
+            for w in Point::type_warnings(t) {
+                ctx.warn(w);
+            }
+        }
+        Ok(Arc::new(Primitive::raster(geometry, Arc::new(Point::from_params(ctx.params)))) as Arc<dyn Data>)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::Mapping;
+    use crate::geo::AttrData;
+    use pvr_engine::events::NullSink;
+    use pvr_engine::Globals;
+
+    fn one_point(p: [f32; 3], radius: f32) -> Geometry {
+        Geometry::particles_only(AttrTable {
+            len: 1,
+            attrs: vec![
+                ("P".into(), AttrData::Vector(vec![p])),
+                ("radius".into(), AttrData::Float { size: 1, values: vec![radius] }),
+            ],
+        })
+    }
+
+    fn run(geo: &Geometry, prim: &Point, res: usize) -> VoxelBuffer {
+        let mut buf = VoxelBuffer::dense(Mapping::from_bounds(
+            &BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) },
+            [res; 3],
+        ));
+        let params = pvr_engine::Params::new(Default::default(), ".".into());
+        let g = Globals::default();
+        let ctx = ComputeCtx::for_test(&params, vec![], &g, &NullSink);
+        prim.rasterize(geo, &mut buf, 0.0, &ctx).unwrap();
+        buf
+    }
+
+    #[test]
+    fn centre_voxel_of_a_large_point_follows_pvrs_cone() {
+        // 20³ voxels of 0.1: a point of radius 0.5 centred on voxel (10, 10, 10).
+        let prim = Point { density: [2.0; 3], ..Point::default() };
+        let c = -1.0 + 0.05 + 1.0; // centre of voxel 10
+        let buf = run(&one_point([c as f32; 3], 0.5), &prim, 20);
+        let h = 0.5 * (0.1f64 * 3f64.sqrt());
+        let (r, big_r) = (0.5, 0.5 + h);
+        let f = (r - h) / r;
+        let factor = 1.0 / (1.0 + (h / r).powi(3));
+        // dist 0: fit(0, fR, R, 1, 0) = 1 + fR/(R - fR) = R/(R - fR).
+        let expect = 2.0 * factor * big_r / (big_r - f * big_r);
+        let got = buf.value(10, 10, 10)[0] as f64;
+        assert!((got - expect).abs() < 1e-5, "{got} vs {expect}");
+        assert!(got > 2.0, "PVR's unclamped profile exceeds the density at the centre");
+    }
+
+    #[test]
+    fn sub_voxel_splat_deposits_density_times_volume() {
+        let prim = Point { density: [3.0; 3], ..Point::default() };
+        let r = 0.02f32;
+        let buf = run(&one_point([0.013, -0.27, 0.31], r), &prim, 20);
+        let mut sum = 0.0f64;
+        buf.for_each(|_, _, _, v| sum += v[0] as f64);
+        // Over the eight neighbours: density/voxel volume · sphere volume, summed.
+        let expect = 3.0 / (0.1f64.powi(3)) * sphere_volume(r as f64);
+        assert!((sum - expect).abs() < 1e-4 * expect, "{sum} vs {expect}");
+        let mut touched = 0;
+        buf.for_each(|_, _, _, v| touched += (v[0] != 0.0) as usize);
+        assert_eq!(touched, 8);
+    }
+
+    #[test]
+    fn non_antialiased_splat_lands_in_one_voxel() {
+        let prim = Point { antialiased: 0, ..Point::default() };
+        let buf = run(&one_point([0.013, -0.27, 0.31], 0.02), &prim, 20);
+        let mut touched = Vec::new();
+        buf.for_each(|i, j, k, v| {
+            if v[0] != 0.0 {
+                touched.push((i, j, k));
+            }
+        });
+        assert_eq!(touched, vec![(10, 7, 13)]);
+    }
+}
