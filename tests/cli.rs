@@ -298,3 +298,8 @@ fn assert_modeler_log_matches(graph: &str, scene: &str) {
 fn phase_isotropic_buffer_matches_pvr_log() {
     assert_modeler_log_matches("tests/graphs/phase_isotropic_buffer.json", "rendering/phase_isotropic");
 }
+
+#[test]
+fn uniform_buffer_matches_pvr_log() {
+    assert_modeler_log_matches("tests/graphs/uniform_buffer_buffer.json", "volumes/uniform_buffer");
+}

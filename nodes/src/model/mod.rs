@@ -1,5 +1,6 @@
 //! Modeling (PVR chapters 5–7): primitives and the Modeler.
 
+pub mod inst;
 pub mod modeler;
 pub mod point;
 pub mod primitive;

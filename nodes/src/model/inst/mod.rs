@@ -1,0 +1,68 @@
+//! Instantiation primitives (PVR chapter 8): they turn input geometry into point clouds
+//! with PVR's exact random streams; the Modeler rasterizes those points with a default
+//! `Point` into the same buffer.
+
+pub mod surface;
+
+use glam::DVec3;
+use serde_json::json;
+
+use pvr_engine::{ParamKind, ParamSpec};
+
+pub(crate) const ANY: ParamKind = ParamKind::Float { min: f64::NEG_INFINITY, max: f64::INFINITY };
+
+/// The noise params shared by the instancers (`*_scale` is a vector for Line and
+/// Surface, a float for Sphere).
+pub(crate) fn noise_params(vector_scale: bool) -> Vec<ParamSpec> {
+    let scale = |name: &'static str, doc: &'static str| {
+        if vector_scale {
+            ParamSpec::new(name, ParamKind::Vec3, json!([1.0, 1.0, 1.0]), doc)
+        } else {
+            ParamSpec::new(name, ParamKind::Float { min: 1e-9, max: f64::INFINITY }, json!(1.0), doc)
+        }
+    };
+    vec![
+        ParamSpec::new("density_noise", ParamKind::Bool, json!(false), "modulate instance density with fBm"),
+        scale("density_noise_scale", "density noise feature size"),
+        ParamSpec::new(
+            "density_noise_octaves",
+            ParamKind::Float { min: 0.0, max: 64.0 },
+            json!(8.0),
+            "density fBm octaves",
+        ),
+        ParamSpec::new("density_noise_octave_gain", ANY, json!(0.5), "density fBm gain"),
+        ParamSpec::new("density_noise_lacunarity", ANY, json!(1.92), "density fBm lacunarity"),
+        ParamSpec::new("displacement_noise", ParamKind::Bool, json!(false), "displace instances with vector fBm"),
+        scale("displacement_noise_scale", "displacement noise feature size"),
+        ParamSpec::new(
+            "displacement_noise_octaves",
+            ParamKind::Float { min: 0.0, max: 64.0 },
+            json!(8.0),
+            "displacement fBm octaves",
+        ),
+        ParamSpec::new("displacement_noise_octave_gain", ANY, json!(0.5), "displacement fBm gain"),
+        ParamSpec::new("displacement_noise_lacunarity", ANY, json!(1.92), "displacement fBm lacunarity"),
+        ParamSpec::new("displacement_noise_amplitude", ANY, json!(1.0), "displacement amplitude"),
+        ParamSpec::new("seed", ParamKind::Int { min: 0, max: u32::MAX as i64 }, json!(1), "random seed (Rand48)"),
+        ParamSpec::new(
+            "instance_radius",
+            ParamKind::Float { min: 0.0, max: f64::INFINITY },
+            json!(0.01),
+            "radius of each instance point",
+        ),
+        ParamSpec::new(
+            "num_points",
+            ParamKind::Int { min: 0, max: 1 << 31 },
+            json!(1000),
+            "instances per input element",
+        ),
+    ]
+}
+
+pub(crate) fn to_d(v: [f32; 3]) -> DVec3 {
+    DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+}
+
+pub(crate) fn f3(v: [f64; 3]) -> [f32; 3] {
+    [v[0] as f32, v[1] as f32, v[2] as f32]
+}
