@@ -27,6 +27,7 @@ pub fn registry() -> Registry {
     r.register(geo::read_geometry::MergeGeometryNode);
     r.register(model::pyroclastic_point::PyroclasticPointNode);
     r.register(model::point::PointNode);
+    r.register(model::line::LineNode);
     r.register(model::inst::surface::SurfaceInstancerNode);
     r.register(model::modeler::ModelerNode);
     r.register(field::buffer_file::WriteVoxelBufferNode);

@@ -1,6 +1,7 @@
 //! Modeling (PVR chapters 5–7): primitives and the Modeler.
 
 pub mod inst;
+pub mod line;
 pub mod modeler;
 pub mod point;
 pub mod primitive;

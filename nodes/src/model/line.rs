@@ -1,0 +1,318 @@
+//! `Line` (PVR 7.6–7.7, `LineBase` + `Line`): tubes along open polygons, with radius,
+//! density and velocity interpolated along each polyline.
+//!
+//! For each voxel the segment with the smallest distance/radius is chosen (the radius is
+//! interpolated with the segment's unclamped parameter, as PVR does); the voxel is
+//! written when its distance is below radius·(1 + displacement) + half the voxel
+//! diagonal. At the first and last segment ends the unclamped parameter also
+//! extrapolates the attributes. PVR narrows the candidate segments with a uniform grid;
+//! here each segment's padded bounding box does the same job.
+//!
+//! Per-point attributes or params: `P`, `v`, `density` (vector), `radius` (float);
+//! per-polygon: `antialiased` (int).
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use serde_json::json;
+
+use super::primitive::{Primitive, Rasterizer};
+use super::raster::{rasterize, Sample};
+use crate::field::VoxelBuffer;
+use crate::geo::attr::{AttrTable, AttrType};
+use crate::geo::geometry::Poly;
+use crate::geo::Geometry;
+use crate::util::bbox::BBox;
+
+/// One polyline's points, resolved.
+pub struct LinePoints {
+    pub p: Vec<DVec3>,
+    pub v: Vec<DVec3>,
+    pub radius: Vec<f32>,
+    pub density: Vec<[f32; 3]>,
+    /// Per-point displacement padding (0 for plain lines).
+    pub displ: Vec<f32>,
+    /// Padded segment boxes, for candidate selection.
+    boxes: Vec<BBox>,
+}
+
+/// The closest segment (PVR `SegmentInfo`).
+#[derive(Clone, Copy, Debug)]
+pub struct Segment {
+    pub index: usize,
+    pub t: f64,
+    pub radius: f64,
+    pub distance: f64,
+    pub displacement: f64,
+}
+
+fn to_d(v: [f32; 3]) -> DVec3 {
+    DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+}
+
+impl LinePoints {
+    pub fn new(
+        t: &AttrTable,
+        poly: &Poly,
+        defaults: (&[f32; 3], &[f32; 3], f32),
+        displ: impl Fn(usize) -> f32,
+    ) -> LinePoints {
+        let range = poly.start..poly.start + poly.count;
+        let (pl, vl, rl, dl) = (
+            t.lookup_vector("P", [0.0; 3]),
+            t.lookup_vector("v", *defaults.1),
+            t.lookup_float("radius", defaults.2),
+            t.lookup_vector("density", *defaults.0),
+        );
+        let mut lp = LinePoints {
+            p: range.clone().map(|i| to_d(pl.at(i))).collect(),
+            v: range.clone().map(|i| to_d(vl.at(i))).collect(),
+            radius: range.clone().map(|i| rl.at(i)).collect(),
+            density: range.clone().map(|i| dl.at(i)).collect(),
+            displ: (0..poly.count).map(displ).collect(),
+            boxes: vec![],
+        };
+        lp.boxes = (0..lp.p.len().saturating_sub(1))
+            .map(|i| {
+                let pad = (lp.radius[i].max(lp.radius[i + 1]) * (1.0 + lp.displ[i].max(lp.displ[i + 1]))) as f64;
+                let mut b = BBox::EMPTY;
+                for c in [lp.p[i], lp.p[i + 1]] {
+                    b.extend(c - DVec3::splat(pad));
+                    b.extend(c + DVec3::splat(pad));
+                }
+                b
+            })
+            .collect();
+        lp
+    }
+
+    /// Voxel-space bounds: the union of each point's sphere (PVR `LineBase::execute`).
+    pub fn vs_bounds(&self, buf: &VoxelBuffer) -> BBox {
+        let mut b = BBox::EMPTY;
+        for i in 0..self.p.len() {
+            b.union(&buf.mapping.vs_sphere_bounds(self.p[i], (self.radius[i] * (1.0 + self.displ[i])) as f64));
+        }
+        b
+    }
+
+    /// PVR `findClosestSegment`.
+    pub fn closest(&self, ws_p: DVec3, ws_voxel_size: DVec3) -> Option<Segment> {
+        let n = self.p.len();
+        let half_diag = ws_voxel_size.length() * 0.5;
+        let mut best: Option<Segment> = None;
+        let mut min_rel = f64::MAX;
+        for i in 0..n - 1 {
+            let b = &self.boxes[i];
+            let reach = DVec3::splat(half_diag);
+            if ws_p.cmplt(b.min - reach).any() || ws_p.cmpgt(b.max + reach).any() {
+                continue;
+            }
+            let (p0, p1) = (self.p[i], self.p[i + 1]);
+            let d = p1 - p0;
+            let len2 = d.length_squared();
+            let t = if len2 > 0.0 { (ws_p - p0).dot(d) / len2 } else { 0.0 };
+            let on_line = p0 + d * t.clamp(0.0, 1.0);
+            let radius = self.radius[i] as f64 * (1.0 - t) + self.radius[i + 1] as f64 * t;
+            let dist = (ws_p - on_line).length();
+            let rel = dist / radius;
+            if rel < min_rel {
+                min_rel = rel;
+                let ends = (i == 0 && t < 0.0) || (i == n - 2 && t > 1.0);
+                best = Some(Segment {
+                    index: i,
+                    t: if ends { t } else { t.clamp(0.0, 1.0) },
+                    radius,
+                    distance: dist,
+                    displacement: self.displ[i].max(self.displ[i + 1]) as f64,
+                });
+            }
+        }
+        best.filter(|s| s.distance < s.radius * (1.0 + s.displacement) + half_diag)
+    }
+
+    pub fn lerp_density(&self, s: &Segment) -> [f32; 3] {
+        let (a, b) = (self.density[s.index], self.density[s.index + 1]);
+        let t = s.t as f32;
+        [a[0] * (1.0 - t) + b[0] * t, a[1] * (1.0 - t) + b[1] * t, a[2] * (1.0 - t) + b[2] * t]
+    }
+
+    pub fn lerp_velocity(&self, s: &Segment) -> DVec3 {
+        self.v[s.index].lerp(self.v[s.index + 1], s.t)
+    }
+}
+
+/// PVR `Math::smoothStep`.
+pub fn smooth_step(x: f64, a: f64, b: f64) -> f64 {
+    if x < a {
+        0.0
+    } else if x > b {
+        1.0
+    } else {
+        let v = (x - a) / (b - a);
+        v * v * (3.0 - 2.0 * v)
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Line {
+    radius: f32,
+    density: [f32; 3],
+    v: [f32; 3],
+    antialiased: i32,
+}
+
+impl Line {
+    pub fn from_params(p: &Params) -> Line {
+        let f3 = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+        Line {
+            radius: p.f32("radius"),
+            density: f3(p.vec3("density")),
+            v: f3(p.vec3("v")),
+            antialiased: p.bool("antialiased") as i32,
+        }
+    }
+
+    fn lines<'a>(&'a self, geo: &'a Geometry) -> impl Iterator<Item = (LinePoints, bool)> + 'a {
+        geo.polygons.iter().flat_map(move |polys| {
+            polys.polys.iter().enumerate().filter(|(_, p)| p.count >= 2).map(move |(pi, poly)| {
+                let aa = polys.poly_attrs.lookup_int("antialiased", self.antialiased).at(pi) != 0;
+                (LinePoints::new(&polys.points, poly, (&self.density, &self.v, self.radius), |_| 0.0), aa)
+            })
+        })
+    }
+}
+
+impl Rasterizer for Line {
+    fn type_name(&self) -> &'static str {
+        "Line"
+    }
+
+    fn ws_bounds(&self, geo: &Geometry, dt: f64) -> BBox {
+        let mut b = BBox::EMPTY;
+        for (lp, _) in self.lines(geo) {
+            for i in 0..lp.p.len() {
+                let r = DVec3::splat(lp.radius[i] as f64);
+                for c in [lp.p[i], lp.p[i] + lp.v[i] * dt] {
+                    b.extend(c + r);
+                    b.extend(c - r);
+                }
+            }
+        }
+        b
+    }
+
+    fn rasterize(&self, geo: &Geometry, buf: &mut VoxelBuffer, dt: f64, ctx: &ComputeCtx) -> Result<(), NodeError> {
+        for (lp, aa) in self.lines(geo) {
+            ctx.check_cancel()?;
+            let bounds = lp.vs_bounds(buf);
+            rasterize(buf, &bounds, dt, ctx, |ws_p, vsize| {
+                let Some(s) = lp.closest(ws_p, vsize) else { return Sample::default() };
+                let falloff = if aa {
+                    let h = vsize.length() * 0.5;
+                    (1.0 - smooth_step(s.distance, s.radius - h, s.radius + h)) as f32
+                } else if s.distance < s.radius {
+                    1.0
+                } else {
+                    0.0
+                };
+                Sample { value: lp.lerp_density(&s).map(|d| d * falloff), ws_velocity: lp.lerp_velocity(&s) }
+            })?;
+        }
+        Ok(())
+    }
+
+    fn describe(&self, geo: &Geometry) -> String {
+        let (np, npts) = geo.polygons.as_ref().map_or((0, 0), |p| (p.polys.len(), p.points.len));
+        format!("Line primitive processing {np} input polys, {npts} points")
+    }
+}
+
+/// Warnings for same-named attributes of other types on the line's points.
+pub fn line_type_warnings(t: &AttrTable, prim: &str) -> Vec<String> {
+    let mut w: Vec<String> =
+        ["P", "v", "density"].iter().filter_map(|n| t.mismatch_warning(n, AttrType::Vector, prim)).collect();
+    w.extend(t.mismatch_warning("radius", AttrType::Float, prim));
+    w
+}
+
+pub struct LineNode;
+
+impl NodeType for LineNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "Line",
+            doc: "Tubes along polylines with interpolated radius, density and velocity (PVR 7.7).",
+            version: 1,
+            inputs: vec![PortSpec::one("geometry", "Geometry", "polygons (polylines)")],
+            output: "Primitive",
+            params: vec![
+                ParamSpec::new("radius", ParamKind::Float { min: 0.0, max: f64::INFINITY }, json!(0.1), "tube radius"),
+                ParamSpec::new("density", ParamKind::Color, json!([1.0, 1.0, 1.0]), "density"),
+                ParamSpec::new("v", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "velocity"),
+                ParamSpec::new("antialiased", ParamKind::Bool, json!(true), "smooth edge over one voxel"),
+            ],
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let geometry: Arc<Geometry> = ctx.input("geometry")?;
+        if let Some(p) = &geometry.polygons {
+            for w in line_type_warnings(&p.points, "Line") {
+                ctx.warn(w);
+            }
+        }
+        Ok(Arc::new(Primitive::raster(geometry, Arc::new(Line::from_params(ctx.params)))) as Arc<dyn Data>)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::Mapping;
+    use crate::geo::inline::polygons_from;
+    use pvr_engine::events::NullSink;
+    use pvr_engine::Globals;
+
+    #[test]
+    fn constant_radius_line_has_the_expected_density_at_a_known_distance() {
+        let polys = polygons_from(&json!({"points": {"P": [[-0.8, 0.0, 0.0], [0.8, 0.0, 0.0]]}, "polygons": [[0, 1]]}))
+            .unwrap();
+        let geo = Geometry { polygons: Some(polys), ..Default::default() };
+        let line = Line { radius: 0.3, density: [2.0; 3], v: [0.0; 3], antialiased: 1 };
+        let mut buf = VoxelBuffer::dense(Mapping::from_bounds(
+            &BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) },
+            [40; 3],
+        ));
+        let params = pvr_engine::Params::new(Default::default(), ".".into());
+        let g = Globals::default();
+        let ctx = ComputeCtx::for_test(&params, vec![], &g, &NullSink);
+        line.rasterize(&geo, &mut buf, 0.0, &ctx).unwrap();
+        // Voxel (20, 20+k, 20): centre at y = 0.025 + 0.05k, on the axis's perpendicular.
+        let h = 0.05 * 3f64.sqrt() * 0.5;
+        for k in 0..8 {
+            let y = 0.025 + 0.05 * k as f64;
+            let d = (y * y + 0.025 * 0.025).sqrt();
+            let expect = 2.0 * (1.0 - smooth_step(d, 0.3 - h, 0.3 + h));
+            let got = buf.value(20, 20 + k, 20)[0] as f64;
+            assert!((got - expect).abs() < 1e-5, "k={k}: {got} vs {expect}");
+        }
+        assert_eq!(buf.value(20, 20, 20)[0], 2.0, "full density on the axis");
+        assert_eq!(buf.value(20, 35, 20)[0], 0.0, "nothing beyond the radius");
+    }
+
+    #[test]
+    fn end_attributes_extrapolate_with_the_unclamped_parameter() {
+        let polys = polygons_from(&json!({"points": {"P": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]], "radius": [0.2, 0.4, 0.6]}, "polygons": [[0, 1, 2]]})).unwrap();
+        let lp = LinePoints::new(&polys.points, &polys.polys[0], (&[1.0; 3], &[0.0; 3], 0.1), |_| 0.0);
+        let s = lp.closest(DVec3::new(-0.1, 0.05, 0.0), DVec3::splat(0.01)).unwrap();
+        assert_eq!(s.index, 0);
+        assert!((s.t + 0.1).abs() < 1e-12 && (s.radius - 0.18).abs() < 1e-7, "{s:?}");
+        let s = lp.closest(DVec3::new(1.2, 0.05, 0.0), DVec3::splat(0.01)).unwrap();
+        assert_eq!(s.index, 1);
+        assert!((s.t - 0.2).abs() < 1e-12);
+    }
+}
