@@ -28,6 +28,7 @@ pub fn registry() -> Registry {
     r.register(model::pyroclastic_point::PyroclasticPointNode);
     r.register(model::point::PointNode);
     r.register(model::line::LineNode);
+    r.register(model::pyroclastic_line::PyroclasticLineNode);
     r.register(model::inst::surface::SurfaceInstancerNode);
     r.register(model::modeler::ModelerNode);
     r.register(field::buffer_file::WriteVoxelBufferNode);

@@ -5,5 +5,6 @@ pub mod line;
 pub mod modeler;
 pub mod point;
 pub mod primitive;
+pub mod pyroclastic_line;
 pub mod pyroclastic_point;
 pub mod raster;
