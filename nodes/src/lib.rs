@@ -30,6 +30,8 @@ pub fn registry() -> Registry {
     r.register(model::line::LineNode);
     r.register(model::pyroclastic_line::PyroclasticLineNode);
     r.register(model::inst::surface::SurfaceInstancerNode);
+    r.register(model::inst::sphere::SphereInstancerNode);
+    r.register(model::inst::line::LineInstancerNode);
     r.register(model::modeler::ModelerNode);
     r.register(field::buffer_file::WriteVoxelBufferNode);
     r.register(field::buffer_file::ReadVoxelBufferNode);

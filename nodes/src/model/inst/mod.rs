@@ -2,6 +2,8 @@
 //! with PVR's exact random streams; the Modeler rasterizes those points with a default
 //! `Point` into the same buffer.
 
+pub mod line;
+pub mod sphere;
 pub mod surface;
 
 use glam::DVec3;

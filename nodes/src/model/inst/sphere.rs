@@ -1,0 +1,291 @@
+//! `SphereInstancer` (PVR 8.2, `Inst::Sphere`): points scattered inside (fill) or on a
+//! sphere around each input point, with Imath's Rand48 stream seeded per point.
+//!
+//! Every param is also read per input point from a same-named, same-typed attribute:
+//! `P`, `v`, `density` (vector), `radius`, `instance_radius` and the noise floats (float),
+//! `num_points`, `fill`, `seed`, `density_noise`, `displacement_noise` (int).
+//! Displacement is divided by the radius, as in PVR.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use serde_json::json;
+
+use super::{f3, noise_params, to_d};
+use crate::geo::attr::{AttrData, AttrTable};
+use crate::geo::Geometry;
+use crate::model::primitive::{Instancer, Primitive};
+use crate::noise::{Fbm, NoiseKind};
+use crate::util::bbox::BBox;
+use crate::util::rand::Rand48;
+
+/// Imath `solidSphereRand<V3f>`: components in [-1, 1] until inside the unit ball.
+pub fn solid_sphere_rand(rng: &mut Rand48) -> [f32; 3] {
+    loop {
+        let v =
+            [rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32];
+        if v[0] * v[0] + v[1] * v[1] + v[2] * v[2] <= 1.0 {
+            return v;
+        }
+    }
+}
+
+/// Imath `hollowSphereRand<V3f>`: a point in the ball, pushed to the unit sphere.
+pub fn hollow_sphere_rand(rng: &mut Rand48) -> [f32; 3] {
+    loop {
+        let v =
+            [rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32];
+        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if l <= 1.0 && l != 0.0 {
+            return [v[0] / l, v[1] / l, v[2] / l];
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Sphere {
+    p: Params,
+}
+
+struct PointState {
+    center: [f32; 3],
+    v: [f32; 3],
+    radius: f32,
+    instance_radius: f32,
+    density: [f32; 3],
+    num_points: usize,
+    fill: bool,
+    seed: i32,
+    dens: Option<Fbm>,
+    disp: Option<(Fbm, f32)>,
+}
+
+impl Sphere {
+    fn state(&self, t: &AttrTable, i: usize) -> PointState {
+        let p = &self.p;
+        let float = |n: &str| t.lookup_float(n, p.f32(n)).at(i);
+        let int = |n: &str, d: i64| t.lookup_int(n, d as i32).at(i);
+        let vec = |n: &str| t.lookup_vector(n, f3(p.vec3(n))).at(i);
+        let fbm = |prefix: &str| Fbm {
+            noise: NoiseKind::Perlin,
+            scale: float(&format!("{prefix}_scale")),
+            octaves: float(&format!("{prefix}_octaves")),
+            gain: float(&format!("{prefix}_octave_gain")),
+            lacunarity: float(&format!("{prefix}_lacunarity")),
+        };
+        PointState {
+            center: t.lookup_vector("P", [0.0; 3]).at(i),
+            v: vec("v"),
+            radius: float("radius"),
+            instance_radius: float("instance_radius"),
+            density: vec("density"),
+            num_points: int("num_points", p.i64("num_points")).max(0) as usize,
+            fill: int("fill", p.bool("fill") as i64) != 0,
+            seed: int("seed", p.i64("seed")),
+            dens: (int("density_noise", p.bool("density_noise") as i64) != 0).then(|| fbm("density_noise")),
+            disp: (int("displacement_noise", p.bool("displacement_noise") as i64) != 0)
+                .then(|| (fbm("displacement_noise"), float("displacement_noise_amplitude"))),
+        }
+    }
+
+    /// The instances of one input point, appended to the output columns.
+    fn instance(st: &PointState, out: &mut Columns) {
+        let mut rng = Rand48::new(st.seed as u32 as u64);
+        let offset = [
+            rng.nextf_range(-100.0, 100.0) as f32,
+            rng.nextf_range(-100.0, 100.0) as f32,
+            rng.nextf_range(-100.0, 100.0) as f32,
+        ];
+        for _ in 0..st.num_points {
+            let ls = if st.fill { solid_sphere_rand(&mut rng) } else { hollow_sphere_rand(&mut rng) };
+            let ns = [ls[0] + offset[0], ls[1] + offset[1], ls[2] + offset[2]];
+            let mut p =
+                [st.center[0] + ls[0] * st.radius, st.center[1] + ls[1] * st.radius, st.center[2] + ls[2] * st.radius];
+            if let Some((f, amp)) = &st.disp {
+                let d = f.eval_vec(ns);
+                let k = amp / st.radius;
+                for a in 0..3 {
+                    p[a] += d[a] * k;
+                }
+            }
+            let mut density = st.density;
+            if let Some(f) = &st.dens {
+                let n = f.eval(ns);
+                density = density.map(|x| x * n);
+            }
+            out.p.push(p);
+            out.v.push(st.v);
+            out.radius.push(st.instance_radius);
+            out.density.push(density);
+        }
+    }
+}
+
+/// Output point columns of an instancer.
+#[derive(Default)]
+pub struct Columns {
+    pub p: Vec<[f32; 3]>,
+    pub v: Vec<[f32; 3]>,
+    pub radius: Vec<f32>,
+    pub density: Vec<[f32; 3]>,
+}
+
+impl Columns {
+    pub fn into_geometry(self) -> Geometry {
+        Geometry::particles_only(AttrTable {
+            len: self.p.len(),
+            attrs: vec![
+                ("P".into(), AttrData::Vector(self.p)),
+                ("v".into(), AttrData::Vector(self.v)),
+                ("radius".into(), AttrData::Float { size: 1, values: self.radius }),
+                ("density".into(), AttrData::Vector(self.density)),
+            ],
+        })
+    }
+}
+
+impl Instancer for Sphere {
+    fn type_name(&self) -> &'static str {
+        "SphereInstancer"
+    }
+
+    fn ws_bounds(&self, geo: &Geometry, dt: f64) -> BBox {
+        let mut b = BBox::EMPTY;
+        let Some(t) = &geo.particles else { return b };
+        for i in 0..t.len {
+            let st = self.state(t, i);
+            let displ = st.disp.map_or(0.0, |(f, amp)| {
+                let (lo, hi) = f.range();
+                amp * lo.abs().max(hi.abs())
+            });
+            let pad = DVec3::splat((st.radius + displ) as f64);
+            let c = to_d(st.center);
+            for c in [c, c + to_d(st.v) * dt] {
+                b.extend(c + pad);
+                b.extend(c - pad);
+            }
+        }
+        b
+    }
+
+    fn instantiate(&self, geo: &Geometry, ctx: &ComputeCtx) -> Result<Geometry, NodeError> {
+        let Some(t) = &geo.particles else {
+            ctx.warn("SphereInstancer input has no particles; nothing to instance");
+            return Ok(Geometry::default());
+        };
+        let states: Vec<PointState> = (0..t.len).map(|i| self.state(t, i)).collect();
+        // Instances of each input point are independent: generate in parallel, keep order.
+        use rayon::prelude::*;
+        let parts: Vec<Columns> = states
+            .par_iter()
+            .map(|st| {
+                let mut c = Columns::default();
+                if !ctx.cancelled() {
+                    Self::instance(st, &mut c);
+                }
+                c
+            })
+            .collect();
+        ctx.check_cancel()?;
+        let mut out = Columns::default();
+        for c in parts {
+            out.p.extend(c.p);
+            out.v.extend(c.v);
+            out.radius.extend(c.radius);
+            out.density.extend(c.density);
+        }
+        Ok(out.into_geometry())
+    }
+
+    fn describe(&self, geo: &Geometry) -> String {
+        format!("Sphere processing {} input points", geo.num_points())
+    }
+}
+
+pub struct SphereInstancerNode;
+
+impl NodeType for SphereInstancerNode {
+    fn decl(&self) -> NodeDecl {
+        let mut params = noise_params(false);
+        params.extend([
+            ParamSpec::new("radius", ParamKind::Float { min: 0.0, max: f64::INFINITY }, json!(1.0), "sphere radius"),
+            ParamSpec::new("density", ParamKind::Color, json!([1.0, 1.0, 1.0]), "instance density"),
+            ParamSpec::new("v", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "velocity"),
+            ParamSpec::new("fill", ParamKind::Bool, json!(false), "fill the sphere (else its surface only)"),
+        ]);
+        NodeDecl {
+            type_name: "SphereInstancer",
+            doc: "Scatters instance points in or on a sphere around each input point (PVR 8.2).",
+            version: 1,
+            inputs: vec![PortSpec::one("geometry", "Geometry", "particles")],
+            output: "Primitive",
+            params,
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let geometry: Arc<Geometry> = ctx.input("geometry")?;
+        Ok(Arc::new(Primitive::instancer(geometry, Arc::new(Sphere { p: ctx.params.clone() }))) as Arc<dyn Data>)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pvr_engine::events::NullSink;
+    use pvr_engine::{Globals, NodeType};
+
+    /// erand48 by hand: X ← (0x5DEECE66D·X + 0xB) mod 2^48, starting from Imath's seeding.
+    fn erand48_stream(seed: u64, n: usize) -> Vec<f64> {
+        let s = seed.wrapping_mul(0xa5a5_73a5) ^ 0x5a5a_5a5a;
+        let mut x = (s & 0xffff) | (((s >> 16) & 0xffff) << 16) | ((s & 0xffff) << 32);
+        (0..n)
+            .map(|_| {
+                x = (0x5_DEEC_E66Du64.wrapping_mul(x) + 0xB) & ((1 << 48) - 1);
+                x as f64 / 2f64.powi(48)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn first_instances_with_seed_1_follow_the_rand48_stream() {
+        let geo = Geometry::particles_only(AttrTable {
+            len: 1,
+            attrs: vec![("P".into(), AttrData::Vector(vec![[1.0, 2.0, 3.0]]))],
+        });
+        let p = crate::testing::params(
+            &SphereInstancerNode.decl(),
+            json!({"num_points": 3, "fill": true, "radius": 0.5, "seed": 1}),
+        );
+        let params = pvr_engine::Params::new(Default::default(), ".".into());
+        let g = Globals::default();
+        let ctx = ComputeCtx::for_test(&params, vec![], &g, &NullSink);
+        let out = Sphere { p }.instantiate(&geo, &ctx).unwrap();
+        let pos = out.particles.unwrap().vector("P").unwrap().to_vec();
+        // Draws 0-2 are the noise offset; then rejection sampling in [-1, 1]³.
+        let stream = erand48_stream(1, 200);
+        let mut k = 3;
+        let mut expect = Vec::new();
+        while expect.len() < 3 {
+            let v: Vec<f32> = (0..3).map(|a| (-1.0 * (1.0 - stream[k + a]) + stream[k + a]) as f32).collect();
+            k += 3;
+            if v.iter().map(|x| x * x).sum::<f32>() <= 1.0 {
+                expect.push([1.0 + v[0] * 0.5, 2.0 + v[1] * 0.5, 3.0 + v[2] * 0.5]);
+            }
+        }
+        assert_eq!(pos, expect);
+    }
+
+    #[test]
+    fn hollow_instances_lie_on_the_sphere() {
+        let mut rng = Rand48::new(4);
+        for _ in 0..100 {
+            let v = hollow_sphere_rand(&mut rng);
+            assert!(((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() - 1.0).abs() < 1e-6);
+        }
+    }
+}
