@@ -271,7 +271,7 @@ mod tests {
         let mut k = 3;
         let mut expect = Vec::new();
         while expect.len() < 3 {
-            let v: Vec<f32> = (0..3).map(|a| (-1.0 * (1.0 - stream[k + a]) + stream[k + a]) as f32).collect();
+            let v: Vec<f32> = (0..3).map(|a| (-(1.0 - stream[k + a]) + stream[k + a]) as f32).collect();
             k += 3;
             if v.iter().map(|x| x * x).sum::<f32>() <= 1.0 {
                 expect.push([1.0 + v[0] * 0.5, 2.0 + v[1] * 0.5, 3.0 + v[2] * 0.5]);
