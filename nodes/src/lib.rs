@@ -37,6 +37,7 @@ pub fn registry() -> Registry {
     r.register(field::buffer_file::ReadVoxelBufferNode);
     r.register(render::voxel_volume::VoxelVolumeNode);
     r.register(render::light::PointLightNode);
+    r.register(render::light::SpotLightNode);
     r.register(render::camera_nodes::PerspectiveCameraNode);
     r.register(render::camera_nodes::SphericalCameraNode);
     r.register(render::transmittance_map::TransmittanceMapNode);

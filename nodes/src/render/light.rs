@@ -5,6 +5,12 @@
 //! false). Intensity is stored ×4π as PVR's `Light::setIntensity` does, so with the
 //! isotropic phase function L_sc = σs·I·T. PVR's `setFalloffEnabled` always enables
 //! falloff (a bug); here `falloff` is a real switch.
+//!
+//! `SpotLight` (PVR 14.3) has a camera (`position`, `rotation` in degrees, `fov`,
+//! `resolution` of its shadow maps) and a cone: `cone_width` and `cone_start` in
+//! degrees (default 90 each: PVR's hemisphere). With cosθ the camera-space z of the
+//! direction to the sample, the cone term is 0 below cos(width), 1 above cos(start), and
+//! ((cosθ - cosW)/(cosS - cosW))⁴ between.
 
 use std::sync::Arc;
 
@@ -12,6 +18,7 @@ use glam::DVec3;
 use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, PortSpec, Value};
 use serde_json::json;
 
+use super::camera::{euler_xyz, Camera, Curve, Projection};
 use super::phase::K_ISOTROPIC;
 use super::volume::RayState;
 use crate::model::modeler::fmt_g;
@@ -34,10 +41,35 @@ impl Occluder for NullOccluder {
     }
 }
 
+/// A spot light's cone and the camera that orients it (and renders its shadow maps).
+#[derive(Clone)]
+pub struct Cone {
+    pub camera: Camera,
+    pub cos_width: f32,
+    pub cos_start: f32,
+}
+
+impl Cone {
+    #[inline]
+    fn term(&self, ws_p: DVec3, time: f64) -> f32 {
+        let cs = self.camera.world_to_camera(ws_p, time).normalize_or_zero();
+        let c = cs.z as f32;
+        if c < self.cos_width {
+            0.0
+        } else if c > self.cos_start {
+            1.0
+        } else {
+            ((c - self.cos_width) / (self.cos_start - self.cos_width)).powi(4)
+        }
+    }
+}
+
 #[derive(Clone)]
 pub struct Light {
     pub kind: &'static str,
     pub position: DVec3,
+    /// Spot lights only.
+    pub cone: Option<Cone>,
     /// Stored intensity: the user's colour ×4π (`c / k_isotropic`).
     pub intensity: [f32; 3],
     pub falloff: bool,
@@ -45,19 +77,24 @@ pub struct Light {
 }
 
 impl Light {
-    /// Unshadowed radiance arriving at `ws_p` (PVR `LightSample`).
+    /// Unshadowed radiance arriving at `ws_p` at shutter time `time` (PVR `LightSample`).
     #[inline]
-    pub fn sample(&self, ws_p: DVec3) -> [f32; 3] {
-        let f = if self.falloff {
-            let d2 = (ws_p - self.position).length_squared();
-            if d2 < 1.0 {
-                (1.0 / d2).powf(0.25) as f32
+    pub fn sample(&self, ws_p: DVec3, time: f64) -> [f32; 3] {
+        let cone = self.cone.as_ref().map_or(1.0, |c| c.term(ws_p, time));
+        if cone == 0.0 {
+            return [0.0; 3];
+        }
+        let f = cone
+            * if self.falloff {
+                let d2 = (ws_p - self.position).length_squared();
+                if d2 < 1.0 {
+                    (1.0 / d2).powf(0.25) as f32
+                } else {
+                    (1.0 / d2) as f32
+                }
             } else {
-                (1.0 / d2) as f32
-            }
-        } else {
-            1.0
-        };
+                1.0
+            };
         [self.intensity[0] * f, self.intensity[1] * f, self.intensity[2] * f]
     }
 
@@ -128,6 +165,84 @@ impl NodeType for PointLightNode {
         Ok(light_value(Light {
             kind: "PointLight",
             position: DVec3::from_array(p.vec3("position")),
+            cone: None,
+            intensity: [c[0] as f32 / K_ISOTROPIC, c[1] as f32 / K_ISOTROPIC, c[2] as f32 / K_ISOTROPIC],
+            falloff: p.bool("falloff"),
+            occluder: Arc::new(NullOccluder),
+        }))
+    }
+}
+
+pub struct SpotLightNode;
+
+impl NodeType for SpotLightNode {
+    fn decl(&self) -> NodeDecl {
+        let deg = ParamKind::Float { min: 0.0, max: 180.0 };
+        NodeDecl {
+            type_name: "SpotLight",
+            doc: "A light with a cone, oriented by its own camera, which also renders its shadow maps (PVR 14.3).",
+            version: 1,
+            inputs: vec![],
+            output: "Light",
+            params: vec![
+                ParamSpec::new("position", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "world-space position"),
+                ParamSpec::new(
+                    "rotation",
+                    ParamKind::Vec3,
+                    json!([0.0, 0.0, 0.0]),
+                    "Euler XYZ rotation, degrees; unrotated it points down -Z",
+                ),
+                ParamSpec::new(
+                    "fov",
+                    ParamKind::Float { min: 1e-3, max: 179.999 },
+                    json!(45.0),
+                    "vertical field of view of its camera, degrees",
+                ),
+                ParamSpec::new(
+                    "resolution",
+                    ParamKind::Int2 { min: 1, max: 1 << 15 },
+                    json!([512, 512]),
+                    "shadow map size",
+                ),
+                ParamSpec::new("cone_width", deg.clone(), json!(90.0), "angle where the light reaches zero, degrees"),
+                ParamSpec::new("cone_start", deg, json!(90.0), "angle where the falloff starts, degrees"),
+                ParamSpec::new(
+                    "intensity",
+                    ParamKind::Color,
+                    json!([1.0, 1.0, 1.0]),
+                    "intensity (stored ×4π, PVR's convention)",
+                ),
+                ParamSpec::new(
+                    "falloff",
+                    ParamKind::Bool,
+                    json!(false),
+                    "inverse-square falloff (soft inside distance 1)",
+                ),
+            ],
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let p = ctx.params;
+        let r = p.int2("resolution");
+        let position = DVec3::from_array(p.vec3("position"));
+        let rotation = euler_xyz(DVec3::from_array(p.vec3("rotation")) * (std::f64::consts::PI / 180.0));
+        let camera = Camera::new(
+            Projection::Perspective { fov_degrees: p.f64("fov"), near: 1.0, far: 100.0 },
+            Curve::constant(position),
+            Curve::constant(rotation),
+            [r[0] as usize, r[1] as usize],
+            2,
+        );
+        let c = p.vec3("intensity");
+        let cos = |deg: f64| deg.to_radians().cos() as f32;
+        Ok(light_value(Light {
+            kind: "SpotLight",
+            position,
+            cone: Some(Cone { camera, cos_width: cos(p.f64("cone_width")), cos_start: cos(p.f64("cone_start")) }),
             intensity: [c[0] as f32 / K_ISOTROPIC, c[1] as f32 / K_ISOTROPIC, c[2] as f32 / K_ISOTROPIC],
             falloff: p.bool("falloff"),
             occluder: Arc::new(NullOccluder),
@@ -152,6 +267,7 @@ mod tests {
         Light {
             kind: "PointLight",
             position: DVec3::ZERO,
+            cone: None,
             intensity: [2.0; 3],
             falloff,
             occluder: Arc::new(NullOccluder),
@@ -160,8 +276,36 @@ mod tests {
 
     #[test]
     fn falloff_is_a_real_switch() {
-        assert_eq!(light(false).sample(DVec3::new(4.0, 0.0, 0.0)), [2.0; 3]);
-        assert_eq!(light(true).sample(DVec3::new(4.0, 0.0, 0.0)), [2.0 / 16.0; 3]);
+        assert_eq!(light(false).sample(DVec3::new(4.0, 0.0, 0.0), 0.0), [2.0; 3]);
+        assert_eq!(light(true).sample(DVec3::new(4.0, 0.0, 0.0), 0.0), [2.0 / 16.0; 3]);
+    }
+
+    #[test]
+    fn spot_light_is_zero_outside_its_cone_and_full_inside_its_start_angle() {
+        let camera = Camera::new(
+            Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 },
+            Curve::constant(DVec3::ZERO),
+            Curve::constant(glam::DQuat::IDENTITY),
+            [16, 16],
+            2,
+        );
+        let cos = |d: f64| d.to_radians().cos() as f32;
+        let l = Light {
+            kind: "SpotLight",
+            cone: Some(Cone { camera, cos_width: cos(40.0), cos_start: cos(20.0) }),
+            ..light(false)
+        };
+        let at = |deg: f64| {
+            let a = deg.to_radians();
+            l.sample(DVec3::new(a.sin(), 0.0, -a.cos()) * 5.0, 0.0)[0]
+        };
+        assert_eq!(at(0.0), 2.0);
+        assert_eq!(at(19.0), 2.0, "full inside the start angle");
+        assert_eq!(at(41.0), 0.0, "zero outside the cone");
+        assert_eq!(at(120.0), 0.0, "zero behind");
+        let mid = at(30.0);
+        let expect = 2.0 * ((cos(30.0) - cos(40.0)) / (cos(20.0) - cos(40.0))).powi(4);
+        assert!((mid - expect).abs() < 1e-5 && mid > 0.0 && mid < 2.0);
     }
 
     #[test]

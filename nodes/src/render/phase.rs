@@ -10,7 +10,21 @@ pub const K_ISOTROPIC: f32 = (1.0 / (4.0 * std::f64::consts::PI)) as f32;
 #[derive(Clone, Debug, PartialEq)]
 pub enum Phase {
     Isotropic,
-    HenyeyGreenstein { g: f32 },
+    HenyeyGreenstein {
+        g: f32,
+    },
+    /// `p2·(1 - blend) + p1·blend` (blend clamped to [0, 1]).
+    DoubleHenyeyGreenstein {
+        g1: f32,
+        g2: f32,
+        blend: f32,
+    },
+}
+
+#[inline]
+fn hg(g: f32, cos_theta: f32) -> f32 {
+    let denom = 1.0 + g * g - 2.0 * g * cos_theta;
+    K_ISOTROPIC * (1.0 - g * g) / (denom * denom.sqrt())
 }
 
 impl Phase {
@@ -18,9 +32,9 @@ impl Phase {
     pub fn eval(&self, cos_theta: f32) -> f32 {
         match *self {
             Phase::Isotropic => K_ISOTROPIC,
-            Phase::HenyeyGreenstein { g } => {
-                let denom = 1.0 + g * g - 2.0 * g * cos_theta;
-                K_ISOTROPIC * (1.0 - g * g) / (denom * denom.sqrt())
+            Phase::HenyeyGreenstein { g } => hg(g, cos_theta),
+            Phase::DoubleHenyeyGreenstein { g1, g2, blend } => {
+                hg(g2, cos_theta) * (1.0 - blend) + hg(g1, cos_theta) * blend
             }
         }
     }
@@ -29,17 +43,25 @@ impl Phase {
         match self {
             Phase::Isotropic => "Isotropic".into(),
             Phase::HenyeyGreenstein { g } => format!("HenyeyGreenstein {g}"),
+            Phase::DoubleHenyeyGreenstein { g1, g2, blend } => format!("DoubleHenyeyGreenstein {g1} {g2} {blend}"),
         }
     }
 
     pub fn from_json(v: &J) -> Phase {
         match v.get("type").and_then(J::as_str) {
-            Some("HenyeyGreenstein") => {
-                Phase::HenyeyGreenstein { g: v.get("g").and_then(J::as_f64).unwrap_or(0.0).clamp(-1.0, 1.0) as f32 }
-            }
+            Some("HenyeyGreenstein") => Phase::HenyeyGreenstein { g: num(v, "g", 0.0).clamp(-1.0, 1.0) },
+            Some("DoubleHenyeyGreenstein") => Phase::DoubleHenyeyGreenstein {
+                g1: num(v, "g1", 0.0).clamp(-1.0, 1.0),
+                g2: num(v, "g2", 0.0).clamp(-1.0, 1.0),
+                blend: num(v, "blend", 0.5).clamp(0.0, 1.0),
+            },
             _ => Phase::Isotropic,
         }
     }
+}
+
+fn num(v: &J, k: &str, d: f64) -> f32 {
+    v.get(k).and_then(J::as_f64).unwrap_or(d) as f32
 }
 
 /// Validator for a volume's `phase` param.
@@ -65,7 +87,24 @@ pub fn validate_phase(v: &J) -> Result<J, Vec<(String, String)>> {
                 Some(None) => err(".g", "g must be a number in [-1, 1]"),
             }
         }
-        Some(t) => err(".type", &format!("unknown phase function '{t}' (Isotropic, HenyeyGreenstein)")),
+        Some("DoubleHenyeyGreenstein") => {
+            if let Some(k) = obj.keys().find(|k| !["type", "g1", "g2", "blend"].contains(&k.as_str())) {
+                return err(&format!(".{k}"), "unknown key (DoubleHenyeyGreenstein takes g1, g2, blend)");
+            }
+            let mut out = serde_json::Map::new();
+            out.insert("type".into(), json!("DoubleHenyeyGreenstein"));
+            for (k, lo, hi, d) in [("g1", -1.0, 1.0, 0.0), ("g2", -1.0, 1.0, 0.0), ("blend", 0.0, 1.0, 0.5)] {
+                match obj.get(k).map(|x| x.as_f64().filter(|x| (lo..=hi).contains(x))) {
+                    None => out.insert(k.into(), json!(d)),
+                    Some(Some(x)) => out.insert(k.into(), json!(x)),
+                    Some(None) => return err(&format!(".{k}"), &format!("{k} must be a number in [{lo}, {hi}]")),
+                };
+            }
+            Ok(J::Object(out))
+        }
+        Some(t) => {
+            err(".type", &format!("unknown phase function '{t}' (Isotropic, HenyeyGreenstein, DoubleHenyeyGreenstein)"))
+        }
         None => err(".type", "missing phase function type"),
     }
 }
@@ -88,5 +127,19 @@ mod tests {
     fn phase_functions_integrate_to_one() {
         assert!((integrate(&Phase::Isotropic) - 1.0).abs() < 1e-3);
         assert!((integrate(&Phase::HenyeyGreenstein { g: 0.6 }) - 1.0).abs() < 1e-3);
+        assert!((integrate(&Phase::DoubleHenyeyGreenstein { g1: 0.8, g2: -0.3, blend: 0.4 }) - 1.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn henyey_greenstein_mean_cosine_is_g() {
+        let n = 200000;
+        let p = Phase::HenyeyGreenstein { g: 0.7 };
+        let mean: f64 = (0..n)
+            .map(|i| {
+                let mu = -1.0 + 2.0 * (i as f64 + 0.5) / n as f64;
+                mu * p.eval(mu as f32) as f64 * 2.0 * std::f64::consts::PI * (2.0 / n as f64)
+            })
+            .sum();
+        assert!((mean - 0.7).abs() < 0.01, "{mean}");
     }
 }

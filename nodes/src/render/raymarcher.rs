@@ -134,7 +134,7 @@ impl UniformRaymarcher {
                 if max3(ss) > 0.0 && !ray.transmittance_only {
                     let wo = -ray.dir;
                     for light in lights {
-                        let ls = light.sample(ws_p);
+                        let ls = light.sample(ws_p, ray.time);
                         let t = light.occluder.sample(ws_p, light.position, ray);
                         let wi = (ws_p - light.position).normalize_or_zero();
                         let p = volume.phase().eval(wi.dot(wo) as f32);

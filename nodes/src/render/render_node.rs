@@ -295,6 +295,7 @@ mod tests {
         let light = light_value(Light {
             kind: "PointLight",
             position: DVec3::new(0.0, 0.0, 100.0),
+            cone: None,
             intensity: [1.0 / K_ISOTROPIC; 3],
             falloff: false,
             occluder: Arc::new(NullOccluder),

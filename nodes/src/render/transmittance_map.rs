@@ -136,7 +136,11 @@ impl MapSetup {
     }
 }
 
+/// A spot light's own camera, else a spherical camera at the light.
 fn default_camera(light: &Light, p: &Params) -> Camera {
+    if let Some(cone) = &light.cone {
+        return cone.camera.clone();
+    }
     let r = p.int2("resolution");
     Camera::new(
         Projection::Spherical,
