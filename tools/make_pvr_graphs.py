@@ -87,8 +87,6 @@ def curve(pyro):
         pts["T"] = [[1, 0, 0]] * n
         pts["N"] = [[0, 1, 0]] * n
         pts["u"] = fr_
-        pts["radius"] = [0.23] * n
-        pts["amplitude"] = [0.5] * n
     else:
         pts["radius"] = [0.05 + (1 + math.cos(4 * math.pi * f)) * 0.1 for f in fr_]
         pts["amplitude"] = {"type": "float", "values": fr_}
@@ -106,7 +104,9 @@ SCENES = {
     "rasterization/pyroclastic_line": ({"geo": read("rasterization/pyroclastic_line/line.bgeo"),
                                         "prim": {"type": "PyroclasticLine", "inputs": {"geometry": "geo"}, "params": {"density": 20.0, "scale": [0.75, 0.75, 0.1]}}}, fr()),
     "rasterization/curved_line": ({"geo": curve(False), "prim": {"type": "Line", "inputs": {"geometry": "geo"}, "params": {"density": [4, 8, 16]}}}, fr()),
-    "rasterization/curved_pyroclastic_line": ({"geo": curve(True), "prim": {"type": "PyroclasticLine", "inputs": {"geometry": "geo"}, "params": {"density": [4, 8, 16]}}}, fr()),
+    "rasterization/curved_pyroclastic_line": ({"geo": curve(True), "prim": {"type": "PyroclasticLine", "inputs": {"geometry": "geo"}, "params": {
+        "density": [4, 8, 16], "radius": 0.23, "amplitude": 0.5, "gamma": 1.0, "scale": [0.75, 0.75, 0.1], "octaves": 8.0,
+        "octave_gain": 0.5, "lacunarity": 1.92, "absolute_noise": True, "pyroclastic": True}}}, fr()),
     "instancing/sphere": ({"geo": read("instancing/sphere/sphere.bgeo"),
                            "prim": {"type": "SphereInstancer", "inputs": {"geometry": "geo"}, "params": {
                                "num_points": 125000, "instance_radius": 0.002, "density": 800.0, "density_noise": True, "displacement_noise": True,

@@ -1,8 +1,7 @@
 //! `Line` (PVR 7.6–7.7, `LineBase` + `Line`): tubes along open polygons, with radius,
 //! density and velocity interpolated along each polyline.
 //!
-//! For each voxel the segment with the smallest distance/radius is chosen (the radius is
-//! interpolated with the segment's unclamped parameter, as PVR does); the voxel is
+//! For each voxel the segment with the smallest distance/radius is chosen; the voxel is
 //! written when its distance is below radius·(1 + displacement) + half the voxel
 //! diagonal. At the first and last segment ends the unclamped parameter also
 //! extrapolates the attributes. PVR narrows the candidate segments with a uniform grid;
@@ -113,7 +112,8 @@ impl LinePoints {
             let len2 = d.length_squared();
             let t = if len2 > 0.0 { (ws_p - p0).dot(d) / len2 } else { 0.0 };
             let on_line = p0 + d * t.clamp(0.0, 1.0);
-            let radius = self.radius[i] as f64 * (1.0 - t) + self.radius[i + 1] as f64 * t;
+            let tc = t.clamp(0.0, 1.0);
+            let radius = self.radius[i] as f64 * (1.0 - tc) + self.radius[i + 1] as f64 * tc;
             let dist = (ws_p - on_line).length();
             let rel = dist / radius;
             if rel < min_rel {
@@ -308,9 +308,10 @@ mod tests {
     fn end_attributes_extrapolate_with_the_unclamped_parameter() {
         let polys = polygons_from(&json!({"points": {"P": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]], "radius": [0.2, 0.4, 0.6]}, "polygons": [[0, 1, 2]]})).unwrap();
         let lp = LinePoints::new(&polys.points, &polys.polys[0], (&[1.0; 3], &[0.0; 3], 0.1), |_| 0.0);
+        // The radius comes from the clamped parameter; attributes extrapolate at the ends.
         let s = lp.closest(DVec3::new(-0.1, 0.05, 0.0), DVec3::splat(0.01)).unwrap();
         assert_eq!(s.index, 0);
-        assert!((s.t + 0.1).abs() < 1e-12 && (s.radius - 0.18).abs() < 1e-7, "{s:?}");
+        assert!((s.t + 0.1).abs() < 1e-12 && (s.radius - 0.2).abs() < 1e-7, "{s:?}");
         let s = lp.closest(DVec3::new(1.2, 0.05, 0.0), DVec3::splat(0.01)).unwrap();
         assert_eq!(s.index, 1);
         assert!((s.t - 0.2).abs() < 1e-12);
