@@ -109,14 +109,18 @@ SCENES = {
         "octave_gain": 0.5, "lacunarity": 1.92, "absolute_noise": True, "pyroclastic": True}}}, fr()),
     "instancing/sphere": ({"geo": read("instancing/sphere/sphere.bgeo"),
                            "prim": {"type": "SphereInstancer", "inputs": {"geometry": "geo"}, "params": {
-                               "num_points": 125000, "instance_radius": 0.002, "density": 800.0, "density_noise": True, "displacement_noise": True,
+                               "num_points": 125000, "instance_radius": 0.002, "density": 800.0, "fill": True, "density_noise_octave_gain": 0.75,
+                               "density_noise": True, "displacement_noise": True,
                                "density_noise_scale": 0.75, "displacement_noise_scale": 1.5, "displacement_noise_amplitude": 0.1}}}, fr()),
     "instancing/line": ({"geo": read("instancing/line/line.bgeo"),
                          "prim": {"type": "LineInstancer", "inputs": {"geometry": "geo"}, "params": {
-                             "num_points": 100000, "density": 20.0, "radius": 0.1, "density_noise": True, "displacement_noise": True,
+                             "num_points": 100000, "density": 20.0, "radius": 0.1, "N": [0, 1, 0], "T": [1, 0, 0], "instance_radius": 0.002,
+                             "fill": True, "density_noise_octave_gain": 0.75, "density_noise": True, "displacement_noise": True,
                              "density_noise_scale": [0.5, 0.5, 0.1], "displacement_noise_scale": [0.5, 0.5, 0.1], "displacement_noise_amplitude": 0.6}}}, fr()),
     "instancing/surface": ({"geo": read("instancing/surface/surface.bgeo"),
-                            "prim": {"type": "SurfaceInstancer", "inputs": {"geometry": "geo"}, "params": {"num_points": 800000, "density": 200.0, "thickness": 0.1}}}, fr()),
+                            "prim": {"type": "SurfaceInstancer", "inputs": {"geometry": "geo"}, "params": dict(
+                                SURFACE, num_points=800000, density=200.0, N=[0, 1, 0], displacement_noise_scale=[0.3, 0.3, 0.3],
+                                displacement_noise_amplitude=0.6)}}, fr()),
 }
 
 SPECIAL = {
