@@ -4,6 +4,7 @@
 mod common;
 
 use common::*;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn status_of<'a>(log: &'a str, id: &str) -> &'a str {
@@ -266,14 +267,15 @@ fn catalogue_schema_and_dot_come_from_the_declarations() {
 }
 
 /// Our Modeler's `-v` lines against the original's log: bounds, structure, block size,
-/// mapping, resolution exactly, and memory within 10%.
+/// mapping, resolution, primitive and instance counts exactly, and memory within 10%.
 fn assert_modeler_log_matches(graph: &str, scene: &str) {
     let Some(refdir) = reference_dir() else {
         eprintln!("SKIP {scene}: ../shared/reference not found");
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let o = run(dir.path(), &["eval", repo().join(graph).to_str().unwrap(), "--node", "density", "-v", "--no-cache"]);
+    let path = if Path::new(graph).is_absolute() { PathBuf::from(graph) } else { repo().join(graph) };
+    let o = run(dir.path(), &["eval", path.to_str().unwrap(), "--node", "density", "-v", "--no-cache"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let ours: Vec<String> = stderr(&o).lines().filter(|l| l.starts_with("[pvr] ")).map(String::from).collect();
     let theirs = std::fs::read_to_string(refdir.join(scene).join("pvr-log.txt")).unwrap();
@@ -302,4 +304,24 @@ fn phase_isotropic_buffer_matches_pvr_log() {
 #[test]
 fn uniform_buffer_matches_pvr_log() {
     assert_modeler_log_matches("tests/graphs/uniform_buffer_buffer.json", "volumes/uniform_buffer");
+}
+
+/// Buffer statistics (bounds, structure, mapping, resolution, instance counts, memory) of
+/// every rasterization and instancing scene graph against PVR's log.
+#[test]
+fn scene_buffers_match_pvr_logs() {
+    if reference_dir().is_none() {
+        eprintln!("SKIP scene_buffers_match_pvr_logs: ../shared/reference not found");
+        return;
+    }
+    for cat in ["rasterization", "instancing"] {
+        for g in std::fs::read_dir(repo().join("graphs/pvr").join(cat)).unwrap().flatten() {
+            let p = g.path();
+            if p.extension().is_none_or(|e| e != "json") {
+                continue;
+            }
+            let scene = format!("{cat}/{}", p.file_stem().unwrap().to_string_lossy());
+            assert_modeler_log_matches(p.to_str().unwrap(), &scene);
+        }
+    }
 }

@@ -143,6 +143,11 @@ def main():
     pyro = {"geo": ORIGIN, "prim": {"type": "PyroclasticPoint", "inputs": {"geometry": "geo"}, "params": PYRO}}
     out["precomp_occl/otf_tmap"] = scene(pyro, fr(), "otf_tmap")
     out["precomp_occl/tmap"] = scene(pyro, fr(), "tmap", occluder="TransmittanceMapOccluder")
+    # rendering/trivial is PVR's default scene; graphs/smoke.json is the same graph.
+    trivial = json.load(open("graphs/smoke.json"))
+    trivial["nodes"]["exr"]["params"]["path"] = "out/trivial.exr"
+    trivial["nodes"]["png"]["params"]["path"] = "out/trivial.png"
+    out["rendering/trivial"] = trivial
     for name, g in out.items():
         path = os.path.join("graphs/pvr", name + ".json")
         os.makedirs(os.path.dirname(path), exist_ok=True)

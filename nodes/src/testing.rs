@@ -7,10 +7,15 @@ use pvr_engine::{Engine, EngineOptions, GraphDoc, ValidateOptions, Value};
 
 /// Evaluates `targets` of an inline graph (no disk cache) and returns their values.
 pub fn eval_graph(graph: serde_json::Value, targets: &[&str]) -> Vec<Value> {
+    eval_graph_threads(graph, targets, 0)
+}
+
+/// The same on `threads` worker threads (0: one per core).
+pub fn eval_graph_threads(graph: serde_json::Value, targets: &[&str], threads: usize) -> Vec<Value> {
     let doc = GraphDoc::from_json(&graph, std::env::temp_dir()).expect("graph parses");
     let vg = pvr_engine::validate(&doc, &crate::registry(), &ValidateOptions::default()).expect("graph is valid");
-    let engine =
-        Engine::new(crate::registry(), EngineOptions::default(), Arc::new(CollectSink::default())).expect("engine");
+    let opts = EngineOptions { threads, ..EngineOptions::default() };
+    let engine = Engine::new(crate::registry(), opts, Arc::new(CollectSink::default())).expect("engine");
     let ids: Vec<String> = targets.iter().map(|s| s.to_string()).collect();
     let report = engine.evaluate(&vg, &ids).expect("evaluation succeeds");
     ids.iter().map(|id| report.outputs[id].clone()).collect()

@@ -1,0 +1,194 @@
+//! `pvr-conformance`: renders every graph under graphs/pvr/ and compares it with the
+//! original PVR's images in ../shared/reference by the metric of its README (8-bit RGB
+//! against reference.png: exact / match / miss; float RGBA against pvr-output.exr).
+//!
+//! ```text
+//! cargo run --release -p pvr-graph --bin pvr-conformance -- [--write CONFORMANCE.md] [SCENE...]
+//! ```
+//! Exits 1 if any scene misses, 0 otherwise; prints the table either way.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use pvr_engine::events::NullSink;
+use pvr_engine::validate::apply_set;
+use pvr_engine::{Engine, EngineOptions, GraphDoc, ValidateOptions};
+use pvr_imageio::compare::{compare_float, compare_rgb8, Level};
+
+struct Row {
+    scene: String,
+    level: Option<Level>,
+    mean: f64,
+    max: u8,
+    over: f64,
+    float: Option<(f64, f64)>,
+    seconds: f64,
+    note: String,
+}
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn reference_dir() -> Option<PathBuf> {
+    std::env::var_os("PVR_REFERENCE_DIR")
+        .map(PathBuf::from)
+        .or_else(|| Some(repo().join("../shared/reference")))
+        .filter(|p| p.is_dir())
+}
+
+fn graphs(filter: &[String]) -> Vec<(String, PathBuf)> {
+    let mut out = Vec::new();
+    let root = repo().join("graphs/pvr");
+    for cat in std::fs::read_dir(&root).into_iter().flatten().flatten() {
+        for g in std::fs::read_dir(cat.path()).into_iter().flatten().flatten() {
+            let p = g.path();
+            if p.extension().is_some_and(|e| e == "json") {
+                let scene = format!(
+                    "{}/{}",
+                    cat.file_name().to_string_lossy(),
+                    p.file_stem().unwrap_or_default().to_string_lossy()
+                );
+                if filter.is_empty() || filter.iter().any(|f| scene.contains(f.as_str())) {
+                    out.push((scene, p));
+                }
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Renders one graph with its image outputs redirected into `tmp`.
+fn render(graph: &Path, tmp: &Path) -> Result<(PathBuf, PathBuf, f64), String> {
+    let mut doc = GraphDoc::load(graph).map_err(|e| format!("{e:?}"))?;
+    let (png, exr) = (tmp.join("image.png"), tmp.join("image.exr"));
+    for (id, p) in [("png", &png), ("exr", &exr)] {
+        apply_set(&mut doc, &format!("{id}.path={}", p.display())).map_err(|e| e.to_string())?;
+    }
+    let vg = pvr_engine::validate(&doc, &pvr_nodes::registry(), &ValidateOptions::default())
+        .map_err(|e| format!("{e:?}"))?;
+    let engine = Engine::new(pvr_nodes::registry(), EngineOptions::default(), Arc::new(NullSink))?;
+    let start = Instant::now();
+    engine.evaluate(&vg, &[]).map_err(|e| e.to_string())?;
+    Ok((png, exr, start.elapsed().as_secs_f64()))
+}
+
+fn compare(scene: &str, refdir: &Path, png: &Path, exr: &Path, seconds: f64) -> Row {
+    let mut row = Row {
+        scene: scene.to_string(),
+        level: None,
+        mean: 0.0,
+        max: 0,
+        over: 0.0,
+        float: None,
+        seconds,
+        note: String::new(),
+    };
+    let read = |p: &Path| std::fs::read(p).map_err(|e| format!("{}: {e}", p.display()));
+    match (read(png), read(&refdir.join(scene).join("reference.png"))) {
+        (Ok(a), Ok(b)) => match (pvr_imageio::decode_png(&a), pvr_imageio::decode_png(&b)) {
+            (Ok((w, h, a)), Ok((rw, rh, b))) if (w, h) == (rw, rh) => {
+                if let Some(d) = compare_rgb8(&a, &b) {
+                    (row.level, row.mean, row.max, row.over) = (Some(d.level), d.mean, d.max, d.frac_over_2);
+                }
+            }
+            (Ok((w, h, _)), Ok((rw, rh, _))) => row.note = format!("size {w}x{h} vs reference {rw}x{rh}"),
+            (a, b) => row.note = format!("{:?} {:?}", a.err(), b.err()),
+        },
+        (a, b) => row.note = format!("{:?} {:?}", a.err(), b.err()),
+    }
+    if let (Ok(a), Ok(b)) = (read(exr), read(&refdir.join(scene).join("pvr-output.exr"))) {
+        if let (Ok((_, _, a)), Ok((_, _, b))) = (pvr_imageio::decode_exr(&a), pvr_imageio::decode_exr(&b)) {
+            row.float = compare_float(&a, &b).map(|f| (f.mean, f.max));
+        }
+    }
+    row
+}
+
+fn table(rows: &[Row]) -> String {
+    let mut s = String::from("| scene | level | mean | max | over 2 | float mean | float max | our time (s) | note |\n|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        let level = r.level.map_or("error", Level::name);
+        let (fm, fx) = r.float.map_or(("-".into(), "-".into()), |(m, x)| (format!("{m:.2e}"), format!("{x:.2e}")));
+        s.push_str(&format!(
+            "| {} | {level} | {:.4} | {} | {:.5} | {fm} | {fx} | {:.2} | {} |\n",
+            r.scene, r.mean, r.max, r.over, r.seconds, r.note
+        ));
+    }
+    s
+}
+
+fn main() -> std::process::ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let write = args.iter().position(|a| a == "--write").and_then(|i| args.get(i + 1)).cloned();
+    let filter: Vec<String> = args
+        .iter()
+        .enumerate()
+        .filter(|(i, a)| !a.starts_with("--") && (*i == 0 || args[i - 1] != "--write"))
+        .map(|(_, a)| a.clone())
+        .collect();
+    let Some(refdir) = reference_dir() else {
+        eprintln!("SKIP conformance: ../shared/reference not found (set PVR_REFERENCE_DIR)");
+        return std::process::ExitCode::SUCCESS;
+    };
+    let mut rows = Vec::new();
+    for (scene, graph) in graphs(&filter) {
+        let tmp = match tempfile::tempdir() {
+            Ok(t) => t,
+            Err(e) => {
+                eprintln!("{e}");
+                return std::process::ExitCode::from(2);
+            }
+        };
+        let row = match render(&graph, tmp.path()) {
+            Ok((png, exr, secs)) => compare(&scene, &refdir, &png, &exr, secs),
+            Err(e) => Row {
+                scene: scene.clone(),
+                level: None,
+                mean: 0.0,
+                max: 0,
+                over: 0.0,
+                float: None,
+                seconds: 0.0,
+                note: e.replace('\n', " "),
+            },
+        };
+        eprintln!("{scene}: {} ({:.2} s)", row.level.map_or("error", Level::name), row.seconds);
+        rows.push(row);
+    }
+    let t = table(&rows);
+    print!("{t}");
+    let (exact, matched) = (
+        rows.iter().filter(|r| r.level == Some(Level::Exact)).count(),
+        rows.iter().filter(|r| r.level == Some(Level::Match)).count(),
+    );
+    let total: f64 = rows.iter().map(|r| r.seconds).sum();
+    let summary = format!(
+        "{} scenes: {exact} exact, {matched} match, {} miss or error; total render time {total:.1} s\n",
+        rows.len(),
+        rows.len() - exact - matched
+    );
+    print!("{summary}");
+    if let Some(path) = write {
+        let doc = format!(
+            "# Conformance\n\nEvery graph under `graphs/pvr/` rendered by pvr-graph and compared with the original PVR's \
+             images (`../shared/reference/<scene>/reference.png`, and `pvr-output.exr` for the float columns) by the \
+             metric in `../shared/reference/README.md`: **exact** is max |Δ| ≤ 2 on every 8-bit channel; **match** is mean \
+             ≤ 0.5 with at most 0.5% of pixels over 2. Float columns compare linear RGBA. Regenerate with \
+             `cargo run --release -p pvr-graph --bin pvr-conformance -- --write CONFORMANCE.md` \
+             ({} cores).\n\n{summary}\n{t}",
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        );
+        if let Err(e) = std::fs::write(&path, doc) {
+            eprintln!("cannot write {path}: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    }
+    if rows.iter().all(|r| matches!(r.level, Some(Level::Exact | Level::Match))) {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::from(1)
+    }
+}
