@@ -36,6 +36,9 @@ pub fn registry() -> Registry {
     r.register(field::buffer_file::WriteVoxelBufferNode);
     r.register(field::buffer_file::ReadVoxelBufferNode);
     r.register(render::voxel_volume::VoxelVolumeNode);
+    r.register(render::constant_volume::ConstantVolumeNode);
+    r.register(render::composite_volume::CompositeVolumeNode);
+    r.register(render::composite_volume::FractalCloudNode);
     r.register(render::light::PointLightNode);
     r.register(render::light::SpotLightNode);
     r.register(render::camera_nodes::PerspectiveCameraNode);

@@ -3,11 +3,14 @@
 
 pub mod camera;
 pub mod camera_nodes;
+pub mod composite_volume;
+pub mod constant_volume;
 pub mod deep_image;
 pub mod light;
 pub mod phase;
 pub mod raymarcher;
 pub mod render_node;
+pub mod transform;
 pub mod transmittance_map;
 pub mod volume;
 pub mod voxel_intersect;

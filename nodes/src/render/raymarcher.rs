@@ -137,7 +137,7 @@ impl UniformRaymarcher {
                         let ls = light.sample(ws_p, ray.time);
                         let t = light.occluder.sample(ws_p, light.position, ray);
                         let wi = (ws_p - light.position).normalize_or_zero();
-                        let p = volume.phase().eval(wi.dot(wo) as f32);
+                        let p = volume.phase_at(ws_p, ray.time, wi.dot(wo) as f32);
                         for c in 0..3 {
                             l[c] += ss[c] * p * ls[c] * t[c];
                         }

@@ -91,6 +91,10 @@ pub trait Volume: Send + Sync {
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>);
     fn ws_bounds(&self) -> BBox;
     fn phase(&self) -> &Phase;
+    /// The phase function at a point (composites weight their children's).
+    fn phase_at(&self, _ws_p: DVec3, _time: f64, cos_theta: f32) -> f32 {
+        self.phase().eval(cos_theta)
+    }
     /// PVR's scene-info lines (`a scattering`, `i scattering : (4 6 8)`, ...).
     fn info(&self) -> Vec<String>;
 }

@@ -28,7 +28,7 @@ use crate::util::bbox::BBox;
 
 pub struct VoxelVolumeNode;
 
-fn validate_attributes(v: &J) -> Result<J, Vec<(String, String)>> {
+pub fn validate_attributes(v: &J) -> Result<J, Vec<(String, String)>> {
     let Some(obj) = v.as_object() else {
         return Err(vec![(String::new(), "expected {attribute: scale colour}".into())]);
     };
@@ -70,21 +70,26 @@ pub struct VoxelVolume {
     params: Map<String, J>,
 }
 
-impl VoxelVolume {
-    pub fn new(buffer: Arc<VoxelBuffer>, p: &Params) -> VoxelVolume {
-        let mut attrs = Vec::new();
-        if let Some(J::Object(m)) = p.get("attributes") {
-            for (name, c) in m {
-                if let Some(a) = Attr::from_name(name) {
-                    let c = pvr_engine::param::json_vec3(c);
-                    let c = [c[0] as f32, c[1] as f32, c[2] as f32];
-                    // PVR: zero-valued attributes are not added.
-                    if c != [0.0; 3] {
-                        attrs.push((a, c));
-                    }
+/// The `attributes` param as (attribute, value) pairs; zero values are dropped (PVR).
+pub fn parse_attributes(p: &Params) -> Vec<(Attr, [f32; 3])> {
+    let mut attrs = Vec::new();
+    if let Some(J::Object(m)) = p.get("attributes") {
+        for (name, c) in m {
+            if let Some(a) = Attr::from_name(name) {
+                let c = pvr_engine::param::json_vec3(c);
+                let c = [c[0] as f32, c[1] as f32, c[2] as f32];
+                if c != [0.0; 3] {
+                    attrs.push((a, c));
                 }
             }
         }
+    }
+    attrs
+}
+
+impl VoxelVolume {
+    pub fn new(buffer: Arc<VoxelBuffer>, p: &Params) -> VoxelVolume {
+        let attrs = parse_attributes(p);
         let interp = Interpolation::from_name(p.str("interpolation"));
         let phase = p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic);
         let eso = p.bool("empty_space_optimization") && buffer.is_sparse();

@@ -1,0 +1,225 @@
+//! `CompositeVolume` (PVR 10.5): the sum of its child volumes; their intervals are
+//! concatenated (the raymarcher splits them). The phase function is the children's,
+//! weighted per sample by each child's scattering (its largest component), as PVR's
+//! composite phase function is.
+//!
+//! `FractalCloud` (PVR 10.6): density `(1 - |P| + fBm(P)) · density`, unclamped, inside a
+//! box of ±(1 + range)·√3; step 0.1 / ln(1 + density). Params: `density` (1),
+//! `noise` (perlin | abs_perlin), `scale` (1), `octaves` (8), `octave_gain` (0.5),
+//! `lacunarity` (1.92), `phase`.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use serde_json::json;
+
+use super::phase::{validate_phase, Phase};
+use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
+use super::voxel_volume::as_volume;
+use crate::noise::{Fbm, NoiseKind};
+use crate::util::bbox::{intersect_box, BBox};
+use crate::util::math::max3;
+
+pub struct CompositeVolume {
+    children: Vec<Arc<dyn Volume>>,
+}
+
+impl Volume for CompositeVolume {
+    fn type_name(&self) -> &'static str {
+        "CompositeVolume"
+    }
+
+    #[inline]
+    fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
+        let mut out = [0.0f32; 3];
+        for c in self.children.iter().filter(|c| c.has(attr)) {
+            let v = c.sample(attr, ws_p, time);
+            for k in 0..3 {
+                out[k] += v[k];
+            }
+        }
+        out
+    }
+
+    fn has(&self, attr: Attr) -> bool {
+        self.children.iter().any(|c| c.has(attr))
+    }
+
+    fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+        for c in &self.children {
+            c.intersect(ray, out);
+        }
+    }
+
+    fn ws_bounds(&self) -> BBox {
+        let mut b = BBox::EMPTY;
+        for c in &self.children {
+            b.union(&c.ws_bounds());
+        }
+        b
+    }
+
+    fn phase(&self) -> &Phase {
+        &Phase::Isotropic
+    }
+
+    /// PVR `Phase::Composite`: Σ pᵢ·wᵢ / Σ wᵢ with wᵢ the child's scattering here.
+    fn phase_at(&self, ws_p: DVec3, time: f64, cos_theta: f32) -> f32 {
+        let (mut num, mut den) = (0.0f32, 0.0f32);
+        for c in &self.children {
+            let w = if c.has(Attr::Scattering) { max3(c.sample(Attr::Scattering, ws_p, time)) } else { 0.0 };
+            if w != 0.0 {
+                num += c.phase_at(ws_p, time, cos_theta) * w;
+                den += w;
+            }
+        }
+        if den == 0.0 {
+            self.phase().eval(cos_theta)
+        } else {
+            num / den
+        }
+    }
+
+    fn info(&self) -> Vec<String> {
+        self.children
+            .iter()
+            .flat_map(|c| {
+                std::iter::once(format!("({})", c.type_name())).chain(c.info().into_iter().map(|l| format!("  {l}")))
+            })
+            .collect()
+    }
+}
+
+pub struct CompositeVolumeNode;
+
+impl NodeType for CompositeVolumeNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "CompositeVolume",
+            doc: "The sum of several volumes, with scattering-weighted phase functions (PVR 10.5).",
+            version: 1,
+            inputs: vec![PortSpec::list("volumes", "Volume", "child volumes")],
+            output: "Volume",
+            params: vec![],
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let children = ctx
+            .values("volumes")
+            .iter()
+            .map(|v| as_volume(v).ok_or_else(|| NodeError::msg("an input of 'volumes' is not a volume")))
+            .collect::<Result<_, _>>()?;
+        Ok(Arc::new(VolumeValue(Arc::new(CompositeVolume { children }))))
+    }
+}
+
+pub struct FractalCloud {
+    fbm: Fbm,
+    density: f32,
+    reach: f64,
+    phase: Phase,
+}
+
+impl FractalCloud {
+    pub fn new(p: &Params) -> FractalCloud {
+        let fbm = Fbm {
+            noise: if p.str("noise") == "abs_perlin" { NoiseKind::AbsPerlin } else { NoiseKind::Perlin },
+            scale: p.f32("scale"),
+            octaves: p.f32("octaves"),
+            gain: p.f32("octave_gain"),
+            lacunarity: p.f32("lacunarity"),
+        };
+        let reach = (1.0 + fbm.range().1 as f64) * 3f64.sqrt();
+        FractalCloud {
+            fbm,
+            density: p.f32("density"),
+            reach,
+            phase: p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic),
+        }
+    }
+}
+
+impl Volume for FractalCloud {
+    fn type_name(&self) -> &'static str {
+        "FractalCloud"
+    }
+
+    fn sample(&self, attr: Attr, ws_p: DVec3, _time: f64) -> [f32; 3] {
+        if attr != Attr::Scattering {
+            return [0.0; 3];
+        }
+        let f = self.fbm.eval([ws_p.x as f32, ws_p.y as f32, ws_p.z as f32]);
+        let v = (1.0 - ws_p.length() as f32 + f) * self.density;
+        [v; 3]
+    }
+
+    fn has(&self, attr: Attr) -> bool {
+        attr == Attr::Scattering
+    }
+
+    fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+        let b = BBox { min: DVec3::splat(-self.reach), max: DVec3::splat(self.reach) };
+        if let Some((t0, t1)) = intersect_box(ray.origin, ray.dir, &b) {
+            out.push(Interval { t0, t1, step: 0.1 / (1.0 + self.density as f64).ln() });
+        }
+    }
+
+    /// PVR returns an empty box.
+    fn ws_bounds(&self) -> BBox {
+        BBox::EMPTY
+    }
+
+    fn phase(&self) -> &Phase {
+        &self.phase
+    }
+
+    fn info(&self) -> Vec<String> {
+        vec!["a scattering".into(), format!("p {}", self.phase.name())]
+    }
+}
+
+pub struct FractalCloudNode;
+
+impl NodeType for FractalCloudNode {
+    fn decl(&self) -> NodeDecl {
+        let any = ParamKind::Float { min: f64::NEG_INFINITY, max: f64::INFINITY };
+        NodeDecl {
+            type_name: "FractalCloud",
+            doc: "A procedural fBm cloud around the origin (PVR 10.6).",
+            version: 1,
+            inputs: vec![],
+            output: "Volume",
+            params: vec![
+                ParamSpec::new(
+                    "density",
+                    ParamKind::Float { min: 0.0, max: f64::INFINITY },
+                    json!(1.0),
+                    "density scale",
+                ),
+                ParamSpec::new("noise", ParamKind::Enum(&["perlin", "abs_perlin"]), json!("perlin"), "noise function"),
+                ParamSpec::new("scale", ParamKind::Float { min: 1e-9, max: f64::INFINITY }, json!(1.0), "fBm scale"),
+                ParamSpec::new("octaves", ParamKind::Float { min: 0.0, max: 64.0 }, json!(8.0), "fBm octaves"),
+                ParamSpec::new("octave_gain", any.clone(), json!(0.5), "fBm gain"),
+                ParamSpec::new("lacunarity", any, json!(1.92), "fBm lacunarity"),
+                ParamSpec::new(
+                    "phase",
+                    ParamKind::Json { validator: validate_phase, schema: "{type, ...}" },
+                    json!({"type": "Isotropic"}),
+                    "phase function",
+                ),
+            ],
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        Ok(Arc::new(VolumeValue(Arc::new(FractalCloud::new(ctx.params)))))
+    }
+}

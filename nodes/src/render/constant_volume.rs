@@ -1,0 +1,223 @@
+//! `ConstantVolume` (PVR 10.3): constant attributes inside a transformed unit cube.
+//!
+//! | param | type | default | meaning |
+//! |---|---|---|---|
+//! | `transform` | transform or curve | identity TRS | local unit cube → world (SPEC §2); a curve moves it over the shutter |
+//! | `attributes` | {name: colour} | `{"scattering": 1}` | attribute values; zero ones are dropped, as in PVR |
+//! | `phase` | object | Isotropic | phase function |
+//!
+//! At a shutter time the world→local matrix is the element-wise lerp of the per-sample
+//! inverse matrices (PVR). Step length: (t1 - t0) / (√max attribute · 20).
+
+use std::sync::Arc;
+
+use glam::{DMat4, DVec3};
+use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, Value};
+use serde_json::{json, Value as J};
+
+use super::phase::{validate_phase, Phase};
+use super::transform::{samples, validate_transform};
+use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
+use super::voxel_volume::{parse_attributes, validate_attributes};
+use crate::model::modeler::fmt_g;
+use crate::util::bbox::{intersect_box, BBox};
+
+pub struct ConstantVolume {
+    /// (time, world→local) per sample.
+    ws_to_ls: Vec<(f64, DMat4)>,
+    ls_to_ws: Vec<DMat4>,
+    attrs: Vec<(Attr, [f32; 3])>,
+    max_attr: f32,
+    phase: Phase,
+}
+
+fn lerp_matrices(s: &[(f64, DMat4)], t: f64) -> DMat4 {
+    let i = s.partition_point(|x| x.0 <= t);
+    if i == 0 {
+        return s[0].1;
+    }
+    if i == s.len() {
+        return s[s.len() - 1].1;
+    }
+    let (a, b) = (s[i - 1], s[i]);
+    let f = (t - a.0) / (b.0 - a.0);
+    let (x, y) = (a.1.to_cols_array(), b.1.to_cols_array());
+    let mut out = [0.0; 16];
+    for k in 0..16 {
+        out[k] = x[k] * (1.0 - f) + y[k] * f;
+    }
+    DMat4::from_cols_array(&out)
+}
+
+impl ConstantVolume {
+    pub fn new(p: &Params) -> ConstantVolume {
+        let s = samples(p.get("transform").unwrap_or(&J::Null));
+        let attrs = parse_attributes(p);
+        let max_attr = attrs.iter().flat_map(|(_, c)| c.iter().copied()).fold(0.0f32, f32::max);
+        ConstantVolume {
+            ws_to_ls: s.iter().map(|(t, m)| (*t, m.inverse())).collect(),
+            ls_to_ws: s.iter().map(|(_, m)| *m).collect(),
+            attrs,
+            max_attr,
+            phase: p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic),
+        }
+    }
+
+    #[inline]
+    fn world_to_local(&self, time: f64) -> DMat4 {
+        if self.ws_to_ls.len() == 1 {
+            self.ws_to_ls[0].1
+        } else {
+            lerp_matrices(&self.ws_to_ls, time)
+        }
+    }
+}
+
+impl Volume for ConstantVolume {
+    fn type_name(&self) -> &'static str {
+        "ConstantVolume"
+    }
+
+    #[inline]
+    fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
+        let Some((_, v)) = self.attrs.iter().find(|(a, _)| *a == attr) else { return [0.0; 3] };
+        let ls = self.world_to_local(time).transform_point3(ws_p);
+        if ls.min_element() >= 0.0 && ls.max_element() <= 1.0 {
+            *v
+        } else {
+            [0.0; 3]
+        }
+    }
+
+    fn has(&self, attr: Attr) -> bool {
+        self.attrs.iter().any(|(a, _)| *a == attr)
+    }
+
+    fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+        let m = self.world_to_local(ray.time);
+        let (o, d) = (m.transform_point3(ray.origin), m.transform_vector3(ray.dir));
+        if let Some((t0, t1)) = intersect_box(o, d, &BBox { min: DVec3::ZERO, max: DVec3::ONE }) {
+            let step = (t1 - t0) / (self.max_attr.sqrt() as f64 * 20.0);
+            out.push(Interval { t0, t1, step });
+        }
+    }
+
+    fn ws_bounds(&self) -> BBox {
+        let mut b = BBox::EMPTY;
+        for m in &self.ls_to_ws {
+            for c in (BBox { min: DVec3::ZERO, max: DVec3::ONE }).corners() {
+                b.extend(m.transform_point3(c));
+            }
+        }
+        b
+    }
+
+    fn phase(&self) -> &Phase {
+        &self.phase
+    }
+
+    fn info(&self) -> Vec<String> {
+        let mut lines: Vec<String> = self.attrs.iter().map(|(a, _)| format!("a {}", a.name())).collect();
+        for (a, c) in &self.attrs {
+            lines.push(format!(
+                "i {} : ({} {} {})",
+                a.name(),
+                fmt_g(c[0] as f64),
+                fmt_g(c[1] as f64),
+                fmt_g(c[2] as f64)
+            ));
+        }
+        lines.push(format!("p {}", self.phase.name()));
+        lines
+    }
+}
+
+pub struct ConstantVolumeNode;
+
+impl NodeType for ConstantVolumeNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "ConstantVolume",
+            doc: "Constant attributes inside a transformed unit cube, optionally moving over the shutter (PVR 10.3).",
+            version: 1,
+            inputs: vec![],
+            output: "Volume",
+            params: vec![
+                ParamSpec::new(
+                    "transform",
+                    ParamKind::Json {
+                        validator: validate_transform,
+                        schema: "{translate, rotate, scale} | {matrix} | {curve}",
+                    },
+                    json!({"translate": [0.0, 0.0, 0.0], "rotate_radians": [0.0, 0.0, 0.0], "scale": [1.0, 1.0, 1.0]}),
+                    "local unit cube to world",
+                ),
+                ParamSpec::new(
+                    "attributes",
+                    ParamKind::Json { validator: validate_attributes, schema: "{attribute: colour}" },
+                    json!({"scattering": [1.0, 1.0, 1.0]}),
+                    "attribute values",
+                ),
+                ParamSpec::new(
+                    "phase",
+                    ParamKind::Json { validator: validate_phase, schema: "{type, ...}" },
+                    json!({"type": "Isotropic"}),
+                    "phase function",
+                ),
+            ],
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        Ok(Arc::new(VolumeValue(Arc::new(ConstantVolume::new(ctx.params)))))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::raymarcher::{Scratch, UniformRaymarcher};
+
+    fn slab(sigma: f32) -> ConstantVolume {
+        let p = crate::testing::params(
+            &ConstantVolumeNode.decl(),
+            json!({"transform": {"scale": 2.0}, "attributes": {"absorption": sigma}}),
+        );
+        ConstantVolume::new(&p)
+    }
+
+    #[test]
+    fn transmittance_through_a_slab_is_beer_lambert_at_any_step() {
+        let v = slab(0.8);
+        let ray = RayState { depth: 1, ..RayState::primary(DVec3::new(0.2, -0.1, 5.0), DVec3::NEG_Z, 0.0) };
+        for mult in [1.0, 0.37, 0.05] {
+            let rm = UniformRaymarcher { step_multiplier: mult, early_termination: false, ..Default::default() };
+            let t = rm.integrate(&ray, &v, &[], &mut Scratch::default()).transmittance[0];
+            let expect = (-0.8f32 * 2.0).exp();
+            assert!(((t - expect) / expect).abs() < 1e-4, "mult {mult}: {t} vs {expect}");
+        }
+    }
+
+    #[test]
+    fn emission_converges_to_the_analytic_integral() {
+        let p = crate::testing::params(
+            &ConstantVolumeNode.decl(),
+            json!({"transform": {"scale": 2.0}, "attributes": {"absorption": 0.5, "emission": 2.0}}),
+        );
+        let v = ConstantVolume::new(&p);
+        let ray = RayState::primary(DVec3::new(0.0, 0.0, 5.0), DVec3::NEG_Z, 0.0);
+        let analytic = 2.0 * (1.0 - (-0.5f64 * 2.0).exp()) / 0.5;
+        let mut last_err = f64::MAX;
+        for mult in [4.0, 1.0, 0.25, 0.0625] {
+            let rm = UniformRaymarcher { step_multiplier: mult, early_termination: false, ..Default::default() };
+            let l = rm.integrate(&ray, &v, &[], &mut Scratch::default()).luminance[0] as f64;
+            let err = (l - analytic).abs();
+            assert!(err < last_err, "error shrinks with the step");
+            last_err = err;
+        }
+        assert!(last_err / analytic < 2e-3, "{last_err}");
+    }
+}
