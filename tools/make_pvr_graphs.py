@@ -207,7 +207,7 @@ def main():
     cube = trs([0, 0, 0], [5, 15, 5], 2)
     out["volumes/constant_volume"] = volume_scene([(cube, {"scattering": 10})], "constant_volume", light_names=("key",))
     out["volumes/multiple_constant_volumes"] = volume_scene([(trs(t, r, s), {"scattering": c}) for t, r, s, c in MULTIPLE], "multiple_constant_volumes", m=0.125, light_m=1.0)
-    small = trs([0, 0, 1], [0, 0, 0], 1)
+    small = trs([0, 0, 1], [5, 15, 5], 1)
     out["rendering/holdout"] = volume_scene([(cube, {"scattering": 10}), (small, {"holdout": 10})], "holdout")
     out["rendering/holdout_inverse"] = volume_scene([(cube, {"holdout": 10}), (small, {"scattering": 10})], "holdout_inverse")
     out["rendering/holdout_together"] = volume_scene([(cube, {"scattering": 10}), (small, {"scattering": 10})], "holdout_together")

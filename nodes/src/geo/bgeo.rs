@@ -265,6 +265,12 @@ pub fn read_bgeo(data: &[u8]) -> Result<Geometry, BgeoError> {
         r.count("detail attribute", 256)?,
     );
     let _ = (npgrp, nprgrp, nda);
+    // Every point takes at least 16 bytes (homogeneous P), every primitive at least 4:
+    // refuse counts the file cannot hold before allocating for them.
+    let remaining = data.len() - r.p;
+    if npts.saturating_mul(16) > remaining || nprims.saturating_mul(4) > remaining {
+        return Err(BgeoError { offset: 9, message: format!("{npts} points and {nprims} primitives cannot fit in the {remaining} bytes that follow") });
+    }
     let defs = read_dict(&mut r, npa)?;
     let mut cols = Columns::new(defs, npts);
     let mut p = Vec::with_capacity(npts.min(1 << 24));
