@@ -26,7 +26,7 @@ LIGHTS = {"key": ([-10, 10, 10], [-35, -45, 0], 0.5), "fill": ([10, 5, 10], [-19
           "rim": ([10, 10, -10], [-35, 135, 0], 0.125), "behind": ([0, 0, -20], [0, 180, 0], 1.0)}
 
 
-def lights(nodes, names, m, occluder="OtfTransmittanceMapOccluder", samples=32):
+def lights(nodes, names, m, occluder="OtfTransmittanceMapOccluder", samples=32, pixel_samples=1):
     """PVR lights.standard*: spot lights with a 20° camera and no cone, shadowed."""
     out = []
     for n in names:
@@ -34,10 +34,10 @@ def lights(nodes, names, m, occluder="OtfTransmittanceMapOccluder", samples=32):
         r = int(1024 * m)
         nodes[n] = {"type": "SpotLight", "params": {"position": pos, "rotation": rot, "fov": 20.0, "resolution": [r, r], "intensity": inten}}
         if occluder == "TransmittanceMapOccluder":
-            nodes[n + "_map"] = {"type": "TransmittanceMap", "inputs": {"light": n, "volume": "volume", "raymarcher": "raymarcher"}, "params": {"samples": samples}}
+            nodes[n + "_map"] = {"type": "TransmittanceMap", "inputs": {"light": n, "volume": "volume", "raymarcher": "raymarcher"}, "params": {"samples": samples, "pixel_samples": pixel_samples}}
             nodes[n + "_shadow"] = {"type": "TransmittanceMapOccluder", "inputs": {"light": n, "map": n + "_map"}}
         else:
-            nodes[n + "_shadow"] = {"type": occluder, "inputs": {"light": n, "volume": "volume", "raymarcher": "raymarcher"}, "params": {"samples": samples}}
+            nodes[n + "_shadow"] = {"type": occluder, "inputs": {"light": n, "volume": "volume", "raymarcher": "raymarcher"}, "params": {"samples": samples, "pixel_samples": pixel_samples}}
         out.append(n + "_shadow")
     return out
 
@@ -183,7 +183,7 @@ def volume_scene(volumes, name, m=0.25, light_names=("key", "fill", "rim"), ligh
         nodes["volume"] = {"type": "CompositeVolume", "inputs": {"volumes": ids}}
     nodes["camera"] = camera or std_camera(m)
     nodes["raymarcher"] = RAYMARCHER
-    shadows = lights_fn(nodes) if lights_fn else lights(nodes, light_names, light_m)
+    shadows = lights_fn(nodes) if lights_fn else lights(nodes, light_names, light_m, pixel_samples=pixel_samples)
     nodes["render"] = {"type": "Render", "inputs": {"camera": "camera", "volume": "volume", "lights": shadows, "raymarcher": "raymarcher"},
                        "params": {"pixel_samples": pixel_samples}}
     nodes["exr"] = {"type": "WriteImage", "inputs": {"image": "render"}, "params": {"path": f"out/{name}.exr"}}
@@ -212,17 +212,17 @@ def main():
     out["rendering/holdout_inverse"] = volume_scene([(cube, {"holdout": 10}), (small, {"scattering": 10})], "holdout_inverse")
     out["rendering/holdout_together"] = volume_scene([(cube, {"scattering": 10}), (small, {"scattering": 10})], "holdout_together")
     moving = {"curve": [[0, trs([0, 0, 0], [0, 0, 0], 2)], [1, trs([0.5, 0, 0], [0, 0, math.radians(20)], 2)]]}
-    out["rendering/mb_obj_xform"] = volume_scene([(moving, {"scattering": 10})], "mb_obj_xform", light_names=("key",), pixel_samples=4)
+    out["rendering/mb_obj_xform"] = volume_scene([(moving, {"scattering": [4, 8, 16]})], "mb_obj_xform", light_names=("key",), pixel_samples=4)
     cam = std_camera(0.125)
     cam["params"]["position"] = {"curve": [[0, [0, 0, 10]], [1, [1, 0, 10]]]}
     cam["params"]["rotation"] = {"curve": [[0, [0, 0, 0]], [1, [0, 0, 22.5]]]}
-    out["rendering/mb_cam_xform"] = volume_scene([(trs([0, 0, 0], [0, 0, 0], 2), {"scattering": [4, 8, 16]})], "mb_cam_xform", light_names=("key",), camera=cam, pixel_samples=4)
+    out["rendering/mb_cam_xform"] = volume_scene([(trs([0, 0, 0], [0, 0, 0], 2), {"scattering": [4, 8, 16]})], "mb_cam_xform", light_names=("key",), light_m=0.125, camera=cam, pixel_samples=4)
     sph = {"type": "SphericalCamera", "params": {"position": [0, 0, 0], "resolution": [512, 256]}}
     out["rendering/spherical_camera"] = volume_scene([(trs(t, r, s), {"scattering": 10}) for t, r, s in SPHERICAL], "spherical_camera", camera=sph, light_m=0.5)
     fc = {"format": "pvr-graph/1", "globals": {"fps": 24, "shutter": 0.5}, "nodes": {
         "volume": {"type": "FractalCloud", "params": {"noise": "perlin", "scale": 1.0, "octaves": 6.0, "octave_gain": 0.5, "lacunarity": 2.04, "density": 10.0}},
         "camera": std_camera(0.125), "raymarcher": RAYMARCHER}}
-    shadows = lights(fc["nodes"], ("key", "fill", "rim"), 0.25)
+    shadows = lights(fc["nodes"], ("key", "fill", "rim"), 0.125)
     fc["nodes"]["render"] = {"type": "Render", "inputs": {"camera": "camera", "volume": "volume", "lights": shadows, "raymarcher": "raymarcher"}}
     fc["nodes"]["exr"] = {"type": "WriteImage", "inputs": {"image": "render"}, "params": {"path": "out/fractal_cloud.exr"}}
     fc["nodes"]["png"] = {"type": "WriteImage", "inputs": {"image": "render"}, "params": {"path": "out/fractal_cloud.png"}}
