@@ -33,7 +33,12 @@ def lights(nodes, names, m, occluder="OtfTransmittanceMapOccluder", samples=32, 
         pos, rot, inten = LIGHTS[n]
         r = int(1024 * m)
         nodes[n] = {"type": "SpotLight", "params": {"position": pos, "rotation": rot, "fov": 20.0, "resolution": [r, r], "intensity": inten}}
-        if occluder == "TransmittanceMapOccluder":
+        if occluder == "VoxelOccluder":
+            nodes[n + "_occlusion"] = {"type": "VoxelOcclusion", "inputs": {"light": n, "volume": "volume", "raymarcher": "raymarcher"}, "params": {"resolution": int(256 * m)}}
+            nodes[n + "_shadow"] = {"type": "VoxelOccluder", "inputs": {"light": n, "occlusion": n + "_occlusion"}}
+        elif occluder == "OtfVoxelOccluder":
+            nodes[n + "_shadow"] = {"type": occluder, "inputs": {"light": n, "volume": "volume", "raymarcher": "raymarcher"}, "params": {"resolution": int(256 * m)}}
+        elif occluder == "TransmittanceMapOccluder":
             nodes[n + "_map"] = {"type": "TransmittanceMap", "inputs": {"light": n, "volume": "volume", "raymarcher": "raymarcher"}, "params": {"samples": samples, "pixel_samples": pixel_samples}}
             nodes[n + "_shadow"] = {"type": "TransmittanceMapOccluder", "inputs": {"light": n, "map": n + "_map"}}
         else:
@@ -229,6 +234,25 @@ def volume_scene(volumes, name, m=0.25, light_names=("key", "fill", "rim"), ligh
     return {"format": "pvr-graph/1", "globals": {"fps": 24, "shutter": 0.5}, "nodes": nodes}
 
 
+def phase_multiple():
+    """Two non-pyroclastic puffs in their own frustum buffers, composited, one isotropic and
+    one DoubleHenyeyGreenstein(0.5, 0, 0.2); three-point rig plus the behind light."""
+    params = dict(PYRO, radius=0.6, orientation=[0.0, math.radians(5), math.radians(5)], pyroclastic=False, pyroclastic_2d=False)
+    nodes = {"camera": std_camera(0.125), "raymarcher": RAYMARCHER}
+    phases = [{"type": "Isotropic"}, {"type": "DoubleHenyeyGreenstein", "g1": 0.5, "g2": 0.0, "blend": 0.2}]
+    for i, (x, phase) in enumerate(zip([-0.5, 0.5], phases), 1):
+        nodes[f"points{i}"] = {"type": "Particles", "params": {"points": {"P": [[x, 0, 0]]}}}
+        nodes[f"puff{i}"] = {"type": "PyroclasticPoint", "inputs": {"geometry": f"points{i}"}, "params": params}
+        nodes[f"density{i}"] = {"type": "Modeler", "inputs": {"primitives": [f"puff{i}"], "camera": "camera"}, "params": fr(256, 194, 70)}
+        nodes[f"volume{i}"] = {"type": "VoxelVolume", "inputs": {"buffer": f"density{i}"}, "params": {"attributes": {"scattering": [1, 1, 1]}, "phase": phase}}
+    nodes["volume"] = {"type": "CompositeVolume", "inputs": {"volumes": ["volume1", "volume2"]}}
+    shadows = lights(nodes, ("key", "fill", "rim", "behind"), 0.125)
+    nodes["render"] = {"type": "Render", "inputs": {"camera": "camera", "volume": "volume", "lights": shadows, "raymarcher": "raymarcher"}}
+    nodes["exr"] = {"type": "WriteImage", "inputs": {"image": "render"}, "params": {"path": "out/phase_multiple.exr"}}
+    nodes["png"] = {"type": "WriteImage", "inputs": {"image": "render"}, "params": {"path": "out/phase_multiple.png"}}
+    return {"format": "pvr-graph/1", "globals": {"fps": 24, "shutter": 0.5}, "nodes": nodes}
+
+
 def main():
     out = {}
     for name, (prims, buf) in SCENES.items():
@@ -242,6 +266,8 @@ def main():
     pyro = {"geo": ORIGIN, "prim": {"type": "PyroclasticPoint", "inputs": {"geometry": "geo"}, "params": PYRO}}
     out["precomp_occl/otf_tmap"] = scene(pyro, fr(), "otf_tmap")
     out["precomp_occl/tmap"] = scene(pyro, fr(), "tmap", occluder="TransmittanceMapOccluder")
+    out["precomp_occl/voxel"] = scene(pyro, fr(), "voxel", occluder="VoxelOccluder")
+    out["precomp_occl/otf_voxel"] = scene(pyro, fr(), "otf_voxel", occluder="OtfVoxelOccluder")
     cube = trs([0, 0, 0], [5, 15, 5], 2)
     out["volumes/constant_volume"] = volume_scene([(cube, {"scattering": 10})], "constant_volume", light_names=("key",))
     out["volumes/multiple_constant_volumes"] = volume_scene([(trs(t, r, s), {"scattering": c}) for t, r, s, c in MULTIPLE], "multiple_constant_volumes", m=0.125, light_m=1.0)
@@ -267,6 +293,7 @@ def main():
     out["volumes/fractal_cloud"] = fc
     cubes = [(trs(t, r, s), {"scattering": [4, 8, 16]}) for t, r, s in POINT_LIGHT] + [(trs([0, 0, 0], [0, 0, 0], 10), {"scattering": 0.1})]
     out["lights/point_light"] = volume_scene(cubes, "point_light", m=0.125, lights_fn=point_light)
+    out["rendering/phase_multiple"] = phase_multiple()
     # rendering/trivial is PVR's default scene; graphs/smoke.json is the same graph.
     trivial = json.load(open("graphs/smoke.json"))
     trivial["nodes"]["exr"]["params"]["path"] = "out/trivial.exr"

@@ -46,6 +46,9 @@ pub fn registry() -> Registry {
     r.register(render::transmittance_map::TransmittanceMapNode);
     r.register(render::transmittance_map::TransmittanceMapOccluderNode);
     r.register(render::transmittance_map::OtfTransmittanceMapOccluderNode);
+    r.register(render::voxel_occluder::VoxelOcclusionNode);
+    r.register(render::voxel_occluder::VoxelOccluderNode);
+    r.register(render::voxel_occluder::OtfVoxelOccluderNode);
     r.register(render::raymarcher::UniformRaymarcherNode);
     r.register(render::render_node::RenderNode);
     r.register(render::write_image::WriteImageNode);

@@ -5,7 +5,8 @@
 //! ```text
 //! cargo run --release -p pvr-graph --bin pvr-conformance -- [--write CONFORMANCE.md] [SCENE...]
 //! ```
-//! Exits 1 if any scene misses, 0 otherwise; prints the table either way.
+//! Exits 1 if any scene misses without a documented deviation, 0 otherwise; prints the
+//! table either way.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -15,6 +16,15 @@ use pvr_engine::events::NullSink;
 use pvr_engine::validate::apply_set;
 use pvr_engine::{Engine, EngineOptions, GraphDoc, ValidateOptions};
 use pvr_imageio::compare::{compare_float, compare_rgb8, Level};
+
+/// Scenes where pvr-graph deliberately differs from PVR, with the reason (found by
+/// comparing images and buffers, not guessed).
+const DEVIATIONS: &[(&str, &str)] = &[(
+    "precomp_occl/otf_voxel",
+    "PVR bug not copied: PVR's OtfVoxelOccluder computes voxels floor(vsP)..+1 but interpolates floor(vsP-0.5)..+1, \
+     reading uninitialised (-1) neighbours; ours computes what it reads, so its image is byte-identical to \
+     precomp_occl/voxel (exact). PVR's own otf_voxel and voxel references differ by the same mean 0.105, max 65.",
+)];
 
 struct Row {
     scene: String,
@@ -155,6 +165,10 @@ fn main() -> std::process::ExitCode {
                 note: e.replace('\n', " "),
             },
         };
+        let mut row = row;
+        if let Some((_, why)) = DEVIATIONS.iter().find(|(s, _)| *s == scene) {
+            row.note = why.to_string();
+        }
         eprintln!("{scene}: {} ({:.2} s)", row.level.map_or("error", Level::name), row.seconds);
         rows.push(row);
     }
@@ -186,7 +200,11 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     }
-    if rows.iter().all(|r| matches!(r.level, Some(Level::Exact | Level::Match))) {
+    let ok = |r: &Row| {
+        matches!(r.level, Some(Level::Exact | Level::Match))
+            || (r.level.is_some() && DEVIATIONS.iter().any(|(s, _)| *s == r.scene))
+    };
+    if rows.iter().all(ok) {
         std::process::ExitCode::SUCCESS
     } else {
         std::process::ExitCode::from(1)

@@ -64,7 +64,12 @@ fn clamp_idx(v: i64, n: usize) -> usize {
 /// Trilinear interpolation at continuous voxel-space position `vs`.
 #[inline]
 pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
-    let r = buf.res();
+    linear_by(buf.res(), vs, |i, j, k| buf.value(i, j, k))
+}
+
+/// Field3D trilinear over any voxel source (lazily computed occlusion, for one).
+#[inline]
+pub fn linear_by(r: [usize; 3], vs: DVec3, v: impl Fn(usize, usize, usize) -> V3f) -> V3f {
     let p = vs - DVec3::splat(0.5);
     let c1 = [p.x.floor() as i64, p.y.floor() as i64, p.z.floor() as i64];
     // Fractions toward the lower corner (f1) and the upper corner (f2), as Field3D does.
@@ -74,7 +79,6 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
     let (x1, x2) = (clamp_idx(c1[0], r[0]), clamp_idx(c1[0] + 1, r[0]));
     let (y1, y2) = (clamp_idx(c1[1], r[1]), clamp_idx(c1[1] + 1, r[1]));
     let (z1, z2) = (clamp_idx(c1[2], r[2]), clamp_idx(c1[2] + 1, r[2]));
-    let v = |i, j, k| buf.value(i, j, k);
     let mut out = [0.0f32; 3];
     let (a, b, c, d) = (v(x1, y1, z1), v(x1, y1, z2), v(x1, y2, z1), v(x1, y2, z2));
     let (e, f, g, h) = (v(x2, y1, z1), v(x2, y1, z2), v(x2, y2, z1), v(x2, y2, z2));
@@ -227,7 +231,11 @@ fn filtered(buf: &VoxelBuffer, vs: DVec3, kernel: fn(f32) -> f32) -> V3f {
 /// reads as outside).
 #[inline]
 pub fn in_bounds(buf: &VoxelBuffer, vs: DVec3) -> bool {
-    let r = buf.res();
+    in_bounds_res(buf.res(), vs)
+}
+
+#[inline]
+pub fn in_bounds_res(r: [usize; 3], vs: DVec3) -> bool {
     vs.x >= 0.0
         && vs.y >= 0.0
         && vs.z >= 0.0

@@ -269,7 +269,10 @@ pub fn read_bgeo(data: &[u8]) -> Result<Geometry, BgeoError> {
     // refuse counts the file cannot hold before allocating for them.
     let remaining = data.len() - r.p;
     if npts.saturating_mul(16) > remaining || nprims.saturating_mul(4) > remaining {
-        return Err(BgeoError { offset: 9, message: format!("{npts} points and {nprims} primitives cannot fit in the {remaining} bytes that follow") });
+        return Err(BgeoError {
+            offset: 9,
+            message: format!("{npts} points and {nprims} primitives cannot fit in the {remaining} bytes that follow"),
+        });
     }
     let defs = read_dict(&mut r, npa)?;
     let mut cols = Columns::new(defs, npts);
