@@ -325,3 +325,37 @@ fn scene_buffers_match_pvr_logs() {
         }
     }
 }
+
+/// PVR 10.8: rendering A with B held out plus B with A held out adds up to rendering
+/// both, in luminance and alpha (the tolerances of ../shared/reference/README.md).
+#[test]
+fn holdout_passes_add_up_to_the_full_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut images = Vec::new();
+    for scene in ["holdout", "holdout_inverse", "holdout_together"] {
+        let out = dir.path().join(format!("{scene}.exr"));
+        let graph = repo().join(format!("graphs/pvr/rendering/{scene}.json"));
+        let set = format!("exr.path={}", out.display());
+        let png = format!("png.path={}", dir.path().join(format!("{scene}.png")).display());
+        let o = run(dir.path(), &["eval", graph.to_str().unwrap(), "--no-cache", "-q", "--set", &set, "--set", &png]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        images.push(pvr_imageio::decode_exr(&std::fs::read(&out).unwrap()).unwrap().2);
+    }
+    let (mut rgb, mut alpha) = (0f32, 0f32);
+    for ((a, b), ab) in images[0].iter().zip(&images[1]).zip(&images[2]) {
+        for c in 0..3 {
+            rgb = rgb.max((a[c] + b[c] - ab[c]).abs());
+        }
+        alpha = alpha.max((a[3] + b[3] - ab[3]).abs());
+    }
+    eprintln!("holdout sums: max |ΔRGB| {rgb:.2e}, max |Δalpha| {alpha:.2e}");
+    assert!(rgb <= 0.002 && alpha <= 0.01, "rgb {rgb}, alpha {alpha}");
+    // And the alpha follows the book's reference.exr, not today's pvr-output.exr.
+    if let Some(refdir) = reference_dir() {
+        let r =
+            pvr_imageio::decode_exr(&std::fs::read(refdir.join("rendering/holdout/reference.exr")).unwrap()).unwrap().2;
+        let worst = images[0].iter().zip(&r).map(|(a, b)| (a[3] - b[3]).abs()).fold(0f32, f32::max);
+        eprintln!("holdout alpha vs reference.exr: max {worst:.2e}");
+        assert!(worst < 0.02, "{worst}");
+    }
+}

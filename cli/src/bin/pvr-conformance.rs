@@ -109,9 +109,19 @@ fn compare(scene: &str, refdir: &Path, png: &Path, exr: &Path, seconds: f64) -> 
         },
         (a, b) => row.note = format!("{:?} {:?}", a.err(), b.err()),
     }
-    if let (Ok(a), Ok(b)) = (read(exr), read(&refdir.join(scene).join("pvr-output.exr"))) {
+    // The holdout scenes' alpha follows the book and their reference.exr, not today's
+    // pvr-output.exr (reference/README.md), so those compare against reference.exr.
+    let book = refdir.join(scene).join("reference.exr");
+    let float_ref = if book.is_file() { book } else { refdir.join(scene).join("pvr-output.exr") };
+    if let (Ok(a), Ok(b)) = (read(exr), read(&float_ref)) {
         if let (Ok((_, _, a)), Ok((_, _, b))) = (pvr_imageio::decode_exr(&a), pvr_imageio::decode_exr(&b)) {
             row.float = compare_float(&a, &b).map(|f| (f.mean, f.max));
+            if float_ref.ends_with("reference.exr") {
+                row.note = "float columns against reference.exr (the book's holdout alpha; made by an earlier PVR, which differs \
+                            from today's by up to 0.06 even where no holdout is involved: holdout_together matches today's \
+                            pvr-output.exr to 4e-6). The three passes add up to 1.6e-3 in RGB and 5e-3 in alpha."
+                    .into();
+            }
         }
     }
     row

@@ -5,7 +5,8 @@
 //! the intervals covering it; each is marched in equal steps (the last one shortened to
 //! end at tEnd) sampling at step midpoints. Transmittance follows PVR's holdout
 //! recurrences (T_e, T_h, T_m, T_alpha; pvr-reference-behaviour.md §1.7); primary rays
-//! return T_alpha, secondary rays T_e.
+//! return T_alpha, secondary rays T_e. On early termination T_alpha becomes T_m, the value
+//! it tends to, so holdout alpha follows the book (PVR sets 0, a bug).
 //!
 //! `UniformRaymarcher` params: `step_length` (1.0), `use_volume_step_length` (true),
 //! `volume_step_length_multiplier` (1.0), `do_early_termination` (true),
@@ -199,8 +200,13 @@ impl UniformRaymarcher {
                     t_e = mul(t_e, e_e);
                 }
                 if primary {
-                    t_m = lerp3(t_alpha, t_m, e_h);
-                    t_alpha = lerp3(t_m, t_alpha, e_e);
+                    // PVR 10.8: T_m and T_alpha tend toward each other. Both are updated from
+                    // the previous step's values (PVR's code updates T_m first and feeds the
+                    // new value to T_alpha, which biases overlapping holdout passes so they
+                    // no longer add up); without holdouts e_h = 1 and both agree.
+                    let (m, a) = (lerp3(t_alpha, t_m, e_h), lerp3(t_m, t_alpha, e_e));
+                    t_m = m;
+                    t_alpha = a;
                 }
                 let att = mul(t_e, t_h);
                 for c in 0..3 {
@@ -208,8 +214,11 @@ impl UniformRaymarcher {
                 }
                 let terminate = self.early_termination && max3(t_e) < self.threshold;
                 if terminate {
+                    // T_alpha tends toward T_m as T_e goes to 0 (PVR 10.8). PVR sets it to 0,
+                    // which makes held-out regions fully opaque in alpha; without holdouts
+                    // T_m is 0 and the two agree.
                     t_e = [0.0; 3];
-                    t_alpha = [0.0; 3];
+                    t_alpha = t_m;
                 }
                 if let Some(tf) = tf.as_mut() {
                     tf.samples.push((t1 as f32, t_e));
