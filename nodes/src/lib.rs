@@ -46,6 +46,7 @@ pub fn registry() -> Registry {
     r.register(render::transmittance_map::TransmittanceMapNode);
     r.register(render::transmittance_map::TransmittanceMapOccluderNode);
     r.register(render::transmittance_map::OtfTransmittanceMapOccluderNode);
+    r.register(render::raymarch_occluder::RaymarchOccluderNode);
     r.register(render::voxel_occluder::VoxelOcclusionNode);
     r.register(render::voxel_occluder::VoxelOccluderNode);
     r.register(render::voxel_occluder::OtfVoxelOccluderNode);

@@ -223,3 +223,38 @@ impl NodeType for FractalCloudNode {
         Ok(Arc::new(VolumeValue(Arc::new(FractalCloud::new(ctx.params)))))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::constant_volume::{ConstantVolume, ConstantVolumeNode};
+    use crate::render::raymarcher::{Scratch, UniformRaymarcher};
+    use crate::testing::params;
+
+    fn cube(z: f64, attrs: serde_json::Value) -> Arc<dyn Volume> {
+        Arc::new(ConstantVolume::new(&params(&ConstantVolumeNode.decl(), json!({"transform": {"translate": [0, 0, z], "scale": 1.0}, "attributes": attrs}))))
+    }
+
+    /// PVR 10.8's example: A in front of B, disjoint. Rendering A with B held out plus B
+    /// with A held out equals rendering both, in luminance and alpha.
+    #[test]
+    fn holdout_passes_of_disjoint_volumes_add_up() {
+        let (a, b) = (json!({"absorption": 1.2, "emission": [0.5, 1.0, 2.0]}), json!({"absorption": 0.7, "emission": [3.0, 1.0, 0.2]}));
+        let hold = |v: &serde_json::Value| json!({"holdout": v["absorption"]});
+        let comp = |x: serde_json::Value, y: serde_json::Value| CompositeVolume { children: vec![cube(1.0, x), cube(-1.0, y)] };
+        let ray = RayState::primary(DVec3::new(0.1, 0.05, 5.0), DVec3::NEG_Z, 0.0);
+        let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
+        let run = |v: &CompositeVolume| {
+            let r = rm.integrate(&ray, v, &[], &mut Scratch::default());
+            (r.luminance, 1.0 - (r.transmittance[0] + r.transmittance[1] + r.transmittance[2]) / 3.0)
+        };
+        let (l_a, alpha_a) = run(&comp(a.clone(), hold(&b)));
+        let (l_b, alpha_b) = run(&comp(hold(&a), b.clone()));
+        let (l, alpha) = run(&comp(a, b));
+        for c in 0..3 {
+            assert!((l_a[c] + l_b[c] - l[c]).abs() < 1e-5, "L channel {c}: {} + {} vs {}", l_a[c], l_b[c], l[c]);
+        }
+        assert!((alpha_a + alpha_b - alpha).abs() < 1e-5, "{alpha_a} + {alpha_b} vs {alpha}");
+        assert!(alpha_b > 0.0 && alpha_a > alpha_b * 0.1);
+    }
+}

@@ -8,6 +8,7 @@ pub mod constant_volume;
 pub mod deep_image;
 pub mod light;
 pub mod phase;
+pub mod raymarch_occluder;
 pub mod raymarcher;
 pub mod render_node;
 pub mod transform;
