@@ -232,16 +232,24 @@ mod tests {
     use crate::testing::params;
 
     fn cube(z: f64, attrs: serde_json::Value) -> Arc<dyn Volume> {
-        Arc::new(ConstantVolume::new(&params(&ConstantVolumeNode.decl(), json!({"transform": {"translate": [0, 0, z], "scale": 1.0}, "attributes": attrs}))))
+        Arc::new(ConstantVolume::new(&params(
+            &ConstantVolumeNode.decl(),
+            json!({"transform": {"translate": [0, 0, z], "scale": 1.0}, "attributes": attrs}),
+        )))
     }
 
     /// PVR 10.8's example: A in front of B, disjoint. Rendering A with B held out plus B
     /// with A held out equals rendering both, in luminance and alpha.
     #[test]
     fn holdout_passes_of_disjoint_volumes_add_up() {
-        let (a, b) = (json!({"absorption": 1.2, "emission": [0.5, 1.0, 2.0]}), json!({"absorption": 0.7, "emission": [3.0, 1.0, 0.2]}));
+        let (a, b) = (
+            json!({"absorption": 1.2, "emission": [0.5, 1.0, 2.0]}),
+            json!({"absorption": 0.7, "emission": [3.0, 1.0, 0.2]}),
+        );
         let hold = |v: &serde_json::Value| json!({"holdout": v["absorption"]});
-        let comp = |x: serde_json::Value, y: serde_json::Value| CompositeVolume { children: vec![cube(1.0, x), cube(-1.0, y)] };
+        let comp = |x: serde_json::Value, y: serde_json::Value| CompositeVolume {
+            children: vec![cube(1.0, x), cube(-1.0, y)],
+        };
         let ray = RayState::primary(DVec3::new(0.1, 0.05, 5.0), DVec3::NEG_Z, 0.0);
         let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
         let run = |v: &CompositeVolume| {

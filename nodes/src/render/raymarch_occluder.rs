@@ -64,7 +64,11 @@ impl NodeType for RaymarchOccluderNode {
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let light = input_light(ctx)?;
-        let volume = ctx.values("volume").first().and_then(as_volume).ok_or_else(|| NodeError::msg("input 'volume' is not a volume"))?;
+        let volume = ctx
+            .values("volume")
+            .first()
+            .and_then(as_volume)
+            .ok_or_else(|| NodeError::msg("input 'volume' is not a volume"))?;
         Ok(light_value(light.with_occluder(Arc::new(RaymarchOccluder { volume, raymarcher: input_raymarcher(ctx)? }))))
     }
 }

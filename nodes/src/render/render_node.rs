@@ -322,3 +322,97 @@ mod tests {
         assert!((px[3] - (1.0 - (-1.5f32).exp())).abs() < 1e-5, "alpha {}", px[3]);
     }
 }
+
+#[cfg(test)]
+mod motion_blur_tests {
+    use super::*;
+    use crate::render::camera::{Camera, Curve, Projection};
+    use crate::render::constant_volume::{ConstantVolume, ConstantVolumeNode};
+    use crate::render::volume::VolumeValue;
+    use crate::testing::params;
+    use glam::{DMat4, DQuat};
+    use pvr_engine::events::NullSink;
+    use pvr_engine::{Globals, NodeType};
+
+    fn inverse_lerp(a: DMat4, b: DMat4, t: f64) -> DMat4 {
+        let (x, y) = (a.inverse().to_cols_array(), b.inverse().to_cols_array());
+        let mut m = [0.0; 16];
+        for k in 0..16 {
+            m[k] = x[k] * (1.0 - t) + y[k] * t;
+        }
+        DMat4::from_cols_array(&m)
+    }
+
+    /// A constant-velocity ConstantVolume rendered with pixel_samples 4 equals, per pixel,
+    /// the average of 16 static renders at the same stratified times.
+    #[test]
+    fn motion_blur_is_the_average_of_static_renders_at_stratified_times() {
+        let (t0, t1) =
+            (json!({"translate": [-0.6, 0.0, 0.0], "scale": 1.5}), json!({"translate": [0.6, 0.3, 0.0], "scale": 1.5}));
+        let attrs = json!({"absorption": 1.5, "emission": [1.0, 0.5, 0.25]});
+        let moving = params(
+            &ConstantVolumeNode.decl(),
+            json!({"transform": {"curve": [[0, t0], [1, t1]]}, "attributes": attrs}),
+        );
+        let samples = crate::render::transform::samples(moving.get("transform").unwrap());
+        let cam = Camera::new(
+            Projection::Perspective { fov_degrees: 30.0, near: 1.0, far: 100.0 },
+            Curve::constant(DVec3::new(0.0, 0.0, 6.0)),
+            Curve::constant(DQuat::IDENTITY),
+            [6, 4],
+            2,
+        );
+        let rp = params(&RenderNode.decl(), json!({"pixel_samples": 4}));
+        let globals = Globals::default();
+        let vol: Value = Arc::new(VolumeValue(Arc::new(ConstantVolume::new(&moving))));
+        let ctx = ComputeCtx::for_test(
+            &rp,
+            vec![
+                ("camera", vec![Arc::new(CameraValue { camera: cam.clone() })]),
+                ("volume", vec![vol]),
+                ("lights", vec![]),
+                ("raymarcher", vec![]),
+            ],
+            &globals,
+            &NullSink,
+        );
+        let img = pvr_engine::downcast::<Image>(&RenderNode.compute(&ctx).unwrap()).unwrap();
+        let rm = crate::render::raymarcher::UniformRaymarcher::default();
+        let mut rng = Rand48::new(0);
+        for y in 0..4 {
+            for x in 0..6 {
+                let (mut l, mut a) = ([0.0f32; 3], 0.0f32);
+                for ix in 0..4 {
+                    for iy in 0..4 {
+                        let time = ((ix + iy * 4) as f64 + rng.nextf()) / 16.0;
+                        // A static volume frozen at this time (world→local as PVR interpolates it).
+                        let ltw = inverse_lerp(samples[0].1, samples[1].1, time).inverse();
+                        let frozen = params(
+                            &ConstantVolumeNode.decl(),
+                            json!({"transform": {"matrix": ltw.to_cols_array_2d()}, "attributes": attrs}),
+                        );
+                        let origin = cam.position_at(time);
+                        let dir = (cam.raster_to_world(DVec3::new(x as f64 + 0.5, y as f64 + 0.5, 1.0), time) - origin)
+                            .normalize();
+                        let r = rm.integrate(
+                            &RayState::primary(origin, dir, time),
+                            &ConstantVolume::new(&frozen),
+                            &[],
+                            &mut Scratch::default(),
+                        );
+                        for c in 0..3 {
+                            l[c] += r.luminance[c] / 16.0;
+                        }
+                        a += (3.0 - r.transmittance.iter().sum::<f32>()) / 3.0 / 16.0;
+                    }
+                }
+                let px = img.pixel(x, y);
+                for c in 0..3 {
+                    assert!((px[c] - l[c]).abs() < 1e-6, "pixel ({x}, {y}) channel {c}: {} vs {}", px[c], l[c]);
+                }
+                assert!((px[3] - a).abs() < 1e-6, "alpha ({x}, {y}): {} vs {a}", px[3]);
+            }
+        }
+        assert!(img.rgba.iter().any(|p| p[0] > 0.01), "the volume is in view");
+    }
+}
