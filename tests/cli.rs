@@ -359,3 +359,34 @@ fn holdout_passes_add_up_to_the_full_render() {
         assert!(worst < 0.02, "{worst}");
     }
 }
+
+#[test]
+fn ply_and_geo_files_render_like_the_inline_particles_they_hold() {
+    let dir = smoke_dir();
+    assert!(run(dir.path(), &args(&["eval", "smoke.json", "--no-cache"], SMALL)).status.success());
+    let inline = std::fs::read(dir.path().join("out/smoke.exr")).unwrap();
+    let ply = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n";
+    std::fs::write(dir.path().join("points.ply"), ply).unwrap();
+    let mut g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("smoke.json")).unwrap()).unwrap();
+    g["nodes"]["points"] = serde_json::json!({"type": "ReadGeometry", "params": {"path": "points.ply"}});
+    write_graph(dir.path(), "ply.json", &g.to_string());
+    let o = run(dir.path(), &args(&["eval", "ply.json", "--no-cache"], SMALL));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(dir.path().join("out/smoke.exr")).unwrap(), inline);
+    let geo = "PGEOMETRY V5\nNPoints 1 NPrims 1\nNPointGroups 0 NPrimGroups 0\n\
+               NPointAttrib 0 NVertexAttrib 0 NPrimAttrib 0 NAttrib 0\n0 0 0 1\nPart 1 0\nbeginExtra\nendExtra\n";
+    std::fs::write(dir.path().join("points.geo"), geo).unwrap();
+    g["nodes"]["points"]["params"]["path"] = "points.geo".into();
+    write_graph(dir.path(), "geo.json", &g.to_string());
+    let o = run(dir.path(), &args(&["eval", "geo.json", "--no-cache"], SMALL));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(dir.path().join("out/smoke.exr")).unwrap(), inline);
+    // A truncated binary file is refused, naming the node and the byte.
+    let bin = "ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+    std::fs::write(dir.path().join("points.ply"), [bin.as_bytes(), &[0u8; 14]].concat()).unwrap();
+    let o = run(dir.path(), &args(&["eval", "ply.json", "--no-cache"], SMALL));
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("points") && err.contains("byte"), "{err}");
+}

@@ -3,9 +3,11 @@
 
 pub mod attr;
 pub mod bgeo;
+pub mod geo_ascii;
 pub mod geometry;
 pub mod inline;
 pub mod particles;
+pub mod ply;
 pub mod read_geometry;
 
 pub use attr::{AttrData, AttrTable};

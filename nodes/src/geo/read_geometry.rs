@@ -1,8 +1,9 @@
 //! `ReadGeometry` and `MergeGeometry`.
 //!
 //! `ReadGeometry` param `path`: classic Houdini binary geometry `.bgeo` (version 5, as
-//! PVR's GPD reads it: particles, polygons, meshes, point attributes) or pvr-graph's JSON
-//! geometry (`.json`: `{"format": "pvr-geometry/1", "particles": {columns},
+//! PVR's GPD reads it: particles, polygons, meshes, point attributes), its ASCII twin
+//! `.geo` (particles and polygons; geo_ascii.rs), or pvr-graph's JSON
+//! geometry (`.ply`: point clouds, see `ply.rs`; `.json`: `{"format": "pvr-geometry/1", "particles": {columns},
 //! "polygons": {points, polygons, closed, poly_attrs}, "meshes": {points, meshes,
 //! mesh_attrs, compute_derivatives}}`). Keyed by the file's bytes.
 //!
@@ -16,9 +17,11 @@ use serde_json::Value as J;
 
 use super::attr::{AttrData, AttrTable};
 use super::bgeo::read_bgeo;
+use super::geo_ascii::read_geo_ascii;
 use super::geometry::{Geometry, Meshes, Polygons};
 use super::inline::{meshes_from, polygons_from};
 use super::particles::columns_to_table;
+use super::ply::read_ply;
 
 pub fn read_json_geometry(text: &str) -> Result<Geometry, String> {
     let v: J = serde_json::from_str(text).map_err(|e| format!("line {}, column {}: {e}", e.line(), e.column()))?;
@@ -45,14 +48,14 @@ impl NodeType for ReadGeometryNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "ReadGeometry",
-            doc: "Reads Houdini .bgeo (classic version 5) or pvr-graph JSON geometry (PVR Geometry::read).",
+            doc: "Reads Houdini .bgeo/.geo (classic version 5), PLY point clouds or pvr-graph JSON geometry (PVR Geometry::read).",
             version: 1,
             inputs: vec![],
             output: "Geometry",
             params: vec![ParamSpec::required(
                 "path",
                 ParamKind::InputPath,
-                "geometry file (.bgeo or .json), relative to the graph file",
+                "geometry file (.bgeo, .geo, .ply or .json), relative to the graph file",
             )],
             disk_cache: false,
             sink: false,
@@ -66,8 +69,15 @@ impl NodeType for ReadGeometryNode {
         let ext = path.extension().and_then(|e| e.to_str()).map(str::to_lowercase);
         let geo = match ext.as_deref() {
             Some("json") => read_json_geometry(&String::from_utf8_lossy(&bytes)),
+            _ if bytes.starts_with(b"ply") => read_ply(&bytes).map(|r| {
+                r.notes.into_iter().for_each(|n| ctx.detail(n));
+                r.geometry
+            }),
             _ if bytes.starts_with(b"Bgeo") => read_bgeo(&bytes).map_err(|e| e.to_string()),
-            _ => Err("unrecognised geometry: expected binary .bgeo (version 5) or .json".to_string()),
+            _ if bytes.starts_with(b"PGEOMETRY") => read_geo_ascii(&String::from_utf8_lossy(&bytes)),
+            _ => {
+                Err("unrecognised geometry: expected classic Houdini .bgeo/.geo (version 5), .ply or .json".to_string())
+            }
         }
         .map_err(|m| NodeError::msg(format!("{}: {m}", path.display())))?;
         ctx.detail(format!(
