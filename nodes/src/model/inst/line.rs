@@ -242,6 +242,11 @@ impl NodeType for LineInstancerNode {
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let geometry: Arc<Geometry> = ctx.input("geometry")?;
+        if let Some(t) = geometry.polygons.as_ref().map(|p| &p.points) {
+            super::attribute_type_warnings(t, &self.decl().params, "LineInstancer")
+                .into_iter()
+                .for_each(|w| ctx.warn(w));
+        }
         Ok(Arc::new(Primitive::instancer(geometry, Arc::new(LineInst { p: ctx.params.clone() }))) as Arc<dyn Data>)
     }
 }

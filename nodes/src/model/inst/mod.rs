@@ -11,6 +11,8 @@ use serde_json::json;
 
 use pvr_engine::{ParamKind, ParamSpec};
 
+use crate::geo::attr::{AttrTable, AttrType};
+
 pub(crate) const ANY: ParamKind = ParamKind::Float { min: f64::NEG_INFINITY, max: f64::INFINITY };
 
 /// The noise params shared by the instancers (`*_scale` is a vector for Line and
@@ -61,10 +63,43 @@ pub(crate) fn noise_params(vector_scale: bool) -> Vec<ParamSpec> {
     ]
 }
 
+/// The instancers read every per-point param from a same-named attribute of the param's
+/// type (PVR's AttrVisitor); an attribute of another type is ignored, and said so here.
+pub(crate) fn attribute_type_warnings(t: &AttrTable, params: &[ParamSpec], prim: &str) -> Vec<String> {
+    let wanted = params.iter().filter_map(|p| match p.kind {
+        ParamKind::Bool | ParamKind::Int { .. } => Some((p.name, AttrType::Int)),
+        ParamKind::Float { .. } => Some((p.name, AttrType::Float)),
+        ParamKind::Vec3 | ParamKind::Color => Some((p.name, AttrType::Vector)),
+        _ => None,
+    });
+    std::iter::once(("P", AttrType::Vector))
+        .chain(wanted)
+        .filter_map(|(n, ty)| t.mismatch_warning(n, ty, prim))
+        .collect()
+}
+
 pub(crate) fn to_d(v: [f32; 3]) -> DVec3 {
     DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
 }
 
 pub(crate) fn f3(v: [f64; 3]) -> [f32; 3] {
     [v[0] as f32, v[1] as f32, v[2] as f32]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geo::particles::columns_to_table;
+
+    #[test]
+    fn attributes_of_another_type_than_the_param_are_reported() {
+        let t = columns_to_table(
+            &json!({"P": [[0, 0, 0]], "num_points": [2.5], "seed": [3], "density_noise_scale": [[1, 1, 1]]}),
+        )
+        .unwrap();
+        let w = attribute_type_warnings(&t, &noise_params(false), "SphereInstancer");
+        assert_eq!(w.len(), 2, "{w:?}");
+        assert!(w[0].contains("'density_noise_scale' is vector") && w[1].contains("'num_points' is float[1]"), "{w:?}");
+        assert!(attribute_type_warnings(&t, &noise_params(true), "LineInstancer").len() == 1);
+    }
 }

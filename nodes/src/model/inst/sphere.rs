@@ -229,6 +229,11 @@ impl NodeType for SphereInstancerNode {
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let geometry: Arc<Geometry> = ctx.input("geometry")?;
+        if let Some(t) = geometry.particles.as_ref() {
+            super::attribute_type_warnings(t, &self.decl().params, "SphereInstancer")
+                .into_iter()
+                .for_each(|w| ctx.warn(w));
+        }
         Ok(Arc::new(Primitive::instancer(geometry, Arc::new(Sphere { p: ctx.params.clone() }))) as Arc<dyn Data>)
     }
 }

@@ -245,6 +245,11 @@ impl NodeType for SurfaceInstancerNode {
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let geometry: Arc<Geometry> = ctx.input("geometry")?;
+        if let Some(t) = geometry.meshes.as_ref().map(|m| &m.points) {
+            super::attribute_type_warnings(t, &self.decl().params, "SurfaceInstancer")
+                .into_iter()
+                .for_each(|w| ctx.warn(w));
+        }
         Ok(Arc::new(Primitive::instancer(geometry, Arc::new(Surface { p: ctx.params.clone() }))) as Arc<dyn Data>)
     }
 }
