@@ -390,3 +390,52 @@ fn ply_and_geo_files_render_like_the_inline_particles_they_hold() {
     let err = stderr(&o);
     assert!(err.contains("points") && err.contains("byte"), "{err}");
 }
+
+/// PVR's sparse_eso scene with precomputed transmittance maps: each map is its own cached
+/// node in `plan`, and moving only the camera recomputes neither the buffer nor the maps.
+#[test]
+fn moving_the_camera_keeps_the_buffer_and_transmittance_maps() {
+    let Some(refdir) = reference_dir() else {
+        println!("skipped: ../shared/reference is absent");
+        return;
+    };
+    let text = std::fs::read_to_string(repo().join("graphs/pvr/rendering/sparse_eso.json")).unwrap();
+    let mut g: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let bgeo = refdir.join("instancing/surface/surface.bgeo");
+    g["nodes"]["geo"]["params"]["path"] = bgeo.to_str().unwrap().into();
+    let nodes = g["nodes"].as_object_mut().unwrap();
+    for light in ["key", "fill", "rim"] {
+        let inputs = serde_json::json!({"light": light, "volume": "volume", "raymarcher": "raymarcher"});
+        let map = serde_json::json!({"type": "TransmittanceMap", "inputs": inputs, "params": {"samples": 32}});
+        nodes.insert(format!("{light}_map"), map);
+        let occluder = serde_json::json!({"type": "TransmittanceMapOccluder", "inputs": {"light": light, "map": format!("{light}_map")}});
+        nodes.insert(format!("{light}_shadow"), occluder);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    write_graph(dir.path(), "tmap.json", &g.to_string());
+    let small = [
+        "--set",
+        "prim.num_points=2000",
+        "--set",
+        "density.resolution=64",
+        "--set",
+        "camera.resolution=[64,48]",
+        "--set",
+        "key.resolution=[48,48]",
+        "--set",
+        "fill.resolution=[48,48]",
+        "--set",
+        "rim.resolution=[48,48]",
+    ];
+    let o = run(dir.path(), &args(&["eval", "tmap.json"], &small));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(dir.path(), &args(&["plan", "tmap.json"], &args(&small, &["--set", "camera.position=[0.5,0,10]"])));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let plan = stdout(&o);
+    for id in ["density", "key_map", "fill_map", "rim_map"] {
+        assert!(status_of(&plan, id).contains("cached (disk)"), "{id} in\n{plan}");
+    }
+    for id in ["camera", "render", "exr", "png"] {
+        assert!(status_of(&plan, id).contains(" compute "), "{id} in\n{plan}");
+    }
+}
