@@ -439,3 +439,31 @@ fn moving_the_camera_keeps_the_buffer_and_transmittance_maps() {
         assert!(status_of(&plan, id).contains(" compute "), "{id} in\n{plan}");
     }
 }
+
+/// The AdaptiveRaymarcher from a graph file: on the smoke scene it lands far closer to a
+/// converged render (UniformRaymarcher at 1/16 of the voxel step) than the default
+/// UniformRaymarcher does, i.e. it integrates the same light with less error.
+#[test]
+fn adaptive_raymarcher_converges_on_the_smoke_scene() {
+    let dir = smoke_dir();
+    let mut g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("smoke.json")).unwrap()).unwrap();
+    let render = |g: &serde_json::Value, extra: &[&str]| {
+        write_graph(dir.path(), "g.json", &g.to_string());
+        let o = run(dir.path(), &args(&args(&["eval", "g.json", "-v"], SMALL), extra));
+        assert!(o.status.success(), "{}", stderr(&o));
+        let exr = std::fs::read(dir.path().join("out/smoke.exr")).unwrap();
+        (pvr_imageio::decode_exr(&exr).unwrap().2, stderr(&o))
+    };
+    let (uniform, _) = render(&g, &[]);
+    g["nodes"]["rm"] = serde_json::json!({"type": "UniformRaymarcher"});
+    g["nodes"]["beauty"]["inputs"]["raymarcher"] = "rm".into();
+    let (converged, _) = render(&g, &["--set", "rm.volume_step_length_multiplier=0.0625"]);
+    g["nodes"]["rm"] = serde_json::json!({"type": "AdaptiveRaymarcher", "params": {"threshold": 0.01}});
+    let (adaptive, log) = render(&g, &["--set", "rm.volume_step_length_multiplier=1"]);
+    assert!(log.contains("Threshold: 0.01"), "{log}");
+    let diff = |x: &[[f32; 4]]| pvr_imageio::compare::compare_float(&converged, x).unwrap();
+    let (du, da) = (diff(&uniform), diff(&adaptive));
+    assert!(da.mean < 5e-3 && da.mean * 4.0 < du.mean, "adaptive {da:?}, uniform {du:?}");
+    assert!(adaptive.iter().map(|p| p[3]).sum::<f32>() > 100.0, "the smoke is visible");
+}

@@ -51,6 +51,7 @@ pub fn registry() -> Registry {
     r.register(render::voxel_occluder::VoxelOccluderNode);
     r.register(render::voxel_occluder::OtfVoxelOccluderNode);
     r.register(render::raymarcher::UniformRaymarcherNode);
+    r.register(render::adaptive_raymarcher::AdaptiveRaymarcherNode);
     r.register(render::render_node::RenderNode);
     r.register(render::write_image::WriteImageNode);
     r

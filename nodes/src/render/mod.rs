@@ -1,6 +1,7 @@
 //! Rendering (PVR chapters 9–15): cameras, volumes, phase functions, lights,
 //! occluders, raymarchers, images.
 
+pub mod adaptive_raymarcher;
 pub mod camera;
 pub mod camera_nodes;
 pub mod composite_volume;

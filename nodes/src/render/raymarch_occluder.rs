@@ -7,13 +7,13 @@ use glam::DVec3;
 use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, PortSpec, Value};
 
 use super::light::{input_light, light_port, light_value, Occluder};
-use super::raymarcher::{input_raymarcher, Scratch, UniformRaymarcher};
+use super::raymarcher::{input_raymarcher, Raymarcher, Scratch};
 use super::volume::{RayState, Volume};
 use super::voxel_volume::as_volume;
 
 pub struct RaymarchOccluder {
     pub volume: Arc<dyn Volume>,
-    pub raymarcher: UniformRaymarcher,
+    pub raymarcher: Raymarcher,
 }
 
 impl Occluder for RaymarchOccluder {

@@ -18,6 +18,7 @@ use glam::DVec3;
 use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, Value};
 use serde_json::json;
 
+use super::adaptive_raymarcher::AdaptiveRaymarcher;
 use super::light::Light;
 use super::volume::{Attr, Interval, RayState, Volume};
 use crate::util::curve::ColorCurve;
@@ -96,11 +97,92 @@ fn lerp3(a: [f32; 3], b: [f32; 3], t: [f32; 3]) -> [f32; 3] {
     [a[0] * (1.0 - t[0]) + b[0] * t[0], a[1] * (1.0 - t[1]) + b[1] * t[1], a[2] * (1.0 - t[2]) + b[2] * t[2]]
 }
 
+/// Sampler output: (luminance, extinction).
+#[inline]
+pub fn sample(
+    sampler: SamplerKind,
+    ray: &RayState,
+    ws_p: DVec3,
+    volume: &dyn Volume,
+    lights: &[Arc<Light>],
+) -> ([f32; 3], [f32; 3]) {
+    match sampler {
+        SamplerKind::Density => {
+            let d = volume.sample(Attr::Density, ws_p, ray.time);
+            (d, d)
+        }
+        SamplerKind::Physical => {
+            let sa =
+                if volume.has(Attr::Absorption) { volume.sample(Attr::Absorption, ws_p, ray.time) } else { [0.0; 3] };
+            let mut l =
+                if volume.has(Attr::Emission) { volume.sample(Attr::Emission, ws_p, ray.time) } else { [0.0; 3] };
+            let ss = volume.sample(Attr::Scattering, ws_p, ray.time);
+            if max3(ss) > 0.0 && !ray.transmittance_only {
+                let wo = -ray.dir;
+                for light in lights {
+                    let ls = light.sample(ws_p, ray.time);
+                    let t = light.occluder.sample(ws_p, light.position, ray);
+                    let wi = (ws_p - light.position).normalize_or_zero();
+                    let p = volume.phase_at(ws_p, ray.time, wi.dot(wo) as f32);
+                    for c in 0..3 {
+                        l[c] += ss[c] * p * ls[c] * t[c];
+                    }
+                }
+            }
+            (l, [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]])
+        }
+    }
+}
+
 /// Reusable per-thread buffers, so marching a ray allocates nothing.
 #[derive(Default)]
 pub struct Scratch {
     raw: Vec<Interval>,
     split: Vec<Interval>,
+}
+
+impl Scratch {
+    /// The volume's intervals along `ray`, split to the smallest covering step.
+    pub fn intervals(&mut self, ray: &RayState, volume: &dyn Volume) -> &[Interval] {
+        self.raw.clear();
+        volume.intersect(ray, &mut self.raw);
+        split_intervals(&self.raw, &mut self.split);
+        &self.split
+    }
+}
+
+/// A raymarcher value: the node graph passes one of these to Render and the occluders.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Raymarcher {
+    Uniform(UniformRaymarcher),
+    Adaptive(AdaptiveRaymarcher),
+}
+
+impl Default for Raymarcher {
+    fn default() -> Self {
+        Raymarcher::Uniform(UniformRaymarcher::default())
+    }
+}
+
+impl From<UniformRaymarcher> for Raymarcher {
+    fn from(r: UniformRaymarcher) -> Self {
+        Raymarcher::Uniform(r)
+    }
+}
+
+impl Raymarcher {
+    pub fn integrate(
+        &self,
+        ray: &RayState,
+        volume: &dyn Volume,
+        lights: &[Arc<Light>],
+        scratch: &mut Scratch,
+    ) -> IntegrationResult {
+        match self {
+            Raymarcher::Uniform(r) => r.integrate(ray, volume, lights, scratch),
+            Raymarcher::Adaptive(r) => r.integrate(ray, volume, lights, scratch),
+        }
+    }
 }
 
 impl UniformRaymarcher {
@@ -115,40 +197,6 @@ impl UniformRaymarcher {
         }
     }
 
-    /// Sampler output: (luminance, extinction).
-    #[inline]
-    fn sample(&self, ray: &RayState, ws_p: DVec3, volume: &dyn Volume, lights: &[Arc<Light>]) -> ([f32; 3], [f32; 3]) {
-        match self.sampler {
-            SamplerKind::Density => {
-                let d = volume.sample(Attr::Density, ws_p, ray.time);
-                (d, d)
-            }
-            SamplerKind::Physical => {
-                let sa = if volume.has(Attr::Absorption) {
-                    volume.sample(Attr::Absorption, ws_p, ray.time)
-                } else {
-                    [0.0; 3]
-                };
-                let mut l =
-                    if volume.has(Attr::Emission) { volume.sample(Attr::Emission, ws_p, ray.time) } else { [0.0; 3] };
-                let ss = volume.sample(Attr::Scattering, ws_p, ray.time);
-                if max3(ss) > 0.0 && !ray.transmittance_only {
-                    let wo = -ray.dir;
-                    for light in lights {
-                        let ls = light.sample(ws_p, ray.time);
-                        let t = light.occluder.sample(ws_p, light.position, ray);
-                        let wi = (ws_p - light.position).normalize_or_zero();
-                        let p = volume.phase_at(ws_p, ray.time, wi.dot(wo) as f32);
-                        for c in 0..3 {
-                            l[c] += ss[c] * p * ls[c] * t[c];
-                        }
-                    }
-                }
-                (l, [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]])
-            }
-        }
-    }
-
     pub fn integrate(
         &self,
         ray: &RayState,
@@ -156,10 +204,7 @@ impl UniformRaymarcher {
         lights: &[Arc<Light>],
         scratch: &mut Scratch,
     ) -> IntegrationResult {
-        scratch.raw.clear();
-        volume.intersect(ray, &mut scratch.raw);
-        split_intervals(&scratch.raw, &mut scratch.split);
-        let intervals = &scratch.split;
+        let intervals = scratch.intervals(ray, volume);
         if intervals.is_empty() {
             return IntegrationResult { luminance: [0.0; 3], transmittance: [1.0; 3], deep_t: None, deep_l: None };
         }
@@ -183,7 +228,7 @@ impl UniformRaymarcher {
                 let ws_p = ray.at((t0 + t1) * 0.5);
                 let dt = t1 - t0;
                 let hold = if use_holdout { volume.sample(Attr::Holdout, ws_p, ray.time) } else { [0.0; 3] };
-                let (sl, mut se) = self.sample(ray, ws_p, volume, lights);
+                let (sl, mut se) = sample(self.sampler, ray, ws_p, volume, lights);
                 // PVR updateTransmittance.
                 let mut e_h = [1.0f32; 3];
                 if !primary {
@@ -243,11 +288,16 @@ impl UniformRaymarcher {
     }
 }
 
-pub struct RaymarcherValue(pub UniformRaymarcher);
+pub struct RaymarcherValue(pub Raymarcher);
 
 impl Data for RaymarcherValue {
     fn summary(&self) -> String {
-        format!("UniformRaymarcher ({:?} sampler)", self.0.sampler)
+        match &self.0 {
+            Raymarcher::Uniform(r) => format!("UniformRaymarcher ({:?} sampler)", r.sampler),
+            Raymarcher::Adaptive(r) => {
+                format!("AdaptiveRaymarcher ({:?} sampler, threshold {})", r.sampler, r.threshold)
+            }
+        }
     }
     fn size_bytes(&self) -> usize {
         64
@@ -303,12 +353,12 @@ impl NodeType for UniformRaymarcherNode {
     }
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
-        Ok(Arc::new(RaymarcherValue(UniformRaymarcher::from_params(ctx.params))))
+        Ok(Arc::new(RaymarcherValue(UniformRaymarcher::from_params(ctx.params).into())))
     }
 }
 
 /// The optional `raymarcher` input, or PVR's default UniformRaymarcher.
-pub fn input_raymarcher(ctx: &ComputeCtx) -> Result<UniformRaymarcher, NodeError> {
+pub fn input_raymarcher(ctx: &ComputeCtx) -> Result<Raymarcher, NodeError> {
     Ok(ctx.input_opt::<RaymarcherValue>("raymarcher")?.map(|r| r.0.clone()).unwrap_or_default())
 }
 

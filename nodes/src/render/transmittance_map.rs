@@ -26,7 +26,7 @@ use super::camera::{Camera, Curve, Projection};
 use super::camera_nodes::CameraValue;
 use super::deep_image::{bilinear, DeepImage};
 use super::light::{input_light, light_port, light_value, Light, Occluder};
-use super::raymarcher::{input_raymarcher, Scratch, UniformRaymarcher};
+use super::raymarcher::{input_raymarcher, Raymarcher, Scratch};
 use super::volume::{RayState, Volume};
 use super::voxel_volume::as_volume;
 use crate::util::curve::ColorCurve;
@@ -63,7 +63,7 @@ fn map_inputs() -> Vec<PortSpec> {
 pub struct MapSetup {
     camera: Camera,
     volume: Arc<dyn Volume>,
-    raymarcher: UniformRaymarcher,
+    raymarcher: Raymarcher,
     samples: usize,
     pixel_samples: usize,
 }
@@ -372,7 +372,8 @@ mod tests {
         MapSetup {
             camera,
             volume: Arc::new(vol),
-            raymarcher: UniformRaymarcher { early_termination: false, ..Default::default() },
+            raymarcher: crate::render::raymarcher::UniformRaymarcher { early_termination: false, ..Default::default() }
+                .into(),
             samples: 16,
             pixel_samples: 1,
         }
@@ -458,7 +459,7 @@ mod tests_support {
         MapSetup {
             camera,
             volume: Arc::new(VoxelVolume::new(Arc::new(b), &p)),
-            raymarcher: UniformRaymarcher::default(),
+            raymarcher: Raymarcher::default(),
             samples: 16,
             pixel_samples: 1,
         }

@@ -20,7 +20,7 @@ use rayon::prelude::*;
 use serde_json::json;
 
 use super::light::{input_light, light_port, light_value, Occluder};
-use super::raymarcher::{input_raymarcher, Scratch, UniformRaymarcher};
+use super::raymarcher::{input_raymarcher, Raymarcher, Scratch};
 use super::volume::{RayState, Volume};
 use super::voxel_volume::as_volume;
 use crate::field::buffer::V3f;
@@ -30,7 +30,7 @@ use crate::field::{Mapping, VoxelBuffer};
 /// What both voxel occluders share: the volume, the buffer mapping and the tracer.
 struct Tracer {
     volume: Arc<dyn Volume>,
-    raymarcher: UniformRaymarcher,
+    raymarcher: Raymarcher,
     light: DVec3,
     mapping: Mapping,
 }
