@@ -416,3 +416,61 @@ mod motion_blur_tests {
         assert!(img.rgba.iter().any(|p| p[0] > 0.01), "the volume is in view");
     }
 }
+
+#[cfg(test)]
+mod deep_output_tests {
+    use super::*;
+    use crate::render::camera::{Camera, Curve, Projection};
+    use crate::render::constant_volume::{ConstantVolume, ConstantVolumeNode};
+    use crate::render::volume::VolumeValue;
+    use crate::testing::params;
+    use glam::DQuat;
+    use pvr_engine::events::NullSink;
+    use pvr_engine::{Globals, NodeType};
+
+    /// Deep transmittance starts at 1 and ends at the pixel's 1 - alpha; deep luminance ends
+    /// at the pixel's luminance; an Image with deep curves survives the cache encoding.
+    #[test]
+    fn deep_curves_end_at_the_pixel_values_and_round_trip() {
+        let vol = params(
+            &ConstantVolumeNode.decl(),
+            json!({"transform": {"scale": 1.5}, "attributes": {"absorption": 1.2, "emission": [1.0, 0.5, 0.25]}}),
+        );
+        let cam = Camera::new(
+            Projection::Perspective { fov_degrees: 30.0, near: 1.0, far: 100.0 },
+            Curve::constant(DVec3::new(0.0, 0.0, 6.0)),
+            Curve::constant(DQuat::IDENTITY),
+            [6, 4],
+            1,
+        );
+        let rp = params(&RenderNode.decl(), json!({"deep_transmittance": true, "deep_luminance": true}));
+        let globals = Globals::default();
+        let volume: Value = Arc::new(VolumeValue(Arc::new(ConstantVolume::new(&vol))));
+        let inputs = vec![
+            ("camera", vec![Arc::new(CameraValue { camera: cam }) as Value]),
+            ("volume", vec![volume]),
+            ("lights", vec![]),
+            ("raymarcher", vec![]),
+        ];
+        let ctx = ComputeCtx::for_test(&rp, inputs, &globals, &NullSink);
+        let out = RenderNode.compute(&ctx).unwrap();
+        let img = pvr_engine::downcast::<Image>(&out).unwrap();
+        let (dt, dl) = (img.deep_t.as_ref().unwrap(), img.deep_l.as_ref().unwrap());
+        let (x, y) = (3, 2);
+        let px = img.pixel(x, y);
+        assert!(px[3] > 0.5, "the pixel sees the volume: {px:?}");
+        let (t_curve, l_curve) = (&dt.pixels[x + y * 6].samples, &dl.pixels[x + y * 6].samples);
+        assert_eq!(t_curve.len(), 32);
+        assert!((t_curve[0].1[0] - 1.0).abs() < 1e-6, "{:?}", t_curve[0]);
+        let (t_end, l_end) = (t_curve.last().unwrap().1, l_curve.last().unwrap().1);
+        assert!((1.0 - t_end[0] - px[3]).abs() < 1e-6, "{t_end:?} vs alpha {}", px[3]);
+        for c in 0..3 {
+            assert!((l_end[c] - px[c]).abs() < 1e-6, "{l_end:?} vs {px:?}");
+        }
+        let mut enc = pvr_engine::Encoder::standalone();
+        assert!(img.encode(&mut enc));
+        let bytes = enc.into_bytes();
+        let decoded = decode_image(&mut pvr_engine::Decoder::new(&bytes, vec![])).unwrap();
+        assert_eq!(decoded, *img);
+    }
+}
