@@ -92,41 +92,92 @@ fn grad(hash: u32, x: f32, y: f32, z: f32) -> f32 {
     (if h & 1 != 0 { -u } else { u }) + (if h & 2 != 0 { -v } else { v })
 }
 
-/// Trilinear blend of the eight corner gradients, nested z (outer), y, x (inner).
+/// The lattice cell holding `p`: integer corner, fractional position, fade weights.
 #[inline]
-fn blend(h: impl Fn(i32, i32, i32) -> u32, p: [f32; 3]) -> f32 {
+fn cell(p: [f32; 3]) -> ([i32; 3], [f32; 3], [f32; 3]) {
     let (xi, fx) = floorfrac(p[0]);
     let (yi, fy) = floorfrac(p[1]);
     let (zi, fz) = floorfrac(p[2]);
-    let (u, v, w) = (fade(fx), fade(fy), fade(fz));
-    let g =
-        |dx: i32, dy: i32, dz: i32| grad(h(xi + dx, yi + dy, zi + dz), fx - dx as f32, fy - dy as f32, fz - dz as f32);
-    let r = lerp(
-        w,
-        lerp(v, lerp(u, g(0, 0, 0), g(1, 0, 0)), lerp(u, g(0, 1, 0), g(1, 1, 0))),
-        lerp(v, lerp(u, g(0, 0, 1), g(1, 0, 1)), lerp(u, g(0, 1, 1), g(1, 1, 1))),
-    );
+    ([xi, yi, zi], [fx, fy, fz], [fade(fx), fade(fy), fade(fz)])
+}
+
+/// Corner n of the cell sits at offset (n & 1, n >> 1 & 1, n >> 2): its hash and the
+/// offset from it to `p`. Hashing all eight corners in one loop lets the compiler use
+/// SIMD lanes.
+#[inline]
+fn corner(i: [i32; 3], f: [f32; 3], n: usize) -> (u32, [f32; 3]) {
+    let d = [(n & 1) as i32, ((n >> 1) & 1) as i32, (n >> 2) as i32];
+    let h = hash3(i[0] + d[0], i[1] + d[1], i[2] + d[2]);
+    (h, [f[0] - d[0] as f32, f[1] - d[1] as f32, f[2] - d[2] as f32])
+}
+
+/// Trilinear blend of the eight corner values, nested z (outer), y, x (inner).
+#[inline]
+fn blend8(g: [f32; 8], [u, v, w]: [f32; 3]) -> f32 {
+    let r =
+        lerp(w, lerp(v, lerp(u, g[0], g[1]), lerp(u, g[2], g[3])), lerp(v, lerp(u, g[4], g[5]), lerp(u, g[6], g[7])));
     0.9820 * r
 }
 
 /// Signed 3D noise (OSL `snoise`).
 pub fn perlin3(p: [f32; 3]) -> f32 {
-    blend(hash3, p)
+    let (i, f, fade) = cell(p);
+    let mut g = [0.0f32; 8];
+    for (n, g) in g.iter_mut().enumerate() {
+        let (h, o) = corner(i, f, n);
+        *g = grad(h, o[0], o[1], o[2]);
+    }
+    blend8(g, fade)
 }
 
-/// Vector noise: one hash per corner split into three bytes, one per channel.
+/// Vector noise: one hash per corner split into three bytes, one per channel, each
+/// blended like `perlin3`.
 pub fn perlin3_vec(p: [f32; 3]) -> [f32; 3] {
-    [
-        blend(|x, y, z| hash3(x, y, z) & 0xff, p),
-        blend(|x, y, z| (hash3(x, y, z) >> 8) & 0xff, p),
-        blend(|x, y, z| (hash3(x, y, z) >> 16) & 0xff, p),
-    ]
+    let (i, f, fade) = cell(p);
+    let mut g = [[0.0f32; 8]; 3];
+    for n in 0..8 {
+        let (h, o) = corner(i, f, n);
+        for (k, shift) in [0u32, 8, 16].into_iter().enumerate() {
+            g[k][n] = grad((h >> shift) & 0xff, o[0], o[1], o[2]);
+        }
+    }
+    [blend8(g[0], fade), blend8(g[1], fade), blend8(g[2], fade)]
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::util::reference::reference_or_skip;
+
+    /// OSL's noise written out corner by corner, as the reference for the SIMD-friendly
+    /// version above.
+    fn blend_by_hand(h: impl Fn(i32, i32, i32) -> u32, p: [f32; 3]) -> f32 {
+        let (xi, fx) = floorfrac(p[0]);
+        let (yi, fy) = floorfrac(p[1]);
+        let (zi, fz) = floorfrac(p[2]);
+        let (u, v, w) = (fade(fx), fade(fy), fade(fz));
+        let g = |dx: i32, dy: i32, dz: i32| {
+            grad(h(xi + dx, yi + dy, zi + dz), fx - dx as f32, fy - dy as f32, fz - dz as f32)
+        };
+        let r = lerp(
+            w,
+            lerp(v, lerp(u, g(0, 0, 0), g(1, 0, 0)), lerp(u, g(0, 1, 0), g(1, 1, 0))),
+            lerp(v, lerp(u, g(0, 0, 1), g(1, 0, 1)), lerp(u, g(0, 1, 1), g(1, 1, 1))),
+        );
+        0.9820 * r
+    }
+
+    /// Scalar and vector noise equal the corner-by-corner blends, bit for bit.
+    #[test]
+    fn noise_equals_the_corner_by_corner_blend() {
+        let mut rng = crate::util::rand::Rand48::new(7);
+        for _ in 0..10_000 {
+            let p = [0, 1, 2].map(|_| (rng.nextf() * 200.0 - 100.0) as f32);
+            assert_eq!(perlin3(p).to_bits(), blend_by_hand(hash3, p).to_bits(), "{p:?}");
+            let by_channel = [0u32, 8, 16].map(|s| blend_by_hand(|x, y, z| (hash3(x, y, z) >> s) & 0xff, p));
+            assert_eq!(perlin3_vec(p).map(f32::to_bits), by_channel.map(f32::to_bits), "{p:?}");
+        }
+    }
 
     #[test]
     fn noise_is_zero_on_lattice_points() {
