@@ -15,9 +15,8 @@ use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec
 use serde_json::json;
 
 use super::light::Light;
-use super::raymarcher::{sample, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch};
+use super::raymarcher::{sample, DeepCurves, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch};
 use super::volume::{RayState, Volume};
-use crate::util::curve::ColorCurve;
 use crate::util::math::max3;
 
 /// A step is retried at most this many times (the suggested length converges quickly).
@@ -58,7 +57,7 @@ impl AdaptiveRaymarcher {
             step_multiplier: p.f64("volume_step_length_multiplier"),
             trapezoid: p.bool("do_trapezoid_integration"),
             termination_threshold: p.f32("early_termination_threshold"),
-            sampler: if p.str("sampler") == "density" { SamplerKind::Density } else { SamplerKind::Physical },
+            sampler: SamplerKind::from_params(p),
         }
     }
 
@@ -90,12 +89,8 @@ impl AdaptiveRaymarcher {
         scratch: &mut Scratch,
     ) -> IntegrationResult {
         let intervals = scratch.intervals(ray, volume);
-        if intervals.is_empty() {
-            return IntegrationResult { luminance: [0.0; 3], transmittance: [1.0; 3], deep_t: None, deep_l: None };
-        }
-        let first_t = intervals[0].t0 as f32;
-        let mut tf = ray.deep_transmittance.then(|| ColorCurve { samples: vec![(first_t, [1.0; 3])] });
-        let mut lf = ray.deep_luminance.then(|| ColorCurve { samples: vec![(first_t, [0.0; 3])] });
+        let Some(first) = intervals.first() else { return IntegrationResult::empty() };
+        let mut deep = DeepCurves::start(ray, first.t0);
         let mut m = March { t: [1.0; 3], l: [0.0; 3], prev: ([0.0; 3], [0.0; 3]) };
         'intervals: for iv in intervals.iter() {
             let (t_start, t_end) = (iv.t0.max(ray.t_min), iv.t1.min(ray.t_max));
@@ -123,21 +118,13 @@ impl AdaptiveRaymarcher {
                 if terminate {
                     m.t = [0.0; 3];
                 }
-                if let Some(tf) = tf.as_mut() {
-                    tf.samples.push((t0 as f32, m.t));
-                }
-                if let Some(lf) = lf.as_mut() {
-                    lf.samples.push((t0 as f32, m.l));
-                }
+                deep.push(t0, m.t, m.l);
                 if terminate {
                     break 'intervals;
                 }
             }
         }
-        for curve in [tf.as_mut(), lf.as_mut()].into_iter().flatten() {
-            curve.remove_duplicates();
-        }
-        IntegrationResult { luminance: m.l, transmittance: m.t, deep_t: tf, deep_l: lf }
+        deep.finish(m.l, m.t)
     }
 }
 

@@ -30,6 +30,17 @@ pub enum SamplerKind {
     Density,
 }
 
+impl SamplerKind {
+    /// The `sampler` param (`physical` | `density`).
+    pub fn from_params(p: &Params) -> Self {
+        if p.str("sampler") == "density" {
+            SamplerKind::Density
+        } else {
+            SamplerKind::Physical
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct UniformRaymarcher {
     pub step_length: f64,
@@ -59,6 +70,45 @@ pub struct IntegrationResult {
     pub transmittance: [f32; 3],
     pub deep_t: Option<ColorCurve>,
     pub deep_l: Option<ColorCurve>,
+}
+
+impl IntegrationResult {
+    /// A ray that meets no volume (PVR's `IntegrationResult()`).
+    pub fn empty() -> Self {
+        IntegrationResult { luminance: [0.0; 3], transmittance: [1.0; 3], deep_t: None, deep_l: None }
+    }
+}
+
+/// The deep T and L curves a ray records when asked: they start at (t0, T=1 / L=0), get a
+/// point per step end and lose duplicates at the end (PVR `removeDuplicates`).
+pub struct DeepCurves {
+    t: Option<ColorCurve>,
+    l: Option<ColorCurve>,
+}
+
+impl DeepCurves {
+    pub fn start(ray: &RayState, t0: f64) -> Self {
+        let t0 = t0 as f32;
+        DeepCurves {
+            t: ray.deep_transmittance.then(|| ColorCurve { samples: vec![(t0, [1.0; 3])] }),
+            l: ray.deep_luminance.then(|| ColorCurve { samples: vec![(t0, [0.0; 3])] }),
+        }
+    }
+    #[inline]
+    pub fn push(&mut self, t: f64, transmittance: [f32; 3], luminance: [f32; 3]) {
+        if let Some(c) = self.t.as_mut() {
+            c.samples.push((t as f32, transmittance));
+        }
+        if let Some(c) = self.l.as_mut() {
+            c.samples.push((t as f32, luminance));
+        }
+    }
+    pub fn finish(mut self, luminance: [f32; 3], transmittance: [f32; 3]) -> IntegrationResult {
+        for c in [self.t.as_mut(), self.l.as_mut()].into_iter().flatten() {
+            c.remove_duplicates();
+        }
+        IntegrationResult { luminance, transmittance, deep_t: self.t, deep_l: self.l }
+    }
 }
 
 /// PVR `splitIntervals`: non-overlapping sub-intervals, each with the minimum step of
@@ -193,7 +243,7 @@ impl UniformRaymarcher {
             step_multiplier: p.f64("volume_step_length_multiplier"),
             early_termination: p.bool("do_early_termination"),
             threshold: p.f32("early_termination_threshold"),
-            sampler: if p.str("sampler") == "density" { SamplerKind::Density } else { SamplerKind::Physical },
+            sampler: SamplerKind::from_params(p),
         }
     }
 
@@ -205,12 +255,8 @@ impl UniformRaymarcher {
         scratch: &mut Scratch,
     ) -> IntegrationResult {
         let intervals = scratch.intervals(ray, volume);
-        if intervals.is_empty() {
-            return IntegrationResult { luminance: [0.0; 3], transmittance: [1.0; 3], deep_t: None, deep_l: None };
-        }
-        let first_t = intervals[0].t0 as f32;
-        let mut tf = ray.deep_transmittance.then(|| ColorCurve { samples: vec![(first_t, [1.0; 3])] });
-        let mut lf = ray.deep_luminance.then(|| ColorCurve { samples: vec![(first_t, [0.0; 3])] });
+        let Some(first) = intervals.first() else { return IntegrationResult::empty() };
+        let mut deep = DeepCurves::start(ray, first.t0);
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
         let (mut l, mut t_e, mut t_h, mut t_m, mut t_alpha) =
@@ -265,12 +311,7 @@ impl UniformRaymarcher {
                     t_e = [0.0; 3];
                     t_alpha = t_m;
                 }
-                if let Some(tf) = tf.as_mut() {
-                    tf.samples.push((t1 as f32, t_e));
-                }
-                if let Some(lf) = lf.as_mut() {
-                    lf.samples.push((t1 as f32, l));
-                }
+                deep.push(t1, t_e, l);
                 if terminate {
                     break 'intervals;
                 }
@@ -278,13 +319,7 @@ impl UniformRaymarcher {
                 t1 = t_end.min(t1 + base);
             }
         }
-        if let Some(tf) = tf.as_mut() {
-            tf.remove_duplicates();
-        }
-        if let Some(lf) = lf.as_mut() {
-            lf.remove_duplicates();
-        }
-        IntegrationResult { luminance: l, transmittance: if primary { t_alpha } else { t_e }, deep_t: tf, deep_l: lf }
+        deep.finish(l, if primary { t_alpha } else { t_e })
     }
 }
 
