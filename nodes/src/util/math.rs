@@ -48,10 +48,11 @@ pub fn fit64(v: f64, old_min: f64, old_max: f64, new_min: f64, new_max: f64) -> 
     lerp64(new_min, new_max, lerpfactor64(v, old_min, old_max))
 }
 
-/// PVR `Math::gamma`: sign(x)·|x|^(1/g).
+/// PVR `Math::gamma`: sign(x)·|x|^(1/g). pow(a, 1) is exactly a (IEEE 754), so g = 1,
+/// the default, skips the pow.
 #[inline]
 pub fn gamma64(x: f64, g: f64) -> f64 {
-    let r = x.abs().powf(1.0 / g);
+    let r = if g == 1.0 { x.abs() } else { x.abs().powf(1.0 / g) };
     if x < 0.0 {
         -r
     } else {
@@ -95,6 +96,16 @@ mod tests {
         assert_eq!(pyroclastic(-1.0, 0.0, 0.1), 1.0);
         assert_eq!(pyroclastic(1.0, 0.0, 0.1), 0.0);
         assert!((pyroclastic(0.0, 0.0, 0.1) - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn gamma_one_is_the_identity_bit_for_bit() {
+        for x in [0.0, -0.0, 0.3, -0.7, 1e-30, -5.5, 123.456] {
+            assert_eq!(
+                gamma64(x, 1.0).to_bits(),
+                (if x < 0.0 { -x.abs().powf(1.0) } else { x.abs().powf(1.0) }).to_bits()
+            );
+        }
     }
 
     #[test]
