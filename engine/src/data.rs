@@ -80,7 +80,8 @@ impl FileRecord {
 impl Data for FileRecord {
     fn summary(&self) -> String {
         let names: Vec<String> = self.files.iter().map(|(p, _)| p.display().to_string()).collect();
-        format!("wrote {}", names.join(", "))
+        // Shown for computed and cached sinks alike, so it names the files without a verb.
+        format!("file {}", names.join(", "))
     }
     fn size_bytes(&self) -> usize {
         64 * self.files.len()
