@@ -9,14 +9,14 @@
 use std::sync::Arc;
 
 use glam::{DVec3, Vec3};
-use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
 use super::sphere::Columns;
 use super::{f3, noise_params};
 use crate::geo::attr::AttrTable;
 use crate::geo::Geometry;
-use crate::model::primitive::{Instancer, Primitive};
+use crate::model::primitive::Instancer;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::rand::Rand48;
@@ -241,13 +241,12 @@ impl NodeType for LineInstancerNode {
     }
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
-        let geometry: Arc<Geometry> = ctx.input("geometry")?;
-        if let Some(t) = geometry.polygons.as_ref().map(|p| &p.points) {
-            super::attribute_type_warnings(t, &self.decl().params, "LineInstancer")
-                .into_iter()
-                .for_each(|w| ctx.warn(w));
-        }
-        Ok(Arc::new(Primitive::instancer(geometry, Arc::new(LineInst { p: ctx.params.clone() }))) as Arc<dyn Data>)
+        super::instancer_primitive(
+            ctx,
+            self.decl(),
+            |g| g.polygons.as_ref().map(|p| &p.points),
+            Arc::new(LineInst { p: ctx.params.clone() }),
+        )
     }
 }
 

@@ -9,7 +9,12 @@ pub mod surface;
 use glam::DVec3;
 use serde_json::json;
 
-use pvr_engine::{ParamKind, ParamSpec};
+use std::sync::Arc;
+
+use pvr_engine::{ComputeCtx, NodeDecl, NodeError, ParamKind, ParamSpec, Value};
+
+use crate::geo::Geometry;
+use crate::model::primitive::{Instancer, Primitive};
 
 use crate::geo::attr::{AttrTable, AttrType};
 
@@ -61,6 +66,21 @@ pub(crate) fn noise_params(vector_scale: bool) -> Vec<ParamSpec> {
             "instances per input element",
         ),
     ]
+}
+
+/// The instancers' shared compute: warn about mistyped attributes on the points they
+/// read (`points`), then wrap the geometry with the instancer for the Modeler.
+pub(crate) fn instancer_primitive(
+    ctx: &ComputeCtx,
+    decl: NodeDecl,
+    points: impl Fn(&Geometry) -> Option<&AttrTable>,
+    instancer: Arc<dyn Instancer>,
+) -> Result<Value, NodeError> {
+    let geometry: Arc<Geometry> = ctx.input("geometry")?;
+    if let Some(t) = points(&geometry) {
+        attribute_type_warnings(t, &decl.params, decl.type_name).into_iter().for_each(|w| ctx.warn(w));
+    }
+    Ok(Arc::new(Primitive::instancer(geometry, instancer)))
 }
 
 /// The instancers read every per-point param from a same-named attribute of the param's

@@ -9,13 +9,13 @@
 use std::sync::Arc;
 
 use glam::DVec3;
-use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
 use super::{f3, noise_params, to_d};
 use crate::geo::attr::{AttrData, AttrTable};
 use crate::geo::Geometry;
-use crate::model::primitive::{Instancer, Primitive};
+use crate::model::primitive::Instancer;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::rand::Rand48;
@@ -228,13 +228,12 @@ impl NodeType for SphereInstancerNode {
     }
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
-        let geometry: Arc<Geometry> = ctx.input("geometry")?;
-        if let Some(t) = geometry.particles.as_ref() {
-            super::attribute_type_warnings(t, &self.decl().params, "SphereInstancer")
-                .into_iter()
-                .for_each(|w| ctx.warn(w));
-        }
-        Ok(Arc::new(Primitive::instancer(geometry, Arc::new(Sphere { p: ctx.params.clone() }))) as Arc<dyn Data>)
+        super::instancer_primitive(
+            ctx,
+            self.decl(),
+            |g| g.particles.as_ref(),
+            Arc::new(Sphere { p: ctx.params.clone() }),
+        )
     }
 }
 

@@ -10,13 +10,13 @@
 
 use std::sync::Arc;
 
-use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
 use super::{f3, noise_params, to_d};
 use crate::geo::attr::{AttrData, AttrTable};
 use crate::geo::Geometry;
-use crate::model::primitive::{Instancer, Primitive};
+use crate::model::primitive::Instancer;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::math::{fit32, lerp32};
@@ -244,13 +244,12 @@ impl NodeType for SurfaceInstancerNode {
     }
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
-        let geometry: Arc<Geometry> = ctx.input("geometry")?;
-        if let Some(t) = geometry.meshes.as_ref().map(|m| &m.points) {
-            super::attribute_type_warnings(t, &self.decl().params, "SurfaceInstancer")
-                .into_iter()
-                .for_each(|w| ctx.warn(w));
-        }
-        Ok(Arc::new(Primitive::instancer(geometry, Arc::new(Surface { p: ctx.params.clone() }))) as Arc<dyn Data>)
+        super::instancer_primitive(
+            ctx,
+            self.decl(),
+            |g| g.meshes.as_ref().map(|m| &m.points),
+            Arc::new(Surface { p: ctx.params.clone() }),
+        )
     }
 }
 
