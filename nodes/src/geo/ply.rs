@@ -51,17 +51,16 @@ fn vertex_table(def: &ElementDef, rows: &[DefaultElement], notes: &mut Vec<Strin
     let mut attrs = Vec::new();
     let mut used: Vec<&str> = Vec::new();
     for (attr, names) in VECTORS {
-        let types: Vec<Option<&ScalarType>> = names.iter().map(|n| scalar(n)).collect();
-        if types.iter().any(Option::is_none) {
+        let Some(types) = names.iter().map(|n| scalar(n)).collect::<Option<Vec<&ScalarType>>>() else {
             if attr == "P" {
                 return Err("vertex element lacks scalar properties x, y and z".into());
             }
             continue;
-        }
+        };
         let column: Vec<[f32; 3]> = rows
             .iter()
             .map(|row| {
-                let c = |i: usize| channel(attr, types[i].unwrap(), row.get(names[i]));
+                let c = |i: usize| channel(attr, types[i], row.get(names[i]));
                 [c(0), c(1), c(2)]
             })
             .collect();

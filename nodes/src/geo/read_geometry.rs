@@ -99,8 +99,8 @@ fn append(a: &mut AttrTable, b: &AttrTable) {
     }
     let mut out = Vec::new();
     for n in names {
-        let (x, y) = (a.get(&n).cloned(), b.get(&n).cloned());
-        let template = x.clone().or_else(|| y.clone()).unwrap();
+        let (x, y) = (a.get(&n), b.get(&n));
+        let Some(template) = x.or(y) else { continue }; // every name comes from a or b
         let pad = |t: &AttrData, rows: usize| -> AttrData {
             match t {
                 AttrData::Int { size, .. } => AttrData::Int { size: *size, values: vec![0; rows * size] },
@@ -109,7 +109,7 @@ fn append(a: &mut AttrTable, b: &AttrTable) {
                 AttrData::Str { .. } => AttrData::Str { table: vec![String::new()], indices: vec![0; rows] },
             }
         };
-        let (x, y) = (x.unwrap_or_else(|| pad(&template, na)), y.unwrap_or_else(|| pad(&template, nb)));
+        let (x, y) = (x.cloned().unwrap_or_else(|| pad(template, na)), y.cloned().unwrap_or_else(|| pad(template, nb)));
         let merged = match (x, y) {
             (AttrData::Int { size, mut values }, AttrData::Int { size: s2, values: v2 }) if size == s2 => {
                 values.extend(v2);
@@ -137,7 +137,7 @@ fn append(a: &mut AttrTable, b: &AttrTable) {
             (x, _) => {
                 // Same name, different types: keep the first input's column, padded.
                 let mut t = AttrTable { len: na, attrs: vec![(n.clone(), x)] };
-                let p = AttrTable { len: nb, attrs: vec![(n.clone(), pad(&template, nb))] };
+                let p = AttrTable { len: nb, attrs: vec![(n.clone(), pad(template, nb))] };
                 append(&mut t, &p);
                 t.attrs.remove(0).1
             }
