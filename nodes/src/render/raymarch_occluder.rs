@@ -34,7 +34,7 @@ impl Occluder for RaymarchOccluder {
             deep_transmittance: false,
             deep_luminance: false,
         };
-        self.raymarcher.integrate(&shadow, self.volume.as_ref(), &[], &mut Scratch::default()).transmittance
+        Scratch::with_thread_local(|s| self.raymarcher.integrate(&shadow, self.volume.as_ref(), &[], s).transmittance)
     }
     fn name(&self) -> &'static str {
         "RaymarchOccluder"

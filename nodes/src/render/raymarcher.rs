@@ -192,6 +192,14 @@ pub struct Scratch {
 }
 
 impl Scratch {
+    /// Runs `f` with this thread's scratch, for callers that march rays one at a time
+    /// (occluders) and have no scratch of their own: no allocation per ray. Not reentrant:
+    /// `f` must not march rays that reach it again (shadow rays carry no lights).
+    pub fn with_thread_local<R>(f: impl FnOnce(&mut Scratch) -> R) -> R {
+        thread_local!(static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
+        SCRATCH.with(|s| f(&mut s.borrow_mut()))
+    }
+
     /// The volume's intervals along `ray`, split to the smallest covering step.
     pub fn intervals(&mut self, ray: &RayState, volume: &dyn Volume) -> &[Interval] {
         self.raw.clear();

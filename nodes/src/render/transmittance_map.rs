@@ -309,8 +309,8 @@ impl OtfMapOccluder {
         self.pixels[x + y * w].get_or_init(|| {
             let n2 = self.setup.pixel_samples * self.setup.pixel_samples;
             let mut rng = Rand48::new((x + y * w) as u64);
-            let times: Vec<f64> = (0..n2).map(|i| (i as f64 + rng.nextf()) / n2 as f64).collect();
-            self.setup.pixel(x, y, times.into_iter(), &mut Scratch::default()).0
+            let times = (0..n2).map(move |i| (i as f64 + rng.nextf()) / n2 as f64);
+            Scratch::with_thread_local(|s| self.setup.pixel(x, y, times, s).0)
         })
     }
 }

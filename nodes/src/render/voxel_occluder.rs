@@ -189,7 +189,8 @@ impl Occluder for OtfOccluder {
             return [1.0; 3];
         }
         linear_by(r, vs, |i, j, k| {
-            *self.voxels[i + r[0] * (j + r[1] * k)].get_or_init(|| self.tracer.trace(i, j, k, &mut Scratch::default()))
+            *self.voxels[i + r[0] * (j + r[1] * k)]
+                .get_or_init(|| Scratch::with_thread_local(|s| self.tracer.trace(i, j, k, s)))
         })
     }
     fn name(&self) -> &'static str {
