@@ -138,21 +138,11 @@ impl NodeType for PointLightNode {
             version: 1,
             inputs: vec![],
             output: "Light",
-            params: vec![
-                ParamSpec::new("position", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "world-space position"),
-                ParamSpec::new(
-                    "intensity",
-                    ParamKind::Color,
-                    json!([1.0, 1.0, 1.0]),
-                    "intensity (stored ×4π, PVR's convention)",
-                ),
-                ParamSpec::new(
-                    "falloff",
-                    ParamKind::Bool,
-                    json!(false),
-                    "inverse-square falloff (soft inside distance 1)",
-                ),
-            ],
+            params: [
+                vec![ParamSpec::new("position", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "world-space position")],
+                emission_params(),
+            ]
+            .concat(),
             disk_cache: false,
             sink: false,
             globals: &[],
@@ -166,7 +156,7 @@ impl NodeType for PointLightNode {
             kind: "PointLight",
             position: DVec3::from_array(p.vec3("position")),
             cone: None,
-            intensity: [c[0] as f32 / K_ISOTROPIC, c[1] as f32 / K_ISOTROPIC, c[2] as f32 / K_ISOTROPIC],
+            intensity: stored_intensity(c),
             falloff: p.bool("falloff"),
             occluder: Arc::new(NullOccluder),
         }))
@@ -184,41 +174,38 @@ impl NodeType for SpotLightNode {
             version: 1,
             inputs: vec![],
             output: "Light",
-            params: vec![
-                ParamSpec::new("position", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "world-space position"),
-                ParamSpec::new(
-                    "rotation",
-                    ParamKind::Vec3,
-                    json!([0.0, 0.0, 0.0]),
-                    "Euler XYZ rotation, degrees; unrotated it points down -Z",
-                ),
-                ParamSpec::new(
-                    "fov",
-                    ParamKind::Float { min: 1e-3, max: 179.999 },
-                    json!(45.0),
-                    "vertical field of view of its camera, degrees",
-                ),
-                ParamSpec::new(
-                    "resolution",
-                    ParamKind::Int2 { min: 1, max: 1 << 15 },
-                    json!([512, 512]),
-                    "shadow map size",
-                ),
-                ParamSpec::new("cone_width", deg.clone(), json!(90.0), "angle where the light reaches zero, degrees"),
-                ParamSpec::new("cone_start", deg, json!(90.0), "angle where the falloff starts, degrees"),
-                ParamSpec::new(
-                    "intensity",
-                    ParamKind::Color,
-                    json!([1.0, 1.0, 1.0]),
-                    "intensity (stored ×4π, PVR's convention)",
-                ),
-                ParamSpec::new(
-                    "falloff",
-                    ParamKind::Bool,
-                    json!(false),
-                    "inverse-square falloff (soft inside distance 1)",
-                ),
-            ],
+            params: [
+                vec![
+                    ParamSpec::new("position", ParamKind::Vec3, json!([0.0, 0.0, 0.0]), "world-space position"),
+                    ParamSpec::new(
+                        "rotation",
+                        ParamKind::Vec3,
+                        json!([0.0, 0.0, 0.0]),
+                        "Euler XYZ rotation, degrees; unrotated it points down -Z",
+                    ),
+                    ParamSpec::new(
+                        "fov",
+                        ParamKind::Float { min: 1e-3, max: 179.999 },
+                        json!(45.0),
+                        "vertical field of view of its camera, degrees",
+                    ),
+                    ParamSpec::new(
+                        "resolution",
+                        ParamKind::Int2 { min: 1, max: 1 << 15 },
+                        json!([512, 512]),
+                        "shadow map size",
+                    ),
+                    ParamSpec::new(
+                        "cone_width",
+                        deg.clone(),
+                        json!(90.0),
+                        "angle where the light reaches zero, degrees",
+                    ),
+                    ParamSpec::new("cone_start", deg, json!(90.0), "angle where the falloff starts, degrees"),
+                ],
+                emission_params(),
+            ]
+            .concat(),
             disk_cache: false,
             sink: false,
             globals: &[],
@@ -243,11 +230,29 @@ impl NodeType for SpotLightNode {
             kind: "SpotLight",
             position,
             cone: Some(Cone { camera, cos_width: cos(p.f64("cone_width")), cos_start: cos(p.f64("cone_start")) }),
-            intensity: [c[0] as f32 / K_ISOTROPIC, c[1] as f32 / K_ISOTROPIC, c[2] as f32 / K_ISOTROPIC],
+            intensity: stored_intensity(c),
             falloff: p.bool("falloff"),
             occluder: Arc::new(NullOccluder),
         }))
     }
+}
+
+/// The `intensity` and `falloff` params every light has.
+fn emission_params() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::new(
+            "intensity",
+            ParamKind::Color,
+            json!([1.0, 1.0, 1.0]),
+            "intensity (stored ×4π, PVR's convention)",
+        ),
+        ParamSpec::new("falloff", ParamKind::Bool, json!(false), "inverse-square falloff (soft inside distance 1)"),
+    ]
+}
+
+/// A user intensity as PVR stores it (divided by the isotropic phase constant).
+fn stored_intensity(c: [f64; 3]) -> [f32; 3] {
+    [c[0] as f32 / K_ISOTROPIC, c[1] as f32 / K_ISOTROPIC, c[2] as f32 / K_ISOTROPIC]
 }
 
 /// Reads the `light` input of an occluder node.
