@@ -14,7 +14,7 @@ use glam::DVec3;
 use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
-use super::phase::{validate_phase, Phase};
+use super::phase::{phase_param, Phase};
 use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
 use super::voxel_volume::as_volume;
 use crate::noise::{Fbm, NoiseKind};
@@ -206,12 +206,7 @@ impl NodeType for FractalCloudNode {
                 ParamSpec::new("octaves", ParamKind::Float { min: 0.0, max: 64.0 }, json!(8.0), "fBm octaves"),
                 ParamSpec::new("octave_gain", any.clone(), json!(0.5), "fBm gain"),
                 ParamSpec::new("lacunarity", any, json!(1.92), "fBm lacunarity"),
-                ParamSpec::new(
-                    "phase",
-                    ParamKind::Json { validator: validate_phase, schema: "{type, ...}" },
-                    json!({"type": "Isotropic"}),
-                    "phase function",
-                ),
+                phase_param(),
             ],
             disk_cache: false,
             sink: false,

@@ -15,7 +15,7 @@ use glam::{DMat4, DVec3};
 use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, Value};
 use serde_json::{json, Value as J};
 
-use super::phase::{validate_phase, Phase};
+use super::phase::{phase_param, Phase};
 use super::transform::{samples, validate_transform};
 use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
 use super::voxel_volume::{parse_attributes, validate_attributes};
@@ -158,12 +158,7 @@ impl NodeType for ConstantVolumeNode {
                     json!({"scattering": [1.0, 1.0, 1.0]}),
                     "attribute values",
                 ),
-                ParamSpec::new(
-                    "phase",
-                    ParamKind::Json { validator: validate_phase, schema: "{type, ...}" },
-                    json!({"type": "Isotropic"}),
-                    "phase function",
-                ),
+                phase_param(),
             ],
             disk_cache: false,
             sink: false,

@@ -64,6 +64,16 @@ fn num(v: &J, k: &str, d: f64) -> f32 {
     v.get(k).and_then(J::as_f64).unwrap_or(d) as f32
 }
 
+/// The `phase` param every volume node declares (default Isotropic).
+pub fn phase_param() -> pvr_engine::ParamSpec {
+    pvr_engine::ParamSpec::new(
+        "phase",
+        pvr_engine::ParamKind::Json { validator: validate_phase, schema: "{type, ...}" },
+        serde_json::json!({"type": "Isotropic"}),
+        "phase function",
+    )
+}
+
 /// Validator for a volume's `phase` param.
 pub fn validate_phase(v: &J) -> Result<J, Vec<(String, String)>> {
     let err = |p: &str, m: &str| Err(vec![(p.to_string(), m.to_string())]);

@@ -18,7 +18,7 @@ use pvr_engine::{
 };
 use serde_json::{json, Map, Value as J};
 
-use super::phase::{validate_phase, Phase};
+use super::phase::{phase_param, Phase};
 use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
 use super::voxel_intersect;
 use crate::field::interp::{in_bounds, Interpolation};
@@ -192,12 +192,7 @@ impl NodeType for VoxelVolumeNode {
                     json!(true),
                     "skip empty blocks of sparse buffers",
                 ),
-                ParamSpec::new(
-                    "phase",
-                    ParamKind::Json { validator: validate_phase, schema: "{type, ...}" },
-                    json!({"type": "Isotropic"}),
-                    "phase function",
-                ),
+                phase_param(),
             ],
             disk_cache: true,
             sink: false,
