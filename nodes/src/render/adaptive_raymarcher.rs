@@ -15,7 +15,9 @@ use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec
 use serde_json::json;
 
 use super::light::Light;
-use super::raymarcher::{sample, DeepCurves, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch};
+use super::raymarcher::{
+    BoundSampler, DeepCurves, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch,
+};
 use super::volume::{RayState, Volume};
 use crate::util::math::max3;
 
@@ -91,6 +93,7 @@ impl AdaptiveRaymarcher {
         let intervals = scratch.intervals(ray, volume);
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
         let mut deep = DeepCurves::start(ray, first.t0);
+        let sampler = BoundSampler::new(self.sampler, volume);
         let mut m = March { t: [1.0; 3], l: [0.0; 3], prev: ([0.0; 3], [0.0; 3]) };
         'intervals: for iv in intervals.iter() {
             let (t_start, t_end) = (iv.t0.max(ray.t_min), iv.t1.min(ray.t_max));
@@ -100,17 +103,17 @@ impl AdaptiveRaymarcher {
                 continue;
             }
             let mut t0 = t_start;
-            m.prev = sample(self.sampler, ray, ray.at(t0), volume, lights);
+            m.prev = sampler.sample(ray, ray.at(t0), volume, lights);
             while t0 < t_end {
                 let mut dt = base.min(t_end - t0);
-                let mut s = sample(self.sampler, ray, ray.at(t0 + dt), volume, lights);
+                let mut s = sampler.sample(ray, ray.at(t0 + dt), volume, lights);
                 for _ in 0..MAX_RETRIES {
                     let limit = self.suggested(s.1, m.t);
                     if dt <= 1.1 * limit {
                         break;
                     }
                     dt = limit;
-                    s = sample(self.sampler, ray, ray.at(t0 + dt), volume, lights);
+                    s = sampler.sample(ray, ray.at(t0 + dt), volume, lights);
                 }
                 self.advance(&mut m, s, dt);
                 t0 = if dt == t_end - t0 { t_end } else { t0 + dt };

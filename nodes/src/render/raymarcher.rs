@@ -147,39 +147,53 @@ fn lerp3(a: [f32; 3], b: [f32; 3], t: [f32; 3]) -> [f32; 3] {
     [a[0] * (1.0 - t[0]) + b[0] * t[0], a[1] * (1.0 - t[1]) + b[1] * t[1], a[2] * (1.0 - t[2]) + b[2] * t[2]]
 }
 
-/// Sampler output: (luminance, extinction).
-#[inline]
-pub fn sample(
-    sampler: SamplerKind,
-    ray: &RayState,
-    ws_p: DVec3,
-    volume: &dyn Volume,
-    lights: &[Arc<Light>],
-) -> ([f32; 3], [f32; 3]) {
-    match sampler {
-        SamplerKind::Density => {
-            let d = volume.sample(Attr::Density, ws_p, ray.time);
-            (d, d)
-        }
-        SamplerKind::Physical => {
-            let sa =
-                if volume.has(Attr::Absorption) { volume.sample(Attr::Absorption, ws_p, ray.time) } else { [0.0; 3] };
-            let mut l =
-                if volume.has(Attr::Emission) { volume.sample(Attr::Emission, ws_p, ray.time) } else { [0.0; 3] };
-            let ss = volume.sample(Attr::Scattering, ws_p, ray.time);
-            if max3(ss) > 0.0 && !ray.transmittance_only {
-                let wo = -ray.dir;
-                for light in lights {
-                    let ls = light.sample(ws_p, ray.time);
-                    let t = light.occluder.sample(ws_p, light.position, ray);
-                    let wi = (ws_p - light.position).normalize_or_zero();
-                    let p = volume.phase_at(ws_p, ray.time, wi.dot(wo) as f32);
-                    for c in 0..3 {
-                        l[c] += ss[c] * p * ls[c] * t[c];
+/// A sampler bound to one volume for one ray: which optional attributes the volume has
+/// is asked once, not at every sample.
+#[derive(Clone, Copy)]
+pub struct BoundSampler {
+    kind: SamplerKind,
+    absorption: bool,
+    emission: bool,
+}
+
+impl BoundSampler {
+    pub fn new(kind: SamplerKind, volume: &dyn Volume) -> Self {
+        BoundSampler { kind, absorption: volume.has(Attr::Absorption), emission: volume.has(Attr::Emission) }
+    }
+
+    /// Sampler output at `ws_p`: (luminance, extinction).
+    #[inline]
+    pub fn sample(
+        &self,
+        ray: &RayState,
+        ws_p: DVec3,
+        volume: &dyn Volume,
+        lights: &[Arc<Light>],
+    ) -> ([f32; 3], [f32; 3]) {
+        let t = ray.time;
+        match self.kind {
+            SamplerKind::Density => {
+                let d = volume.sample(Attr::Density, ws_p, t);
+                (d, d)
+            }
+            SamplerKind::Physical => {
+                let sa = if self.absorption { volume.sample(Attr::Absorption, ws_p, t) } else { [0.0; 3] };
+                let mut l = if self.emission { volume.sample(Attr::Emission, ws_p, t) } else { [0.0; 3] };
+                let ss = volume.sample(Attr::Scattering, ws_p, t);
+                if max3(ss) > 0.0 && !ray.transmittance_only {
+                    let wo = -ray.dir;
+                    for light in lights {
+                        let ls = light.sample(ws_p, t);
+                        let tr = light.occluder.sample(ws_p, light.position, ray);
+                        let wi = (ws_p - light.position).normalize_or_zero();
+                        let p = volume.phase_at(ws_p, t, wi.dot(wo) as f32);
+                        for c in 0..3 {
+                            l[c] += ss[c] * p * ls[c] * tr[c];
+                        }
                     }
                 }
+                (l, [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]])
             }
-            (l, [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]])
         }
     }
 }
@@ -265,6 +279,7 @@ impl UniformRaymarcher {
         let intervals = scratch.intervals(ray, volume);
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
         let mut deep = DeepCurves::start(ray, first.t0);
+        let sampler = BoundSampler::new(self.sampler, volume);
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
         let (mut l, mut t_e, mut t_h, mut t_m, mut t_alpha) =
@@ -282,7 +297,7 @@ impl UniformRaymarcher {
                 let ws_p = ray.at((t0 + t1) * 0.5);
                 let dt = t1 - t0;
                 let hold = if use_holdout { volume.sample(Attr::Holdout, ws_p, ray.time) } else { [0.0; 3] };
-                let (sl, mut se) = sample(self.sampler, ray, ws_p, volume, lights);
+                let (sl, mut se) = sampler.sample(ray, ws_p, volume, lights);
                 // PVR updateTransmittance.
                 let mut e_h = [1.0f32; 3];
                 if !primary {
