@@ -35,6 +35,8 @@ pub fn registry() -> Registry {
     r.register(model::modeler::ModelerNode);
     r.register(field::buffer_file::WriteVoxelBufferNode);
     r.register(field::buffer_file::ReadVoxelBufferNode);
+    r.register(field::vdb::nodes::ReadVdbNode);
+    r.register(field::vdb::nodes::WriteVdbNode);
     r.register(render::voxel_volume::VoxelVolumeNode);
     r.register(render::constant_volume::ConstantVolumeNode);
     r.register(render::composite_volume::CompositeVolumeNode);

@@ -4,6 +4,7 @@ pub mod buffer;
 pub mod buffer_file;
 pub mod interp;
 pub mod mapping;
+pub mod vdb;
 
 pub use buffer::VoxelBuffer;
 pub use mapping::Mapping;
