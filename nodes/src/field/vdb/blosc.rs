@@ -94,7 +94,7 @@ pub fn decompress(frame: &[u8], expected: usize) -> Result<Vec<u8>, String> {
 /// One block: `splits` streams, each a u32 compressed size and data (stored raw when the
 /// size equals the stream's length).
 fn decode_block(frame: &[u8], mut at: usize, out: &mut [u8], splits: usize, codec: Codec) -> Result<(), String> {
-    if out.len() % splits != 0 {
+    if !out.len().is_multiple_of(splits) {
         return Err(format!("{} bytes do not split into {splits} streams", out.len()));
     }
     let part = out.len() / splits;

@@ -44,7 +44,8 @@ impl<'a> Cursor<'a> {
     /// Moves to an absolute offset (a grid's stored position).
     pub fn seek(&mut self, pos: u64, what: &str) -> Result<()> {
         if pos > self.bytes.len() as u64 {
-            return self.err(format!("{what} points to byte {pos}, past the end of the file ({} bytes)", self.bytes.len()));
+            let len = self.bytes.len();
+            return self.err(format!("truncated: {what} points to byte {pos}, past the end of the file ({len} bytes)"));
         }
         self.pos = pos as usize;
         Ok(())

@@ -141,7 +141,8 @@ pub fn grid_to_buffer(grid: &Grid, opts: &ReadOptions) -> Result<(VoxelBuffer, S
     let l = layout(grid, opts);
     check_memory(grid, &l, opts.memory_limit)?;
     let mapping = Mapping::uniform(l.local_to_world, l.res);
-    let mut buf = if l.block_size == 0 { VoxelBuffer::dense(mapping) } else { VoxelBuffer::sparse(mapping, l.block_size) };
+    let mut buf =
+        if l.block_size == 0 { VoxelBuffer::dense(mapping) } else { VoxelBuffer::sparse(mapping, l.block_size) };
     let s = opts.scale;
     let scaled = |v: [f32; 3]| [v[0] * s, v[1] * s, v[2] * s];
     let mut clipped = 0u64;
@@ -234,7 +235,8 @@ pub fn buffer_to_grid(buf: &VoxelBuffer, name: &str, kind: GridKind) -> Result<G
     };
     let res = buf.res();
     // Index x is voxel-space x + 0.5, local (x + 0.5) / res.
-    let index_to_world = *local_to_world * DMat4::from_scale(1.0 / res_f(res)) * DMat4::from_translation(DVec3::splat(0.5));
+    let index_to_world =
+        *local_to_world * DMat4::from_scale(1.0 / res_f(res)) * DMat4::from_translation(DVec3::splat(0.5));
     let comps = if kind == GridKind::Float { 1 } else { 3 };
     let leaves: Vec<Leaf> = leaf_origins(buf).into_iter().filter_map(|o| make_leaf(buf, o, comps)).collect();
     let block = buf.blocks().map_or(0, |b| b.block_size());
@@ -359,10 +361,8 @@ mod tests {
 
     #[test]
     fn dense_and_vec3_buffers_round_trip() {
-        let m = Mapping::uniform(
-            DMat4::from_rotation_y(0.3) * DMat4::from_scale(DVec3::new(2.0, 1.0, 3.0)),
-            [10, 9, 12],
-        );
+        let m =
+            Mapping::uniform(DMat4::from_rotation_y(0.3) * DMat4::from_scale(DVec3::new(2.0, 1.0, 3.0)), [10, 9, 12]);
         let mut b = VoxelBuffer::dense(m);
         crate::field::buffer::fill(&mut b, |i| if i % 7 == 0 { [i as f32, 0.5, -1.0] } else { [0.0; 3] });
         let (grid, back) = round_trip(&b, GridKind::auto(&b));

@@ -93,10 +93,8 @@ fn read_desc(c: &mut Cursor, version: u32) -> Result<impl FnOnce(usize) -> GridD
         type_name.truncate(type_name.len() - HALF_SUFFIX.len());
     }
     let instance_parent = if version >= 216 { c.string("instance parent")? } else { String::new() };
-    let value_type = type_name
-        .strip_prefix("Tree_")
-        .and_then(|t| t.strip_suffix("_5_4_3"))
-        .and_then(ValueType::from_name);
+    let value_type =
+        type_name.strip_prefix("Tree_").and_then(|t| t.strip_suffix("_5_4_3")).and_then(ValueType::from_name);
     c.i64("grid position")?;
     c.i64("block position")?;
     Ok(move |grid_pos| GridDesc { name, unique_name, value_type, type_name, half, instance_parent, grid_pos })
@@ -246,7 +244,10 @@ fn read_transform(c: &mut Cursor) -> Result<(DMat4, String)> {
             DMat4::from_cols_array(&m)
         }
         "NonlinearFrustumMap" => {
-            return Err(VdbError { offset: start, msg: "frustum transforms (NonlinearFrustumMap) are not supported".into() })
+            return Err(VdbError {
+                offset: start,
+                msg: "frustum transforms (NonlinearFrustumMap) are not supported".into(),
+            })
         }
         other => return Err(VdbError { offset: start, msg: format!("unknown transform type '{other}'") }),
     };
@@ -356,7 +357,11 @@ fn read_internal(
 fn read_value(c: &mut Cursor, vt: ValueType, what: &str) -> Result<[f32; 3]> {
     let mut v = [0.0f32; 3];
     for x in v.iter_mut().take(vt.comps) {
-        *x = if vt.double { c.f64(what)? as f32 } else { f32::from_le_bytes(c.take(4, what)?.try_into().unwrap_or_default()) };
+        *x = if vt.double {
+            c.f64(what)? as f32
+        } else {
+            f32::from_le_bytes(c.take(4, what)?.try_into().unwrap_or_default())
+        };
     }
     if vt.comps == 1 {
         v = [v[0]; 3];
@@ -382,15 +387,23 @@ fn read_compressed_values(c: &mut Cursor, ctx: &TreeCtx, count: usize, value_mas
             inactive[1] = read_value(c, ctx.value_type, "inactive value")?;
         }
     }
-    let selection = if matches!(meta, MASK_AND_NO_INACTIVE_VALS | MASK_AND_ONE_INACTIVE_VAL | MASK_AND_TWO_INACTIVE_VALS) {
-        read_mask(c, count / 64, "selection mask")?
-    } else {
-        vec![0; count / 64]
-    };
+    let selection =
+        if matches!(meta, MASK_AND_NO_INACTIVE_VALS | MASK_AND_ONE_INACTIVE_VAL | MASK_AND_TWO_INACTIVE_VALS) {
+            read_mask(c, count / 64, "selection mask")?
+        } else {
+            vec![0; count / 64]
+        };
     let masked = ctx.compression & COMPRESS_ACTIVE_MASK != 0 && meta != NO_MASK_AND_ALL_VALS;
     let stored = if masked { count_on(value_mask) } else { count };
-    let scalar = if ctx.half { 2 } else if ctx.value_type.double { 8 } else { 4 };
-    let data = read_data(c, ctx.compression, stored * comps * scalar)?;
+    let scalar = if ctx.half {
+        2
+    } else if ctx.value_type.double {
+        8
+    } else {
+        4
+    };
+    // OpenVDB's HalfReader reads nothing at all, not even a size, for zero values.
+    let data = if ctx.half && stored == 0 { vec![] } else { read_data(c, ctx.compression, stored * comps * scalar)? };
     let decoded = decode_scalars(&data, scalar);
     if stored == count {
         return Ok(decoded);
@@ -476,18 +489,21 @@ mod tests {
         // Flag 0: inactive = +background; raw values follow uncompressed.
         let mut b = vec![NO_MASK_OR_INACTIVE_VALS];
         b.extend_from_slice(&active);
-        let v = read_compressed_values(&mut Cursor::new(&b), &ctx(COMPRESS_ACTIVE_MASK, 1, false), 64, &mask()).unwrap();
+        let v =
+            read_compressed_values(&mut Cursor::new(&b), &ctx(COMPRESS_ACTIVE_MASK, 1, false), 64, &mask()).unwrap();
         assert_eq!(&v[..4], &[1.0, 2.0, 3.0, 0.5]);
         // Flag 1: -background.
         b[0] = NO_MASK_AND_MINUS_BG;
-        let v = read_compressed_values(&mut Cursor::new(&b), &ctx(COMPRESS_ACTIVE_MASK, 1, false), 64, &mask()).unwrap();
+        let v =
+            read_compressed_values(&mut Cursor::new(&b), &ctx(COMPRESS_ACTIVE_MASK, 1, false), 64, &mask()).unwrap();
         assert_eq!(v[63], -0.5);
         // Flag 5: two inactive values chosen by a selection mask (bit 3 selects the second).
         let mut b = vec![MASK_AND_TWO_INACTIVE_VALS];
         b.extend_from_slice(&f32s(&[7.0, 9.0]));
         b.extend_from_slice(&(1u64 << 3).to_le_bytes());
         b.extend_from_slice(&active);
-        let v = read_compressed_values(&mut Cursor::new(&b), &ctx(COMPRESS_ACTIVE_MASK, 1, false), 64, &mask()).unwrap();
+        let v =
+            read_compressed_values(&mut Cursor::new(&b), &ctx(COMPRESS_ACTIVE_MASK, 1, false), 64, &mask()).unwrap();
         assert_eq!(&v[..5], &[1.0, 2.0, 3.0, 9.0, 7.0]);
         // Flag 6: all 64 values stored, zip-compressed.
         let all: Vec<f32> = (0..64).map(|i| i as f32).collect();
