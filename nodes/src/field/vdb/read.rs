@@ -438,7 +438,10 @@ fn read_data(c: &mut Cursor, compression: u32, bytes: usize) -> Result<Vec<u8>> 
     let n = c.i64("compressed size")?;
     if n <= 0 {
         if n.unsigned_abs() != bytes as u64 {
-            return Err(VdbError { offset: size_at, msg: format!("raw chunk of {} bytes, expected {bytes}", -n) });
+            return Err(VdbError {
+                offset: size_at,
+                msg: format!("raw chunk of {} bytes, expected {bytes}", n.unsigned_abs()),
+            });
         }
         return Ok(c.take(bytes, "voxel values")?.to_vec());
     }
