@@ -43,6 +43,7 @@ pub fn registry() -> Registry {
     r.register(render::composite_volume::FractalCloudNode);
     r.register(render::light::PointLightNode);
     r.register(render::light::SpotLightNode);
+    r.register(render::light::DistantLightNode);
     r.register(render::camera_nodes::PerspectiveCameraNode);
     r.register(render::camera_nodes::SphericalCameraNode);
     r.register(render::transmittance_map::TransmittanceMapNode);

@@ -6,6 +6,11 @@
 //! isotropic phase function L_sc = σs·I·T. PVR's `setFalloffEnabled` always enables
 //! falloff (a bug); here `falloff` is a real switch.
 //!
+//! `DistantLight` (not in PVR; vdb_render's and most renderers' sun): parallel light from
+//! `direction` (the unit vector toward the light), `intensity` (color, 1), no falloff.
+//! Shadow rays march toward the light until they leave the volume. Transmittance maps
+//! need a light position, so they refuse it; raymarch and voxel occluders shadow it.
+//!
 //! `SpotLight` (PVR 14.3) has a camera (`position`, `rotation` in degrees, `fov`,
 //! `resolution` of its shadow maps) and a cone: `cone_width` and `cone_start` in
 //! degrees (default 90 each: PVR's hemisphere). With cosθ the camera-space z of the
@@ -15,7 +20,10 @@
 use std::sync::Arc;
 
 use glam::DVec3;
-use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, PortSpec, Value};
+use pvr_engine::{
+    CheckCtx, ComputeCtx, Data, Diagnostic, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec,
+    Value,
+};
 use serde_json::json;
 
 use super::camera::{euler_xyz, Camera, Curve, Projection};
@@ -73,8 +81,14 @@ pub struct Light {
     /// Stored intensity: the user's colour ×4π (`c / k_isotropic`).
     pub intensity: [f32; 3],
     pub falloff: bool,
+    /// Distant lights: the unit vector toward the light (`position` is unused).
+    pub direction: Option<DVec3>,
     pub occluder: Arc<dyn Occluder>,
 }
+
+/// How far a distant light's stand-in position is from the point it lights: beyond any
+/// volume, and small enough that `p + d·FAR - p` keeps the direction to 1e-16.
+const DISTANT: f64 = 1e9;
 
 impl Light {
     /// Unshadowed radiance arriving at `ws_p` at shutter time `time` (PVR `LightSample`).
@@ -85,7 +99,7 @@ impl Light {
             return [0.0; 3];
         }
         let f = cone
-            * if self.falloff {
+            * if self.falloff && self.direction.is_none() {
                 let d2 = (ws_p - self.position).length_squared();
                 if d2 < 1.0 {
                     (1.0 / d2).powf(0.25) as f32
@@ -96,6 +110,15 @@ impl Light {
                 1.0
             };
         [self.intensity[0] * f, self.intensity[1] * f, self.intensity[2] * f]
+    }
+
+    /// Where shadow rays from `ws_p` end: the light, or far along a distant light's direction.
+    #[inline]
+    pub fn position_for(&self, ws_p: DVec3) -> DVec3 {
+        match self.direction {
+            Some(d) => ws_p + d * DISTANT,
+            None => self.position,
+        }
     }
 
     pub fn with_occluder(&self, occluder: Arc<dyn Occluder>) -> Light {
@@ -112,6 +135,10 @@ pub struct LightValue(pub Arc<Light>);
 
 impl Data for LightValue {
     fn summary(&self) -> String {
+        if let Some(d) = self.0.direction {
+            let at = crate::model::modeler::fmt_v3(d);
+            return format!("{} from {at}, occluder {}", self.0.kind, self.0.occluder.name());
+        }
         format!(
             "{} at {}, occluder {}",
             self.0.kind,
@@ -158,6 +185,7 @@ impl NodeType for PointLightNode {
             cone: None,
             intensity: stored_intensity(c),
             falloff: p.bool("falloff"),
+            direction: None,
             occluder: Arc::new(NullOccluder),
         }))
     }
@@ -232,6 +260,49 @@ impl NodeType for SpotLightNode {
             cone: Some(Cone { camera, cos_width: cos(p.f64("cone_width")), cos_start: cos(p.f64("cone_start")) }),
             intensity: stored_intensity(c),
             falloff: p.bool("falloff"),
+            direction: None,
+            occluder: Arc::new(NullOccluder),
+        }))
+    }
+}
+
+pub struct DistantLightNode;
+
+impl NodeType for DistantLightNode {
+    fn decl(&self) -> NodeDecl {
+        NodeDecl {
+            type_name: "DistantLight",
+            doc: "Parallel light from a direction (a sun; vdb_render's light). Shadow it with a RaymarchOccluder or VoxelOccluder.",
+            version: 1,
+            inputs: vec![],
+            output: "Light",
+            params: vec![
+                ParamSpec::new("direction", ParamKind::Vec3, json!([0.0, 0.0, 1.0]), "direction toward the light (normalized)"),
+                emission_params().remove(0),
+            ],
+            disk_cache: false,
+            sink: false,
+            globals: &[],
+        }
+    }
+
+    fn check(&self, p: &Params, ctx: &CheckCtx) -> Vec<Diagnostic> {
+        let d = DVec3::from_array(p.vec3("direction"));
+        if d.length() > 1e-12 {
+            return vec![];
+        }
+        vec![ctx.error("direction", "direction must not be zero")]
+    }
+
+    fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
+        let p = ctx.params;
+        Ok(light_value(Light {
+            kind: "DistantLight",
+            position: DVec3::ZERO,
+            cone: None,
+            intensity: stored_intensity(p.vec3("intensity")),
+            falloff: false,
+            direction: Some(DVec3::from_array(p.vec3("direction")).normalize()),
             occluder: Arc::new(NullOccluder),
         }))
     }
@@ -275,6 +346,7 @@ mod tests {
             cone: None,
             intensity: [2.0; 3],
             falloff,
+            direction: None,
             occluder: Arc::new(NullOccluder),
         }
     }
@@ -319,5 +391,34 @@ mod tests {
         assert!((s - 1.5 * 4.0 * std::f32::consts::PI).abs() < 1e-4);
         let l = Light { intensity: [s; 3], ..light(false) };
         assert_eq!(l.info()[0], "i (1.5 1.5 1.5)");
+    }
+}
+
+#[cfg(test)]
+mod distant_tests {
+    use super::*;
+    use crate::testing::eval_graph;
+    use serde_json::json;
+
+    /// A distant light through a slab of constant σ = 0.5, 2 thick, along its direction:
+    /// Beer's law, e^-1, wherever the point is, and the same intensity everywhere.
+    #[test]
+    fn distant_light_is_parallel_and_shadows_by_beers_law() {
+        let g = json!({"format": "pvr-graph/1", "nodes": {
+            "slab": {"type": "ConstantVolume", "params": {"transform": {"translate": [0, 0, 1], "scale": [10, 10, 2]}, "attributes": {"scattering": 0.5}}},
+            "sun": {"type": "DistantLight", "params": {"direction": [0, 0, 2], "intensity": 3}},
+            "shadow": {"type": "RaymarchOccluder", "inputs": {"light": "sun", "volume": "slab"}}}});
+        let v = eval_graph(g, &["shadow"]);
+        let sun = pvr_engine::downcast::<LightValue>(&v[0]).unwrap().0.clone();
+        assert_eq!(sun.direction, Some(DVec3::Z));
+        let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
+        for p in [DVec3::new(0.0, 0.0, -1.0), DVec3::new(3.0, -2.0, -1.0), DVec3::new(0.0, 0.0, -0.5)] {
+            let l = sun.sample(p, 0.0);
+            assert!((l[0] * K_ISOTROPIC - 3.0).abs() < 1e-5, "{l:?}");
+            let t = sun.occluder.sample(p, sun.position_for(p), &ray)[0];
+            assert!((t - (-1.0f32).exp()).abs() < 2e-3, "T = {t} at {p}");
+        }
+        let above = DVec3::new(0.0, 0.0, 3.0);
+        assert_eq!(sun.occluder.sample(above, sun.position_for(above), &ray)[0], 1.0);
     }
 }

@@ -184,8 +184,9 @@ impl BoundSampler {
                     let wo = -ray.dir;
                     for light in lights {
                         let ls = light.sample(ws_p, t);
-                        let tr = light.occluder.sample(ws_p, light.position, ray);
-                        let wi = (ws_p - light.position).normalize_or_zero();
+                        let light_p = light.position_for(ws_p);
+                        let tr = light.occluder.sample(ws_p, light_p, ray);
+                        let wi = (ws_p - light_p).normalize_or_zero();
                         let p = volume.phase_at(ws_p, t, wi.dot(wo) as f32);
                         for c in 0..3 {
                             l[c] += ss[c] * p * ls[c] * tr[c];

@@ -298,6 +298,7 @@ mod tests {
             cone: None,
             intensity: [1.0 / K_ISOTROPIC; 3],
             falloff: false,
+            direction: None,
             occluder: Arc::new(NullOccluder),
         });
         let rp = params(&RenderNode.decl(), json!({}));

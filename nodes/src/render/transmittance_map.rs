@@ -70,6 +70,12 @@ pub struct MapSetup {
 
 impl MapSetup {
     fn from_ctx(ctx: &ComputeCtx, light: &Light) -> Result<MapSetup, NodeError> {
+        if light.direction.is_some() {
+            return Err(NodeError::msg(format!(
+                "a {} has no position to render a transmittance map from; shadow it with a RaymarchOccluder or VoxelOccluder",
+                light.kind
+            )));
+        }
         let volume = ctx
             .values("volume")
             .first()

@@ -31,7 +31,7 @@ use crate::field::{Mapping, VoxelBuffer};
 struct Tracer {
     volume: Arc<dyn Volume>,
     raymarcher: Raymarcher,
-    light: DVec3,
+    light: Arc<super::light::Light>,
     mapping: Mapping,
 }
 
@@ -55,7 +55,7 @@ impl Tracer {
         let tracer = Tracer {
             volume,
             raymarcher: input_raymarcher(ctx)?,
-            light: light.position,
+            light: light.clone(),
             mapping: Mapping::from_bounds(&b, r),
         };
         Ok((tracer, light))
@@ -64,7 +64,7 @@ impl Tracer {
     /// Transmittance from voxel (i, j, k)'s centre to the light.
     fn trace(&self, i: usize, j: usize, k: usize, scratch: &mut Scratch) -> V3f {
         let p = self.mapping.voxel_to_world(DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5));
-        let to_light = self.light - p;
+        let to_light = self.light.position_for(p) - p;
         let dist = to_light.length();
         let mut ray = RayState::primary(p, to_light / dist, 0.0);
         ray.t_max = dist;
