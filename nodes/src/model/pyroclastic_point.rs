@@ -28,6 +28,7 @@ use super::raster::{rasterize, Sample};
 use crate::field::VoxelBuffer;
 use crate::geo::attr::{AttrTable, AttrType};
 use crate::geo::Geometry;
+use crate::noise::fbm::Bounded;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::math::{gamma64, pyroclastic};
@@ -237,6 +238,28 @@ impl PointState {
         self.radius + range * self.amplitude * self.radius
     }
 
+    /// The pyroclastic density when fBm need not be finished to know it: 0 where even the
+    /// largest displacement the remaining octaves allow cannot reach the point, 1 where
+    /// the smallest already covers it (the filter's clamp). Otherwise the fBm value.
+    /// Only for gamma 1 and positive amplitude, where the fractal is monotonic in fBm.
+    #[inline]
+    fn pyroclastic_decided(&self, ns: [f32; 3], sphere: f32, filter_width: f32) -> Result<f32, f32> {
+        if self.gamma != 1.0 || self.amplitude <= 0.0 {
+            return Err(self.fbm.eval(ns));
+        }
+        // d = clamp(fit(sphere - fractal, -w, w, 1, 0)): 0 beyond +w, 1 below -w.
+        let w = filter_width * 0.5;
+        let margin = 1e-4 * (1.0 + sphere.abs()) + 1e-3 * w;
+        let amp = self.amplitude as f32;
+        let below = (sphere - w - margin) / amp;
+        let above = (sphere + w + margin) / amp;
+        match self.fbm.eval_bounded(ns, below, above) {
+            Bounded::Below => Ok(0.0),
+            Bounded::Above => Ok(1.0),
+            Bounded::Value(n) => Err(n),
+        }
+    }
+
     /// PVR `PyroclasticPoint::getSample`.
     fn sample(&self, ws_p: DVec3, ws_voxel_size: DVec3) -> Sample {
         let ls_unrot = (ws_p - self.center) / self.radius;
@@ -249,14 +272,19 @@ impl PointState {
             }
         }
         ns_p += self.offset;
-        let n = self.fbm.eval([ns_p.x as f32, ns_p.y as f32, ns_p.z as f32]) as f64;
-        let fractal = gamma64(n, self.gamma) * self.amplitude;
+        let ns = [ns_p.x as f32, ns_p.y as f32, ns_p.z as f32];
         let value = if self.pyro {
             let sphere = ls_p.length() - 1.0;
             let filter_width = (ws_voxel_size.length() / self.radius) as f32;
-            let d = pyroclastic(sphere as f32, fractal as f32, filter_width);
+            let d = match self.pyroclastic_decided(ns, sphere as f32, filter_width) {
+                Ok(d) => d,
+                Err(n) => {
+                    pyroclastic(sphere as f32, (gamma64(n as f64, self.gamma) * self.amplitude) as f32, filter_width)
+                }
+            };
             [self.density[0] * d, self.density[1] * d, self.density[2] * d]
         } else {
+            let fractal = gamma64(self.fbm.eval(ns) as f64, self.gamma) * self.amplitude;
             let d = (1.0 - ls_p.length() + fractal).max(0.0) as f32;
             [self.density[0] * d, self.density[1] * d, self.density[2] * d]
         };
@@ -361,5 +389,34 @@ mod tests {
         let expect = (-((d + w) / (2.0 * w)) + 1.0).clamp(0.0, 1.0);
         let got = s.sample(ws, vsize).value[0];
         assert!((got - expect).abs() < 1e-5, "{got} vs {expect}");
+    }
+
+    /// The early-out (`pyroclastic_decided`) changes no voxel: every sample over a 48³
+    /// grid of the bounds equals the full-fBm formula bit for bit, for absolute and
+    /// signed noise and several amplitudes and voxel sizes.
+    #[test]
+    fn early_out_samples_equal_the_full_fbm_bit_for_bit() {
+        for (abs, amplitude, vsize) in [(1, 1.0, 0.05), (0, 0.6, 0.02), (1, 2.5, 0.2), (0, 1.0, 0.001)] {
+            let p = PyroclasticPoint { abs_noise: abs, amplitude, ..defaults() };
+            let s = p.point(origin().particles.as_ref().unwrap(), 0);
+            let (r, vs) = (s.total_radius(), DVec3::splat(vsize));
+            let mut decided = 0;
+            for k in 0..48 {
+                for j in 0..48 {
+                    for i in 0..48 {
+                        let ws = (DVec3::new(i as f64, j as f64, k as f64) / 47.0 * 2.0 - 1.0) * r;
+                        let ls = s.inv_rotation * ((ws - s.center) / s.radius);
+                        let n = s.offset + ls / ls.length();
+                        let f = s.fbm.eval([n.x as f32, n.y as f32, n.z as f32]) as f64 * s.amplitude;
+                        let w = (vs.length() / s.radius) as f32;
+                        let d = pyroclastic((ls.length() - 1.0) as f32, f as f32, w);
+                        let got = s.sample(ws, vs).value;
+                        assert_eq!(got.map(f32::to_bits), s.density.map(|c| (c * d).to_bits()), "at {ws}");
+                        decided += (d == 0.0 || d == 1.0) as usize;
+                    }
+                }
+            }
+            assert!(decided > 48 * 48 * 48 / 2, "most voxels are empty or full: {decided}");
+        }
     }
 }

@@ -2,6 +2,18 @@
 
 use super::perlin::{perlin3_vec, NoiseKind};
 
+/// A strict bound on |perlin3|, with margin: its maximum is about 1.018 (improved
+/// noise's 1.036 × OSL's 0.982; `perlin_stays_inside_its_bound` samples it).
+pub const PERLIN_BOUND: f32 = 1.1;
+
+/// What `Fbm::eval_bounded` found.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Bounded {
+    Below,
+    Above,
+    Value(f32),
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Fbm {
     pub noise: NoiseKind,
@@ -28,6 +40,43 @@ impl Fbm {
         r
     }
 
+    /// `eval`, stopping early once the result is certain to be below `below` or above
+    /// `above`: before each octave the rest can add at most `PERLIN_BOUND` times its
+    /// amplitude (at least 0 for absolute noise). When it does not stop, the value is
+    /// `eval`'s, bit for bit (the same operations in the same order).
+    pub fn eval_bounded(&self, p: [f32; 3], below: f32, above: f32) -> Bounded {
+        let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
+        let signed = self.noise == NoiseKind::Perlin;
+        let (mut r, mut amp, mut o) = (0.0f32, 1.0f32, self.octaves);
+        let mut rest = self.abs_amplitude_sum() * PERLIN_BOUND;
+        let decided = |r: f32, rest: f32| {
+            if r + rest < below {
+                Some(Bounded::Below)
+            } else if r - if signed { rest } else { 0.0 } > above {
+                Some(Bounded::Above)
+            } else {
+                None
+            }
+        };
+        while o > 1.0 {
+            if let Some(d) = decided(r, rest) {
+                return d;
+            }
+            r += self.noise.eval(p) * amp;
+            rest -= amp.abs() * PERLIN_BOUND;
+            amp *= self.gain;
+            p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
+            o -= 1.0;
+        }
+        if o > 0.0 {
+            if let Some(d) = decided(r, rest) {
+                return d;
+            }
+            r += self.noise.eval(p) * amp * o;
+        }
+        Bounded::Value(r)
+    }
+
     /// Vector fBm (`evalVec`), signed Perlin per channel.
     pub fn eval_vec(&self, p: [f32; 3]) -> [f32; 3] {
         let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
@@ -48,6 +97,20 @@ impl Fbm {
             add(&mut r, p, amp * o);
         }
         r
+    }
+
+    /// Σ |octave amplitude|, the fractional last octave included.
+    fn abs_amplitude_sum(&self) -> f32 {
+        let (mut sum, mut amp, mut o) = (0.0f32, 1.0f32, self.octaves);
+        while o > 1.0 {
+            sum += amp.abs();
+            amp *= self.gain;
+            o -= 1.0;
+        }
+        if o > 0.0 {
+            sum += (amp * o).abs();
+        }
+        sum
     }
 
     /// The same loop applied to the noise's nominal range (no lacunarity).
@@ -75,6 +138,46 @@ mod tests {
 
     fn default_abs() -> Fbm {
         Fbm { noise: NoiseKind::AbsPerlin, scale: 1.0, octaves: 8.0, gain: 0.5, lacunarity: 1.92 }
+    }
+
+    #[test]
+    fn perlin_stays_inside_its_bound() {
+        let mut rng = crate::util::rand::Rand48::new(11);
+        let mut worst = 0.0f32;
+        for _ in 0..2_000_000 {
+            let p = [0, 1, 2].map(|_| rng.nextf_range(-50.0, 50.0) as f32);
+            worst = worst.max(super::super::perlin::perlin3(p).abs());
+        }
+        assert!(worst < 1.02 && worst > 0.8, "max |perlin3| = {worst}");
+        assert!(PERLIN_BOUND > worst * 1.05);
+    }
+
+    #[test]
+    fn bounded_fbm_decides_only_when_certain_and_is_exact_otherwise() {
+        for noise in [NoiseKind::AbsPerlin, NoiseKind::Perlin] {
+            let f = Fbm { noise, scale: 0.7, octaves: 6.5, gain: 0.55, lacunarity: 1.92 };
+            let mut rng = crate::util::rand::Rand48::new(5);
+            let (mut early, mut total) = (0, 0);
+            for _ in 0..20_000 {
+                let p = [0, 1, 2].map(|_| rng.nextf_range(-5.0, 5.0) as f32);
+                let v = f.eval(p);
+                let (lo, hi) = (rng.nextf_range(-1.5, 1.5) as f32, 0.0);
+                let hi = hi + lo + rng.nextf_range(0.0, 1.0) as f32;
+                total += 1;
+                match f.eval_bounded(p, lo, hi) {
+                    Bounded::Below => {
+                        early += 1;
+                        assert!(v < lo, "{v} not below {lo}")
+                    }
+                    Bounded::Above => {
+                        early += 1;
+                        assert!(v > hi, "{v} not above {hi}")
+                    }
+                    Bounded::Value(x) => assert_eq!(x.to_bits(), v.to_bits()),
+                }
+            }
+            assert!(early > total / 10, "{noise:?}: {early} of {total} decided early");
+        }
     }
 
     #[test]
