@@ -39,6 +39,15 @@ impl Blocks {
         let v = (i & m) + ((j & m) << o) + ((k & m) << (2 * o));
         (b, v)
     }
+    /// The voxel's value; unallocated blocks read zero.
+    #[inline]
+    pub fn value(&self, i: usize, j: usize, k: usize) -> V3f {
+        let (bi, vi) = self.locate(i, j, k);
+        match &self.blocks[bi] {
+            Some(block) => block[vi],
+            None => [0.0; 3],
+        }
+    }
     #[inline]
     pub fn is_allocated(&self, bi: usize, bj: usize, bk: usize) -> bool {
         self.blocks[bi + self.bres[0] * (bj + self.bres[1] * bk)].is_some()
@@ -130,13 +139,7 @@ impl VoxelBuffer {
                 let r = self.mapping.res;
                 d[i + r[0] * (j + r[1] * k)]
             }
-            Storage::Sparse(b) => {
-                let (bi, vi) = b.locate(i, j, k);
-                match &b.blocks[bi] {
-                    Some(block) => block[vi],
-                    None => [0.0; 3],
-                }
-            }
+            Storage::Sparse(b) => b.value(i, j, k),
         }
     }
 

@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 
-use super::buffer::{V3f, VoxelBuffer};
+use super::buffer::{Storage, V3f, VoxelBuffer};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Interpolation {
@@ -64,7 +64,29 @@ fn clamp_idx(v: i64, n: usize) -> usize {
 /// Trilinear interpolation at continuous voxel-space position `vs`.
 #[inline]
 pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
-    linear_by(buf.res(), vs, |i, j, k| buf.value(i, j, k))
+    // One storage dispatch per lookup, not per corner.
+    let r = buf.res();
+    match &buf.storage {
+        Storage::Dense(d) => linear_by(r, vs, |i, j, k| d[i + r[0] * (j + r[1] * k)]),
+        Storage::Sparse(b) => {
+            // Most lookups have all eight corners in one block: find it once.
+            let p = vs - DVec3::splat(0.5);
+            let lo = [p.x.floor() as i64, p.y.floor() as i64, p.z.floor() as i64];
+            let (o, m) = (b.order, (1i64 << b.order) - 1);
+            let inner = (0..3).all(|a| lo[a] >= 0 && (lo[a] + 1) < r[a] as i64 && lo[a] & m != m);
+            if !inner {
+                return linear_by(r, vs, |i, j, k| b.value(i, j, k));
+            }
+            let bi = (lo[0] >> o) as usize + b.bres[0] * ((lo[1] >> o) as usize + b.bres[1] * (lo[2] >> o) as usize);
+            match &b.blocks[bi] {
+                None => [0.0; 3],
+                Some(block) => linear_by(r, vs, |i, j, k| {
+                    let (i, j, k) = (i & m as usize, j & m as usize, k & m as usize);
+                    block[i + (j << o) + (k << (2 * o))]
+                }),
+            }
+        }
+    }
 }
 
 /// Field3D trilinear over any voxel source (lazily computed occlusion, for one).

@@ -14,6 +14,7 @@ use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, Par
 use serde_json::json;
 
 use super::line::{line_type_warnings, LinePoints};
+use super::pyroclastic_point::pyroclastic_density;
 use super::primitive::{Primitive, Rasterizer};
 use super::raster::{rasterize, Sample};
 use crate::field::VoxelBuffer;
@@ -21,7 +22,7 @@ use crate::geo::attr::AttrTable;
 use crate::geo::Geometry;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
-use crate::util::math::{gamma64, pyroclastic};
+use crate::util::math::gamma64;
 
 #[derive(Clone, Debug)]
 pub struct PyroclasticLine {
@@ -155,11 +156,12 @@ impl Rasterizer for PyroclasticLine {
                     (ls_p.y / st.scale[1] as f64) as f32,
                     (ls_p.z / st.scale[2] as f64) as f32,
                 ];
-                let fractal = gamma64(st.fbm.eval(ns) as f64, gamma as f64) * amp as f64;
                 let k = if st.pyro {
                     let filter_width = (vsize.length() / s.radius) as f32;
-                    pyroclastic((s.distance / s.radius - 1.0) as f32, fractal as f32, filter_width)
+                    let sphere = (s.distance / s.radius - 1.0) as f32;
+                    pyroclastic_density(&st.fbm, ns, sphere, filter_width, gamma as f64, amp as f64)
                 } else {
+                    let fractal = gamma64(st.fbm.eval(ns) as f64, gamma as f64) * amp as f64;
                     (1.0 - s.distance / s.radius + fractal).max(0.0) as f32
                 };
                 Sample { value: density.map(|d| d * k), ws_velocity: lp.lerp_velocity(&s) }

@@ -231,33 +231,32 @@ impl PyroclasticPoint {
     }
 }
 
+/// `pyroclastic(sphere, gamma(fBm(ns))·amplitude, filter_width)`, without the fBm octaves
+/// that cannot change it: 0 where even the largest displacement the remaining octaves
+/// allow cannot reach the point, 1 where the smallest already covers it (the filter's
+/// clamp). Bit-identical to the full evaluation. The early-out needs gamma 1 and a
+/// positive amplitude, where the fractal grows with fBm.
+pub fn pyroclastic_density(fbm: &Fbm, ns: [f32; 3], sphere: f32, filter_width: f32, gamma: f64, amplitude: f64) -> f32 {
+    let full = |n: f32| pyroclastic(sphere, (gamma64(n as f64, gamma) * amplitude) as f32, filter_width);
+    if gamma != 1.0 || amplitude <= 0.0 {
+        return full(fbm.eval(ns));
+    }
+    // d = clamp(fit(sphere - fractal, -w, w, 1, 0)): 0 beyond +w, 1 below -w.
+    let w = filter_width * 0.5;
+    let margin = 1e-4 * (1.0 + sphere.abs()) + 1e-3 * w;
+    let amp = amplitude as f32;
+    match fbm.eval_bounded(ns, (sphere - w - margin) / amp, (sphere + w + margin) / amp) {
+        Bounded::Below => 0.0,
+        Bounded::Above => 1.0,
+        Bounded::Value(n) => full(n),
+    }
+}
+
 impl PointState {
     /// Bounds radius: r + r·amplitude·range.max (PVR 7.5.3).
     fn total_radius(&self) -> f64 {
         let range = self.fbm.range().1 as f64;
         self.radius + range * self.amplitude * self.radius
-    }
-
-    /// The pyroclastic density when fBm need not be finished to know it: 0 where even the
-    /// largest displacement the remaining octaves allow cannot reach the point, 1 where
-    /// the smallest already covers it (the filter's clamp). Otherwise the fBm value.
-    /// Only for gamma 1 and positive amplitude, where the fractal is monotonic in fBm.
-    #[inline]
-    fn pyroclastic_decided(&self, ns: [f32; 3], sphere: f32, filter_width: f32) -> Result<f32, f32> {
-        if self.gamma != 1.0 || self.amplitude <= 0.0 {
-            return Err(self.fbm.eval(ns));
-        }
-        // d = clamp(fit(sphere - fractal, -w, w, 1, 0)): 0 beyond +w, 1 below -w.
-        let w = filter_width * 0.5;
-        let margin = 1e-4 * (1.0 + sphere.abs()) + 1e-3 * w;
-        let amp = self.amplitude as f32;
-        let below = (sphere - w - margin) / amp;
-        let above = (sphere + w + margin) / amp;
-        match self.fbm.eval_bounded(ns, below, above) {
-            Bounded::Below => Ok(0.0),
-            Bounded::Above => Ok(1.0),
-            Bounded::Value(n) => Err(n),
-        }
     }
 
     /// PVR `PyroclasticPoint::getSample`.
@@ -276,12 +275,7 @@ impl PointState {
         let value = if self.pyro {
             let sphere = ls_p.length() - 1.0;
             let filter_width = (ws_voxel_size.length() / self.radius) as f32;
-            let d = match self.pyroclastic_decided(ns, sphere as f32, filter_width) {
-                Ok(d) => d,
-                Err(n) => {
-                    pyroclastic(sphere as f32, (gamma64(n as f64, self.gamma) * self.amplitude) as f32, filter_width)
-                }
-            };
+            let d = pyroclastic_density(&self.fbm, ns, sphere as f32, filter_width, self.gamma, self.amplitude);
             [self.density[0] * d, self.density[1] * d, self.density[2] * d]
         } else {
             let fractal = gamma64(self.fbm.eval(ns) as f64, self.gamma) * self.amplitude;

@@ -162,7 +162,8 @@ impl Camera {
         let second = (slice.ceil().max(0.0) as usize).min(n - 1);
         let f = slice - first as f64;
         let a = m[first].project_point3(p);
-        let b = m[second].project_point3(p);
+        // Equal matrices (a still camera) give equal points: project once.
+        let b = if m[first] == m[second] { a } else { m[second].project_point3(p) };
         a * (1.0 - f) + b * f
     }
 

@@ -177,9 +177,7 @@ impl BoundSampler {
                 (d, d)
             }
             SamplerKind::Physical => {
-                let sa = if self.absorption { volume.sample(Attr::Absorption, ws_p, t) } else { [0.0; 3] };
-                let mut l = if self.emission { volume.sample(Attr::Emission, ws_p, t) } else { [0.0; 3] };
-                let ss = volume.sample(Attr::Scattering, ws_p, t);
+                let [sa, mut l, ss] = volume.sample_physical(ws_p, t, self.absorption, self.emission);
                 if max3(ss) > 0.0 && !ray.transmittance_only {
                     let wo = -ray.dir;
                     for light in lights {

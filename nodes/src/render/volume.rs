@@ -85,6 +85,15 @@ pub trait Volume: Send + Sync {
     fn type_name(&self) -> &'static str;
     /// Value of an attribute at a world point; zero for attributes the volume lacks.
     fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3];
+    /// Absorption, emission and scattering at one point, the first two only when asked
+    /// for (zero otherwise): what the physical sampler reads per step. Volumes whose
+    /// attributes share a lookup (a voxel buffer) override it to look up once.
+    #[inline]
+    fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
+        let sa = if absorption { self.sample(Attr::Absorption, ws_p, time) } else { [0.0; 3] };
+        let l = if emission { self.sample(Attr::Emission, ws_p, time) } else { [0.0; 3] };
+        [sa, l, self.sample(Attr::Scattering, ws_p, time)]
+    }
     /// Whether the volume has this attribute at all (lets samplers skip work).
     fn has(&self, attr: Attr) -> bool;
     /// Appends the intervals where the ray overlaps the volume.

@@ -119,6 +119,28 @@ impl Volume for VoxelVolume {
         [s[0] * v[0], s[1] * v[1], s[2] * v[2]]
     }
 
+    /// One buffer lookup scaled per attribute (the same products `sample` makes).
+    #[inline]
+    fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
+        let want = [absorption, emission, true];
+        let scales = [Attr::Absorption, Attr::Emission, Attr::Scattering].map(|a| self.scale(a));
+        let mut out = [[0.0f32; 3]; 3];
+        if !scales.iter().zip(want).any(|(s, w)| w && s.is_some()) {
+            return out;
+        }
+        let vs = self.buffer.mapping.world_to_voxel_at(ws_p, time);
+        if !in_bounds(&self.buffer, vs) {
+            return out;
+        }
+        let v = self.interp.sample(&self.buffer, vs);
+        for (o, (s, w)) in out.iter_mut().zip(scales.iter().zip(want)) {
+            if let (Some(s), true) = (s, w) {
+                *o = [s[0] * v[0], s[1] * v[1], s[2] * v[2]];
+            }
+        }
+        out
+    }
+
     fn has(&self, attr: Attr) -> bool {
         self.scale(attr).is_some()
     }

@@ -50,6 +50,22 @@ impl ColorCurve {
         lerp_color(lo.1, hi.1, lerpfactor32(t, lo.0, hi.0))
     }
 
+    /// `interpolate(t)` for increasing `t`: `cursor` is the first sample after the last
+    /// `t` asked for, advanced instead of searched for.
+    #[inline]
+    fn interpolate_from(&self, t: f32, cursor: &mut usize) -> Color {
+        let s = &self.samples;
+        while *cursor < s.len() && s[*cursor].0 <= t {
+            *cursor += 1;
+        }
+        match *cursor {
+            _ if s.is_empty() => [0.0; 3],
+            i if i == s.len() => s[s.len() - 1].1,
+            0 => s[0].1,
+            i => lerp_color(s[i - 1].1, s[i].1, lerpfactor32(t, s[i - 1].0, s[i].0)),
+        }
+    }
+
     /// Drops interior samples equal to both neighbours (PVR `removeDuplicates`).
     pub fn remove_duplicates(&mut self) {
         let s = &self.samples;
@@ -81,12 +97,15 @@ impl ColorCurve {
                 let mut ts: Vec<f32> = curves.iter().flat_map(|c| c.samples.iter().map(|s| s.0)).collect();
                 ts.sort_by(f32::total_cmp);
                 ts.dedup();
+                // One sweep over the sorted union: each curve's cursor only moves forward, so
+                // every value is `interpolate(t)` without its binary search.
+                let mut cursors = vec![0usize; n];
                 let samples = ts
                     .into_iter()
                     .map(|t| {
                         let mut sum = [0.0f32; 3];
-                        for c in curves {
-                            let v = c.interpolate(t);
+                        for (c, i) in curves.iter().zip(cursors.iter_mut()) {
+                            let v = c.interpolate_from(t, i);
                             for k in 0..3 {
                                 sum[k] += v[k];
                             }
@@ -144,6 +163,34 @@ impl ColorCurve {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn average_sweep_equals_interpolating_every_curve() {
+        let mut rng = crate::util::rand::Rand48::new(9);
+        let curves: Vec<ColorCurve> = (0..6)
+            .map(|_| {
+                let mut c = ColorCurve::default();
+                let mut t = 0.0f32;
+                for _ in 0..(3 + rng.nextf_range(0.0, 20.0) as usize) {
+                    t += rng.nextf_range(0.01, 1.0) as f32;
+                    c.add(t, [rng.nextf() as f32, 0.5, rng.nextf() as f32]);
+                }
+                c
+            })
+            .collect();
+        let avg = ColorCurve::average(&curves);
+        for &(t, v) in &avg.samples {
+            let mut sum = [0.0f32; 3];
+            for c in &curves {
+                let x = c.interpolate(t);
+                for k in 0..3 {
+                    sum[k] += x[k];
+                }
+            }
+            let want = sum.map(|x| x / curves.len() as f32);
+            assert_eq!(v.map(f32::to_bits), want.map(f32::to_bits), "at {t}");
+        }
+    }
 
     fn grey(v: f32) -> Color {
         [v; 3]

@@ -17,6 +17,7 @@
 //! the metadata still agrees with the transform.
 
 use glam::{DMat4, DVec3};
+use rayon::prelude::*;
 
 use super::format::*;
 use crate::field::buffer::{Storage, V3f};
@@ -173,7 +174,8 @@ pub fn grid_to_buffer(grid: &Grid, opts: &ReadOptions) -> Result<(VoxelBuffer, S
         }
     }
     let comps = grid.value_type.comps;
-    for leaf in &grid.leaves {
+    let rest = copy_whole_leaves(&mut buf, grid, &l, s);
+    for leaf in rest {
         let o = leaf.origin.map(i64::from);
         for n in 0..LEAF_VOXELS {
             let x = bit_xyz(n, LOG2_LEAF);
@@ -203,6 +205,41 @@ pub fn grid_to_buffer(grid: &Grid, opts: &ReadOptions) -> Result<(VoxelBuffer, S
         report += &format!("; {clipped} active voxels outside pvr_resolution dropped");
     }
     Ok((buf, report))
+}
+
+/// With 8³ blocks, a leaf lying wholly inside the buffer on a block boundary is one
+/// block: those are built in parallel and moved in (the same values `set` would write).
+/// Returns the leaves left for voxel-by-voxel copying.
+fn copy_whole_leaves<'g>(buf: &mut VoxelBuffer, grid: &'g Grid, l: &Layout, scale: f32) -> Vec<&'g Leaf> {
+    let Storage::Sparse(blocks) = &mut buf.storage else { return grid.leaves.iter().collect() };
+    if blocks.order != LOG2_LEAF || grid.background != [0.0; 3] {
+        return grid.leaves.iter().collect();
+    }
+    let block_of = |leaf: &Leaf| -> Option<usize> {
+        let p: [i64; 3] = std::array::from_fn(|a| leaf.origin[a] as i64 - l.lo[a]);
+        let inside = (0..3).all(|a| p[a] >= 0 && p[a] % 8 == 0 && p[a] as usize + 8 <= l.res[a]);
+        let b = blocks.bres;
+        inside.then(|| (p[0] / 8) as usize + b[0] * ((p[1] / 8) as usize + b[1] * (p[2] / 8) as usize))
+    };
+    let (fast, rest): (Vec<_>, Vec<_>) = grid.leaves.iter().map(|leaf| (leaf, block_of(leaf))).partition(|x| x.1.is_some());
+    let comps = grid.value_type.comps;
+    let built: Vec<(usize, Box<[V3f]>)> = fast
+        .par_iter()
+        .map(|(leaf, b)| {
+            let mut block = vec![[0.0f32; 3]; LEAF_VOXELS].into_boxed_slice();
+            for n in 0..LEAF_VOXELS {
+                let x = bit_xyz(n, LOG2_LEAF);
+                let c = &leaf.values[n * comps..(n + 1) * comps];
+                let v = if comps == 1 { [c[0]; 3] } else { [c[0], c[1], c[2]] };
+                block[x[0] as usize + 8 * (x[1] as usize + 8 * x[2] as usize)] = [v[0] * scale, v[1] * scale, v[2] * scale];
+            }
+            (b.unwrap_or(0), block)
+        })
+        .collect();
+    for (b, block) in built {
+        blocks.blocks[b] = Some(block);
+    }
+    rest.into_iter().map(|(leaf, _)| leaf).collect()
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -4,6 +4,7 @@
 //! every error names the byte where it was found.
 
 use glam::{DMat4, DVec3};
+use rayon::prelude::*;
 
 use super::blosc;
 use super::bytes::{Cursor, Result, VdbError};
@@ -297,9 +298,17 @@ fn read_tree(c: &mut Cursor, ctx: &mut TreeCtx, grid: &mut Grid) -> Result<()> {
         return c.err("two root children share an origin");
     }
     grid.leaves = roots.into_iter().flat_map(|(_, l)| l).collect();
-    for leaf in &mut grid.leaves {
+    // Locate every leaf's values in one pass, then decompress them in parallel.
+    let mut stored = Vec::with_capacity(grid.leaves.len());
+    for leaf in &grid.leaves {
         c.take(64, "leaf buffer mask")?; // the topology's copy is the one used (seekable read)
-        leaf.values = read_compressed_values(c, ctx, LEAF_VOXELS, &leaf.mask)?;
+        stored.push(scan_values(c, ctx, LEAF_VOXELS, &leaf.mask)?);
+    }
+    let ctx = &*ctx;
+    let values: Vec<Result<Vec<f32>>> =
+        grid.leaves.par_iter().zip(&stored).map(|(l, s)| s.decode(ctx, LEAF_VOXELS, &l.mask)).collect();
+    for (leaf, v) in grid.leaves.iter_mut().zip(values) {
+        leaf.values = v?;
     }
     Ok(())
 }
@@ -372,8 +381,27 @@ fn read_value(c: &mut Cursor, vt: ValueType, what: &str) -> Result<[f32; 3]> {
 /// `io::readCompressedValues`: the mask-compression flag, up to two inactive values and
 /// a selection mask, then the (active or all) values, expanded to `count` values.
 fn read_compressed_values(c: &mut Cursor, ctx: &TreeCtx, count: usize, value_mask: &[u64]) -> Result<Vec<f32>> {
+    scan_values(c, ctx, count, value_mask)?.decode(ctx, count, value_mask)
+}
+
+/// A node's value array located in the file but not yet decompressed, so that leaves can
+/// be found in one cheap sequential pass and decoded in parallel.
+struct StoredValues<'a> {
+    inactive: [[f32; 3]; 2],
+    selection: Vec<u64>,
+    /// Values stored: the active ones under mask compression, else all.
+    stored: usize,
+    chunk: Chunk<'a>,
+}
+
+enum Chunk<'a> {
+    Raw(&'a [u8]),
+    Zip { data: &'a [u8], at: usize },
+    Blosc { data: &'a [u8], at: usize },
+}
+
+fn scan_values<'a>(c: &mut Cursor<'a>, ctx: &TreeCtx, count: usize, value_mask: &[u64]) -> Result<StoredValues<'a>> {
     use mask_meta::*;
-    let comps = ctx.value_type.comps;
     let flag_at = c.pos();
     let meta = c.u8("value compression flag")?;
     if meta > NO_MASK_AND_ALL_VALS {
@@ -391,33 +419,56 @@ fn read_compressed_values(c: &mut Cursor, ctx: &TreeCtx, count: usize, value_mas
         if matches!(meta, MASK_AND_NO_INACTIVE_VALS | MASK_AND_ONE_INACTIVE_VAL | MASK_AND_TWO_INACTIVE_VALS) {
             read_mask(c, count / 64, "selection mask")?
         } else {
-            vec![0; count / 64]
+            vec![]
         };
     let masked = ctx.compression & COMPRESS_ACTIVE_MASK != 0 && meta != NO_MASK_AND_ALL_VALS;
     let stored = if masked { count_on(value_mask) } else { count };
-    let scalar = if ctx.half {
+    // OpenVDB's HalfReader reads nothing at all, not even a size, for zero values.
+    let chunk = if ctx.half && stored == 0 {
+        Chunk::Raw(&[])
+    } else {
+        scan_data(c, ctx.compression, stored * ctx.value_type.comps * scalar_bytes(ctx))?
+    };
+    Ok(StoredValues { inactive, selection, stored, chunk })
+}
+
+fn scalar_bytes(ctx: &TreeCtx) -> usize {
+    if ctx.half {
         2
     } else if ctx.value_type.double {
         8
     } else {
         4
-    };
-    // OpenVDB's HalfReader reads nothing at all, not even a size, for zero values.
-    let data = if ctx.half && stored == 0 { vec![] } else { read_data(c, ctx.compression, stored * comps * scalar)? };
-    let decoded = decode_scalars(&data, scalar);
-    if stored == count {
-        return Ok(decoded);
     }
-    let mut out = Vec::with_capacity(count * comps);
-    let mut next = decoded.chunks_exact(comps);
-    for i in 0..count {
-        if bit_on(value_mask, i) {
-            out.extend_from_slice(next.next().unwrap_or(&[0.0; 3][..comps]));
-        } else {
-            out.extend_from_slice(&inactive[bit_on(&selection, i) as usize][..comps]);
+}
+
+impl StoredValues<'_> {
+    fn decode(&self, ctx: &TreeCtx, count: usize, value_mask: &[u64]) -> Result<Vec<f32>> {
+        let comps = ctx.value_type.comps;
+        let bytes = self.stored * comps * scalar_bytes(ctx);
+        let data: std::borrow::Cow<[u8]> = match self.chunk {
+            Chunk::Raw(d) => d.into(),
+            Chunk::Zip { data, at } => unzip(data, bytes).map_err(|msg| VdbError { offset: at, msg })?.into(),
+            Chunk::Blosc { data, at } => {
+                blosc::decompress(data, bytes).map_err(|msg| VdbError { offset: at, msg })?.into()
+            }
+        };
+        let decoded = decode_scalars(&data, scalar_bytes(ctx));
+        if self.stored == count {
+            return Ok(decoded);
         }
+        let mut out = Vec::with_capacity(count * comps);
+        let mut next = decoded.chunks_exact(comps);
+        for i in 0..count {
+            if bit_on(value_mask, i) {
+                out.extend_from_slice(next.next().unwrap_or(&[0.0; 3][..comps]));
+            } else {
+                let pick = !self.selection.is_empty() && bit_on(&self.selection, i);
+                out.extend_from_slice(&self.inactive[pick as usize][..comps]);
+            }
+        }
+        Ok(out)
     }
-    Ok(out)
 }
 
 fn decode_scalars(data: &[u8], scalar: usize) -> Vec<f32> {
@@ -429,10 +480,10 @@ fn decode_scalars(data: &[u8], scalar: usize) -> Vec<f32> {
 }
 
 /// `io::readData`: `bytes` bytes, raw, zip- or blosc-compressed (a signed size prefix;
-/// zero or negative means stored raw).
-fn read_data(c: &mut Cursor, compression: u32, bytes: usize) -> Result<Vec<u8>> {
+/// zero or negative means stored raw), located but not decompressed.
+fn scan_data<'a>(c: &mut Cursor<'a>, compression: u32, bytes: usize) -> Result<Chunk<'a>> {
     if compression & (COMPRESS_BLOSC | COMPRESS_ZIP) == 0 {
-        return Ok(c.take(bytes, "voxel values")?.to_vec());
+        return Ok(Chunk::Raw(c.take(bytes, "voxel values")?));
     }
     let size_at = c.pos();
     let n = c.i64("compressed size")?;
@@ -443,12 +494,11 @@ fn read_data(c: &mut Cursor, compression: u32, bytes: usize) -> Result<Vec<u8>> 
                 msg: format!("raw chunk of {} bytes, expected {bytes}", n.unsigned_abs()),
             });
         }
-        return Ok(c.take(bytes, "voxel values")?.to_vec());
+        return Ok(Chunk::Raw(c.take(bytes, "voxel values")?));
     }
-    let start = c.pos();
-    let chunk = c.take(usize::try_from(n).unwrap_or(usize::MAX), "compressed voxel values")?;
-    let out = if compression & COMPRESS_BLOSC != 0 { blosc::decompress(chunk, bytes) } else { unzip(chunk, bytes) };
-    out.map_err(|msg| VdbError { offset: start, msg })
+    let at = c.pos();
+    let data = c.take(usize::try_from(n).unwrap_or(usize::MAX), "compressed voxel values")?;
+    Ok(if compression & COMPRESS_BLOSC != 0 { Chunk::Blosc { data, at } } else { Chunk::Zip { data, at } })
 }
 
 fn unzip(chunk: &[u8], bytes: usize) -> std::result::Result<Vec<u8>, String> {
