@@ -14,8 +14,8 @@ use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, Par
 use serde_json::json;
 
 use super::line::{line_type_warnings, LinePoints};
-use super::pyroclastic_point::pyroclastic_density;
 use super::primitive::{Primitive, Rasterizer};
+use super::pyroclastic_point::pyroclastic_density;
 use super::raster::{rasterize, Sample};
 use crate::field::VoxelBuffer;
 use crate::geo::attr::AttrTable;

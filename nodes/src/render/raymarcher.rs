@@ -139,6 +139,10 @@ fn mul(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 #[inline]
 fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
     let d = dt as f32;
+    if s[0] == s[1] && s[1] == s[2] {
+        // Grey media (the common case): one exp, the same value three times.
+        return [(-s[0] * d).exp(); 3];
+    }
     [(-s[0] * d).exp(), (-s[1] * d).exp(), (-s[2] * d).exp()]
 }
 

@@ -159,7 +159,8 @@ pub fn grid_to_buffer(grid: &Grid, opts: &ReadOptions) -> Result<(VoxelBuffer, S
     if grid.background != [0.0; 3] {
         crate::field::buffer::fill(&mut buf, |_| scaled(grid.background));
     }
-    for t in grid.tiles.iter().filter(|t| t.active) {
+    let tiles = fill_whole_tiles(&mut buf, grid, &l, s);
+    for t in tiles {
         let (o, v) = (t.origin.map(i64::from), scaled(t.value));
         let (lo, hi): ([i64; 3], [i64; 3]) = (
             std::array::from_fn(|a| o[a].max(l.lo[a])),
@@ -207,21 +208,54 @@ pub fn grid_to_buffer(grid: &Grid, opts: &ReadOptions) -> Result<(VoxelBuffer, S
     Ok((buf, report))
 }
 
+/// The index of the 8³ block at index-space `origin`, when the buffer has 8³ blocks and
+/// an 8³ cube there lies wholly inside it on a block boundary.
+fn whole_block(buf: &VoxelBuffer, l: &Layout, origin: [i64; 3]) -> Option<usize> {
+    let Storage::Sparse(blocks) = &buf.storage else { return None };
+    let p: [i64; 3] = std::array::from_fn(|a| origin[a] - l.lo[a]);
+    let inside = (0..3).all(|a| p[a] >= 0 && p[a] % 8 == 0 && p[a] as usize + 8 <= l.res[a]);
+    let b = blocks.bres;
+    (blocks.order == LOG2_LEAF && inside)
+        .then(|| (p[0] / 8) as usize + b[0] * ((p[1] / 8) as usize + b[1] * (p[2] / 8) as usize))
+}
+
+/// Active tiles that cover whole 8³ blocks become constant blocks directly; returns the
+/// active tiles left for voxel-by-voxel filling.
+fn fill_whole_tiles<'g>(buf: &mut VoxelBuffer, grid: &'g Grid, l: &Layout, scale: f32) -> Vec<&'g Tile> {
+    let mut rest = Vec::new();
+    for t in grid.tiles.iter().filter(|t| t.active) {
+        let n = (t.size / 8).max(1) as i64;
+        let o = t.origin.map(i64::from);
+        let subs: Vec<[i64; 3]> =
+            (0..n * n * n).map(|q| [o[0] + 8 * (q % n), o[1] + 8 * (q / n % n), o[2] + 8 * (q / (n * n))]).collect();
+        let ids: Option<Vec<usize>> = if t.size % 8 == 0 && grid.background == [0.0; 3] {
+            subs.iter().map(|&s| whole_block(buf, l, s)).collect()
+        } else {
+            None
+        };
+        match (ids, &mut buf.storage) {
+            (Some(ids), Storage::Sparse(blocks)) => {
+                let v = t.value.map(|c| c * scale);
+                for b in ids {
+                    blocks.blocks[b] = Some(vec![v; LEAF_VOXELS].into_boxed_slice());
+                }
+            }
+            _ => rest.push(t),
+        }
+    }
+    rest
+}
+
 /// With 8³ blocks, a leaf lying wholly inside the buffer on a block boundary is one
 /// block: those are built in parallel and moved in (the same values `set` would write).
 /// Returns the leaves left for voxel-by-voxel copying.
 fn copy_whole_leaves<'g>(buf: &mut VoxelBuffer, grid: &'g Grid, l: &Layout, scale: f32) -> Vec<&'g Leaf> {
-    let Storage::Sparse(blocks) = &mut buf.storage else { return grid.leaves.iter().collect() };
-    if blocks.order != LOG2_LEAF || grid.background != [0.0; 3] {
+    if grid.background != [0.0; 3] {
         return grid.leaves.iter().collect();
     }
-    let block_of = |leaf: &Leaf| -> Option<usize> {
-        let p: [i64; 3] = std::array::from_fn(|a| leaf.origin[a] as i64 - l.lo[a]);
-        let inside = (0..3).all(|a| p[a] >= 0 && p[a] % 8 == 0 && p[a] as usize + 8 <= l.res[a]);
-        let b = blocks.bres;
-        inside.then(|| (p[0] / 8) as usize + b[0] * ((p[1] / 8) as usize + b[1] * (p[2] / 8) as usize))
-    };
-    let (fast, rest): (Vec<_>, Vec<_>) = grid.leaves.iter().map(|leaf| (leaf, block_of(leaf))).partition(|x| x.1.is_some());
+    let block_of = |leaf: &Leaf| whole_block(buf, l, leaf.origin.map(i64::from));
+    let (fast, rest): (Vec<_>, Vec<_>) =
+        grid.leaves.iter().map(|leaf| (leaf, block_of(leaf))).partition(|x| x.1.is_some());
     let comps = grid.value_type.comps;
     let built: Vec<(usize, Box<[V3f]>)> = fast
         .par_iter()
@@ -231,13 +265,16 @@ fn copy_whole_leaves<'g>(buf: &mut VoxelBuffer, grid: &'g Grid, l: &Layout, scal
                 let x = bit_xyz(n, LOG2_LEAF);
                 let c = &leaf.values[n * comps..(n + 1) * comps];
                 let v = if comps == 1 { [c[0]; 3] } else { [c[0], c[1], c[2]] };
-                block[x[0] as usize + 8 * (x[1] as usize + 8 * x[2] as usize)] = [v[0] * scale, v[1] * scale, v[2] * scale];
+                block[x[0] as usize + 8 * (x[1] as usize + 8 * x[2] as usize)] =
+                    [v[0] * scale, v[1] * scale, v[2] * scale];
             }
             (b.unwrap_or(0), block)
         })
         .collect();
-    for (b, block) in built {
-        blocks.blocks[b] = Some(block);
+    if let Storage::Sparse(blocks) = &mut buf.storage {
+        for (b, block) in built {
+            blocks.blocks[b] = Some(block);
+        }
     }
     rest.into_iter().map(|(leaf, _)| leaf).collect()
 }
