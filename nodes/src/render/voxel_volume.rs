@@ -63,6 +63,8 @@ pub fn validate_attributes(v: &J) -> Result<J, Vec<(String, String)>> {
 pub struct VoxelVolume {
     buffer: Arc<VoxelBuffer>,
     attrs: Vec<(Attr, [f32; 3])>,
+    /// Absorption, emission and scattering scales, looked up once for `sample_physical`.
+    physical: [Option<[f32; 3]>; 3],
     interp: Interpolation,
     /// Empty-space optimisation: on when asked for and the buffer is sparse.
     eso: bool,
@@ -93,7 +95,9 @@ impl VoxelVolume {
         let interp = Interpolation::from_name(p.str("interpolation"));
         let phase = p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic);
         let eso = p.bool("empty_space_optimization") && buffer.is_sparse();
-        VoxelVolume { buffer, attrs, interp, eso, phase, params: p.values.clone() }
+        let find = |attr: Attr| attrs.iter().find(|(a, _)| *a == attr).map(|(_, c)| *c);
+        let physical = [Attr::Absorption, Attr::Emission, Attr::Scattering].map(find);
+        VoxelVolume { buffer, attrs, physical, interp, eso, phase, params: p.values.clone() }
     }
 
     fn scale(&self, attr: Attr) -> Option<[f32; 3]> {
@@ -123,7 +127,7 @@ impl Volume for VoxelVolume {
     #[inline]
     fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
         let want = [absorption, emission, true];
-        let scales = [Attr::Absorption, Attr::Emission, Attr::Scattering].map(|a| self.scale(a));
+        let scales = &self.physical;
         let mut out = [[0.0f32; 3]; 3];
         if !scales.iter().zip(want).any(|(s, w)| w && s.is_some()) {
             return out;

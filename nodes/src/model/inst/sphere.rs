@@ -19,6 +19,7 @@ use crate::model::primitive::Instancer;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::rand::Rand48;
+use rayon::prelude::*;
 
 /// Imath `solidSphereRand<V3f>`: components in [-1, 1] until inside the unit ball.
 pub fn solid_sphere_rand(rng: &mut Rand48) -> [f32; 3] {
@@ -97,23 +98,36 @@ impl Sphere {
             rng.nextf_range(-100.0, 100.0) as f32,
             rng.nextf_range(-100.0, 100.0) as f32,
         ];
-        for _ in 0..st.num_points {
-            let ls = if st.fill { solid_sphere_rand(&mut rng) } else { hollow_sphere_rand(&mut rng) };
-            let ns = [ls[0] + offset[0], ls[1] + offset[1], ls[2] + offset[2]];
-            let mut p =
-                [st.center[0] + ls[0] * st.radius, st.center[1] + ls[1] * st.radius, st.center[2] + ls[2] * st.radius];
-            if let Some((f, amp)) = &st.disp {
-                let d = f.eval_vec(ns);
-                let k = amp / st.radius;
-                for a in 0..3 {
-                    p[a] += d[a] * k;
+        // The random stream is sequential; the noise per instance runs in parallel,
+        // collected in stream order.
+        let ls: Vec<[f32; 3]> = (0..st.num_points)
+            .map(|_| if st.fill { solid_sphere_rand(&mut rng) } else { hollow_sphere_rand(&mut rng) })
+            .collect();
+        let instances: Vec<([f32; 3], [f32; 3])> = ls
+            .par_iter()
+            .map(|&ls| {
+                let ns = [ls[0] + offset[0], ls[1] + offset[1], ls[2] + offset[2]];
+                let mut p = [
+                    st.center[0] + ls[0] * st.radius,
+                    st.center[1] + ls[1] * st.radius,
+                    st.center[2] + ls[2] * st.radius,
+                ];
+                if let Some((f, amp)) = &st.disp {
+                    let d = f.eval_vec(ns);
+                    let k = amp / st.radius;
+                    for a in 0..3 {
+                        p[a] += d[a] * k;
+                    }
                 }
-            }
-            let mut density = st.density;
-            if let Some(f) = &st.dens {
-                let n = f.eval(ns);
-                density = density.map(|x| x * n);
-            }
+                let mut density = st.density;
+                if let Some(f) = &st.dens {
+                    let n = f.eval(ns);
+                    density = density.map(|x| x * n);
+                }
+                (p, density)
+            })
+            .collect();
+        for (p, density) in instances {
             out.p.push(p);
             out.v.push(st.v);
             out.radius.push(st.instance_radius);

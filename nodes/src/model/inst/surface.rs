@@ -21,6 +21,7 @@ use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::math::{fit32, lerp32};
 use crate::util::rand::Rand48;
+use rayon::prelude::*;
 
 #[derive(Clone, Debug)]
 pub struct Surface {
@@ -146,44 +147,53 @@ impl Instancer for Surface {
                 let y = (t.floor() as usize + dy).min(rows - 1);
                 mesh.start + x + y * cols
             };
+            // The random stream is sequential; the per-point work (noise) runs in parallel,
+            // collected in stream order.
             let mut rng = Rand48::new(st.seed as u32 as u64);
-            for _ in 0..st.num_points {
-                let l = [rng.nextf() as f32, rng.nextf() as f32, rng.nextf() as f32];
-                let (s, t) = (l[0] * (cols - 1) as f32, l[1] * (rows - 1) as f32);
-                let (fs, ft) = (s - s.floor(), t - t.floor());
-                let bil3 = |a: &dyn Fn(usize) -> [f32; 3]| {
-                    lerp3(
-                        lerp3(a(idx(s, t, 0, 0)), a(idx(s, t, 1, 0)), fs),
-                        lerp3(a(idx(s, t, 0, 1)), a(idx(s, t, 1, 1)), fs),
+            let ls: Vec<[f32; 3]> =
+                (0..st.num_points).map(|_| [rng.nextf() as f32, rng.nextf() as f32, rng.nextf() as f32]).collect();
+            let points: Vec<([f32; 3], [f32; 3], [f32; 3])> = ls
+                .par_iter()
+                .map(|&l| {
+                    let (s, t) = (l[0] * (cols - 1) as f32, l[1] * (rows - 1) as f32);
+                    let (fs, ft) = (s - s.floor(), t - t.floor());
+                    let bil3 = |a: &dyn Fn(usize) -> [f32; 3]| {
+                        lerp3(
+                            lerp3(a(idx(s, t, 0, 0)), a(idx(s, t, 1, 0)), fs),
+                            lerp3(a(idx(s, t, 0, 1)), a(idx(s, t, 1, 1)), fs),
+                            ft,
+                        )
+                    };
+                    let density0 = bil3(&|i| dens.at(i));
+                    let mut wp = bil3(&|i| pos.at(i));
+                    let v = bil3(&|i| vel.at(i));
+                    let n = normalized(bil3(&|i| nrm.at(i)));
+                    let th = lerp32(
+                        lerp32(thick.at(idx(s, t, 0, 0)), thick.at(idx(s, t, 1, 0)), fs),
+                        lerp32(thick.at(idx(s, t, 0, 1)), thick.at(idx(s, t, 1, 1)), fs),
                         ft,
-                    )
-                };
-                let density0 = bil3(&|i| dens.at(i));
-                let mut wp = bil3(&|i| pos.at(i));
-                let v = bil3(&|i| vel.at(i));
-                let n = normalized(bil3(&|i| nrm.at(i)));
-                let th = lerp32(
-                    lerp32(thick.at(idx(s, t, 0, 0)), thick.at(idx(s, t, 1, 0)), fs),
-                    lerp32(thick.at(idx(s, t, 0, 1)), thick.at(idx(s, t, 1, 1)), fs),
-                    ft,
-                );
-                let off = lerp32(-1.0, 1.0, l[2]) * th;
-                for a in 0..3 {
-                    wp[a] += off * n[a];
-                }
-                let mut d = density0;
-                if let Some((f, scale)) = &st.dens {
-                    let ns = [l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]];
-                    let k = f.eval(ns) + Self::edge_fade(st.fade, l);
-                    d = d.map(|x| x * k);
-                }
-                if let Some((f, scale, amp)) = &st.disp {
-                    let disp = f.eval_vec([l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]]);
-                    let (ds, dt_) = (normalized(bil3(&|i| dpds.at(i))), normalized(bil3(&|i| dpdt.at(i))));
+                    );
+                    let off = lerp32(-1.0, 1.0, l[2]) * th;
                     for a in 0..3 {
-                        wp[a] += (disp[0] * ds[a] + disp[1] * dt_[a] + disp[2] * n[a]) * th * amp;
+                        wp[a] += off * n[a];
                     }
-                }
+                    let mut d = density0;
+                    if let Some((f, scale)) = &st.dens {
+                        let ns = [l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]];
+                        let k = f.eval(ns) + Self::edge_fade(st.fade, l);
+                        d = d.map(|x| x * k);
+                    }
+                    if let Some((f, scale, amp)) = &st.disp {
+                        let disp = f.eval_vec([l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]]);
+                        let (ds, dt_) = (normalized(bil3(&|i| dpds.at(i))), normalized(bil3(&|i| dpdt.at(i))));
+                        for a in 0..3 {
+                            wp[a] += (disp[0] * ds[a] + disp[1] * dt_[a] + disp[2] * n[a]) * th * amp;
+                        }
+                    }
+                    (wp, v, d)
+                })
+                .collect();
+            for (wp, v, d) in points {
                 out_p.push(wp);
                 out_v.push(v);
                 out_d.push(d);
