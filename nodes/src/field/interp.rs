@@ -56,6 +56,15 @@ impl Interpolation {
     }
 }
 
+/// `x.floor() as i64`, without the libm call baseline x86-64 makes for `floor`: the
+/// truncation, one less for negative non-integers; NaN, infinities and huge values
+/// saturate exactly as the cast does.
+#[inline]
+pub fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    i.saturating_sub(((i as f64) > x) as i64)
+}
+
 #[inline]
 fn clamp_idx(v: i64, n: usize) -> usize {
     v.clamp(0, n as i64 - 1) as usize
@@ -71,7 +80,7 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
         Storage::Sparse(b) => {
             // Most lookups have all eight corners in one block: find it once.
             let p = vs - DVec3::splat(0.5);
-            let lo = [p.x.floor() as i64, p.y.floor() as i64, p.z.floor() as i64];
+            let lo = [floor_i64(p.x), floor_i64(p.y), floor_i64(p.z)];
             let (o, m) = (b.order, (1i64 << b.order) - 1);
             let inner = (0..3).all(|a| lo[a] >= 0 && (lo[a] + 1) < r[a] as i64 && lo[a] & m != m);
             if !inner {
@@ -93,7 +102,7 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
 #[inline]
 pub fn linear_by(r: [usize; 3], vs: DVec3, v: impl Fn(usize, usize, usize) -> V3f) -> V3f {
     let p = vs - DVec3::splat(0.5);
-    let c1 = [p.x.floor() as i64, p.y.floor() as i64, p.z.floor() as i64];
+    let c1 = [floor_i64(p.x), floor_i64(p.y), floor_i64(p.z)];
     // Fractions toward the lower corner (f1) and the upper corner (f2), as Field3D does.
     let f1 = [(c1[0] + 1) as f64 - p.x, (c1[1] + 1) as f64 - p.y, (c1[2] + 1) as f64 - p.z];
     let f1 = [f1[0] as f32, f1[1] as f32, f1[2] as f32];
@@ -269,6 +278,16 @@ pub fn in_bounds_res(r: [usize; 3], vs: DVec3) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_i64_is_the_floor_cast() {
+        let mut rng = Rand48::new(8);
+        let special = [0.0, -0.0, 0.5, -0.5, -1.0, 1.0, 2.9999999, -2.0000001, 1e19, -1e19, f64::NAN, f64::INFINITY];
+        for x in special.into_iter().chain((0..100_000).map(|_| rng.nextf_range(-300.0, 300.0))) {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
+        assert_eq!(floor_i64(f64::NEG_INFINITY), f64::NEG_INFINITY.floor() as i64);
+    }
     use crate::field::mapping::Mapping;
     use crate::util::bbox::BBox;
     use crate::util::rand::Rand48;
