@@ -119,6 +119,12 @@ pub fn split_intervals(input: &[Interval], out: &mut Vec<Interval>) {
         out.push(input[0]);
         return;
     }
+    // Sorted, non-overlapping intervals (one volume's empty-space runs) split into
+    // themselves; the general sweep below would give exactly these, minus empty ones.
+    if input.windows(2).all(|w| w[0].t0 <= w[0].t1 && w[0].t1 <= w[1].t0) && input.iter().all(|i| i.t0 <= i.t1) {
+        out.extend(input.iter().filter(|i| i.t0 < i.t1 && i.step.is_finite()));
+        return;
+    }
     let mut ts: Vec<f64> = input.iter().flat_map(|i| [i.t0, i.t1]).collect();
     ts.sort_by(f64::total_cmp);
     ts.dedup();
@@ -490,6 +496,32 @@ mod tests {
         let n = (2.0 / step) as i32;
         let expect: f32 = (0..n).map(|k| le * (-sigma * (k + 1) as f32 * step as f32).exp() * step as f32).sum();
         assert!((r.luminance[0] - expect).abs() < 1e-6, "{} vs {expect}", r.luminance[0]);
+    }
+
+    #[test]
+    fn disjoint_intervals_split_into_themselves_as_the_sweep_would() {
+        let runs = [
+            Interval { t0: 0.0, t1: 1.0, step: 0.1 },
+            Interval { t0: 1.0, t1: 1.0, step: 0.1 },
+            Interval { t0: 1.0, t1: 2.5, step: 0.2 },
+            Interval { t0: 4.0, t1: 5.0, step: 0.3 },
+        ];
+        let mut fast = Vec::new();
+        split_intervals(&runs, &mut fast);
+        // The general sweep, on the same input with one overlap-free extra pass.
+        let mut ts: Vec<f64> = runs.iter().flat_map(|i| [i.t0, i.t1]).collect();
+        ts.sort_by(f64::total_cmp);
+        ts.dedup();
+        let sweep: Vec<Interval> = ts
+            .windows(2)
+            .filter_map(|w| {
+                let step =
+                    runs.iter().filter(|i| i.t0 <= w[0] && i.t1 >= w[1]).map(|i| i.step).fold(f64::INFINITY, f64::min);
+                step.is_finite().then_some(Interval { t0: w[0], t1: w[1], step })
+            })
+            .collect();
+        assert_eq!(fast, sweep);
+        assert_eq!(fast.len(), 3);
     }
 
     #[test]

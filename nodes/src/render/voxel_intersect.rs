@@ -117,51 +117,65 @@ pub fn optimize_uniform(buf: &VoxelBuffer, blocks: &Blocks, ray: &RayState, iv: 
     let mut t_max = finite_or_max((cell - bs_pos) / bs_dir);
     let t_delta =
         finite_or_max(DVec3::new(sgn[0] as f64 / bs_dir.x, sgn[1] as f64 / bs_dir.y, sgn[2] as f64 / bs_dir.z));
+    let ls_ray = LocalRay { origin: m.world_to_local_at(ray.origin, ray.time), dir: m.world_to_local_dir(ray.dir) };
     let mut run = allocated(blocks, x, y, z);
     let (mut last, mut start_run) = (start, start);
     // Every step moves one block along an axis whose sign is non-zero, so the walk leaves
     // the grid after at most the sum of the block counts.
     let limit = blocks.bres.iter().sum::<usize>() + 3;
     let mut steps = 0;
+    // The block's index in the table follows the walk (only read while in the grid).
+    let (bx, bxy) = (blocks.bres[0] as i64, (blocks.bres[0] * blocks.bres[1]) as i64);
+    let stride = [sgn[0], sgn[1] * bx, sgn[2] * bxy];
+    let mut idx = x + bx * y + bxy * z;
     while valid(blocks, x, y, z) && steps <= limit {
-        if blocks.is_allocated(x as usize, y as usize, z as usize) {
+        if blocks.blocks[idx as usize].is_some() {
             if !run {
                 start_run = [x, y, z];
                 run = true;
             }
         } else if run {
-            out.push(run_interval(buf, blocks, ray, start_run, last));
+            out.push(run_interval(buf, blocks, ray, &ls_ray, [start_run, last]));
             run = false;
         }
         last = [x, y, z];
         if t_max.x < t_max.y && t_max.x < t_max.z {
             x += sgn[0];
+            idx += stride[0];
             t_max.x += t_delta.x;
         } else if t_max.y < t_max.z {
             y += sgn[1];
+            idx += stride[1];
             t_max.y += t_delta.y;
         } else {
             z += sgn[2];
+            idx += stride[2];
             t_max.z += t_delta.z;
         }
         steps += 1;
     }
     if run {
-        out.push(run_interval(buf, blocks, ray, start_run, last));
+        out.push(run_interval(buf, blocks, ray, &ls_ray, [start_run, last]));
     }
 }
 
-fn block_t(buf: &VoxelBuffer, blocks: &Blocks, ray: &RayState, b: [i64; 3]) -> Option<(f64, f64)> {
+/// The ray in local space (origin, unnormalised direction), computed once per walk.
+struct LocalRay {
+    origin: DVec3,
+    dir: DVec3,
+}
+
+fn block_t(buf: &VoxelBuffer, blocks: &Blocks, ls_ray: &LocalRay, b: [i64; 3]) -> Option<(f64, f64)> {
     let m = &buf.mapping;
     let bs = blocks.block_size() as f64;
     let vs_min = DVec3::new(b[0] as f64 * bs, b[1] as f64 * bs, b[2] as f64 * bs);
     let ls = BBox { min: m.voxel_to_local(vs_min), max: m.voxel_to_local(vs_min + DVec3::splat(bs)) };
-    intersect_box(m.world_to_local_at(ray.origin, ray.time), m.world_to_local_dir(ray.dir), &ls)
+    intersect_box(ls_ray.origin, ls_ray.dir, &ls)
 }
 
-fn run_interval(buf: &VoxelBuffer, blocks: &Blocks, ray: &RayState, first: [i64; 3], last: [i64; 3]) -> Interval {
-    let (a0, a1) = block_t(buf, blocks, ray, first).unwrap_or((0.0, 0.0));
-    let (b0, b1) = block_t(buf, blocks, ray, last).unwrap_or((a0, a1));
+fn run_interval(buf: &VoxelBuffer, blocks: &Blocks, ray: &RayState, ls_ray: &LocalRay, run: [[i64; 3]; 2]) -> Interval {
+    let (a0, a1) = block_t(buf, blocks, ls_ray, run[0]).unwrap_or((0.0, 0.0));
+    let (b0, b1) = block_t(buf, blocks, ls_ray, run[1]).unwrap_or((a0, a1));
     make_interval(ray, a0.min(a1), b0.max(b1), &buf.mapping)
 }
 
