@@ -23,6 +23,16 @@ use crate::util::math::max3;
 
 pub struct CompositeVolume {
     children: Vec<Arc<dyn Volume>>,
+    /// Per child: has absorption, emission, scattering (children never change).
+    has: Vec<[bool; 3]>,
+}
+
+impl CompositeVolume {
+    pub fn new(children: Vec<Arc<dyn Volume>>) -> Self {
+        let has =
+            children.iter().map(|c| [Attr::Absorption, Attr::Emission, Attr::Scattering].map(|a| c.has(a))).collect();
+        CompositeVolume { children, has }
+    }
 }
 
 impl Volume for CompositeVolume {
@@ -37,6 +47,25 @@ impl Volume for CompositeVolume {
             let v = c.sample(attr, ws_p, time);
             for k in 0..3 {
                 out[k] += v[k];
+            }
+        }
+        out
+    }
+
+    /// Each child's attributes in one call, summed per attribute in child order (the sums
+    /// `sample` makes).
+    fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
+        let mut out = [[0.0f32; 3]; 3];
+        for (c, has) in self.children.iter().zip(&self.has) {
+            let want = [absorption && has[0], emission && has[1], has[2]];
+            if !want.contains(&true) {
+                continue;
+            }
+            let v = c.sample_physical(ws_p, time, want[0], want[1]);
+            for a in (0..3).filter(|&a| want[a]) {
+                for k in 0..3 {
+                    out[a][k] += v[a][k];
+                }
             }
         }
         out
@@ -67,8 +96,8 @@ impl Volume for CompositeVolume {
     /// PVR `Phase::Composite`: Σ pᵢ·wᵢ / Σ wᵢ with wᵢ the child's scattering here.
     fn phase_at(&self, ws_p: DVec3, time: f64, cos_theta: f32) -> f32 {
         let (mut num, mut den) = (0.0f32, 0.0f32);
-        for c in &self.children {
-            let w = if c.has(Attr::Scattering) { max3(c.sample(Attr::Scattering, ws_p, time)) } else { 0.0 };
+        for (c, has) in self.children.iter().zip(&self.has) {
+            let w = if has[2] { max3(c.sample(Attr::Scattering, ws_p, time)) } else { 0.0 };
             if w != 0.0 {
                 num += c.phase_at(ws_p, time, cos_theta) * w;
                 den += w;
@@ -78,6 +107,29 @@ impl Volume for CompositeVolume {
             self.phase().eval(cos_theta)
         } else {
             num / den
+        }
+    }
+
+    /// The same sums as `phase_at`, per angle, with each child's weight sampled once.
+    fn phase_at_each(&self, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
+        const MAX: usize = 16;
+        let n = cos_theta.len();
+        if n > MAX {
+            return cos_theta.iter().zip(out.iter_mut()).for_each(|(&c, o)| *o = self.phase_at(ws_p, time, c));
+        }
+        let (mut num, mut den, mut child) = ([0.0f32; MAX], 0.0f32, [0.0f32; MAX]);
+        for (c, has) in self.children.iter().zip(&self.has) {
+            let w = if has[2] { max3(c.sample(Attr::Scattering, ws_p, time)) } else { 0.0 };
+            if w != 0.0 {
+                c.phase_at_each(ws_p, time, cos_theta, &mut child[..n]);
+                for j in 0..n {
+                    num[j] += child[j] * w;
+                }
+                den += w;
+            }
+        }
+        for j in 0..n {
+            out[j] = if den == 0.0 { self.phase().eval(cos_theta[j]) } else { num[j] / den };
         }
     }
 
@@ -114,7 +166,7 @@ impl NodeType for CompositeVolumeNode {
             .iter()
             .map(|v| as_volume(v).ok_or_else(|| NodeError::msg("an input of 'volumes' is not a volume")))
             .collect::<Result<_, _>>()?;
-        Ok(Arc::new(VolumeValue(Arc::new(CompositeVolume { children }))))
+        Ok(Arc::new(VolumeValue(Arc::new(CompositeVolume::new(children)))))
     }
 }
 
@@ -242,9 +294,7 @@ mod tests {
             json!({"absorption": 0.7, "emission": [3.0, 1.0, 0.2]}),
         );
         let hold = |v: &serde_json::Value| json!({"holdout": v["absorption"]});
-        let comp = |x: serde_json::Value, y: serde_json::Value| CompositeVolume {
-            children: vec![cube(1.0, x), cube(-1.0, y)],
-        };
+        let comp = |x: serde_json::Value, y: serde_json::Value| CompositeVolume::new(vec![cube(1.0, x), cube(-1.0, y)]);
         let ray = RayState::primary(DVec3::new(0.1, 0.05, 5.0), DVec3::NEG_Z, 0.0);
         let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
         let run = |v: &CompositeVolume| {

@@ -89,6 +89,30 @@ impl Volume for ConstantVolume {
         }
     }
 
+    /// One transform for every attribute asked for (the values `sample` returns).
+    #[inline]
+    fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
+        let find = |attr: Attr| self.attrs.iter().find(|(a, _)| *a == attr).map(|(_, v)| *v);
+        let vals = [
+            absorption.then(|| find(Attr::Absorption)).flatten(),
+            emission.then(|| find(Attr::Emission)).flatten(),
+            find(Attr::Scattering),
+        ];
+        let mut out = [[0.0f32; 3]; 3];
+        if vals.iter().all(Option::is_none) {
+            return out;
+        }
+        let ls = self.world_to_local(time).transform_point3(ws_p);
+        if ls.min_element() >= 0.0 && ls.max_element() <= 1.0 {
+            for (o, v) in out.iter_mut().zip(vals) {
+                if let Some(v) = v {
+                    *o = v;
+                }
+            }
+        }
+        out
+    }
+
     fn has(&self, attr: Attr) -> bool {
         self.attrs.iter().any(|(a, _)| *a == attr)
     }

@@ -188,7 +188,25 @@ impl BoundSampler {
             }
             SamplerKind::Physical => {
                 let [sa, mut l, ss] = volume.sample_physical(ws_p, t, self.absorption, self.emission);
-                if max3(ss) > 0.0 && !ray.transmittance_only {
+                if max3(ss) > 0.0 && !ray.transmittance_only && lights.len() > 1 && lights.len() <= 16 {
+                    // All lights' phase values in one call (composites weigh children once);
+                    // then the same per-light sums in light order.
+                    let wo = -ray.dir;
+                    let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); 16], [0.0f32; 16], [0.0f32; 16]);
+                    for (j, light) in lights.iter().enumerate() {
+                        let light_p = light.position_for(ws_p);
+                        seen[j] = (light.sample(ws_p, t), light.occluder.sample(ws_p, light_p, ray));
+                        cos[j] = (ws_p - light_p).normalize_or_zero().dot(wo) as f32;
+                    }
+                    let n = lights.len();
+                    volume.phase_at_each(ws_p, t, &cos[..n], &mut phase[..n]);
+                    for j in 0..n {
+                        let (ls, tr) = seen[j];
+                        for c in 0..3 {
+                            l[c] += ss[c] * phase[j] * ls[c] * tr[c];
+                        }
+                    }
+                } else if max3(ss) > 0.0 && !ray.transmittance_only {
                     let wo = -ray.dir;
                     for light in lights {
                         let ls = light.sample(ws_p, t);

@@ -104,6 +104,13 @@ pub trait Volume: Send + Sync {
     fn phase_at(&self, _ws_p: DVec3, _time: f64, cos_theta: f32) -> f32 {
         self.phase().eval(cos_theta)
     }
+    /// `phase_at` for several angles at one point (`out[j]` for `cos_theta[j]`); composites
+    /// weigh their children once instead of once per angle.
+    fn phase_at_each(&self, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
+        for (o, &c) in out.iter_mut().zip(cos_theta) {
+            *o = self.phase_at(ws_p, time, c);
+        }
+    }
     /// PVR's scene-info lines (`a scattering`, `i scattering : (4 6 8)`, ...).
     fn info(&self) -> Vec<String>;
 }
