@@ -180,6 +180,17 @@ fn reread_graph(g: &J) -> J {
     g2
 }
 
+/// Runs the smoke graph with its writers in `d` (with `overrides`), and writes the re-read
+/// graph beside it as reread.json; returns the writer graph.
+fn save_smoke(d: &Path, overrides: &[&str]) -> J {
+    let g = smoke_with_writers(d);
+    write_graph(d, "save.json", &g.to_string());
+    let o = run(d, &args(&["eval", "save.json"], overrides));
+    assert!(o.status.success(), "{}", stderr(&o));
+    write_graph(d, "reread.json", &reread_graph(&g).to_string());
+    g
+}
+
 fn vdb_print_number(text: &str, label: &str) -> String {
     let line = text.lines().find(|l| l.trim_start().starts_with(label)).unwrap_or_else(|| panic!("{label}: {text}"));
     line[line.find(':').unwrap() + 1..].trim().to_string()
@@ -189,11 +200,7 @@ fn vdb_print_number(text: &str, label: &str) -> String {
 fn smoke_buffer_written_as_vdb_passes_openvdb_and_rereads_to_an_identical_render() {
     let dir = smoke_dir();
     let d = dir.path();
-    let g = smoke_with_writers(d);
-    write_graph(d, "save.json", &g.to_string());
-    let o = run(d, &args(&["eval", "save.json"], SMALL_RENDER));
-    assert!(o.status.success(), "{}", stderr(&o));
-    write_graph(d, "reread.json", &reread_graph(&g).to_string());
+    save_smoke(d, SMALL_RENDER);
     let o = run(d, &args(&["eval", "reread.json", "--no-cache"], SMALL_RENDER));
     assert!(o.status.success(), "{}", stderr(&o));
     for ext in ["exr", "png"] {
@@ -234,11 +241,7 @@ fn smoke_buffer_written_as_vdb_passes_openvdb_and_rereads_to_an_identical_render
 fn bad_vdb_files_are_refused_naming_the_node_and_the_file() {
     let dir = smoke_dir();
     let d = dir.path();
-    let g = smoke_with_writers(d);
-    write_graph(d, "save.json", &g.to_string());
-    let o = run(d, &args(&["eval", "save.json"], SMALL));
-    assert!(o.status.success(), "{}", stderr(&o));
-    write_graph(d, "reread.json", &reread_graph(&g).to_string());
+    save_smoke(d, SMALL);
     let good = std::fs::read(d.join("out/smoke.vdb")).unwrap();
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
         ("truncated", good[..good.len() * 2 / 3].to_vec(), "truncated"),
@@ -279,9 +282,7 @@ fn vdb_smoke_graph_renders_a_vdb_made_at_test_time() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     } else {
         std::fs::copy(repo().join("graphs/smoke.json"), d.join("smoke.json")).unwrap();
-        let g = smoke_with_writers(d);
-        write_graph(d, "save.json", &g.to_string());
-        assert!(run(d, &args(&["eval", "save.json"], SMALL)).status.success());
+        save_smoke(d, SMALL);
     }
     let o = run(d, &["eval", "vdb_smoke.json"]);
     assert!(o.status.success(), "{}", stderr(&o));
