@@ -10,6 +10,7 @@ pub enum NoiseKind {
 }
 
 impl NoiseKind {
+    #[inline(always)]
     pub fn eval(self, p: [f32; 3]) -> f32 {
         match self {
             NoiseKind::Perlin => perlin3(p),
@@ -120,6 +121,7 @@ fn blend8(g: [f32; 8], [u, v, w]: [f32; 3]) -> f32 {
 }
 
 /// Signed 3D noise (OSL `snoise`).
+#[inline(always)]
 pub fn perlin3(p: [f32; 3]) -> f32 {
     let (i, f, fade) = cell(p);
     let mut g = [0.0f32; 8];
