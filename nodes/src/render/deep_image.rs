@@ -69,9 +69,16 @@ pub fn bilinear(
     rs_y: f32,
     value: impl Fn(usize, usize) -> [f32; 3],
 ) -> [f32; 3] {
-    let clamp = |v: f32, n: usize| (v.max(0.0) as usize).min(n - 1);
-    let (x0, x1) = (clamp(rs_x.floor(), width), clamp(rs_x.ceil(), width));
-    let (y0, y1) = (clamp(rs_y.floor(), height), clamp(rs_y.ceil(), height));
+    // clamp(floor(v)) and clamp(ceil(v)) without libm: for v >= 0 the cast is the floor,
+    // and negative (or NaN) values clamp to 0 either way.
+    let lo = |v: f32, n: usize| (v.max(0.0) as usize).min(n - 1);
+    let hi = |v: f32, n: usize| {
+        let t = v.max(0.0);
+        let i = t as usize;
+        (if (i as f32) < t { i + 1 } else { i }).min(n - 1)
+    };
+    let (x0, x1) = (lo(rs_x, width), hi(rs_x, width));
+    let (y0, y1) = (lo(rs_y, height), hi(rs_y, height));
     let (fx, fy) = (rs_x - x0 as f32, rs_y - y0 as f32);
     let (a, b, c, d) = (value(x0, y0), value(x1, y0), value(x0, y1), value(x1, y1));
     let mut out = [0.0f32; 3];
@@ -84,6 +91,23 @@ pub fn bilinear(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bilinear_corners_are_the_floor_and_ceil_of_the_position() {
+        let old = |v: f32, n: usize| [v.floor(), v.ceil()].map(|x| (x.max(0.0) as usize).min(n - 1));
+        let mut rng = crate::util::rand::Rand48::new(3);
+        for v in [0.0f32, 0.5, 1.0, 7.0, 7.5, 9.99, -0.5, -3.0, 1e9, f32::NAN]
+            .into_iter()
+            .chain((0..10_000).map(|_| rng.nextf_range(-2.0, 12.0) as f32))
+        {
+            let pick = |x: usize, _| [x as f32, 0.0, 0.0];
+            let [lo, hi] = old(v, 10);
+            let got = bilinear(10, 1, v, 0.0, pick)[0];
+            let fx = v - lo as f32;
+            let want = lerp32(lerp32(lo as f32, hi as f32, fx), lerp32(lo as f32, hi as f32, fx), 0.0);
+            assert_eq!(got.to_bits(), want.to_bits(), "at {v}");
+        }
+    }
 
     #[test]
     fn lookup_blends_pixels_at_integer_coordinates() {

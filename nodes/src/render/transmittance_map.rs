@@ -29,7 +29,7 @@ use super::light::{input_light, light_port, light_value, Light, Occluder};
 use super::raymarcher::{input_raymarcher, Raymarcher, Scratch};
 use super::volume::{RayState, Volume};
 use super::voxel_volume::as_volume;
-use crate::util::curve::ColorCurve;
+use crate::util::curve::{ColorCurve, LookupCurve};
 use crate::util::rand::Rand48;
 
 fn map_params() -> Vec<ParamSpec> {
@@ -306,17 +306,17 @@ impl NodeType for TransmittanceMapOccluderNode {
 /// Shadows from a map whose pixels are traced on first use (PVR 15.8).
 struct OtfMapOccluder {
     setup: MapSetup,
-    pixels: Vec<OnceLock<ColorCurve>>,
+    pixels: Vec<OnceLock<LookupCurve>>,
 }
 
 impl OtfMapOccluder {
-    fn pixel(&self, x: usize, y: usize) -> &ColorCurve {
+    fn pixel(&self, x: usize, y: usize) -> &LookupCurve {
         let w = self.setup.camera.resolution[0];
         self.pixels[x + y * w].get_or_init(|| {
             let n2 = self.setup.pixel_samples * self.setup.pixel_samples;
             let mut rng = Rand48::new((x + y * w) as u64);
             let times = (0..n2).map(move |i| (i as f64 + rng.nextf()) / n2 as f64);
-            Scratch::with_thread_local(|s| self.setup.pixel(x, y, times, s).0)
+            Scratch::with_thread_local(|s| LookupCurve::from(&self.setup.pixel(x, y, times, s).0))
         })
     }
 }
