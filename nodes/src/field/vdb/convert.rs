@@ -223,8 +223,13 @@ fn whole_block(buf: &VoxelBuffer, l: &Layout, origin: [i64; 3]) -> Option<usize>
 /// active tiles left for voxel-by-voxel filling.
 fn fill_whole_tiles<'g>(buf: &mut VoxelBuffer, grid: &'g Grid, l: &Layout, scale: f32) -> Vec<&'g Tile> {
     let mut rest = Vec::new();
+    let block_count = buf.blocks().map_or(0, |b| b.blocks.len()) as i64;
     for t in grid.tiles.iter().filter(|t| t.active) {
         let n = (t.size / 8).max(1) as i64;
+        if n * n * n > block_count {
+            rest.push(t); // larger than the buffer: filled clipped, voxel by voxel
+            continue;
+        }
         let o = t.origin.map(i64::from);
         let subs: Vec<[i64; 3]> =
             (0..n * n * n).map(|q| [o[0] + 8 * (q % n), o[1] + 8 * (q / n % n), o[2] + 8 * (q / (n * n))]).collect();
@@ -479,6 +484,17 @@ mod tests {
         assert!(report.contains("background 0.25"), "{report}");
         o.memory_limit = 1000;
         assert!(grid_to_buffer(&g, &o).unwrap_err().contains("over the memory limit"));
+    }
+
+    #[test]
+    fn a_tile_larger_than_the_buffer_is_clipped_to_it() {
+        let b = sparse([35, 13, 41], 8);
+        let mut g = buffer_to_grid(&b, "density", GridKind::Float).unwrap();
+        g.tiles.push(Tile { origin: [0; 3], size: ROOT_CHILD_SPAN, value: [0.5; 3], active: true });
+        g.leaves.clear();
+        let (buf, _) = grid_to_buffer(&g, &opts()).unwrap();
+        assert_eq!(buf.res(), [35, 13, 41], "the pvr layout keeps the buffer's size");
+        assert_eq!((buf.value(0, 0, 0), buf.value(34, 12, 40)), ([0.5; 3], [0.5; 3]));
     }
 
     #[test]
