@@ -161,11 +161,13 @@ impl NodeType for ModelerNode {
                     // PVR: the instances go through a Point primitive with no params,
                     // into the same buffer.
                     ctx.detail(inst.describe(&p.geometry));
-                    let points = inst.instantiate(&p.geometry, ctx)?;
-                    ctx.detail(format!("  Output: {} points", points.num_points()));
+                    let (count, chunks) = inst.instantiate_chunks(&p.geometry, ctx)?;
+                    ctx.detail(format!("  Output: {count} points"));
                     let point = super::point::Point::default();
-                    ctx.detail(point.describe(&points));
-                    point.rasterize(&points, &mut buf, dt, ctx)?;
+                    ctx.detail(super::point::Point::describe_count(count));
+                    for chunk in chunks {
+                        point.rasterize(&chunk?, &mut buf, dt, ctx)?;
+                    }
                 }
             }
         }

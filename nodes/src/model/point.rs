@@ -61,6 +61,11 @@ fn sphere_volume(r: f64) -> f64 {
 }
 
 impl Point {
+    /// PVR's log line for `n` input points.
+    pub fn describe_count(n: usize) -> String {
+        format!("Point primitive processing {n} input points")
+    }
+
     pub fn from_params(p: &Params) -> Point {
         let f3 = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
         Point {
@@ -164,7 +169,7 @@ impl Rasterizer for Point {
     }
 
     fn describe(&self, geo: &Geometry) -> String {
-        format!("Point primitive processing {} input points", geo.num_points())
+        Point::describe_count(geo.num_points())
     }
 }
 

@@ -22,10 +22,23 @@ pub trait Rasterizer: Send + Sync {
 
 /// An instantiation primitive (PVR `InstantiationPrim`): it turns its input into a point
 /// cloud, which the Modeler rasterizes with a default `Point` into the same buffer.
+/// Instances in order, a chunk at a time.
+pub type Chunks<'a> = Box<dyn Iterator<Item = Result<Geometry, NodeError>> + 'a>;
+
 pub trait Instancer: Send + Sync {
     fn type_name(&self) -> &'static str;
     fn ws_bounds(&self, geo: &Geometry, dt: f64) -> BBox;
     fn instantiate(&self, geo: &Geometry, ctx: &ComputeCtx) -> Result<Geometry, NodeError>;
+    /// The total instance count and the instances in order, in chunks the Modeler splats
+    /// one by one (so it never holds them all). One chunk unless an instancer splits.
+    fn instantiate_chunks<'a>(
+        &'a self,
+        geo: &'a Geometry,
+        ctx: &'a ComputeCtx,
+    ) -> Result<(usize, Chunks<'a>), NodeError> {
+        let g = self.instantiate(geo, ctx)?;
+        Ok((g.num_points(), Box::new(std::iter::once(Ok(g)))))
+    }
     /// PVR's log line, e.g. `Surface processing 6 input meshes`.
     fn describe(&self, geo: &Geometry) -> String;
 }

@@ -13,10 +13,12 @@ use std::sync::Arc;
 use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
+use super::sphere::Columns;
 use super::{f3, noise_params, to_d};
-use crate::geo::attr::{AttrData, AttrTable};
+use crate::geo::attr::AttrTable;
+use crate::geo::geometry::{Mesh, Meshes};
 use crate::geo::Geometry;
-use crate::model::primitive::Instancer;
+use crate::model::primitive::{Chunks, Instancer};
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::math::{fit32, lerp32};
@@ -124,6 +126,45 @@ impl Instancer for Surface {
             ctx.warn("SurfaceInstancer input has no meshes; nothing to instance");
             return Ok(Geometry::default());
         };
+        let mut out = Columns::default();
+        for (m, mesh) in ms.meshes.iter().enumerate() {
+            ctx.check_cancel()?;
+            let c = self.mesh_instances(ms, mesh, &self.mesh_state(&ms.mesh_attrs, m));
+            out.p.extend(c.p);
+            out.v.extend(c.v);
+            out.radius.extend(c.radius);
+            out.density.extend(c.density);
+        }
+        Ok(out.into_geometry())
+    }
+
+    /// One chunk per mesh, so the Modeler never holds every instance at once.
+    fn instantiate_chunks<'a>(
+        &'a self,
+        geo: &'a Geometry,
+        ctx: &'a ComputeCtx,
+    ) -> Result<(usize, Chunks<'a>), NodeError> {
+        let Some(ms) = &geo.meshes else {
+            ctx.warn("SurfaceInstancer input has no meshes; nothing to instance");
+            return Ok((0, Box::new(std::iter::empty())));
+        };
+        let states: Vec<MeshState> = (0..ms.meshes.len()).map(|m| self.mesh_state(&ms.mesh_attrs, m)).collect();
+        let total: usize = states.iter().map(|s| s.num_points).sum();
+        let chunks = ms.meshes.iter().zip(states).map(move |(mesh, st)| {
+            ctx.check_cancel()?;
+            Ok(self.mesh_instances(ms, mesh, &st).into_geometry())
+        });
+        Ok((total, Box::new(chunks)))
+    }
+
+    fn describe(&self, geo: &Geometry) -> String {
+        format!("Surface processing {} input meshes", geo.meshes.as_ref().map_or(0, |m| m.meshes.len()))
+    }
+}
+
+impl Surface {
+    /// The instances of one mesh, in its random stream's order.
+    fn mesh_instances(&self, ms: &Meshes, mesh: &Mesh, st: &MeshState) -> Columns {
         let pts = &ms.points;
         let p = &self.p;
         let (pos, nrm) = (pts.lookup_vector("P", [0.0; 3]), pts.lookup_vector("N", f3(p.vec3("N"))));
@@ -131,89 +172,66 @@ impl Instancer for Surface {
         let (vel, dens) =
             (pts.lookup_vector("v", f3(p.vec3("v"))), pts.lookup_vector("density", f3(p.vec3("density"))));
         let thick = pts.lookup_float("thickness", p.f32("thickness"));
-        let states: Vec<MeshState> = (0..ms.meshes.len()).map(|m| self.mesh_state(&ms.mesh_attrs, m)).collect();
-        let total: usize = states.iter().map(|s| s.num_points).sum();
-        let (mut out_p, mut out_v, mut out_d, mut out_r) = (
-            Vec::with_capacity(total),
-            Vec::with_capacity(total),
-            Vec::with_capacity(total),
-            Vec::with_capacity(total),
-        );
-        for (mesh, st) in ms.meshes.iter().zip(&states) {
-            ctx.check_cancel()?;
-            let (cols, rows) = (mesh.cols, mesh.rows);
-            let idx = |s: f32, t: f32, dx: usize, dy: usize| {
-                let x = (s.floor() as usize + dx).min(cols - 1);
-                let y = (t.floor() as usize + dy).min(rows - 1);
-                mesh.start + x + y * cols
-            };
-            // The random stream is sequential; the per-point work (noise) runs in parallel,
-            // collected in stream order.
-            let mut rng = Rand48::new(st.seed as u32 as u64);
-            let ls: Vec<[f32; 3]> =
-                (0..st.num_points).map(|_| [rng.nextf() as f32, rng.nextf() as f32, rng.nextf() as f32]).collect();
-            let points: Vec<([f32; 3], [f32; 3], [f32; 3])> = ls
-                .par_iter()
-                .map(|&l| {
-                    let (s, t) = (l[0] * (cols - 1) as f32, l[1] * (rows - 1) as f32);
-                    let (fs, ft) = (s - s.floor(), t - t.floor());
-                    let bil3 = |a: &dyn Fn(usize) -> [f32; 3]| {
-                        lerp3(
-                            lerp3(a(idx(s, t, 0, 0)), a(idx(s, t, 1, 0)), fs),
-                            lerp3(a(idx(s, t, 0, 1)), a(idx(s, t, 1, 1)), fs),
-                            ft,
-                        )
-                    };
-                    let density0 = bil3(&|i| dens.at(i));
-                    let mut wp = bil3(&|i| pos.at(i));
-                    let v = bil3(&|i| vel.at(i));
-                    let n = normalized(bil3(&|i| nrm.at(i)));
-                    let th = lerp32(
-                        lerp32(thick.at(idx(s, t, 0, 0)), thick.at(idx(s, t, 1, 0)), fs),
-                        lerp32(thick.at(idx(s, t, 0, 1)), thick.at(idx(s, t, 1, 1)), fs),
+        let (cols, rows) = (mesh.cols, mesh.rows);
+        let idx = |s: f32, t: f32, dx: usize, dy: usize| {
+            let x = (s.floor() as usize + dx).min(cols - 1);
+            let y = (t.floor() as usize + dy).min(rows - 1);
+            mesh.start + x + y * cols
+        };
+        // The random stream is sequential; the per-point work (noise) runs in parallel,
+        // collected in stream order.
+        let mut rng = Rand48::new(st.seed as u32 as u64);
+        let ls: Vec<[f32; 3]> =
+            (0..st.num_points).map(|_| [rng.nextf() as f32, rng.nextf() as f32, rng.nextf() as f32]).collect();
+        let points: Vec<([f32; 3], [f32; 3], [f32; 3])> = ls
+            .par_iter()
+            .map(|&l| {
+                let (s, t) = (l[0] * (cols - 1) as f32, l[1] * (rows - 1) as f32);
+                let (fs, ft) = (s - s.floor(), t - t.floor());
+                let bil3 = |a: &dyn Fn(usize) -> [f32; 3]| {
+                    lerp3(
+                        lerp3(a(idx(s, t, 0, 0)), a(idx(s, t, 1, 0)), fs),
+                        lerp3(a(idx(s, t, 0, 1)), a(idx(s, t, 1, 1)), fs),
                         ft,
-                    );
-                    let off = lerp32(-1.0, 1.0, l[2]) * th;
+                    )
+                };
+                let density0 = bil3(&|i| dens.at(i));
+                let mut wp = bil3(&|i| pos.at(i));
+                let v = bil3(&|i| vel.at(i));
+                let n = normalized(bil3(&|i| nrm.at(i)));
+                let th = lerp32(
+                    lerp32(thick.at(idx(s, t, 0, 0)), thick.at(idx(s, t, 1, 0)), fs),
+                    lerp32(thick.at(idx(s, t, 0, 1)), thick.at(idx(s, t, 1, 1)), fs),
+                    ft,
+                );
+                let off = lerp32(-1.0, 1.0, l[2]) * th;
+                for a in 0..3 {
+                    wp[a] += off * n[a];
+                }
+                let mut d = density0;
+                if let Some((f, scale)) = &st.dens {
+                    let ns = [l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]];
+                    let k = f.eval(ns) + Self::edge_fade(st.fade, l);
+                    d = d.map(|x| x * k);
+                }
+                if let Some((f, scale, amp)) = &st.disp {
+                    let disp = f.eval_vec([l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]]);
+                    let (ds, dt_) = (normalized(bil3(&|i| dpds.at(i))), normalized(bil3(&|i| dpdt.at(i))));
                     for a in 0..3 {
-                        wp[a] += off * n[a];
+                        wp[a] += (disp[0] * ds[a] + disp[1] * dt_[a] + disp[2] * n[a]) * th * amp;
                     }
-                    let mut d = density0;
-                    if let Some((f, scale)) = &st.dens {
-                        let ns = [l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]];
-                        let k = f.eval(ns) + Self::edge_fade(st.fade, l);
-                        d = d.map(|x| x * k);
-                    }
-                    if let Some((f, scale, amp)) = &st.disp {
-                        let disp = f.eval_vec([l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]]);
-                        let (ds, dt_) = (normalized(bil3(&|i| dpds.at(i))), normalized(bil3(&|i| dpdt.at(i))));
-                        for a in 0..3 {
-                            wp[a] += (disp[0] * ds[a] + disp[1] * dt_[a] + disp[2] * n[a]) * th * amp;
-                        }
-                    }
-                    (wp, v, d)
-                })
-                .collect();
-            for (wp, v, d) in points {
-                out_p.push(wp);
-                out_v.push(v);
-                out_d.push(d);
-                out_r.push(st.instance_radius);
-            }
+                }
+                (wp, v, d)
+            })
+            .collect();
+        let mut out = Columns::default();
+        for (wp, v, d) in points {
+            out.p.push(wp);
+            out.v.push(v);
+            out.density.push(d);
+            out.radius.push(st.instance_radius);
         }
-        let n = out_p.len();
-        Ok(Geometry::particles_only(AttrTable {
-            len: n,
-            attrs: vec![
-                ("P".into(), AttrData::Vector(out_p)),
-                ("v".into(), AttrData::Vector(out_v)),
-                ("radius".into(), AttrData::Float { size: 1, values: out_r }),
-                ("density".into(), AttrData::Vector(out_d)),
-            ],
-        }))
-    }
-
-    fn describe(&self, geo: &Geometry) -> String {
-        format!("Surface processing {} input meshes", geo.meshes.as_ref().map_or(0, |m| m.meshes.len()))
+        out
     }
 }
 
