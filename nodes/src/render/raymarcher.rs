@@ -188,38 +188,34 @@ impl BoundSampler {
             }
             SamplerKind::Physical => {
                 let [sa, mut l, ss] = volume.sample_physical(ws_p, t, self.absorption, self.emission);
-                if max3(ss) > 0.0 && !ray.transmittance_only && lights.len() > 1 && lights.len() <= 16 {
-                    // All lights' phase values in one call (composites weigh children once);
-                    // then the same per-light sums in light order.
-                    let wo = -ray.dir;
-                    let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); 16], [0.0f32; 16], [0.0f32; 16]);
-                    for (j, light) in lights.iter().enumerate() {
-                        let light_p = light.position_for(ws_p);
-                        seen[j] = (light.sample(ws_p, t), light.occluder.sample(ws_p, light_p, ray));
-                        cos[j] = (ws_p - light_p).normalize_or_zero().dot(wo) as f32;
-                    }
-                    let n = lights.len();
-                    volume.phase_at_each(ws_p, t, &cos[..n], &mut phase[..n]);
-                    for j in 0..n {
-                        let (ls, tr) = seen[j];
-                        for c in 0..3 {
-                            l[c] += ss[c] * phase[j] * ls[c] * tr[c];
-                        }
-                    }
-                } else if max3(ss) > 0.0 && !ray.transmittance_only {
-                    let wo = -ray.dir;
-                    for light in lights {
-                        let ls = light.sample(ws_p, t);
-                        let light_p = light.position_for(ws_p);
-                        let tr = light.occluder.sample(ws_p, light_p, ray);
-                        let wi = (ws_p - light_p).normalize_or_zero();
-                        let p = volume.phase_at(ws_p, t, wi.dot(wo) as f32);
-                        for c in 0..3 {
-                            l[c] += ss[c] * p * ls[c] * tr[c];
-                        }
-                    }
+                if max3(ss) > 0.0 && !ray.transmittance_only {
+                    in_scatter(&mut l, ss, ray, ws_p, volume, lights);
                 }
                 (l, [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]])
+            }
+        }
+    }
+}
+
+/// Adds each light's single scattering `σs·p·L·T` to `l`, in light order. Lights go in
+/// batches so that one `phase_at_each` call serves a batch (composites weigh their
+/// children once per sample, not once per light).
+#[inline]
+fn in_scatter(l: &mut [f32; 3], ss: [f32; 3], ray: &RayState, ws_p: DVec3, volume: &dyn Volume, lights: &[Arc<Light>]) {
+    const BATCH: usize = 16;
+    let (t, wo) = (ray.time, -ray.dir);
+    for batch in lights.chunks(BATCH) {
+        let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); BATCH], [0.0f32; BATCH], [0.0f32; BATCH]);
+        for (j, light) in batch.iter().enumerate() {
+            let light_p = light.position_for(ws_p);
+            seen[j] = (light.sample(ws_p, t), light.occluder.sample(ws_p, light_p, ray));
+            cos[j] = (ws_p - light_p).normalize_or_zero().dot(wo) as f32;
+        }
+        let n = batch.len();
+        volume.phase_at_each(ws_p, t, &cos[..n], &mut phase[..n]);
+        for ((ls, tr), p) in seen[..n].iter().zip(&phase[..n]) {
+            for c in 0..3 {
+                l[c] += ss[c] * p * ls[c] * tr[c];
             }
         }
     }
