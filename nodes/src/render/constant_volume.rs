@@ -17,9 +17,8 @@ use serde_json::{json, Value as J};
 
 use super::phase::{phase_param, Phase};
 use super::transform::{samples, validate_transform};
-use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
+use super::volume::{attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RayState, Volume, VolumeValue};
 use super::voxel_volume::{parse_attributes, validate_attributes};
-use crate::model::modeler::fmt_g;
 use crate::util::bbox::{intersect_box, BBox};
 
 pub struct ConstantVolume {
@@ -27,6 +26,7 @@ pub struct ConstantVolume {
     ws_to_ls: Vec<(f64, DMat4)>,
     ls_to_ws: Vec<DMat4>,
     attrs: Vec<(Attr, [f32; 3])>,
+    physical: [Option<[f32; 3]>; 3],
     max_attr: f32,
     phase: Phase,
 }
@@ -57,6 +57,7 @@ impl ConstantVolume {
         ConstantVolume {
             ws_to_ls: s.iter().map(|(t, m)| (*t, m.inverse())).collect(),
             ls_to_ws: s.iter().map(|(_, m)| *m).collect(),
+            physical: physical_attrs(&attrs),
             attrs,
             max_attr,
             phase: p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic),
@@ -92,12 +93,7 @@ impl Volume for ConstantVolume {
     /// One transform for every attribute asked for (the values `sample` returns).
     #[inline]
     fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
-        let find = |attr: Attr| self.attrs.iter().find(|(a, _)| *a == attr).map(|(_, v)| *v);
-        let vals = [
-            absorption.then(|| find(Attr::Absorption)).flatten(),
-            emission.then(|| find(Attr::Emission)).flatten(),
-            find(Attr::Scattering),
-        ];
+        let vals = wanted_attrs(&self.physical, absorption, emission);
         let mut out = [[0.0f32; 3]; 3];
         if vals.iter().all(Option::is_none) {
             return out;
@@ -141,16 +137,7 @@ impl Volume for ConstantVolume {
     }
 
     fn info(&self) -> Vec<String> {
-        let mut lines: Vec<String> = self.attrs.iter().map(|(a, _)| format!("a {}", a.name())).collect();
-        for (a, c) in &self.attrs {
-            lines.push(format!(
-                "i {} : ({} {} {})",
-                a.name(),
-                fmt_g(c[0] as f64),
-                fmt_g(c[1] as f64),
-                fmt_g(c[2] as f64)
-            ));
-        }
+        let mut lines = attribute_info(&self.attrs);
         lines.push(format!("p {}", self.phase.name()));
         lines
     }

@@ -115,6 +115,27 @@ pub trait Volume: Send + Sync {
     fn info(&self) -> Vec<String>;
 }
 
+/// The absorption, emission and scattering values of an attribute list, looked up once
+/// at construction for `sample_physical`.
+pub fn physical_attrs(attrs: &[(Attr, [f32; 3])]) -> [Option<[f32; 3]>; 3] {
+    [Attr::Absorption, Attr::Emission, Attr::Scattering]
+        .map(|attr| attrs.iter().find(|(a, _)| *a == attr).map(|(_, c)| *c))
+}
+
+/// Of `physical_attrs`, those a `sample_physical` call asks for (scattering always).
+#[inline]
+pub fn wanted_attrs(physical: &[Option<[f32; 3]>; 3], absorption: bool, emission: bool) -> [Option<[f32; 3]>; 3] {
+    [physical[0].filter(|_| absorption), physical[1].filter(|_| emission), physical[2]]
+}
+
+/// PVR's scene-info lines for an attribute list: `a name` each, then `i name : (r g b)`.
+pub fn attribute_info(attrs: &[(Attr, [f32; 3])]) -> Vec<String> {
+    let fmt = |x: f32| crate::model::modeler::fmt_g(x as f64);
+    let names = attrs.iter().map(|(a, _)| format!("a {}", a.name()));
+    let values = attrs.iter().map(|(a, c)| format!("i {} : ({} {} {})", a.name(), fmt(c[0]), fmt(c[1]), fmt(c[2])));
+    names.chain(values).collect()
+}
+
 /// The Volume port value.
 pub struct VolumeValue(pub Arc<dyn Volume>);
 

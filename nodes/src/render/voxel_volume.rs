@@ -19,11 +19,10 @@ use pvr_engine::{
 use serde_json::{json, Map, Value as J};
 
 use super::phase::{phase_param, Phase};
-use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
+use super::volume::{attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RayState, Volume, VolumeValue};
 use super::voxel_intersect;
 use crate::field::interp::{in_bounds, Interpolation};
 use crate::field::VoxelBuffer;
-use crate::model::modeler::fmt_g;
 use crate::util::bbox::BBox;
 
 pub struct VoxelVolumeNode;
@@ -95,8 +94,7 @@ impl VoxelVolume {
         let interp = Interpolation::from_name(p.str("interpolation"));
         let phase = p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic);
         let eso = p.bool("empty_space_optimization") && buffer.is_sparse();
-        let find = |attr: Attr| attrs.iter().find(|(a, _)| *a == attr).map(|(_, c)| *c);
-        let physical = [Attr::Absorption, Attr::Emission, Attr::Scattering].map(find);
+        let physical = physical_attrs(&attrs);
         VoxelVolume { buffer, attrs, physical, interp, eso, phase, params: p.values.clone() }
     }
 
@@ -126,10 +124,9 @@ impl Volume for VoxelVolume {
     /// One buffer lookup scaled per attribute (the same products `sample` makes).
     #[inline]
     fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
-        let want = [absorption, emission, true];
-        let scales = &self.physical;
+        let scales = wanted_attrs(&self.physical, absorption, emission);
         let mut out = [[0.0f32; 3]; 3];
-        if !scales.iter().zip(want).any(|(s, w)| w && s.is_some()) {
+        if scales.iter().all(Option::is_none) {
             return out;
         }
         let vs = self.buffer.mapping.world_to_voxel_at(ws_p, time);
@@ -137,8 +134,8 @@ impl Volume for VoxelVolume {
             return out;
         }
         let v = self.interp.sample(&self.buffer, vs);
-        for (o, (s, w)) in out.iter_mut().zip(scales.iter().zip(want)) {
-            if let (Some(s), true) = (s, w) {
+        for (o, s) in out.iter_mut().zip(scales) {
+            if let Some(s) = s {
                 *o = [s[0] * v[0], s[1] * v[1], s[2] * v[2]];
             }
         }
@@ -171,16 +168,7 @@ impl Volume for VoxelVolume {
     }
 
     fn info(&self) -> Vec<String> {
-        let mut lines: Vec<String> = self.attrs.iter().map(|(a, _)| format!("a {}", a.name())).collect();
-        for (a, c) in &self.attrs {
-            lines.push(format!(
-                "i {} : ({} {} {})",
-                a.name(),
-                fmt_g(c[0] as f64),
-                fmt_g(c[1] as f64),
-                fmt_g(c[2] as f64)
-            ));
-        }
+        let mut lines = attribute_info(&self.attrs);
         lines.push(match (self.eso, self.buffer.mapping.is_frustum()) {
             (true, false) => "i Empty space optimization: SparseUniformOptimizer".into(),
             (true, true) => "i Empty space optimization: SparseFrustumOptimizer".into(),
