@@ -18,22 +18,7 @@ pub struct RaymarchOccluder {
 
 impl Occluder for RaymarchOccluder {
     fn sample(&self, ws_p: DVec3, light: DVec3, ray: &RayState) -> [f32; 3] {
-        let to_light = light - ws_p;
-        let dist = to_light.length();
-        if dist == 0.0 {
-            return [1.0; 3];
-        }
-        let shadow = RayState {
-            origin: ws_p,
-            dir: to_light / dist,
-            t_min: 0.0,
-            t_max: dist,
-            depth: ray.depth + 1,
-            time: ray.time,
-            transmittance_only: true,
-            deep_transmittance: false,
-            deep_luminance: false,
-        };
+        let Some(shadow) = RayState::shadow(ws_p, light, ray.time, ray.depth + 1) else { return [1.0; 3] };
         Scratch::with_thread_local(|s| self.raymarcher.integrate(&shadow, self.volume.as_ref(), &[], s).transmittance)
     }
     fn name(&self) -> &'static str {

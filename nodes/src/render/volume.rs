@@ -66,6 +66,19 @@ impl RayState {
             deep_luminance: false,
         }
     }
+    /// A transmittance-only ray from `origin` to `target` (a shadow ray), one bounce deeper
+    /// than its parent; `None` when the two points coincide.
+    pub fn shadow(origin: DVec3, target: DVec3, time: f64, depth: u32) -> Option<Self> {
+        let to_target = target - origin;
+        let dist = to_target.length();
+        (dist > 0.0).then(|| RayState {
+            t_max: dist,
+            depth,
+            transmittance_only: true,
+            ..RayState::primary(origin, to_target / dist, time)
+        })
+    }
+
     #[inline]
     pub fn at(&self, t: f64) -> DVec3 {
         self.origin + self.dir * t

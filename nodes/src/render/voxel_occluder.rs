@@ -24,7 +24,7 @@ use super::raymarcher::{input_raymarcher, Raymarcher, Scratch};
 use super::volume::{RayState, Volume};
 use super::voxel_volume::as_volume;
 use crate::field::buffer::V3f;
-use crate::field::interp::{in_bounds_res, linear_by};
+use crate::field::interp::{in_bounds_res, linear, linear_by};
 use crate::field::{Mapping, VoxelBuffer};
 
 /// What both voxel occluders share: the volume, the buffer mapping and the tracer.
@@ -64,12 +64,7 @@ impl Tracer {
     /// Transmittance from voxel (i, j, k)'s centre to the light.
     fn trace(&self, i: usize, j: usize, k: usize, scratch: &mut Scratch) -> V3f {
         let p = self.mapping.voxel_to_world(DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5));
-        let to_light = self.light.position_for(p) - p;
-        let dist = to_light.length();
-        let mut ray = RayState::primary(p, to_light / dist, 0.0);
-        ray.t_max = dist;
-        ray.depth = 1;
-        ray.transmittance_only = true;
+        let Some(ray) = RayState::shadow(p, self.light.position_for(p), 0.0, 1) else { return [1.0; 3] };
         self.raymarcher.integrate(&ray, self.volume.as_ref(), &[], scratch).transmittance
     }
 }
@@ -144,7 +139,7 @@ impl Occluder for BufferOccluder {
         if !in_bounds_res(self.buf.res(), vs) {
             return [1.0; 3];
         }
-        linear_by(self.buf.res(), vs, |i, j, k| self.buf.value(i, j, k))
+        linear(&self.buf, vs)
     }
     fn name(&self) -> &'static str {
         "VoxelOccluder"
