@@ -189,11 +189,12 @@ pub fn grid_to_buffer(grid: &Grid, opts: &ReadOptions) -> Result<(VoxelBuffer, S
         }
     }
     let mut report = format!(
-        "grid '{}' ({}{}, {}, {} active voxels, {} leaves, {} active tiles) → {}",
+        "grid '{}' ({}{}, {}, {}, {} active voxels, {} leaves, {} active tiles) → {}",
         grid.name,
         grid.value_type.name(),
         if grid.half { ", half" } else { "" },
         grid.class(),
+        grid.map_type,
         grid.active_voxel_count(),
         grid.leaves.len(),
         grid.tiles.iter().filter(|t| t.active).count(),
@@ -338,8 +339,8 @@ pub fn buffer_to_grid(buf: &VoxelBuffer, name: &str, kind: GridKind) -> Result<G
     })
 }
 
-/// Leaf origins in tree order (x, then y, then z of the root child, internal and leaf
-/// index), which for a single 5-4-3 tree is plain lexicographic (x, y, z) order.
+/// Leaf origins of the allocated blocks (every 8³ of a dense buffer); the writer puts
+/// them in tree order.
 fn leaf_origins(buf: &VoxelBuffer) -> Vec<[i32; 3]> {
     let res = buf.res();
     let mut out = Vec::new();
@@ -376,7 +377,6 @@ fn leaf_origins(buf: &VoxelBuffer) -> Vec<[i32; 3]> {
             }
         }
     }
-    out.sort_by_key(|o| tree_order(*o));
     out
 }
 

@@ -38,7 +38,9 @@ pub fn read_vdb(bytes: &[u8], path: &Path, name: &str, opts: &ReadOptions) -> Re
     let at = |e: String| format!("{}: {e}", path.display());
     let file = read::open(bytes).map_err(|e| at(e.to_string()))?;
     let grid = file.read_grid(name).map_err(|e| at(e.to_string()))?;
-    grid_to_buffer(&grid, opts).map_err(at)
+    let (buf, report) = grid_to_buffer(&grid, opts).map_err(at)?;
+    let (major, minor) = file.library;
+    Ok((buf, format!("{report}; file format {}, written by OpenVDB {major}.{minor}", file.version)))
 }
 
 fn check_block_size(p: &Params, ctx: &CheckCtx) -> Vec<Diagnostic> {
