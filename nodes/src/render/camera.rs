@@ -78,6 +78,9 @@ pub struct Camera {
     raster_to_world: Vec<DMat4>,
     screen_to_raster: DMat4,
     raster_to_screen: DMat4,
+    /// Every time sample has the same camera-to-world matrix (a still camera), so every
+    /// derived matrix repeats too.
+    still: bool,
 }
 
 impl Camera {
@@ -101,6 +104,7 @@ impl Camera {
             raster_to_world: vec![],
             screen_to_raster: DMat4::IDENTITY,
             raster_to_screen: DMat4::IDENTITY,
+            still: true,
         };
         c.recompute();
         c
@@ -148,6 +152,7 @@ impl Camera {
                 self.raster_to_world.push(w2r.inverse());
             }
         }
+        self.still = self.camera_to_world.windows(2).all(|w| w[0] == w[1]);
     }
 
     /// PVR `Camera::transformPoint`: transform by the two nearest time samples, lerp.
@@ -162,8 +167,8 @@ impl Camera {
         let second = (slice.ceil().max(0.0) as usize).min(n - 1);
         let f = slice - first as f64;
         let a = m[first].project_point3(p);
-        // Equal matrices (a still camera) give equal points: project once.
-        let b = if m[first] == m[second] { a } else { m[second].project_point3(p) };
+        // A still camera's samples are equal matrices, giving equal points: project once.
+        let b = if self.still { a } else { m[second].project_point3(p) };
         a * (1.0 - f) + b * f
     }
 
