@@ -12,6 +12,10 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+#[path = "shared/scenes.rs"]
+mod scenes;
+use scenes::{graphs, repo};
+
 /// PVR's whole-process wall times on one core (s), from the performance issue.
 const PVR_SECONDS: &[(&str, f64)] = &[
     ("instancing/line", 3.7),
@@ -50,10 +54,6 @@ const PVR_SECONDS: &[(&str, f64)] = &[
 
 /// Node types whose output is a voxel buffer (for the memory bound).
 const BUFFER_NODES: &[&str] = &["Modeler", "ReadVDB", "ReadVoxelBuffer", "VoxelOcclusion"];
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 fn pvr_graph() -> PathBuf {
     let exe = std::env::current_exe().unwrap_or_default();
@@ -202,24 +202,6 @@ fn bench_scene(scene: &str, graph: &Path, runs: usize) -> Result<Row, String> {
         light,
         models: models_a_buffer(graph),
     })
-}
-
-fn graphs(filter: &[String]) -> Vec<(String, PathBuf)> {
-    let mut out = Vec::new();
-    for cat in std::fs::read_dir(repo().join("graphs/pvr")).into_iter().flatten().flatten() {
-        for g in std::fs::read_dir(cat.path()).into_iter().flatten().flatten() {
-            let p = g.path();
-            if p.extension().is_some_and(|e| e == "json") {
-                let stem = p.file_stem().unwrap_or_default().to_string_lossy().into_owned();
-                let scene = format!("{}/{stem}", cat.file_name().to_string_lossy());
-                if filter.is_empty() || filter.iter().any(|f| scene.contains(f.as_str())) {
-                    out.push((scene, p));
-                }
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 fn scene_table(rows: &[Row]) -> String {

@@ -9,6 +9,10 @@
 //! table either way.
 
 use std::path::{Path, PathBuf};
+
+#[path = "shared/scenes.rs"]
+mod scenes;
+use scenes::{graphs, repo};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -37,37 +41,11 @@ struct Row {
     note: String,
 }
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
 fn reference_dir() -> Option<PathBuf> {
     std::env::var_os("PVR_REFERENCE_DIR")
         .map(PathBuf::from)
         .or_else(|| Some(repo().join("../shared/reference")))
         .filter(|p| p.is_dir())
-}
-
-fn graphs(filter: &[String]) -> Vec<(String, PathBuf)> {
-    let mut out = Vec::new();
-    let root = repo().join("graphs/pvr");
-    for cat in std::fs::read_dir(&root).into_iter().flatten().flatten() {
-        for g in std::fs::read_dir(cat.path()).into_iter().flatten().flatten() {
-            let p = g.path();
-            if p.extension().is_some_and(|e| e == "json") {
-                let scene = format!(
-                    "{}/{}",
-                    cat.file_name().to_string_lossy(),
-                    p.file_stem().unwrap_or_default().to_string_lossy()
-                );
-                if filter.is_empty() || filter.iter().any(|f| scene.contains(f.as_str())) {
-                    out.push((scene, p));
-                }
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 /// Renders one graph with its image outputs redirected into `tmp`.

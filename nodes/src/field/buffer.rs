@@ -316,6 +316,13 @@ impl VoxelBuffer {
     }
 }
 
+/// The `block_size` param's check shared by the nodes that make sparse buffers: 8, 16
+/// or 32.
+pub fn check_block_size(p: &pvr_engine::Params, ctx: &pvr_engine::CheckCtx) -> Option<pvr_engine::Diagnostic> {
+    let b = p.i64("block_size");
+    (![8, 16, 32].contains(&b)).then(|| ctx.error("block_size", format!("block size {b} is not one of 8, 16, 32")))
+}
+
 /// Sets every voxel to `f(linear index)` (x fastest); for tests and procedural fills.
 pub fn fill(buf: &mut VoxelBuffer, f: impl Fn(usize) -> V3f) {
     let r = buf.res();

@@ -97,9 +97,7 @@ impl NodeType for ModelerNode {
             let m = if res { "give either resolution or voxel_size, not both" } else { "set resolution or voxel_size" };
             errs.push(ctx.error("resolution", m));
         }
-        if ![8, 16, 32].contains(&p.i64("block_size")) {
-            errs.push(ctx.error("block_size", format!("block size {} is not one of 8, 16, 32", p.i64("block_size"))));
-        }
+        errs.extend(crate::field::buffer::check_block_size(p, ctx));
         let sparse = p.str("structure") == "sparse";
         if let (Some(J::Array(_)), false) = (p.get("resolution"), sparse) {
             let r = p.ivec3("resolution").map(|x| x as usize);

@@ -43,15 +43,6 @@ pub fn read_vdb(bytes: &[u8], path: &Path, name: &str, opts: &ReadOptions) -> Re
     Ok((buf, format!("{report}; file format {}, written by OpenVDB {major}.{minor}", file.version)))
 }
 
-fn check_block_size(p: &Params, ctx: &CheckCtx) -> Vec<Diagnostic> {
-    let b = p.i64("block_size");
-    if [8, 16, 32].contains(&b) {
-        vec![]
-    } else {
-        vec![ctx.error("block_size", format!("block size {b} is not one of 8, 16, 32"))]
-    }
-}
-
 pub struct ReadVdbNode;
 
 impl NodeType for ReadVdbNode {
@@ -91,7 +82,7 @@ impl NodeType for ReadVdbNode {
     }
 
     fn check(&self, p: &Params, ctx: &CheckCtx) -> Vec<Diagnostic> {
-        check_block_size(p, ctx)
+        crate::field::buffer::check_block_size(p, ctx).into_iter().collect()
     }
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
