@@ -14,8 +14,11 @@ pub struct Encoder<'a> {
 }
 
 impl<'a> Encoder<'a> {
-    pub(crate) fn new(inputs: &'a [(usize, Key)]) -> Self {
-        Encoder { bytes: Vec::new(), refs: Vec::new(), inputs, failed: false }
+    /// An encoder whose buffer starts with room for `capacity` bytes: a value that
+    /// knows its size is encoded without the buffer doubling (and briefly tripling the
+    /// value's memory) as it grows.
+    pub(crate) fn new(inputs: &'a [(usize, Key)], capacity: usize) -> Self {
+        Encoder { bytes: Vec::with_capacity(capacity), refs: Vec::new(), inputs, failed: false }
     }
     /// A standalone encoder with no references (for file formats and tests).
     pub fn standalone() -> Encoder<'static> {

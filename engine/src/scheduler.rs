@@ -530,7 +530,9 @@ impl Engine {
             .zip(&ctx.inputs)
             .flat_map(|(ids, vals)| ids.iter().zip(vals).map(|(&d, v)| (value_addr(v), keys[d])))
             .collect();
-        let mut enc = Encoder::new(&addrs);
+        // size_bytes is an estimate: 1/16 more covers headers without a regrowth.
+        let size = value.size_bytes().min(1 << 32);
+        let mut enc = Encoder::new(&addrs, size + size / 16 + 4096);
         if !value.encode(&mut enc) || enc.failed {
             return;
         }
