@@ -158,7 +158,10 @@ impl Camera {
     /// PVR `Camera::transformPoint`: transform by the two nearest time samples, lerp.
     fn transform(&self, p: DVec3, m: &[DMat4], time: f64) -> DVec3 {
         let n = self.time_samples;
-        if n == 1 {
+        // A still camera's samples are equal matrices: project once. (The lerp of a
+        // point with itself can differ from it in the last bit; the point itself is
+        // what a still camera means.)
+        if n == 1 || self.still {
             return m[0].project_point3(p);
         }
         let step = 1.0 / (n - 1) as f32 as f64;
@@ -167,8 +170,7 @@ impl Camera {
         let second = (slice.ceil().max(0.0) as usize).min(n - 1);
         let f = slice - first as f64;
         let a = m[first].project_point3(p);
-        // A still camera's samples are equal matrices, giving equal points: project once.
-        let b = if self.still { a } else { m[second].project_point3(p) };
+        let b = m[second].project_point3(p);
         a * (1.0 - f) + b * f
     }
 

@@ -3,6 +3,7 @@
 use pvr_engine::{Decoder, Encoder};
 
 use crate::util::curve::ColorCurve;
+use crate::util::lookup_curve::LookupCurve;
 use crate::util::math::lerp32;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -29,9 +30,9 @@ impl DeepImage {
     }
 
     pub fn encode_into(&self, enc: &mut Encoder) {
-        enc.u64(self.width as u64);
-        enc.u64(self.height as u64);
-        enc.u64(self.num_samples as u64);
+        for d in [self.width, self.height, self.num_samples] {
+            enc.u64(d as u64);
+        }
         for p in &self.pixels {
             enc.u32(p.samples.len() as u32);
             for (t, v) in &p.samples {
@@ -58,6 +59,76 @@ impl DeepImage {
         Ok(DeepImage { width: w, height: h, num_samples: n, pixels })
     }
 }
+
+/// A deep image kept for shadow lookups: each pixel a `LookupCurve` (grey pixels in half
+/// the memory, no search per lookup). Its encoding keeps grey pixels grey too: a pixel's
+/// sample count has `GREY` set, and one value per sample follows its positions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LookupDeepImage {
+    pub width: usize,
+    pub height: usize,
+    pub num_samples: usize,
+    pub pixels: Vec<LookupCurve>,
+}
+
+impl LookupDeepImage {
+    /// `DeepImage::lerp`'s value, bit for bit.
+    #[inline]
+    pub fn lerp(&self, rs_x: f32, rs_y: f32, z: f32) -> [f32; 3] {
+        bilinear(self.width, self.height, rs_x, rs_y, |x, y| self.pixels[x + y * self.width].interpolate(z))
+    }
+
+    pub fn bytes(&self) -> usize {
+        self.pixels.iter().map(LookupCurve::bytes).sum::<usize>()
+            + self.pixels.len() * std::mem::size_of::<LookupCurve>()
+    }
+
+    pub fn mean_samples(&self) -> f64 {
+        self.pixels.iter().map(LookupCurve::len).sum::<usize>() as f64 / self.pixels.len().max(1) as f64
+    }
+
+    pub fn encode_into(&self, enc: &mut Encoder) {
+        for d in [self.width, self.height, self.num_samples] {
+            enc.u64(d as u64);
+        }
+        for p in &self.pixels {
+            let n = p.len();
+            enc.u32(n as u32 | if p.is_grey() { GREY } else { 0 });
+            for i in 0..n {
+                enc.f32(p.sample(i).0);
+            }
+            for i in 0..n {
+                let v = p.sample(i).1;
+                let channels = if p.is_grey() { &v[..1] } else { &v[..] };
+                for c in channels {
+                    enc.f32(*c);
+                }
+            }
+        }
+    }
+
+    pub fn decode_from(dec: &mut Decoder) -> Result<LookupDeepImage, String> {
+        let (width, height, num_samples) = (dec.u64()? as usize, dec.u64()? as usize, dec.u64()? as usize);
+        let count = width.checked_mul(height).filter(|c| *c <= 1 << 28).ok_or("implausible deep image size")?;
+        let mut pixels = Vec::with_capacity(count);
+        for _ in 0..count {
+            let head = dec.u32()?;
+            let (n, grey) = ((head & !GREY) as usize, head & GREY != 0);
+            let mut samples = Vec::with_capacity(n.min(1 << 16));
+            for _ in 0..n {
+                samples.push((dec.f32()?, [0.0; 3]));
+            }
+            for s in &mut samples {
+                s.1 = if grey { [dec.f32()?; 3] } else { [dec.f32()?, dec.f32()?, dec.f32()?] };
+            }
+            pixels.push(LookupCurve::from(&ColorCurve { samples }));
+        }
+        Ok(LookupDeepImage { width, height, num_samples, pixels })
+    }
+}
+
+/// Set in an encoded `LookupDeepImage` pixel's sample count: one value per sample.
+const GREY: u32 = 1 << 31;
 
 /// PVR `DeepImage::lerp`'s bilinear blend of four pixel values: floor/ceil of the raster
 /// coordinate, clamped to the image.
@@ -127,5 +198,24 @@ mod tests {
         d.encode_into(&mut e);
         let b = e.into_bytes();
         assert_eq!(DeepImage::decode_from(&mut Decoder::new(&b, vec![])).unwrap(), d);
+        // The lookup form: a grey pixel beside a coloured one, round-tripped, reads as the
+        // deep image does; the grey one is encoded in half the bytes.
+        d.pixels[2] = ColorCurve { samples: vec![(0.5, [1.0; 3]), (1.5, [0.5; 3])] };
+        let l = LookupDeepImage {
+            width: 2,
+            height: 2,
+            num_samples: 3,
+            pixels: d.pixels.iter().map(LookupCurve::from).collect(),
+        };
+        assert!(l.pixels[2].is_grey() && !l.pixels[3].is_grey());
+        let mut e = Encoder::standalone();
+        l.encode_into(&mut e);
+        let b = e.into_bytes();
+        assert_eq!(b.len(), 24 + 4 * 4 + 2 * 4 * 2 + 2 * 4 * 4);
+        let back = LookupDeepImage::decode_from(&mut Decoder::new(&b, vec![])).unwrap();
+        assert_eq!(back, l);
+        for (x, y, z) in [(0.0, 0.0, 1.5), (0.5, 0.5, 1.5), (1.0, 1.0, 0.5), (0.75, 1.0, 2.5), (0.2, 0.9, 1.0)] {
+            assert_eq!(back.lerp(x, y, z), d.lerp(x, y, z));
+        }
     }
 }

@@ -24,12 +24,13 @@ use serde_json::json;
 
 use super::camera::{Camera, Curve, Projection};
 use super::camera_nodes::CameraValue;
-use super::deep_image::{bilinear, DeepImage};
+use super::deep_image::{bilinear, LookupDeepImage};
 use super::light::{input_light, light_port, light_value, Light, Occluder};
 use super::raymarcher::{input_raymarcher, Raymarcher, Scratch};
 use super::volume::{RayState, Volume};
 use super::voxel_volume::as_volume;
-use crate::util::curve::{ColorCurve, LookupCurve};
+use crate::util::curve::ColorCurve;
+use crate::util::lookup_curve::LookupCurve;
 use crate::util::rand::Rand48;
 
 fn map_params() -> Vec<ParamSpec> {
@@ -160,18 +161,16 @@ fn default_camera(light: &Light, p: &Params) -> Camera {
 /// The `TransmittanceMap` output: the deep map and the camera it was rendered from.
 pub struct TransmittanceMapValue {
     pub camera: Camera,
-    pub map: DeepImage,
+    pub map: LookupDeepImage,
 }
 
 impl Data for TransmittanceMapValue {
     fn summary(&self) -> String {
-        let avg =
-            self.map.pixels.iter().map(|p| p.samples.len()).sum::<usize>() as f64 / self.map.pixels.len().max(1) as f64;
         format!(
             "deep {}x{}, {:.1} samples/pixel, {:.1} MB",
             self.map.width,
             self.map.height,
-            avg,
+            self.map.mean_samples(),
             self.map.bytes() as f64 / 1e6
         )
     }
@@ -192,7 +191,8 @@ impl NodeType for TransmittanceMapNode {
         NodeDecl {
             type_name: "TransmittanceMap",
             doc: "Renders a deep transmittance map from the light's shadow camera (PVR 15.7). Disk-cached.",
-            version: 1,
+            // 2: grey pixels encoded with one value per sample.
+            version: 2,
             inputs: map_inputs(),
             output: "DeepImage",
             params: map_params(),
@@ -212,7 +212,7 @@ impl NodeType for TransmittanceMapNode {
             setup.pixel_samples, setup.pixel_samples
         ));
         let done = std::sync::atomic::AtomicU64::new(0);
-        let rows: Vec<Vec<(ColorCurve, bool)>> = (0..h)
+        let rows: Vec<Vec<(LookupCurve, bool)>> = (0..h)
             .into_par_iter()
             .map(|y| {
                 let mut scratch = Scratch::default();
@@ -225,7 +225,8 @@ impl NodeType for TransmittanceMapNode {
                     (0..w)
                         .map(|x| {
                             let times: Vec<f64> = (0..n2).map(|i| (i as f64 + rng.nextf()) / n2 as f64).collect();
-                            setup.pixel(x, y, times.into_iter(), &mut scratch)
+                            let (curve, ok) = setup.pixel(x, y, times.into_iter(), &mut scratch);
+                            (LookupCurve::from(&curve), ok)
                         })
                         .collect()
                 };
@@ -234,14 +235,13 @@ impl NodeType for TransmittanceMapNode {
             })
             .collect();
         ctx.check_cancel()?;
-        let mut map = DeepImage::new(w, h, setup.samples);
+        let mut pixels = Vec::with_capacity(w * h);
         let mut warned = 0;
-        for (y, row) in rows.into_iter().enumerate() {
-            for (x, (curve, ok)) in row.into_iter().enumerate() {
-                warned += (!ok) as usize;
-                map.pixels[x + y * w] = curve;
-            }
+        for (curve, ok) in rows.into_iter().flatten() {
+            warned += (!ok) as usize;
+            pixels.push(curve);
         }
+        let map = LookupDeepImage { width: w, height: h, num_samples: setup.samples, pixels };
         if warned > 0 {
             ctx.warn(format!("{warned} non-monotonic transmittance curves set to 0 (DeepImage::makeFixedSample)"));
         }
@@ -250,7 +250,7 @@ impl NodeType for TransmittanceMapNode {
 
     fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
         let camera = super::camera_nodes::decode_camera(dec)?;
-        let map = DeepImage::decode_from(dec)?;
+        let map = LookupDeepImage::decode_from(dec)?;
         Ok(Arc::new(TransmittanceMapValue { camera, map }))
     }
 }
@@ -303,16 +303,29 @@ impl NodeType for TransmittanceMapOccluderNode {
     }
 }
 
-/// Shadows from a map whose pixels are traced on first use (PVR 15.8).
+/// Shadows from a map whose pixels are traced on first use (PVR 15.8). Pixels live in
+/// tiles of `OTF_TILE`² whose slots are allocated when a lookup first lands in them, so a
+/// large map the volume covers a corner of costs memory for that corner only.
 struct OtfMapOccluder {
     setup: MapSetup,
-    pixels: Vec<OnceLock<LookupCurve>>,
+    tiles: Vec<OnceLock<Box<[OnceLock<LookupCurve>]>>>,
+    tiles_x: usize,
 }
 
+const OTF_TILE: usize = 8;
+
 impl OtfMapOccluder {
+    fn new(setup: MapSetup) -> Self {
+        let [w, h] = setup.camera.resolution;
+        let (tiles_x, tiles_y) = (w.div_ceil(OTF_TILE), h.div_ceil(OTF_TILE));
+        OtfMapOccluder { setup, tiles: (0..tiles_x * tiles_y).map(|_| OnceLock::new()).collect(), tiles_x }
+    }
+
     fn pixel(&self, x: usize, y: usize) -> &LookupCurve {
-        let w = self.setup.camera.resolution[0];
-        self.pixels[x + y * w].get_or_init(|| {
+        let tile = self.tiles[x / OTF_TILE + (y / OTF_TILE) * self.tiles_x]
+            .get_or_init(|| (0..OTF_TILE * OTF_TILE).map(|_| OnceLock::new()).collect());
+        tile[x % OTF_TILE + (y % OTF_TILE) * OTF_TILE].get_or_init(|| {
+            let w = self.setup.camera.resolution[0];
             let n2 = self.setup.pixel_samples * self.setup.pixel_samples;
             let mut rng = Rand48::new((x + y * w) as u64);
             let times = (0..n2).map(move |i| (i as f64 + rng.nextf()) / n2 as f64);
@@ -354,9 +367,7 @@ impl NodeType for OtfTransmittanceMapOccluderNode {
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let light = input_light(ctx)?;
         let setup = MapSetup::from_ctx(ctx, &light)?;
-        let n = setup.camera.resolution[0] * setup.camera.resolution[1];
-        let pixels = (0..n).map(|_| OnceLock::new()).collect();
-        Ok(light_value(light.with_occluder(Arc::new(OtfMapOccluder { setup, pixels }))))
+        Ok(light_value(light.with_occluder(Arc::new(OtfMapOccluder::new(setup)))))
     }
 }
 
@@ -395,8 +406,7 @@ mod tests {
             2,
         );
         let setup = slab_setup(cam);
-        let n = 64 * 32;
-        let occ = OtfMapOccluder { setup, pixels: (0..n).map(|_| OnceLock::new()).collect() };
+        let occ = OtfMapOccluder::new(setup);
         // Behind the slab: 8 one-voxel steps sampled at midpoints, of which the first
         // falls in the cut-off last half-voxel (reads 0), so T = exp(-σ · 7 · 0.25).
         let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
@@ -425,15 +435,13 @@ mod equality_tests {
         let setup = || slab(cam.clone());
         // Eager map: every pixel traced up front.
         let s = setup();
-        let mut map = DeepImage::new(48, 32, s.samples);
         let mut scratch = Scratch::default();
-        for y in 0..32 {
-            for x in 0..48 {
-                map.pixels[x + y * 48] = s.pixel(x, y, std::iter::once(0.5), &mut scratch).0;
-            }
-        }
+        let pixels = (0..32 * 48)
+            .map(|i| LookupCurve::from(&s.pixel(i % 48, i / 48, std::iter::once(0.5), &mut scratch).0))
+            .collect();
+        let map = LookupDeepImage { width: 48, height: 32, num_samples: s.samples, pixels };
         let eager = MapOccluder { map: Arc::new(TransmittanceMapValue { camera: cam.clone(), map }) };
-        let otf = OtfMapOccluder { setup: setup(), pixels: (0..48 * 32).map(|_| OnceLock::new()).collect() };
+        let otf = OtfMapOccluder::new(setup());
         let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
         let mut rng = crate::util::rand::Rand48::new(7);
         for _ in 0..200 {

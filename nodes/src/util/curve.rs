@@ -160,62 +160,9 @@ impl ColorCurve {
     }
 }
 
-/// A curve laid out for lookups, in one allocation: the positions contiguous (a
-/// 32-sample deep pixel's are two cache lines, not eight), then the values.
-/// `interpolate` returns exactly `ColorCurve::interpolate`'s value.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct LookupCurve {
-    /// n positions, then n RGB values.
-    data: Box<[f32]>,
-}
-
-impl From<&ColorCurve> for LookupCurve {
-    fn from(c: &ColorCurve) -> Self {
-        let ts = c.samples.iter().map(|s| s.0);
-        LookupCurve { data: ts.chain(c.samples.iter().flat_map(|s| s.1)).collect() }
-    }
-}
-
-impl LookupCurve {
-    #[inline]
-    pub fn interpolate(&self, t: f32) -> Color {
-        let n = self.data.len() / 4;
-        let (ts, vs) = self.data.split_at(n);
-        let v = |i: usize| [vs[3 * i], vs[3 * i + 1], vs[3 * i + 2]];
-        if n == 0 {
-            return [0.0; 3];
-        }
-        let i = ts.partition_point(|&x| x <= t);
-        if i == n {
-            return v(n - 1);
-        }
-        if i == 0 {
-            return v(0);
-        }
-        lerp_color(v(i - 1), v(i), lerpfactor32(t, ts[i - 1], ts[i]))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn lookup_curve_interpolates_exactly_like_the_curve() {
-        let mut rng = crate::util::rand::Rand48::new(12);
-        let mut c = ColorCurve::default();
-        let mut t = 0.0f32;
-        for _ in 0..32 {
-            t += rng.nextf_range(0.0, 0.5) as f32;
-            c.add(t, [rng.nextf() as f32, rng.nextf() as f32, 0.25]);
-        }
-        let l = LookupCurve::from(&c);
-        for _ in 0..10_000 {
-            let x = rng.nextf_range(-1.0, t as f64 + 1.0) as f32;
-            assert_eq!(l.interpolate(x).map(f32::to_bits), c.interpolate(x).map(f32::to_bits), "at {x}");
-        }
-        assert_eq!(LookupCurve::default().interpolate(1.0), ColorCurve::default().interpolate(1.0));
-    }
 
     #[test]
     fn average_sweep_equals_interpolating_every_curve() {

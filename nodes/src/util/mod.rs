@@ -2,6 +2,7 @@
 
 pub mod bbox;
 pub mod curve;
+pub mod lookup_curve;
 pub mod math;
 pub mod rand;
 pub mod reference;

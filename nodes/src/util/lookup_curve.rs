@@ -1,0 +1,239 @@
+//! A deep pixel laid out for lookups (the shadow lookups of PVR 15.7–15.8).
+//!
+//! One allocation holds the n positions contiguously (a 32-sample pixel's are two cache
+//! lines), then the values: one per sample when every sample is grey (the usual white
+//! scattering), three otherwise; then a guide table. `interpolate` returns exactly
+//! `ColorCurve::interpolate`'s value, bit for bit.
+//!
+//! The guide replaces the binary search (five dependent loads per lookup, the top cost
+//! of a shadowed render) by one table load. The span [t₀, tₙ₋₁] is cut into G equal
+//! buckets, `bucket(x) = min(⌊(x − t₀)·scale⌋, G − 1)`, and `guide[b]` is the first
+//! sample whose bucket is ≥ b. `bucket` is monotone in x under IEEE rounding, so a
+//! sample in a lower bucket than t lies below t, and one in a higher bucket above it:
+//! the first sample past t lies in [guide[b], guide[b + 1]], which is searched.
+
+use super::curve::{Color, ColorCurve};
+use super::math::{lerp32, lerpfactor32};
+
+/// Largest sample count with a guide (its entries are bytes, up to n).
+const MAX_GUIDED: usize = 255;
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LookupCurve {
+    /// n positions, the values (n grey or 3n RGB), then, when guided, `scale` and the
+    /// n + 1 guide bytes packed four to a word.
+    data: Box<[f32]>,
+    n: u32,
+    grey: bool,
+    guided: bool,
+}
+
+impl From<&ColorCurve> for LookupCurve {
+    fn from(c: &ColorCurve) -> Self {
+        let s = &c.samples;
+        let n = s.len();
+        let grey = s.iter().all(|(_, v)| v[0] == v[1] && v[1] == v[2]);
+        let mut data: Vec<f32> = s.iter().map(|x| x.0).collect();
+        if grey {
+            data.extend(s.iter().map(|x| x.1[0]));
+        } else {
+            data.extend(s.iter().flat_map(|x| x.1));
+        }
+        let guided = append_guide(&mut data, n);
+        LookupCurve { data: data.into_boxed_slice(), n: n as u32, grey, guided }
+    }
+}
+
+/// The bucket of position `x` (the one formula both building and lookups use).
+#[inline(always)]
+fn bucket(x: f32, t0: f32, scale: f32, buckets: usize) -> usize {
+    (((x - t0) * scale) as usize).min(buckets - 1)
+}
+
+/// Appends `scale` and the guide of `data[..n]` when the positions allow one: sorted,
+/// finite, a positive span and at most `MAX_GUIDED` samples.
+fn append_guide(data: &mut Vec<f32>, n: usize) -> bool {
+    let ts = &data[..n];
+    if !(2..=MAX_GUIDED).contains(&n) || !ts.iter().all(|t| t.is_finite()) || !ts.windows(2).all(|w| w[0] <= w[1]) {
+        return false;
+    }
+    let span = ts[n - 1] - ts[0];
+    let scale = n as f32 / span;
+    if !(span > 0.0 && scale.is_finite()) {
+        return false;
+    }
+    let mut guide = vec![0u8; n + 1];
+    let mut i = 0;
+    for (b, g) in guide.iter_mut().enumerate() {
+        while i < n && bucket(ts[i], ts[0], scale, n) < b {
+            i += 1;
+        }
+        *g = i as u8;
+    }
+    data.push(scale);
+    data.extend(guide.chunks(4).map(|c| {
+        let mut w = [0u8; 4];
+        w[..c.len()].copy_from_slice(c);
+        f32::from_bits(u32::from_le_bytes(w))
+    }));
+    true
+}
+
+impl LookupCurve {
+    /// The number of samples.
+    pub fn len(&self) -> usize {
+        self.n as usize
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Whether every sample is grey (stored once, not three times).
+    pub fn is_grey(&self) -> bool {
+        self.grey
+    }
+
+    /// Sample i as (position, value).
+    #[inline]
+    pub fn sample(&self, i: usize) -> (f32, Color) {
+        (self.data[i], self.value(i))
+    }
+
+    /// Heap bytes held.
+    pub fn bytes(&self) -> usize {
+        self.data.len() * 4
+    }
+
+    #[inline(always)]
+    fn value(&self, i: usize) -> Color {
+        let vs = &self.data[self.n as usize..];
+        if self.grey {
+            [vs[i]; 3]
+        } else {
+            [vs[3 * i], vs[3 * i + 1], vs[3 * i + 2]]
+        }
+    }
+
+    #[inline(always)]
+    fn guide(&self, b: usize) -> usize {
+        let n = self.n as usize;
+        let base = n * if self.grey { 2 } else { 4 } + 1;
+        (self.data[base + b / 4].to_bits() >> (8 * (b % 4)) & 0xff) as usize
+    }
+
+    /// The first sample with position > t (`partition_point(|x| x <= t)`).
+    #[inline(always)]
+    fn first_after(&self, t: f32) -> usize {
+        let n = self.n as usize;
+        let ts = &self.data[..n];
+        if !self.guided {
+            return ts.partition_point(|&x| x <= t);
+        }
+        // Sorted positions: below the first (or NaN) is 0, at or past the last is n.
+        if t < ts[0] || t.is_nan() {
+            return 0;
+        }
+        if t >= ts[n - 1] {
+            return n;
+        }
+        let scale = self.data[n * if self.grey { 2 } else { 4 }];
+        let b = bucket(t, ts[0], scale, n);
+        let (lo, hi) = (self.guide(b), self.guide(b + 1));
+        lo + ts[lo..hi].partition_point(|&x| x <= t)
+    }
+
+    /// Value at t: 0 for an empty curve, constant beyond the ends.
+    #[inline]
+    pub fn interpolate(&self, t: f32) -> Color {
+        let n = self.n as usize;
+        if n == 0 {
+            return [0.0; 3];
+        }
+        let i = self.first_after(t);
+        if i == n {
+            return self.value(n - 1);
+        }
+        if i == 0 {
+            return self.value(0);
+        }
+        let (a, b) = (self.value(i - 1), self.value(i));
+        let f = lerpfactor32(t, self.data[i - 1], self.data[i]);
+        if self.grey {
+            return [lerp32(a[0], b[0], f); 3];
+        }
+        [lerp32(a[0], b[0], f), lerp32(a[1], b[1], f), lerp32(a[2], b[2], f)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::util::rand::Rand48;
+
+    fn check(c: &ColorCurve, queries: impl Iterator<Item = f32>) {
+        let l = LookupCurve::from(c);
+        assert_eq!(l.len(), c.samples.len());
+        for (i, s) in c.samples.iter().enumerate() {
+            assert_eq!(l.sample(i), *s);
+        }
+        for x in queries {
+            assert_eq!(l.interpolate(x).map(f32::to_bits), c.interpolate(x).map(f32::to_bits), "at {x} of {c:?}");
+        }
+    }
+
+    fn random_curve(rng: &mut Rand48, n: usize, grey: bool, clustered: bool) -> ColorCurve {
+        let mut c = ColorCurve::default();
+        let mut t = rng.nextf_range(-3.0, 3.0) as f32;
+        for i in 0..n {
+            // Clustered: most samples a hair apart, a few far, so buckets hold many.
+            t += if clustered && i % 7 != 0 { 1e-6 } else { rng.nextf_range(0.0, 0.5) as f32 };
+            let v = rng.nextf() as f32;
+            c.add(t, if grey { [v; 3] } else { [v, rng.nextf() as f32, 0.25] });
+        }
+        c
+    }
+
+    #[test]
+    fn interpolates_exactly_like_the_curve() {
+        let mut rng = Rand48::new(12);
+        for n in [0, 1, 2, 3, 32, 33, 254, 255, 256, 300] {
+            for (grey, clustered) in [(false, false), (true, false), (false, true), (true, true)] {
+                let c = random_curve(&mut rng, n, grey, clustered);
+                let (lo, hi) = (c.samples.first().map_or(0.0, |s| s.0), c.samples.last().map_or(1.0, |s| s.0));
+                let mut q: Vec<f32> =
+                    (0..2000).map(|_| rng.nextf_range(lo as f64 - 1.0, hi as f64 + 1.0) as f32).collect();
+                // Every position exactly, and its neighbours one ulp either side.
+                for s in &c.samples {
+                    q.extend([s.0, f32::from_bits(s.0.to_bits() + 1), f32::from_bits(s.0.to_bits().wrapping_sub(1))]);
+                }
+                q.extend([f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -0.0, 0.0]);
+                check(&c, q.into_iter());
+            }
+        }
+    }
+
+    #[test]
+    fn duplicate_and_unsorted_positions_fall_back_exactly() {
+        // A fixed-sample constant: every position 0 (no span, no guide).
+        let flat = ColorCurve { samples: vec![(0.0, [0.5; 3]); 32] };
+        check(&flat, [-1.0, 0.0, 1.0].into_iter());
+        // Repeated positions inside a span.
+        let steps = ColorCurve { samples: vec![(0.0, [1.0; 3]), (1.0, [0.5; 3]), (1.0, [0.25; 3]), (2.0, [0.0; 3])] };
+        check(&steps, [0.5, 1.0, 1.5, 2.0].into_iter());
+        // Out of order (no guide): partition_point's answer, whatever it is.
+        let unsorted = ColorCurve { samples: vec![(0.0, [1.0; 3]), (2.0, [0.5; 3]), (1.0, [0.0; 3])] };
+        check(&unsorted, [0.5, 1.5, 2.5].into_iter());
+        assert_eq!(LookupCurve::default().interpolate(1.0), ColorCurve::default().interpolate(1.0));
+    }
+
+    #[test]
+    fn grey_pixels_take_half_the_memory() {
+        let mut rng = Rand48::new(3);
+        let grey = LookupCurve::from(&random_curve(&mut rng, 32, true, false));
+        let rgb = LookupCurve::from(&random_curve(&mut rng, 32, false, false));
+        // Positions + values + scale + 33 guide bytes in 9 words.
+        assert_eq!(grey.bytes(), (32 + 32 + 1 + 9) * 4);
+        assert_eq!(rgb.bytes(), (32 + 96 + 1 + 9) * 4);
+    }
+}
