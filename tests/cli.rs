@@ -391,13 +391,12 @@ fn ply_and_geo_files_render_like_the_inline_particles_they_hold() {
     assert!(err.contains("points") && err.contains("byte"), "{err}");
 }
 
-/// PVR's sparse_eso scene with precomputed transmittance maps: each map is its own cached
-/// node in `plan`, and moving only the camera recomputes neither the buffer nor the maps.
-#[test]
-fn moving_the_camera_keeps_the_buffer_and_transmittance_maps() {
+/// PVR's sparse_eso scene with a precomputed transmittance map per light, written to
+/// `dir/tmap.json`, and the `--set`s that make it small.
+fn tmap_scene(dir: &std::path::Path) -> Option<[&'static str; 12]> {
     let Some(refdir) = reference_dir() else {
         println!("skipped: ../shared/reference is absent");
-        return;
+        return None;
     };
     let text = std::fs::read_to_string(repo().join("graphs/pvr/rendering/sparse_eso.json")).unwrap();
     let mut g: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -411,9 +410,8 @@ fn moving_the_camera_keeps_the_buffer_and_transmittance_maps() {
         let occluder = serde_json::json!({"type": "TransmittanceMapOccluder", "inputs": {"light": light, "map": format!("{light}_map")}});
         nodes.insert(format!("{light}_shadow"), occluder);
     }
-    let dir = tempfile::tempdir().unwrap();
-    write_graph(dir.path(), "tmap.json", &g.to_string());
-    let small = [
+    write_graph(dir, "tmap.json", &g.to_string());
+    Some([
         "--set",
         "prim.num_points=2000",
         "--set",
@@ -426,7 +424,15 @@ fn moving_the_camera_keeps_the_buffer_and_transmittance_maps() {
         "fill.resolution=[48,48]",
         "--set",
         "rim.resolution=[48,48]",
-    ];
+    ])
+}
+
+/// Each transmittance map is its own cached node in `plan`, and moving only the camera
+/// recomputes neither the buffer nor the maps.
+#[test]
+fn moving_the_camera_keeps_the_buffer_and_transmittance_maps() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(small) = tmap_scene(dir.path()) else { return };
     let o = run(dir.path(), &args(&["eval", "tmap.json"], &small));
     assert!(o.status.success(), "{}", stderr(&o));
     let o = run(dir.path(), &args(&["plan", "tmap.json"], &args(&small, &["--set", "camera.position=[0.5,0,10]"])));
@@ -438,6 +444,33 @@ fn moving_the_camera_keeps_the_buffer_and_transmittance_maps() {
     for id in ["camera", "render", "exr", "png"] {
         assert!(status_of(&plan, id).contains(" compute "), "{id} in\n{plan}");
     }
+}
+
+/// A new intensity for one light: its transmittance map is still cached (maps are the
+/// same for any intensity), the render re-mixes its cached light images without
+/// marching, and the image is byte for byte the one a fresh render with that intensity
+/// gives.
+#[test]
+fn an_intensity_edit_keeps_the_maps_and_remixes_the_light_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(small) = tmap_scene(dir.path()) else { return };
+    let o = run(dir.path(), &args(&["eval", "tmap.json"], &small));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let edit = args(&small, &["--set", "key.intensity=[2,0.5,1]"]);
+    let o = run(dir.path(), &args(&["plan", "tmap.json"], &edit));
+    let plan = stdout(&o);
+    for id in ["density", "key_map", "fill_map", "rim_map"] {
+        assert!(status_of(&plan, id).contains("cached (disk)"), "{id} in\n{plan}");
+    }
+    assert!(status_of(&plan, "render").contains(" compute "), "{plan}");
+    let o = run(dir.path(), &args(&["eval", "tmap.json", "-v"], &edit));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = stderr(&o);
+    assert!(log.contains("Light images: 3 of 3 cached"), "{log}");
+    let remixed = std::fs::read(dir.path().join("out/sparse_eso.exr")).unwrap();
+    let o = run(dir.path(), &args(&["eval", "tmap.json", "--no-cache"], &edit));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(remixed, std::fs::read(dir.path().join("out/sparse_eso.exr")).unwrap());
 }
 
 /// The AdaptiveRaymarcher from a graph file: on the smoke scene it lands far closer to a

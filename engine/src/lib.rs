@@ -17,6 +17,7 @@ pub mod node;
 pub mod param;
 pub mod registry;
 pub mod scheduler;
+pub mod sub_result;
 pub mod validate;
 
 pub use codec::{Decoder, Encoder};

@@ -10,7 +10,9 @@ use crate::data::Value;
 use crate::error::{Diagnostic, NodeError};
 use crate::events::{Event, EventSink};
 use crate::graph::Globals;
+use crate::key::Key;
 use crate::param::{ParamSpec, Params};
+use crate::sub_result::{sub_key, Unlit};
 
 #[derive(Clone, Debug)]
 pub struct PortSpec {
@@ -78,6 +80,14 @@ pub trait NodeType: Send + Sync {
 
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError>;
 
+    /// Whether the output is the same for any value of the lighting-only params upstream
+    /// (a shadow map is the same for any intensity of its light). Such outputs are cached
+    /// under the node's unlit key, so an intensity edit finds them cached
+    /// ([`crate::sub_result`]).
+    fn lighting_invariant(&self) -> bool {
+        false
+    }
+
     /// Rebuilds a value from its disk-cache payload.
     fn decode(&self, _dec: &mut Decoder) -> Result<Value, String> {
         Err("this node type has no disk encoding".into())
@@ -95,6 +105,8 @@ pub struct ComputeCtx<'a> {
     pub memory_limit: u64,
     pub(crate) cancel: Arc<AtomicBool>,
     pub(crate) events: &'a dyn EventSink,
+    /// Unlit keys and the sub-result store; `None` outside an engine.
+    pub(crate) unlit: Option<Unlit<'a>>,
 }
 
 impl<'a> ComputeCtx<'a> {
@@ -115,6 +127,7 @@ impl<'a> ComputeCtx<'a> {
             memory_limit: u64::MAX,
             cancel: Arc::new(AtomicBool::new(false)),
             events,
+            unlit: None,
         }
     }
 
@@ -134,6 +147,51 @@ impl<'a> ComputeCtx<'a> {
                 .map(Some)
                 .ok_or_else(|| NodeError::msg(format!("input '{port}' has an unexpected value type"))),
         }
+    }
+
+    /// The unlit keys of a port's inputs, in order (empty outside an engine).
+    pub fn input_unlit_keys(&self, port: &str) -> &[Key] {
+        let i = self.port_names.iter().position(|p| *p == port);
+        match (&self.unlit, i) {
+            (Some(u), Some(i)) => &u.inputs[i],
+            _ => &[],
+        }
+    }
+
+    /// The key of a sub-result of this node that depends on `parts` (unlit keys of
+    /// inputs) and on the node's type, version, params and globals, lighting-only params
+    /// excepted. `None` outside an engine. See [`crate::sub_result`].
+    pub fn sub_key(&self, tag: &str, parts: &[Key]) -> Option<Key> {
+        self.unlit.as_ref().map(|u| sub_key(&u.base, tag, parts))
+    }
+
+    /// A cached sub-result (memory, then disk).
+    pub fn sub_result(&self, key: &Key) -> Option<Value> {
+        self.unlit.as_ref()?.store.get(key)
+    }
+
+    /// Caches a sub-result (a value of this node's output type).
+    pub fn store_sub_result(&self, key: &Key, value: &Value) {
+        if let Some(u) = &self.unlit {
+            u.store.put(key, value);
+        }
+    }
+
+    /// The sub-result under `sub_key(tag, parts)`, computed and cached when absent (and
+    /// just computed outside an engine).
+    pub fn cached_sub(
+        &self,
+        tag: &str,
+        parts: &[Key],
+        compute: impl FnOnce() -> Result<Value, NodeError>,
+    ) -> Result<Value, NodeError> {
+        let Some(key) = self.sub_key(tag, parts) else { return compute() };
+        if let Some(v) = self.sub_result(&key) {
+            return Ok(v);
+        }
+        let v = compute()?;
+        self.store_sub_result(&key, &v);
+        Ok(v)
     }
 
     /// The raw values on a port (for list ports and reference encoding).

@@ -146,17 +146,26 @@ pub struct ParamSpec {
     /// Required params have no default and must be given.
     pub required: bool,
     pub doc: &'static str,
+    /// A lighting-only param (a light's intensity): results scale linearly with it, so
+    /// it is left out of unlit keys and a node can re-mix what it cached under them
+    /// (see [`crate::sub_result`]). It is in the node's key like any other param.
+    pub lighting: bool,
 }
 
 impl ParamSpec {
     pub fn new(name: &'static str, kind: ParamKind, default: J, doc: &'static str) -> Self {
-        ParamSpec { name, kind, default: Some(default), required: false, doc }
+        ParamSpec { name, kind, default: Some(default), required: false, doc, lighting: false }
     }
     pub fn optional(name: &'static str, kind: ParamKind, doc: &'static str) -> Self {
-        ParamSpec { name, kind, default: None, required: false, doc }
+        ParamSpec { name, kind, default: None, required: false, doc, lighting: false }
     }
     pub fn required(name: &'static str, kind: ParamKind, doc: &'static str) -> Self {
-        ParamSpec { name, kind, default: None, required: true, doc }
+        ParamSpec { name, kind, default: None, required: true, doc, lighting: false }
+    }
+    /// Marks the param lighting-only.
+    pub fn lighting(mut self) -> Self {
+        self.lighting = true;
+        self
     }
 }
 

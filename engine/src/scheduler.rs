@@ -6,7 +6,9 @@
 //!   ([`compute_keys`]): type, implementation version, normalised params (input files
 //!   replaced by the hash of their bytes, output paths made absolute), the globals the
 //!   node declares it reads, and its inputs' keys in port order. Node ids and file order
-//!   are not part of any key (`renaming_a_node_changes_no_key`).
+//!   are not part of any key (`renaming_a_node_changes_no_key`). Each node also gets an
+//!   unlit key (lighting-only params left out); lighting-invariant node types are cached
+//!   under it ([`crate::sub_result`]).
 //! * **Demand-driven resolution.** Starting from the targets (every sink, or `--node`),
 //!   a node found in memory or on disk is taken from there and its inputs are not even
 //!   visited; only nodes that must be computed pull in their inputs. A disk entry that
@@ -38,6 +40,7 @@ use crate::key::{canonical_json, hash_file, Key};
 use crate::node::ComputeCtx;
 use crate::param::ParamKind;
 use crate::registry::Registry;
+use crate::sub_result::{SubStore, Unlit};
 use crate::validate::ValidGraph;
 
 pub struct EngineOptions {
@@ -184,7 +187,7 @@ impl Engine {
 
     /// Says, without computing, what `evaluate` would do for each node.
     pub fn plan(&self, vg: &ValidGraph, target_ids: &[String]) -> Result<Plan, EvalError> {
-        let keys = compute_keys(vg).map_err(EvalError::Invalid)?;
+        let keys = compute_all_keys(vg).map_err(EvalError::Invalid)?.cache;
         let targets = Self::targets(vg, target_ids)?;
         let previous = self.load_run_record(vg);
         let mut status: Vec<Option<PlanStatus>> = vec![None; vg.nodes.len()];
@@ -263,7 +266,8 @@ impl Engine {
     /// Evaluates the targets (every sink when `target_ids` is empty).
     pub fn evaluate(&self, vg: &ValidGraph, target_ids: &[String]) -> Result<EvalReport, EvalError> {
         self.cancel.store(false, Ordering::Relaxed);
-        let keys = compute_keys(vg).map_err(EvalError::Invalid)?;
+        let all_keys = compute_all_keys(vg).map_err(EvalError::Invalid)?;
+        let keys = &all_keys.cache;
         let targets = Self::targets(vg, target_ids)?;
         let n = vg.nodes.len();
         let mut values: Vec<Option<Value>> = vec![None; n];
@@ -287,13 +291,13 @@ impl Engine {
             }
         }
         let seeds = (0..n).filter(|&i| statuses[i] == Some(Status::Cached(Tier::Disk))).collect();
-        for j in self.referenced(&keys, seeds, |j| statuses[j].is_none() && !compute[j]) {
+        for j in self.referenced(keys, seeds, |j| statuses[j].is_none() && !compute[j]) {
             if let Some(v) = self.memory.get(&keys[j]) {
                 statuses[j] = Some(Status::Cached(Tier::Disk));
                 self.finished(vg, j, Status::Cached(Tier::Disk), &v);
             }
         }
-        let computed = self.pool.install(|| self.run_computes(vg, &keys, &compute, values))?;
+        let computed = self.pool.install(|| self.run_computes(vg, &all_keys, &compute, values))?;
         let mut outputs = HashMap::new();
         for &t in &targets {
             if let Some(v) = &computed.0[t] {
@@ -318,7 +322,7 @@ impl Engine {
             }
             report.push((vg.nodes[i].id.clone(), s));
         }
-        self.save_run_record(vg, &keys);
+        self.save_run_record(vg, keys);
         Ok(EvalReport { statuses: report, outputs })
     }
 
@@ -395,7 +399,7 @@ impl Engine {
     fn run_computes(
         &self,
         vg: &ValidGraph,
-        keys: &[Key],
+        keys: &NodeKeys,
         compute: &[bool],
         values: Vec<Option<Value>>,
     ) -> Result<(Vec<Option<Value>>, Vec<Option<Status>>), EvalError> {
@@ -445,7 +449,7 @@ impl Engine {
         &'s self,
         scope: &rayon::Scope<'s>,
         vg: &'s ValidGraph,
-        keys: &'s [Key],
+        keys: &'s NodeKeys,
         i: usize,
         shared: &'s Shared,
     ) {
@@ -475,14 +479,22 @@ impl Engine {
     fn compute_node(
         &self,
         vg: &ValidGraph,
-        keys: &[Key],
+        all_keys: &NodeKeys,
         i: usize,
         shared: &Shared,
     ) -> Result<(Value, Status), EvalError> {
         let node = &vg.nodes[i];
+        let keys = &all_keys.cache;
         let inputs: Vec<Vec<Value>> = {
             let values = lock(&shared.values);
             node.inputs.iter().map(|port| port.iter().filter_map(|&d| values[d].clone()).collect()).collect()
+        };
+        let store =
+            SubResults { engine: self, node_type: node.decl.type_name, id: &node.id, disk: node.decl.disk_cache };
+        let unlit = Unlit {
+            base: all_keys.unlit_base[i],
+            inputs: node.inputs.iter().map(|port| port.iter().map(|&d| all_keys.unlit[d]).collect()).collect(),
+            store: &store,
         };
         let ctx = ComputeCtx {
             node_id: &node.id,
@@ -493,6 +505,7 @@ impl Engine {
             memory_limit: self.memory_limit,
             cancel: self.cancel.clone(),
             events: self.events.as_ref(),
+            unlit: Some(unlit),
         };
         self.events.emit(&Event::Started { id: node.id.clone(), node_type: node.decl.type_name.into() });
         let start = Instant::now();
@@ -602,6 +615,42 @@ struct Shared {
     users: Vec<Vec<usize>>,
 }
 
+/// Sub-results of one computing node: in the memory tier, and on disk when the node
+/// type's outputs go there; decoded as the node's outputs are.
+struct SubResults<'e> {
+    engine: &'e Engine,
+    node_type: &'static str,
+    id: &'e str,
+    disk: bool,
+}
+
+impl SubStore for SubResults<'_> {
+    fn get(&self, key: &Key) -> Option<Value> {
+        if let Some(v) = self.engine.memory.get(key) {
+            return Some(v);
+        }
+        if !self.disk {
+            return None;
+        }
+        self.engine.load_key(key, Some(self.id), 0)
+    }
+
+    fn put(&self, key: &Key, value: &Value) {
+        self.engine.memory.insert(*key, value.clone());
+        let Some(disk) = self.engine.disk.as_ref().filter(|_| self.disk) else { return };
+        let mut enc = Encoder::new(&[], value.size_bytes().min(1 << 32) + 4096);
+        if !value.encode(&mut enc) || enc.failed {
+            return;
+        }
+        if let Err(e) = disk.write(key, self.node_type, &enc.refs, &enc.bytes) {
+            self.engine.events.emit(&Event::Warning {
+                id: Some(self.id.to_string()),
+                message: format!("could not write cache entry: {e}"),
+            });
+        }
+    }
+}
+
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
@@ -660,62 +709,109 @@ fn change_reason(vg: &ValidGraph, i: usize, keys: &[Key], previous: Option<&Map<
 
 /// Content-hash keys of every node (SPEC §3), in node index order.
 pub fn compute_keys(vg: &ValidGraph) -> Result<Vec<Key>, Vec<Diagnostic>> {
-    let mut keys = vec![Key([0; 32]); vg.nodes.len()];
+    compute_all_keys(vg).map(|k| k.key)
+}
+
+/// Every node's key and its unlit identity (see [`crate::sub_result`]).
+pub struct NodeKeys {
+    pub key: Vec<Key>,
+    /// The key with lighting-only params left out, over the inputs' unlit keys.
+    pub unlit: Vec<Key>,
+    /// Type, version, unlit params and globals: what sub-keys start from.
+    pub unlit_base: Vec<Key>,
+    /// Where the node's output is cached: its unlit key for lighting-invariant node
+    /// types, else its key.
+    pub cache: Vec<Key>,
+}
+
+pub fn compute_all_keys(vg: &ValidGraph) -> Result<NodeKeys, Vec<Diagnostic>> {
+    let n = vg.nodes.len();
+    let zero = vec![Key([0; 32]); n];
+    let mut keys = NodeKeys { key: zero.clone(), unlit: zero.clone(), unlit_base: zero.clone(), cache: zero };
     let mut errs = Vec::new();
     for &i in &vg.order {
         let node = &vg.nodes[i];
-        let mut h = blake3::Hasher::new();
-        h.update(b"pvr-graph key v1\0");
-        h.update(node.decl.type_name.as_bytes());
-        h.update(&node.decl.version.to_le_bytes());
-        let mut params: BTreeMap<String, J> = BTreeMap::new();
-        for spec in &node.decl.params {
-            let Some(v) = node.params.values.get(spec.name) else {
-                continue;
-            };
-            let hashed = match (&spec.kind, v.as_str()) {
-                (ParamKind::InputPath, Some(_)) => {
-                    let path = node.params.path(spec.name);
-                    match hash_file(&path) {
-                        Ok(sum) => {
-                            json!({ "file-blake3": blake3::Hash::from(sum).to_hex().to_string() })
-                        }
-                        Err(e) => {
-                            errs.push(Diagnostic::new(
-                                Some(&node.id),
-                                format!("nodes.{}.params.{}", node.id, spec.name),
-                                format!("cannot read {}: {e}", path.display()),
-                            ));
-                            continue;
-                        }
-                    }
+        let Some(params) = hashed_params(node, &mut errs) else { continue };
+        let text = |lit: bool| {
+            let mut text = String::new();
+            let kept = params.iter().filter(|(name, _)| lit || !is_lighting(node, name));
+            canonical_json(&J::Object(kept.map(|(k, v)| (k.clone(), v.clone())).collect()), &mut text);
+            text
+        };
+        let [key, unlit_base] =
+            [(b"pvr-graph key v1\0".as_slice(), true), (b"pvr-graph unlit v1\0", false)].map(|(domain, lit)| {
+                let mut h = blake3::Hasher::new();
+                h.update(domain);
+                h.update(node.decl.type_name.as_bytes());
+                h.update(&node.decl.version.to_le_bytes());
+                h.update(b"\0params\0");
+                h.update(text(lit).as_bytes());
+                for g in node.decl.globals {
+                    h.update(format!("\0global {g}={:?}", vg.globals.get(g)).as_bytes());
                 }
-                (ParamKind::OutputPath, Some(_)) => {
-                    let p = node.params.path(spec.name);
-                    json!(std::path::absolute(&p).unwrap_or(p).to_string_lossy())
-                }
-                _ => v.clone(),
-            };
-            params.insert(spec.name.to_string(), hashed);
-        }
-        let mut text = String::new();
-        canonical_json(&J::Object(params.into_iter().collect()), &mut text);
-        h.update(b"\0params\0");
-        h.update(text.as_bytes());
-        for g in node.decl.globals {
-            h.update(format!("\0global {g}={:?}", vg.globals.get(g)).as_bytes());
-        }
-        for (port, ids) in node.decl.inputs.iter().zip(&node.inputs) {
-            h.update(format!("\0port {}:{}", port.name, ids.len()).as_bytes());
-            for &d in ids {
-                h.update(&keys[d].0);
-            }
-        }
-        keys[i] = Key(*h.finalize().as_bytes());
+                h
+            });
+        keys.unlit_base[i] = Key(*unlit_base.clone().finalize().as_bytes());
+        keys.key[i] = with_inputs(key, node, &keys.key);
+        keys.unlit[i] = with_inputs(unlit_base, node, &keys.unlit);
+        keys.cache[i] = if node.node.lighting_invariant() { keys.unlit[i] } else { keys.key[i] };
     }
     if errs.is_empty() {
         Ok(keys)
     } else {
         Err(errs)
     }
+}
+
+fn is_lighting(node: &crate::validate::VNode, name: &str) -> bool {
+    node.decl.params.iter().any(|p| p.name == name && p.lighting)
+}
+
+/// Adds the inputs' keys, in port order, and finishes the hash.
+fn with_inputs(mut h: blake3::Hasher, node: &crate::validate::VNode, keys: &[Key]) -> Key {
+    for (port, ids) in node.decl.inputs.iter().zip(&node.inputs) {
+        h.update(format!("\0port {}:{}", port.name, ids.len()).as_bytes());
+        for &d in ids {
+            h.update(&keys[d].0);
+        }
+    }
+    Key(*h.finalize().as_bytes())
+}
+
+/// A node's params as they are hashed: input files by the hash of their bytes, output
+/// paths made absolute. `None` (with a diagnostic) when an input file cannot be read.
+fn hashed_params(node: &crate::validate::VNode, errs: &mut Vec<Diagnostic>) -> Option<BTreeMap<String, J>> {
+    let mut params: BTreeMap<String, J> = BTreeMap::new();
+    let mut ok = true;
+    for spec in &node.decl.params {
+        let Some(v) = node.params.values.get(spec.name) else {
+            continue;
+        };
+        let hashed = match (&spec.kind, v.as_str()) {
+            (ParamKind::InputPath, Some(_)) => {
+                let path = node.params.path(spec.name);
+                match hash_file(&path) {
+                    Ok(sum) => {
+                        json!({ "file-blake3": blake3::Hash::from(sum).to_hex().to_string() })
+                    }
+                    Err(e) => {
+                        errs.push(Diagnostic::new(
+                            Some(&node.id),
+                            format!("nodes.{}.params.{}", node.id, spec.name),
+                            format!("cannot read {}: {e}", path.display()),
+                        ));
+                        ok = false;
+                        continue;
+                    }
+                }
+            }
+            (ParamKind::OutputPath, Some(_)) => {
+                let p = node.params.path(spec.name);
+                json!(std::path::absolute(&p).unwrap_or(p).to_string_lossy())
+            }
+            _ => v.clone(),
+        };
+        params.insert(spec.name.to_string(), hashed);
+    }
+    ok.then_some(params)
 }

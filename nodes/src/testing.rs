@@ -25,3 +25,26 @@ pub fn eval_graph_threads(graph: serde_json::Value, targets: &[&str], threads: u
 pub fn params(decl: &pvr_engine::NodeDecl, given: serde_json::Value) -> pvr_engine::Params {
     pvr_engine::validate::node_params(decl, &given, &std::env::temp_dir()).expect("valid params")
 }
+
+/// Evaluates `target` of several graphs in turn in one engine (memory cache only, as an
+/// artist's session edits a scene); returns each value and the engine's detail lines.
+pub fn eval_session(graphs: &[serde_json::Value], target: &str) -> Vec<(Value, Vec<String>)> {
+    let sink = Arc::new(CollectSink::default());
+    let engine = Engine::new(crate::registry(), EngineOptions::default(), sink.clone()).expect("engine");
+    let mut out = Vec::new();
+    for g in graphs {
+        let doc = GraphDoc::from_json(g, std::env::temp_dir()).expect("graph parses");
+        let vg = pvr_engine::validate(&doc, &crate::registry(), &ValidateOptions::default()).expect("graph is valid");
+        let seen = sink.events().len();
+        let report = engine.evaluate(&vg, &[target.to_string()]).expect("evaluation succeeds");
+        let details = sink.events()[seen..]
+            .iter()
+            .filter_map(|e| match e {
+                pvr_engine::Event::Detail { message, .. } => Some(message.clone()),
+                _ => None,
+            })
+            .collect();
+        out.push((report.outputs[target].clone(), details));
+    }
+    out
+}

@@ -315,8 +315,9 @@ fn emission_params() -> Vec<ParamSpec> {
             "intensity",
             ParamKind::Color,
             json!([1.0, 1.0, 1.0]),
-            "intensity (stored ×4π, PVR's convention)",
-        ),
+            "intensity (stored ×4π, PVR's convention); lighting-only: renders re-mix per-light images when it changes",
+        )
+        .lighting(),
         ParamSpec::new("falloff", ParamKind::Bool, json!(false), "inverse-square falloff (soft inside distance 1)"),
     ]
 }

@@ -8,6 +8,7 @@ pub mod composite_volume;
 pub mod constant_volume;
 pub mod deep_image;
 pub mod light;
+mod light_images;
 pub mod phase;
 pub mod raymarch_occluder;
 pub mod raymarcher;

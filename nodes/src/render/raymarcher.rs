@@ -180,31 +180,148 @@ impl BoundSampler {
         volume: &dyn Volume,
         lights: &[Arc<Light>],
     ) -> ([f32; 3], [f32; 3]) {
+        let mut sum = Summed::default();
+        let se = self.sample_into(ray, ws_p, volume, lights, &mut sum);
+        (sum.sample, se)
+    }
+
+    /// Starts a sample in `sink` with its emission and each light's in-scattering;
+    /// returns the extinction.
+    #[inline]
+    pub fn sample_into<S: LumSink>(
+        &self,
+        ray: &RayState,
+        ws_p: DVec3,
+        volume: &dyn Volume,
+        lights: &[Arc<Light>],
+        sink: &mut S,
+    ) -> [f32; 3] {
         let t = ray.time;
         match self.kind {
             SamplerKind::Density => {
                 let d = volume.sample(Attr::Density, ws_p, t);
-                (d, d)
+                sink.begin(d);
+                d
             }
             SamplerKind::Physical => {
-                let [sa, mut l, ss] = volume.sample_physical(ws_p, t, self.absorption, self.emission);
+                let [sa, l, ss] = volume.sample_physical(ws_p, t, self.absorption, self.emission);
+                sink.begin(l);
                 if max3(ss) > 0.0 && !ray.transmittance_only {
-                    in_scatter(&mut l, ss, ray, ws_p, volume, lights);
+                    in_scatter(sink, ss, ray, ws_p, volume, lights);
                 }
-                (l, [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]])
+                [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
             }
         }
     }
 }
 
-/// Adds each light's single scattering `σs·p·L·T` to `l`, in light order. Lights go in
-/// batches so that one `phase_at_each` call serves a batch (composites weigh their
+/// Where a ray's luminance goes, sample by sample: summed ([`Summed`]), or kept apart
+/// per light ([`PerLight`], the light images a render re-mixes after an intensity edit).
+pub trait LumSink {
+    /// Starts a sample with its emission.
+    fn begin(&mut self, emission: [f32; 3]);
+    /// Adds light `j`'s single scattering at this sample.
+    fn light(&mut self, j: usize, c: [f32; 3]);
+    /// Adds this sample, attenuated by `att` over `dt`, to the ray's totals.
+    fn accumulate(&mut self, att: [f32; 3], dt: f32);
+    /// The ray's luminance so far, summed.
+    fn total(&self) -> [f32; 3];
+}
+
+/// All luminance summed (the image itself).
+#[derive(Default)]
+pub struct Summed {
+    sample: [f32; 3],
+    total: [f32; 3],
+}
+
+impl LumSink for Summed {
+    #[inline(always)]
+    fn begin(&mut self, emission: [f32; 3]) {
+        self.sample = emission;
+    }
+    #[inline(always)]
+    fn light(&mut self, _: usize, c: [f32; 3]) {
+        for k in 0..3 {
+            self.sample[k] += c[k];
+        }
+    }
+    #[inline(always)]
+    fn accumulate(&mut self, att: [f32; 3], dt: f32) {
+        for k in 0..3 {
+            self.total[k] += self.sample[k] * att[k] * dt;
+        }
+    }
+    #[inline(always)]
+    fn total(&self) -> [f32; 3] {
+        self.total
+    }
+}
+
+/// Luminance kept apart: group 0 is emission, group j + 1 light j. Sized by the caller
+/// (`2 × (lights + 1)` values, reused across rays).
+pub struct PerLight<'a> {
+    sample: &'a mut [[f32; 3]],
+    total: &'a mut [[f32; 3]],
+}
+
+impl<'a> PerLight<'a> {
+    /// A sink over `buf` (2 × groups values), totals zeroed.
+    pub fn new(buf: &'a mut [[f32; 3]]) -> Self {
+        let (sample, total) = buf.split_at_mut(buf.len() / 2);
+        total.fill([0.0; 3]);
+        PerLight { sample, total }
+    }
+    /// Each group's luminance: emission, then the lights.
+    pub fn groups(&self) -> &[[f32; 3]] {
+        self.total
+    }
+}
+
+impl LumSink for PerLight<'_> {
+    #[inline]
+    fn begin(&mut self, emission: [f32; 3]) {
+        self.sample.fill([0.0; 3]);
+        self.sample[0] = emission;
+    }
+    #[inline]
+    fn light(&mut self, j: usize, c: [f32; 3]) {
+        self.sample[j + 1] = c;
+    }
+    #[inline]
+    fn accumulate(&mut self, att: [f32; 3], dt: f32) {
+        for (t, s) in self.total.iter_mut().zip(self.sample.iter()) {
+            for k in 0..3 {
+                t[k] += s[k] * att[k] * dt;
+            }
+        }
+    }
+    fn total(&self) -> [f32; 3] {
+        let mut sum = [0.0f32; 3];
+        for t in self.total.iter() {
+            for k in 0..3 {
+                sum[k] += t[k];
+            }
+        }
+        sum
+    }
+}
+
+/// Adds each light's single scattering `σs·p·L·T` to the sample, in light order. Lights
+/// go in batches so that one `phase_at_each` call serves a batch (composites weigh their
 /// children once per sample, not once per light).
 #[inline]
-fn in_scatter(l: &mut [f32; 3], ss: [f32; 3], ray: &RayState, ws_p: DVec3, volume: &dyn Volume, lights: &[Arc<Light>]) {
+fn in_scatter<S: LumSink>(
+    sink: &mut S,
+    ss: [f32; 3],
+    ray: &RayState,
+    ws_p: DVec3,
+    volume: &dyn Volume,
+    lights: &[Arc<Light>],
+) {
     const BATCH: usize = 16;
     let (t, wo) = (ray.time, -ray.dir);
-    for batch in lights.chunks(BATCH) {
+    for (b, batch) in lights.chunks(BATCH).enumerate() {
         let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); BATCH], [0.0f32; BATCH], [0.0f32; BATCH]);
         for (j, light) in batch.iter().enumerate() {
             let light_p = light.position_for(ws_p);
@@ -213,10 +330,8 @@ fn in_scatter(l: &mut [f32; 3], ss: [f32; 3], ray: &RayState, ws_p: DVec3, volum
         }
         let n = batch.len();
         volume.phase_at_each(ws_p, t, &cos[..n], &mut phase[..n]);
-        for ((ls, tr), p) in seen[..n].iter().zip(&phase[..n]) {
-            for c in 0..3 {
-                l[c] += ss[c] * p * ls[c] * tr[c];
-            }
+        for (j, ((ls, tr), p)) in seen[..n].iter().zip(&phase[..n]).enumerate() {
+            sink.light(b * BATCH + j, [0, 1, 2].map(|c| ss[c] * p * ls[c] * tr[c]));
         }
     }
 }
@@ -299,14 +414,25 @@ impl UniformRaymarcher {
         lights: &[Arc<Light>],
         scratch: &mut Scratch,
     ) -> IntegrationResult {
+        self.integrate_into(ray, volume, lights, scratch, &mut Summed::default())
+    }
+
+    /// `integrate` with the luminance going to `sink` (the result's luminance is its total).
+    pub fn integrate_into<S: LumSink>(
+        &self,
+        ray: &RayState,
+        volume: &dyn Volume,
+        lights: &[Arc<Light>],
+        scratch: &mut Scratch,
+        sink: &mut S,
+    ) -> IntegrationResult {
         let intervals = scratch.intervals(ray, volume);
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
         let mut deep = DeepCurves::start(ray, first.t0);
         let sampler = BoundSampler::new(self.sampler, volume);
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
-        let (mut l, mut t_e, mut t_h, mut t_m, mut t_alpha) =
-            ([0.0f32; 3], [1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
+        let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
         'intervals: for iv in intervals {
             let t_start = iv.t0.max(ray.t_min);
             let t_end = iv.t1.min(ray.t_max);
@@ -320,7 +446,7 @@ impl UniformRaymarcher {
                 let ws_p = ray.at((t0 + t1) * 0.5);
                 let dt = t1 - t0;
                 let hold = if use_holdout { volume.sample(Attr::Holdout, ws_p, ray.time) } else { [0.0; 3] };
-                let (sl, mut se) = sampler.sample(ray, ws_p, volume, lights);
+                let mut se = sampler.sample_into(ray, ws_p, volume, lights, sink);
                 // PVR updateTransmittance.
                 let mut e_h = [1.0f32; 3];
                 if !primary {
@@ -345,10 +471,7 @@ impl UniformRaymarcher {
                     t_m = m;
                     t_alpha = a;
                 }
-                let att = mul(t_e, t_h);
-                for c in 0..3 {
-                    l[c] += sl[c] * att[c] * dt as f32;
-                }
+                sink.accumulate(mul(t_e, t_h), dt as f32);
                 let terminate = self.early_termination && max3(t_e) < self.threshold;
                 if terminate {
                     // T_alpha tends toward T_m as T_e goes to 0 (PVR 10.8). PVR sets it to 0,
@@ -357,7 +480,7 @@ impl UniformRaymarcher {
                     t_e = [0.0; 3];
                     t_alpha = t_m;
                 }
-                deep.push(t1, t_e, l);
+                deep.push(t1, t_e, sink.total());
                 if terminate {
                     break 'intervals;
                 }
@@ -365,7 +488,7 @@ impl UniformRaymarcher {
                 t1 = t_end.min(t1 + base);
             }
         }
-        deep.finish(l, if primary { t_alpha } else { t_e })
+        deep.finish(sink.total(), if primary { t_alpha } else { t_e })
     }
 }
 

@@ -22,11 +22,12 @@ use pvr_engine::{
 use rayon::prelude::*;
 use serde_json::json;
 
+use super::camera::Camera;
 use super::camera_nodes::CameraValue;
 use super::deep_image::DeepImage;
 use super::light::{Light, LightValue};
-use super::raymarcher::{input_raymarcher, Scratch};
-use super::volume::RayState;
+use super::raymarcher::{input_raymarcher, Raymarcher, Scratch};
+use super::volume::{RayState, Volume};
 use super::voxel_volume::as_volume;
 use crate::util::curve::ColorCurve;
 use crate::util::rand::Rand48;
@@ -153,58 +154,95 @@ impl NodeType for RenderNode {
             .and_then(as_volume)
             .ok_or_else(|| NodeError::msg("input 'volume' is not a volume"))?;
         let lights: Vec<Arc<Light>> = ctx.list::<LightValue>("lights")?.into_iter().map(|l| l.0.clone()).collect();
-        let rm = input_raymarcher(ctx)?;
         let p = ctx.params;
-        let n = p.i64("pixel_samples") as usize;
-        let randomize = p.bool("randomize_pixel_samples");
+        let shot = Shot {
+            camera: &camera.camera,
+            volume: volume.as_ref(),
+            raymarcher: input_raymarcher(ctx)?,
+            n: p.i64("pixel_samples") as usize,
+            randomize: p.bool("randomize_pixel_samples"),
+        };
         let (want_t, want_l) = (p.bool("deep_transmittance"), p.bool("deep_luminance"));
         log_scene(ctx, volume.as_ref(), &lights);
-        let cam = &camera.camera;
-        let [w, h] = cam.resolution;
-        ctx.detail(format!("Rendering image ({w} {h}) ({n} x {n})"));
-        let draws = n * n * if randomize { 3 } else { 1 };
+        let [w, h] = shot.camera.resolution;
+        ctx.detail(format!("Rendering image ({w} {h}) ({n} x {n})", n = shot.n));
+        if !want_t && !want_l {
+            if let Some(image) = super::light_images::render(ctx, &shot, &lights)? {
+                return Ok(Arc::new(image));
+            }
+        }
+        let rows = shot.rows(ctx, Scratch::default, |scratch, rays| {
+            let (mut l, mut a) = ([0.0f32; 3], [0.0f32; 3]);
+            let (mut tfs, mut lfs) = (Vec::new(), Vec::new());
+            rays(&mut |mut ray: RayState| {
+                ray.deep_transmittance = want_t;
+                ray.deep_luminance = want_l;
+                let r = shot.raymarcher.integrate(&ray, shot.volume, &lights, scratch);
+                for c in 0..3 {
+                    l[c] += r.luminance[c];
+                    a[c] += 1.0 - r.transmittance[c];
+                }
+                tfs.extend(r.deep_t);
+                lfs.extend(r.deep_l);
+            });
+            let (l, alpha) = shot.average(l, a);
+            let avg = |c: Vec<ColorCurve>| (!c.is_empty()).then(|| ColorCurve::average(&c));
+            ([l[0], l[1], l[2], alpha], avg(tfs), avg(lfs))
+        })?;
+        Ok(Arc::new(assemble(w, h, rows, want_t, want_l)))
+    }
+
+    fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
+        Ok(Arc::new(decode_image(dec)?))
+    }
+}
+
+/// What every ray of a render shares.
+pub(super) struct Shot<'a> {
+    pub camera: &'a Camera,
+    pub volume: &'a dyn Volume,
+    pub raymarcher: Raymarcher,
+    /// N: N² rays per pixel.
+    pub n: usize,
+    pub randomize: bool,
+}
+
+/// A pixel's rays, given one at a time to the callback.
+pub(super) type PixelRays<'r> = &'r mut dyn FnMut(&mut dyn FnMut(RayState));
+
+impl Shot<'_> {
+    /// Renders rows in parallel: `pixel` gets each pixel's rays (PVR's order: N²
+    /// sub-samples stratified in time, from the renderer's Rand48(0) stream, each row
+    /// starting where the sequential loop would be) and returns the pixel's value.
+    /// `init` makes each row's working state (scratch buffers), reused across its pixels.
+    pub fn rows<S, P: Send>(
+        &self,
+        ctx: &ComputeCtx,
+        init: impl Fn() -> S + Sync,
+        pixel: impl Fn(&mut S, PixelRays) -> P + Sync,
+    ) -> Result<Vec<Vec<P>>, NodeError> {
+        let [w, h] = self.camera.resolution;
+        let n = self.n;
+        let draws = n * n * if self.randomize { 3 } else { 1 };
         let done = AtomicU64::new(0);
-        type Px = ([f32; 4], Option<ColorCurve>, Option<ColorCurve>);
-        let rows: Vec<Vec<Px>> = (0..h)
+        let rows = (0..h)
             .into_par_iter()
             .map(|y| {
                 if ctx.cancelled() {
                     return Vec::new();
                 }
-                let mut scratch = Scratch::default();
                 let mut rng = Rand48::new(0);
                 rng.skip((y * w * draws) as u64);
+                let mut state = init();
                 let row = (0..w)
                     .map(|x| {
-                        let (mut l, mut a) = ([0.0f32; 3], [0.0f32; 3]);
-                        let (mut tfs, mut lfs) = (Vec::new(), Vec::new());
-                        for ix in 0..n {
-                            for iy in 0..n {
-                                let (mut sx, mut sy) = (x as f64 + 0.5, y as f64 + 0.5);
-                                if randomize {
-                                    sx += rng.nextf() - 0.5;
-                                    sy += rng.nextf() - 0.5;
+                        pixel(&mut state, &mut |f: &mut dyn FnMut(RayState)| {
+                            for ix in 0..n {
+                                for iy in 0..n {
+                                    f(self.ray(x, y, ix + iy * n, &mut rng));
                                 }
-                                let time = ((ix + iy * n) as f64 + rng.nextf()) / (n * n) as f64;
-                                let origin = cam.position_at(time);
-                                let target = cam.raster_to_world(DVec3::new(sx, sy, 1.0), time);
-                                let mut ray = RayState::primary(origin, (target - origin).normalize_or_zero(), time);
-                                ray.deep_transmittance = want_t;
-                                ray.deep_luminance = want_l;
-                                let r = rm.integrate(&ray, volume.as_ref(), &lights, &mut scratch);
-                                for c in 0..3 {
-                                    l[c] += r.luminance[c];
-                                    a[c] += 1.0 - r.transmittance[c];
-                                }
-                                tfs.extend(r.deep_t);
-                                lfs.extend(r.deep_l);
                             }
-                        }
-                        let k = 1.0 / (n * n) as f32;
-                        let (l, a) = (l.map(|v| v * k), a.map(|v| v * k));
-                        let alpha = (a[0] + a[1] + a[2]) / 3.0;
-                        let avg = |c: Vec<ColorCurve>| (!c.is_empty()).then(|| ColorCurve::average(&c));
-                        ([l[0], l[1], l[2], alpha], avg(tfs), avg(lfs))
+                        })
                     })
                     .collect();
                 ctx.progress(done.fetch_add(1, Ordering::Relaxed) + 1, h as u64);
@@ -212,11 +250,28 @@ impl NodeType for RenderNode {
             })
             .collect();
         ctx.check_cancel()?;
-        Ok(Arc::new(assemble(w, h, rows, want_t, want_l)))
+        Ok(rows)
     }
 
-    fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
-        Ok(Arc::new(decode_image(dec)?))
+    /// Sub-sample `i` of pixel (x, y).
+    fn ray(&self, x: usize, y: usize, i: usize, rng: &mut Rand48) -> RayState {
+        let (mut sx, mut sy) = (x as f64 + 0.5, y as f64 + 0.5);
+        if self.randomize {
+            sx += rng.nextf() - 0.5;
+            sy += rng.nextf() - 0.5;
+        }
+        let time = (i as f64 + rng.nextf()) / (self.n * self.n) as f64;
+        let origin = self.camera.position_at(time);
+        let target = self.camera.raster_to_world(DVec3::new(sx, sy, 1.0), time);
+        RayState::primary(origin, (target - origin).normalize_or_zero(), time)
+    }
+
+    /// A pixel's mean luminance and alpha from its sums over the N² rays (alpha is the
+    /// mean of 1 − T over the channels).
+    pub fn average(&self, l: [f32; 3], a: [f32; 3]) -> ([f32; 3], f32) {
+        let k = 1.0 / (self.n * self.n) as f32;
+        let a = a.map(|v| v * k);
+        (l.map(|v| v * k), (a[0] + a[1] + a[2]) / 3.0)
     }
 }
 

@@ -202,6 +202,11 @@ impl NodeType for TransmittanceMapNode {
         }
     }
 
+    /// The map is the same for any intensity of its light.
+    fn lighting_invariant(&self) -> bool {
+        true
+    }
+
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let light = input_light(ctx)?;
         let setup = MapSetup::from_ctx(ctx, &light)?;

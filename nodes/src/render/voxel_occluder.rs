@@ -98,6 +98,11 @@ impl NodeType for VoxelOcclusionNode {
         }
     }
 
+    /// The occlusion buffer is the same for any intensity of its light.
+    fn lighting_invariant(&self) -> bool {
+        true
+    }
+
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let (tracer, _) = Tracer::from_ctx(ctx)?;
         let mut buf = VoxelBuffer::dense(tracer.mapping.clone());
