@@ -81,6 +81,9 @@ pub struct Camera {
     /// Every time sample has the same camera-to-world matrix (a still camera), so every
     /// derived matrix repeats too.
     still: bool,
+    /// Every world→camera matrix has the last row (0, 0, 0, 1) exactly: projecting by it
+    /// divides by exactly 1, so an affine transform gives the same bits without dividing.
+    w2c_affine: bool,
 }
 
 impl Camera {
@@ -105,6 +108,7 @@ impl Camera {
             screen_to_raster: DMat4::IDENTITY,
             raster_to_screen: DMat4::IDENTITY,
             still: true,
+            w2c_affine: false,
         };
         c.recompute();
         c
@@ -153,24 +157,33 @@ impl Camera {
             }
         }
         self.still = self.camera_to_world.windows(2).all(|w| w[0] == w[1]);
+        self.w2c_affine = self.world_to_camera.iter().all(|m| m.row(3) == glam::DVec4::W);
     }
 
     /// PVR `Camera::transformPoint`: transform by the two nearest time samples, lerp.
     fn transform(&self, p: DVec3, m: &[DMat4], time: f64) -> DVec3 {
+        self.transform_by(p, m, time, false)
+    }
+
+    /// `transform`; `affine` (every matrix's last row is (0, 0, 0, 1)) skips the divide by
+    /// w = 1, which changes no bit of a finite point.
+    #[inline]
+    fn transform_by(&self, p: DVec3, m: &[DMat4], time: f64, affine: bool) -> DVec3 {
+        let apply = |m: &DMat4| if affine { m.transform_point3(p) } else { m.project_point3(p) };
         let n = self.time_samples;
         // A still camera's samples are equal matrices: project once. (The lerp of a
         // point with itself can differ from it in the last bit; the point itself is
         // what a still camera means.)
         if n == 1 || self.still {
-            return m[0].project_point3(p);
+            return apply(&m[0]);
         }
         let step = 1.0 / (n - 1) as f32 as f64;
         let slice = time / step;
         let first = (slice.floor().max(0.0) as usize).min(n - 1);
         let second = (slice.ceil().max(0.0) as usize).min(n - 1);
         let f = slice - first as f64;
-        let a = m[first].project_point3(p);
-        let b = m[second].project_point3(p);
+        let a = apply(&m[first]);
+        let b = apply(&m[second]);
         a * (1.0 - f) + b * f
     }
 
@@ -179,7 +192,7 @@ impl Camera {
     }
 
     pub fn world_to_camera(&self, p: DVec3, time: f64) -> DVec3 {
-        self.transform(p, &self.world_to_camera, time)
+        self.transform_by(p, &self.world_to_camera, time, self.w2c_affine)
     }
 
     pub fn camera_to_world(&self, p: DVec3, time: f64) -> DVec3 {
@@ -260,6 +273,28 @@ impl Camera {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn affine_world_to_camera_gives_the_projected_bits() {
+        let rot = euler_xyz(DVec3::new(-0.61, -0.785, 0.2));
+        let cam = Camera::new(
+            Projection::Perspective { fov_degrees: 20.0, near: 1.0, far: 100.0 },
+            Curve::constant(DVec3::new(-10.0, 10.0, 10.0)),
+            Curve::constant(rot),
+            [256, 256],
+            2,
+        );
+        assert!(cam.w2c_affine);
+        let mut rng = crate::util::rand::Rand48::new(2);
+        for _ in 0..10_000 {
+            let p = DVec3::new(rng.nextf_range(-9.0, 9.0), rng.nextf_range(-9.0, 9.0), rng.nextf_range(-9.0, 9.0));
+            let want = cam.world_to_camera[0].project_point3(p);
+            assert_eq!(
+                cam.world_to_camera(p, rng.nextf()).to_array().map(f64::to_bits),
+                want.to_array().map(f64::to_bits)
+            );
+        }
+    }
 
     fn persp(pos: DVec3) -> Camera {
         Camera::new(

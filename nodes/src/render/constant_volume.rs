@@ -29,6 +29,10 @@ pub struct ConstantVolume {
     physical: [Option<[f32; 3]>; 3],
     max_attr: f32,
     phase: Phase,
+    /// A still volume's world bounds, padded past rounding: points outside are outside
+    /// the box, found with six compares instead of a transform (many volumes in one
+    /// composite each reject most samples).
+    cull: Option<BBox>,
 }
 
 fn lerp_matrices(s: &[(f64, DMat4)], t: f64) -> DMat4 {
@@ -49,19 +53,46 @@ fn lerp_matrices(s: &[(f64, DMat4)], t: f64) -> DMat4 {
     DMat4::from_cols_array(&out)
 }
 
+/// The world bounds of the unit cube under `ls_to_ws`, padded by 1e-9 of their size and
+/// distance from the origin: far more than the rounding of a world→local transform, so a
+/// point outside them is outside the cube exactly. `None` for a non-finite matrix.
+fn padded_bounds(ls_to_ws: &DMat4) -> Option<BBox> {
+    let mut b = BBox::EMPTY;
+    for c in (BBox { min: DVec3::ZERO, max: DVec3::ONE }).corners() {
+        b.extend(ls_to_ws.transform_point3(c));
+    }
+    let pad = 1e-9 * ((b.max - b.min).max_element() + b.max.abs().max(b.min.abs()).max_element());
+    (b.min.is_finite() && b.max.is_finite() && pad.is_finite())
+        .then(|| BBox { min: b.min - DVec3::splat(pad), max: b.max + DVec3::splat(pad) })
+}
+
 impl ConstantVolume {
     pub fn new(p: &Params) -> ConstantVolume {
         let s = samples(p.get("transform").unwrap_or(&J::Null));
         let attrs = parse_attributes(p);
         let max_attr = attrs.iter().flat_map(|(_, c)| c.iter().copied()).fold(0.0f32, f32::max);
+        let ls_to_ws: Vec<DMat4> = s.iter().map(|(_, m)| *m).collect();
         ConstantVolume {
             ws_to_ls: s.iter().map(|(t, m)| (*t, m.inverse())).collect(),
-            ls_to_ws: s.iter().map(|(_, m)| *m).collect(),
+            cull: (ls_to_ws.len() == 1).then(|| padded_bounds(&ls_to_ws[0])).flatten(),
+            ls_to_ws,
             physical: physical_attrs(&attrs),
             attrs,
             max_attr,
             phase: p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic),
         }
+    }
+
+    /// Whether `ws_p` is in the box at `time`: its world→local image lies in [0, 1]³.
+    #[inline]
+    fn inside(&self, ws_p: DVec3, time: f64) -> bool {
+        if let Some(b) = &self.cull {
+            if ws_p.cmplt(b.min).any() || ws_p.cmpgt(b.max).any() {
+                return false;
+            }
+        }
+        let ls = self.world_to_local(time).transform_point3(ws_p);
+        ls.min_element() >= 0.0 && ls.max_element() <= 1.0
     }
 
     #[inline]
@@ -82,8 +113,7 @@ impl Volume for ConstantVolume {
     #[inline]
     fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
         let Some((_, v)) = self.attrs.iter().find(|(a, _)| *a == attr) else { return [0.0; 3] };
-        let ls = self.world_to_local(time).transform_point3(ws_p);
-        if ls.min_element() >= 0.0 && ls.max_element() <= 1.0 {
+        if self.inside(ws_p, time) {
             *v
         } else {
             [0.0; 3]
@@ -98,8 +128,7 @@ impl Volume for ConstantVolume {
         if vals.iter().all(Option::is_none) {
             return out;
         }
-        let ls = self.world_to_local(time).transform_point3(ws_p);
-        if ls.min_element() >= 0.0 && ls.max_element() <= 1.0 {
+        if self.inside(ws_p, time) {
             for (o, v) in out.iter_mut().zip(vals) {
                 if let Some(v) = v {
                     *o = v;
@@ -193,6 +222,28 @@ mod tests {
             json!({"transform": {"scale": 2.0}, "attributes": {"absorption": sigma}}),
         );
         ConstantVolume::new(&p)
+    }
+
+    #[test]
+    fn culling_by_bounds_never_changes_inside() {
+        let p = crate::testing::params(
+            &ConstantVolumeNode.decl(),
+            json!({"transform": {"translate": [0.3, -2.0, 1.0], "rotate_radians": [0.7, 2.1, -0.4], "scale": [0.2, 3.0, 1.1]}}),
+        );
+        let v = ConstantVolume::new(&p);
+        assert!(v.cull.is_some());
+        let uncull = ConstantVolume { cull: None, ..ConstantVolume::new(&p) };
+        let mut rng = crate::util::rand::Rand48::new(5);
+        let (mut inside, m) = (0, v.ls_to_ws[0]);
+        for i in 0..200_000 {
+            // Around the box and on its faces and corners (local coordinates 0 and 1).
+            let mut ls = DVec3::new(rng.nextf_range(-0.2, 1.2), rng.nextf_range(-0.2, 1.2), rng.nextf_range(-0.2, 1.2));
+            ls[i % 3] = [0.0, 1.0][i % 2];
+            let ws = m.transform_point3(ls);
+            assert_eq!(v.inside(ws, 0.0), uncull.inside(ws, 0.0), "at {ws}");
+            inside += v.inside(ws, 0.0) as usize;
+        }
+        assert!(inside > 10_000, "{inside}");
     }
 
     #[test]

@@ -33,7 +33,11 @@ impl From<&ColorCurve> for LookupCurve {
         let s = &c.samples;
         let n = s.len();
         let grey = s.iter().all(|(_, v)| v[0] == v[1] && v[1] == v[2]);
-        let mut data: Vec<f32> = s.iter().map(|x| x.0).collect();
+        // Exactly the words it will hold (positions, values, scale, guide): no regrowth
+        // and no shrinking copy in `into_boxed_slice`.
+        let words = n * if grey { 2 } else { 4 } + 1 + (n + 1).div_ceil(4);
+        let mut data: Vec<f32> = Vec::with_capacity(words);
+        data.extend(s.iter().map(|x| x.0));
         if grey {
             data.extend(s.iter().map(|x| x.1[0]));
         } else {
