@@ -40,6 +40,17 @@ impl Interpolation {
     }
 
     #[inline]
+    /// How far from a voxel-space point the voxels it reads can lie, per axis: every
+    /// voxel read has its cell within `reach` of the point (nearest 1, trilinear 1.5,
+    /// the 4³ kernels 2.5). `Occupancy` tiles are sized from the largest.
+    pub const fn reach(self) -> f64 {
+        match self {
+            Interpolation::None => 1.0,
+            Interpolation::Linear => 1.5,
+            _ => 2.5,
+        }
+    }
+
     pub fn sample(self, buf: &VoxelBuffer, vs: DVec3) -> V3f {
         match self {
             Interpolation::None => {

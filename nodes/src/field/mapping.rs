@@ -116,7 +116,7 @@ impl Mapping {
         matches!(self.kind, Kind::Frustum { .. })
     }
 
-    fn res_f(&self) -> DVec3 {
+    pub fn res_f(&self) -> DVec3 {
         DVec3::new(self.res[0] as f64, self.res[1] as f64, self.res[2] as f64)
     }
 
@@ -135,6 +135,16 @@ impl Mapping {
         match &self.kind {
             Kind::Uniform { world_to_local, .. } => world_to_local.transform_point3(ws),
             Kind::Frustum { ws_to_lps, .. } => ws_to_lps[0].project_point3(ws),
+        }
+    }
+
+    /// The world → local matrix at a shutter time, as `world_to_local_at` applies it
+    /// (projectively for frustum mappings).
+    pub fn world_to_local_matrix_at(&self, time: f64) -> DMat4 {
+        match &self.kind {
+            Kind::Uniform { world_to_local, .. } => *world_to_local,
+            Kind::Frustum { lps_to_ws, moving: true, .. } => lerp_matrix(lps_to_ws, time).inverse(),
+            Kind::Frustum { ws_to_lps, .. } => ws_to_lps[0],
         }
     }
 

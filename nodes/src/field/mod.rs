@@ -4,6 +4,7 @@ pub mod buffer;
 pub mod buffer_file;
 pub mod interp;
 pub mod mapping;
+pub mod occupancy;
 pub mod vdb;
 
 pub use buffer::VoxelBuffer;

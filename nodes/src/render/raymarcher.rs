@@ -341,6 +341,7 @@ fn in_scatter<S: LumSink>(
 pub struct Scratch {
     raw: Vec<Interval>,
     split: Vec<Interval>,
+    empty: Vec<(f64, f64)>,
 }
 
 impl Scratch {
@@ -358,6 +359,16 @@ impl Scratch {
         volume.intersect(ray, &mut self.raw);
         split_intervals(&self.raw, &mut self.split);
         &self.split
+    }
+
+    /// `intervals`, and the ranges of the ray where the volume is exactly zero.
+    pub fn intervals_and_empty(&mut self, ray: &RayState, volume: &dyn Volume) -> (&[Interval], &[(f64, f64)]) {
+        self.intervals(ray, volume);
+        self.empty.clear();
+        if !self.split.is_empty() {
+            volume.empty_ranges(ray, &self.split, &mut self.empty);
+        }
+        (&self.split, &self.empty)
     }
 }
 
@@ -426,13 +437,15 @@ impl UniformRaymarcher {
         scratch: &mut Scratch,
         sink: &mut S,
     ) -> IntegrationResult {
-        let intervals = scratch.intervals(ray, volume);
+        let (intervals, empty) = scratch.intervals_and_empty(ray, volume);
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
         let mut deep = DeepCurves::start(ray, first.t0);
         let sampler = BoundSampler::new(self.sampler, volume);
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
+        // The first empty range not yet behind the samples.
+        let mut next_empty = 0;
         'intervals: for iv in intervals {
             let t_start = iv.t0.max(ray.t_min);
             let t_end = iv.t1.min(ray.t_max);
@@ -443,7 +456,19 @@ impl UniformRaymarcher {
                 continue;
             }
             while t0 < t_end {
-                let ws_p = ray.at((t0 + t1) * 0.5);
+                let t_mid = (t0 + t1) * 0.5;
+                while next_empty < empty.len() && empty[next_empty].1 <= t_mid {
+                    next_empty += 1;
+                }
+                if next_empty < empty.len() && empty[next_empty].0 <= t_mid {
+                    // Exactly zero here (Volume::empty_ranges): the sample would change
+                    // nothing but add a point to the deep curve.
+                    deep.push(t1, t_e, sink.total());
+                    t0 = t1;
+                    t1 = t_end.min(t1 + base);
+                    continue;
+                }
+                let ws_p = ray.at(t_mid);
                 let dt = t1 - t0;
                 let hold = if use_holdout { volume.sample(Attr::Holdout, ws_p, ray.time) } else { [0.0; 3] };
                 let mut se = sampler.sample_into(ray, ws_p, volume, lights, sink);

@@ -107,6 +107,11 @@ pub trait Volume: Send + Sync {
         let l = if emission { self.sample(Attr::Emission, ws_p, time) } else { [0.0; 3] };
         [sa, l, self.sample(Attr::Scattering, ws_p, time)]
     }
+    /// Appends ranges (t_a, t_b) of the ray inside `intervals` (this volume's, split,
+    /// in order), in order, where the volume is exactly zero in every attribute (none
+    /// when unknown). The raymarcher steps over samples there without taking them,
+    /// which changes no bit.
+    fn empty_ranges(&self, _ray: &RayState, _intervals: &[Interval], _out: &mut Vec<(f64, f64)>) {}
     /// Whether the volume has this attribute at all (lets samplers skip work).
     fn has(&self, attr: Attr) -> bool;
     /// Appends the intervals where the ray overlaps the volume.

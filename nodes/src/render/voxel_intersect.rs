@@ -10,6 +10,7 @@ use glam::DVec3;
 use super::volume::{Interval, RayState};
 use crate::field::buffer::Blocks;
 use crate::field::mapping::Mapping;
+use crate::field::occupancy::{Occupancy, TILE};
 use crate::field::VoxelBuffer;
 use crate::util::bbox::{intersect_box, BBox};
 
@@ -224,6 +225,70 @@ pub fn optimize_frustum(
         out.push(interval(start_run, last));
     }
     true
+}
+
+/// Empty-space skipping inside intervals, for any ray (shadow rays of frustum buffers
+/// have no optimiser): appends the parts of [t0, t1] where the ray crosses clear tiles
+/// ([`Occupancy`]), merged and in order. Every sample there is exactly 0.
+///
+/// Local space is a projective image of world space (a frustum mapping's perspective),
+/// so the ray is a line there too: homogeneous h(t) = A + t·B with A = M·(o, 1) and
+/// B = M·(d, 0), and each voxel coordinate res·(A_a + t·B_a)/(A_w + t·B_w) moves
+/// monotonically (its derivative has the constant sign of B_a·A_w − A_a·B_w) while w
+/// stays positive. The walk is Amanatides–Woo over 4³ tiles, with each tile face's t
+/// solved from that relation.
+pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {
+    let m = &buf.mapping;
+    let mat = m.world_to_local_matrix_at(ray.time);
+    let (ha, hb) = (mat * ray.origin.extend(1.0), mat * ray.dir.extend(0.0));
+    let w = |t: f64| ha.w + t * hb.w;
+    if !(w(t0) > 0.0 && w(t1) > 0.0 && t0 < t1) {
+        return;
+    }
+    let res = m.res_f();
+    let tile = TILE as f64;
+    let vs0 = [0, 1, 2].map(|a| res[a] * (ha[a] + t0 * hb[a]) / w(t0));
+    let mut idx = [0, 1, 2].map(|a| ((vs0[a] / tile).floor().max(0.0) as i64).min(occ.tres[a] as i64 - 1));
+    let sgn = [0, 1, 2].map(|a| {
+        let slope = hb[a] * ha.w - ha[a] * hb.w;
+        (slope > 0.0) as i64 - (slope < 0.0) as i64
+    });
+    // The t where the ray reaches voxel coordinate c on axis a: res·(A_a + t·B_a) = c·w(t).
+    let face_t = |a: usize, i: i64| {
+        if sgn[a] == 0 {
+            return f64::INFINITY;
+        }
+        let c = (i + (sgn[a] > 0) as i64) as f64 * tile / res[a];
+        (c * ha.w - ha[a]) / (hb[a] - c * hb.w)
+    };
+    let mut next = [0, 1, 2].map(|a| face_t(a, idx[a]));
+    let mut t = t0;
+    let limit = occ.tres.iter().sum::<usize>() + 3;
+    for _ in 0..limit {
+        let a = if next[0] < next[1] && next[0] < next[2] {
+            0
+        } else if next[1] < next[2] {
+            1
+        } else {
+            2
+        };
+        let end = next[a].min(t1);
+        if end > t && occ.is_clear(idx[0] as usize, idx[1] as usize, idx[2] as usize) {
+            match out.last_mut() {
+                Some(last) if last.1 == t => last.1 = end,
+                _ => out.push((t, end)),
+            }
+        }
+        if next[a] >= t1 || next[a].is_nan() {
+            return;
+        }
+        t = next[a].max(t);
+        idx[a] += sgn[a];
+        if idx[a] < 0 || idx[a] >= occ.tres[a] as i64 {
+            return;
+        }
+        next[a] = face_t(a, idx[a]);
+    }
 }
 
 #[cfg(test)]

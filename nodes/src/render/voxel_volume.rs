@@ -10,7 +10,7 @@
 //! Sampling reads 0 outside the continuous data window [0, res − 1] (PVR's last
 //! half-voxel cut-off). Intervals: the local unit box, one voxel per step.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use glam::DVec3;
 use pvr_engine::{
@@ -22,6 +22,7 @@ use super::phase::{phase_param, Phase};
 use super::volume::{attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RayState, Volume, VolumeValue};
 use super::voxel_intersect;
 use crate::field::interp::{in_bounds, Interpolation};
+use crate::field::occupancy::Occupancy;
 use crate::field::VoxelBuffer;
 use crate::util::bbox::BBox;
 
@@ -67,6 +68,8 @@ pub struct VoxelVolume {
     interp: Interpolation,
     /// Empty-space optimisation: on when asked for and the buffer is sparse.
     eso: bool,
+    /// Clear tiles, for stepping over empty space inside intervals.
+    occupancy: OnceLock<Occupancy>,
     phase: Phase,
     params: Map<String, J>,
 }
@@ -95,7 +98,8 @@ impl VoxelVolume {
         let phase = p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic);
         let eso = p.bool("empty_space_optimization") && buffer.is_sparse();
         let physical = physical_attrs(&attrs);
-        VoxelVolume { buffer, attrs, physical, interp, eso, phase, params: p.values.clone() }
+        let occupancy = OnceLock::new();
+        VoxelVolume { buffer, attrs, physical, interp, eso, occupancy, phase, params: p.values.clone() }
     }
 
     fn scale(&self, attr: Attr) -> Option<[f32; 3]> {
@@ -156,6 +160,25 @@ impl Volume for VoxelVolume {
             }
             (true, Some(blocks)) => voxel_intersect::optimize_uniform(&self.buffer, blocks, ray, iv, out),
             _ => out.push(iv),
+        }
+    }
+
+    /// Exactly zero in the buffer's clear tiles (the map is built on first use). Runs of
+    /// touching intervals are walked once; runs too short to skip much are not walked.
+    fn empty_ranges(&self, ray: &RayState, intervals: &[Interval], out: &mut Vec<(f64, f64)>) {
+        const MIN_STEPS: f64 = 12.0;
+        let mut i = 0;
+        while i < intervals.len() {
+            let (t0, mut t1, mut steps) = (intervals[i].t0, intervals[i].t1, 0.0);
+            while i < intervals.len() && intervals[i].t0 <= t1 {
+                t1 = t1.max(intervals[i].t1);
+                steps += (intervals[i].t1 - intervals[i].t0) / intervals[i].step;
+                i += 1;
+            }
+            if steps >= MIN_STEPS {
+                let occupancy = self.occupancy.get_or_init(|| Occupancy::of(&self.buffer));
+                voxel_intersect::empty_ranges(&self.buffer, occupancy, ray, t0, t1, out);
+            }
         }
     }
 
@@ -291,5 +314,119 @@ mod tests {
         assert_eq!(out.len(), 1);
         assert_eq!((out[0].t0, out[0].t1), (1.0, 2.0));
         assert!((out[0].step - 0.25).abs() < 1e-12);
+    }
+}
+
+#[cfg(test)]
+mod skipping_tests {
+    use super::*;
+    use crate::render::light::{Light, NullOccluder};
+    use crate::render::raymarcher::{Scratch, UniformRaymarcher};
+    use crate::testing::eval_graph;
+    use crate::util::rand::Rand48;
+
+    /// The same volume without empty ranges: every sample taken.
+    struct NoSkip(Arc<dyn Volume>);
+
+    impl Volume for NoSkip {
+        fn type_name(&self) -> &'static str {
+            "NoSkip"
+        }
+        fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
+            self.0.sample(attr, ws_p, time)
+        }
+        fn sample_physical(&self, ws_p: DVec3, time: f64, a: bool, e: bool) -> [[f32; 3]; 3] {
+            self.0.sample_physical(ws_p, time, a, e)
+        }
+        fn has(&self, attr: Attr) -> bool {
+            self.0.has(attr)
+        }
+        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+            self.0.intersect(ray, out)
+        }
+        fn ws_bounds(&self) -> BBox {
+            self.0.ws_bounds()
+        }
+        fn phase(&self) -> &Phase {
+            self.0.phase()
+        }
+        fn info(&self) -> Vec<String> {
+            vec![]
+        }
+    }
+
+    /// Two pyroclastic balls far apart, modeled sparse in a uniform and in a frustum
+    /// buffer, and dense: empty space between and around them (block-level empty-space
+    /// optimisation off, so that intervals cross it).
+    fn volumes() -> Vec<Arc<dyn Volume>> {
+        let modeler = [
+            json!({"resolution": 48, "structure": "sparse", "block_size": 8}),
+            json!({"mapping": "frustum", "structure": "sparse", "block_size": 8, "resolution": [40, 32, 24]}),
+            json!({"resolution": 40}),
+        ];
+        modeler
+            .into_iter()
+            .map(|m| {
+                let g = json!({"format": "pvr-graph/1", "nodes": {
+                    "points": {"type": "Particles", "params": {"points": {"P": [[-1, -0.5, 0], [1, 0.5, -0.3]]}}},
+                    "ball": {"type": "PyroclasticPoint", "inputs": {"geometry": "points"},
+                             "params": {"radius": 0.3, "density": 3.0, "amplitude": 0.6, "scale": 0.6}},
+                    "camera": {"type": "PerspectiveCamera", "params": {"position": [0, 0, 5], "fov": 30.0, "resolution": [40, 32]}},
+                    "density": {"type": "Modeler", "inputs": {"primitives": ["ball"], "camera": "camera"}, "params": m},
+                    "volume": {"type": "VoxelVolume", "inputs": {"buffer": "density"},
+                               "params": {"attributes": {"scattering": [1, 0.5, 2], "emission": 0.3},
+                                          "empty_space_optimization": false}}}});
+                as_volume(&eval_graph(g, &["volume"])[0]).unwrap()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn skipped_samples_are_zero_and_skipping_changes_no_bit() {
+        let light = Arc::new(Light {
+            kind: "PointLight",
+            position: DVec3::new(3.0, 4.0, 5.0),
+            cone: None,
+            intensity: [1.0; 3],
+            falloff: false,
+            direction: None,
+            occluder: Arc::new(NullOccluder),
+        });
+        let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
+        let mut rng = Rand48::new(17);
+        let mut scratch = Scratch::default();
+        for volume in volumes() {
+            let plain = NoSkip(volume.clone());
+            let (mut skipped, mut marched) = (0.0, 0.0);
+            for i in 0..400 {
+                let dir = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5).normalize();
+                let target = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5) * 2.0;
+                let mut ray = RayState::primary(target - dir * 4.0, dir, 0.0);
+                if i % 2 == 1 {
+                    ray.depth = 1;
+                    ray.transmittance_only = true;
+                }
+                ray.deep_transmittance = true;
+                let lights = if i % 2 == 0 { vec![light.clone()] } else { vec![] };
+                let a = rm.integrate(&ray, volume.as_ref(), &lights, &mut scratch);
+                let b = rm.integrate(&ray, &plain, &lights, &mut scratch);
+                assert_eq!(a.luminance.map(f32::to_bits), b.luminance.map(f32::to_bits), "ray {i}");
+                assert_eq!(a.transmittance.map(f32::to_bits), b.transmittance.map(f32::to_bits), "ray {i}");
+                assert_eq!(a.deep_t, b.deep_t, "ray {i}");
+                let (intervals, empty) = scratch.intervals_and_empty(&ray, volume.as_ref());
+                marched += intervals.iter().map(|iv| iv.t1 - iv.t0).sum::<f64>();
+                for &(t0, t1) in empty {
+                    assert!(t0 < t1);
+                    skipped += t1 - t0;
+                    for k in 0..=20 {
+                        let p = ray.at(t0 + (t1 - t0) * k as f64 / 20.0);
+                        assert_eq!(volume.sample_physical(p, 0.0, true, true), [[0.0; 3]; 3], "ray {i} at {p}");
+                    }
+                }
+                assert!(empty.windows(2).all(|w| w[0].1 <= w[1].0), "ordered: {empty:?}");
+            }
+            // Not vacuous: a good part of every buffer's rays is skipped.
+            assert!(skipped > 0.2 * marched, "{skipped} of {marched}");
+        }
     }
 }
