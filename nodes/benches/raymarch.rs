@@ -61,6 +61,11 @@ impl Volume for Counting {
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
         self.0.intersect(ray, out)
     }
+    /// Forwarded, so that the count is of samples really taken (empty space stepped over
+    /// is not counted).
+    fn empty_ranges(&self, ray: &RayState, intervals: &[Interval], out: &mut Vec<(f64, f64)>) {
+        self.0.empty_ranges(ray, intervals, out)
+    }
     fn ws_bounds(&self) -> BBox {
         self.0.ws_bounds()
     }
