@@ -17,6 +17,7 @@ use serde_json::json;
 use super::phase::{phase_param, Phase};
 use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
 use super::voxel_volume::as_volume;
+use crate::noise::fbm::Bounded;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::{intersect_box, BBox};
 use crate::util::math::max3;
@@ -210,6 +211,21 @@ impl Volume for FractalCloud {
         [v; 3]
     }
 
+    /// Where even the largest fBm the remaining octaves allow keeps 1 − |P| + fBm below 0,
+    /// 0 without evaluating them; elsewhere `sample`'s value, bit for bit.
+    fn sample_physical_positive(&self, ws_p: DVec3, _time: f64, _a: bool, _e: bool) -> [[f32; 3]; 3] {
+        let p = [ws_p.x as f32, ws_p.y as f32, ws_p.z as f32];
+        let len = ws_p.length() as f32;
+        // A margin far above f32 rounding: below it, the density is certainly negative.
+        let below = (len - 1.0) - 1e-4 * (1.0 + len);
+        let f = match self.fbm.eval_bounded(p, below, f32::INFINITY) {
+            Bounded::Below => return [[0.0; 3]; 3],
+            Bounded::Value(f) => f,
+            Bounded::Above => self.fbm.eval(p),
+        };
+        [[0.0; 3], [0.0; 3], [(1.0 - len + f) * self.density; 3]]
+    }
+
     fn has(&self, attr: Attr) -> bool {
         attr == Attr::Scattering
     }
@@ -275,6 +291,68 @@ impl NodeType for FractalCloudNode {
 mod tests {
     use super::*;
     use crate::render::constant_volume::{ConstantVolume, ConstantVolumeNode};
+
+    /// The cloud with only `sample_physical` (every sample computed in full).
+    struct Full(FractalCloud);
+
+    impl Volume for Full {
+        fn type_name(&self) -> &'static str {
+            "Full"
+        }
+        fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
+            self.0.sample(attr, ws_p, time)
+        }
+        fn has(&self, attr: Attr) -> bool {
+            self.0.has(attr)
+        }
+        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+            self.0.intersect(ray, out)
+        }
+        fn ws_bounds(&self) -> BBox {
+            self.0.ws_bounds()
+        }
+        fn phase(&self) -> &Phase {
+            self.0.phase()
+        }
+        fn info(&self) -> Vec<String> {
+            vec![]
+        }
+    }
+
+    #[test]
+    fn fractal_cloud_skips_noise_only_where_it_changes_nothing() {
+        let cloud = |noise: &str| {
+            FractalCloud::new(&params(
+                &FractalCloudNode.decl(),
+                json!({"noise": noise, "octaves": 6.0, "lacunarity": 2.04, "density": 10.0}),
+            ))
+        };
+        let mut rng = crate::util::rand::Rand48::new(8);
+        let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
+        let mut scratch = Scratch::default();
+        for noise in ["perlin", "abs_perlin"] {
+            let (fast, full) = (cloud(noise), Full(cloud(noise)));
+            let mut zeroed = 0;
+            for _ in 0..20_000 {
+                let p = DVec3::new(rng.nextf_range(-4.0, 4.0), rng.nextf_range(-4.0, 4.0), rng.nextf_range(-4.0, 4.0));
+                let (got, want) =
+                    (fast.sample_physical_positive(p, 0.0, false, false)[2], fast.sample(Attr::Scattering, p, 0.0));
+                if got != want {
+                    assert!(got == [0.0; 3] && want[0] <= 0.0, "at {p}: {got:?} vs {want:?}");
+                    zeroed += 1;
+                }
+            }
+            assert!(zeroed > 5_000, "{zeroed}");
+            for _ in 0..40 {
+                let o = DVec3::new(rng.nextf_range(-6.0, 6.0), rng.nextf_range(-6.0, 6.0), 8.0);
+                let ray = RayState { deep_transmittance: true, ..RayState::primary(o, (-o).normalize(), 0.0) };
+                let (a, b) =
+                    (rm.integrate(&ray, &fast, &[], &mut scratch), rm.integrate(&ray, &full, &[], &mut scratch));
+                assert_eq!(a.transmittance.map(f32::to_bits), b.transmittance.map(f32::to_bits));
+                assert_eq!(a.deep_t, b.deep_t);
+            }
+        }
+    }
     use crate::render::raymarcher::{Scratch, UniformRaymarcher};
     use crate::testing::params;
 

@@ -164,11 +164,20 @@ pub struct BoundSampler {
     kind: SamplerKind,
     absorption: bool,
     emission: bool,
+    /// The caller treats values ≤ 0 as none (`Volume::sample_physical_positive`).
+    positive: bool,
 }
 
 impl BoundSampler {
     pub fn new(kind: SamplerKind, volume: &dyn Volume) -> Self {
-        BoundSampler { kind, absorption: volume.has(Attr::Absorption), emission: volume.has(Attr::Emission) }
+        let (absorption, emission) = (volume.has(Attr::Absorption), volume.has(Attr::Emission));
+        BoundSampler { kind, absorption, emission, positive: false }
+    }
+
+    /// For the UniformRaymarcher, whose updates test `max3 > 0`: a sample whose
+    /// scattering and extinction are ≤ 0 changes nothing, exactly as one of 0.
+    pub fn for_uniform(kind: SamplerKind, volume: &dyn Volume) -> Self {
+        BoundSampler { positive: true, ..BoundSampler::new(kind, volume) }
     }
 
     /// Sampler output at `ws_p`: (luminance, extinction).
@@ -204,7 +213,11 @@ impl BoundSampler {
                 d
             }
             SamplerKind::Physical => {
-                let [sa, l, ss] = volume.sample_physical(ws_p, t, self.absorption, self.emission);
+                let [sa, l, ss] = if self.positive {
+                    volume.sample_physical_positive(ws_p, t, self.absorption, self.emission)
+                } else {
+                    volume.sample_physical(ws_p, t, self.absorption, self.emission)
+                };
                 sink.begin(l);
                 if max3(ss) > 0.0 && !ray.transmittance_only {
                     in_scatter(sink, ss, ray, ws_p, volume, lights);
@@ -440,7 +453,7 @@ impl UniformRaymarcher {
         let (intervals, empty) = scratch.intervals_and_empty(ray, volume);
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
         let mut deep = DeepCurves::start(ray, first.t0);
-        let sampler = BoundSampler::new(self.sampler, volume);
+        let sampler = BoundSampler::for_uniform(self.sampler, volume);
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);

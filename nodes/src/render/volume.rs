@@ -112,6 +112,15 @@ pub trait Volume: Send + Sync {
     /// when unknown). The raymarcher steps over samples there without taking them,
     /// which changes no bit.
     fn empty_ranges(&self, _ray: &RayState, _intervals: &[Interval], _out: &mut Vec<(f64, f64)>) {}
+    /// `sample_physical` for a consumer that treats scattering and extinction ≤ 0 as none
+    /// (the UniformRaymarcher's physical sampler lights and attenuates only where
+    /// `max3 > 0`): where absorption and scattering are certainly ≤ 0 and emission is 0,
+    /// a volume may return 0 without computing them. Composites must not call it on their children (a sum of signed
+    /// values is not the sum of clamped ones), so by default it is `sample_physical`.
+    #[inline]
+    fn sample_physical_positive(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
+        self.sample_physical(ws_p, time, absorption, emission)
+    }
     /// Whether the volume has this attribute at all (lets samplers skip work).
     fn has(&self, attr: Attr) -> bool;
     /// Appends the intervals where the ray overlaps the volume.
