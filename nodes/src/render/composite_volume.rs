@@ -26,13 +26,25 @@ pub struct CompositeVolume {
     children: Vec<Arc<dyn Volume>>,
     /// Per child: has absorption, emission, scattering (children never change).
     has: Vec<[bool; 3]>,
+    /// Per child: the box outside which it is 0 (`Volume::zero_outside`). A point outside
+    /// is not asked for (it would add exact zeros), which saves a call per child.
+    bounds: Vec<Option<BBox>>,
 }
 
 impl CompositeVolume {
     pub fn new(children: Vec<Arc<dyn Volume>>) -> Self {
         let has =
             children.iter().map(|c| [Attr::Absorption, Attr::Emission, Attr::Scattering].map(|a| c.has(a))).collect();
-        CompositeVolume { children, has }
+        let bounds = children.iter().map(|c| c.zero_outside()).collect();
+        CompositeVolume { children, has, bounds }
+    }
+
+    /// The children that may be nonzero at `ws_p`, with their attribute flags.
+    #[inline]
+    fn near(&self, ws_p: DVec3) -> impl Iterator<Item = (&Arc<dyn Volume>, &[bool; 3])> {
+        let outside =
+            move |b: &Option<BBox>| b.as_ref().is_some_and(|b| ws_p.cmplt(b.min).any() || ws_p.cmpgt(b.max).any());
+        self.children.iter().zip(&self.has).zip(&self.bounds).filter(move |(_, b)| !outside(b)).map(|(c, _)| c)
     }
 }
 
@@ -44,7 +56,7 @@ impl Volume for CompositeVolume {
     #[inline]
     fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
         let mut out = [0.0f32; 3];
-        for c in self.children.iter().filter(|c| c.has(attr)) {
+        for (c, _) in self.near(ws_p).filter(|(c, _)| c.has(attr)) {
             let v = c.sample(attr, ws_p, time);
             for k in 0..3 {
                 out[k] += v[k];
@@ -57,7 +69,7 @@ impl Volume for CompositeVolume {
     /// `sample` makes).
     fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
         let mut out = [[0.0f32; 3]; 3];
-        for (c, has) in self.children.iter().zip(&self.has) {
+        for (c, has) in self.near(ws_p) {
             let want = [absorption && has[0], emission && has[1], has[2]];
             if !want.contains(&true) {
                 continue;
@@ -97,7 +109,7 @@ impl Volume for CompositeVolume {
     /// PVR `Phase::Composite`: Σ pᵢ·wᵢ / Σ wᵢ with wᵢ the child's scattering here.
     fn phase_at(&self, ws_p: DVec3, time: f64, cos_theta: f32) -> f32 {
         let (mut num, mut den) = (0.0f32, 0.0f32);
-        for (c, has) in self.children.iter().zip(&self.has) {
+        for (c, has) in self.near(ws_p) {
             let w = if has[2] { max3(c.sample(Attr::Scattering, ws_p, time)) } else { 0.0 };
             if w != 0.0 {
                 num += c.phase_at(ws_p, time, cos_theta) * w;
@@ -119,7 +131,7 @@ impl Volume for CompositeVolume {
             return cos_theta.iter().zip(out.iter_mut()).for_each(|(&c, o)| *o = self.phase_at(ws_p, time, c));
         }
         let (mut num, mut den, mut child) = ([0.0f32; MAX], 0.0f32, [0.0f32; MAX]);
-        for (c, has) in self.children.iter().zip(&self.has) {
+        for (c, has) in self.near(ws_p) {
             let w = if has[2] { max3(c.sample(Attr::Scattering, ws_p, time)) } else { 0.0 };
             if w != 0.0 {
                 c.phase_at_each(ws_p, time, cos_theta, &mut child[..n]);
@@ -361,6 +373,72 @@ mod tests {
             &ConstantVolumeNode.decl(),
             json!({"transform": {"translate": [0, 0, z], "scale": 1.0}, "attributes": attrs}),
         )))
+    }
+
+    /// A child volume without its bounds: always asked.
+    struct Unbounded(Arc<dyn Volume>);
+
+    impl Volume for Unbounded {
+        fn type_name(&self) -> &'static str {
+            "Unbounded"
+        }
+        fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
+            self.0.sample(attr, ws_p, time)
+        }
+        fn sample_physical(&self, ws_p: DVec3, time: f64, a: bool, e: bool) -> [[f32; 3]; 3] {
+            self.0.sample_physical(ws_p, time, a, e)
+        }
+        fn has(&self, attr: Attr) -> bool {
+            self.0.has(attr)
+        }
+        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+            self.0.intersect(ray, out)
+        }
+        fn ws_bounds(&self) -> BBox {
+            self.0.ws_bounds()
+        }
+        fn phase(&self) -> &Phase {
+            self.0.phase()
+        }
+        fn phase_at(&self, ws_p: DVec3, time: f64, cos_theta: f32) -> f32 {
+            self.0.phase_at(ws_p, time, cos_theta)
+        }
+        fn info(&self) -> Vec<String> {
+            vec![]
+        }
+    }
+
+    #[test]
+    fn children_outside_their_bounds_are_not_asked_and_sums_do_not_change() {
+        let mut rng = crate::util::rand::Rand48::new(4);
+        let children: Vec<Arc<dyn Volume>> = (0..12)
+            .map(|i| {
+                let p = params(
+                    &ConstantVolumeNode.decl(),
+                    json!({"transform": {"translate": [rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5],
+                                         "rotate_radians": [rng.nextf() * 6.0, rng.nextf() * 6.0, rng.nextf() * 6.0],
+                                         "scale": 0.2 + rng.nextf() * 0.5},
+                           "attributes": {"scattering": [1.0 + i as f64, 2.0, 0.5], "emission": 0.1 * i as f64},
+                           "phase": {"type": "HenyeyGreenstein", "g": 0.1 * i as f64 - 0.5}}),
+                );
+                Arc::new(ConstantVolume::new(&p)) as Arc<dyn Volume>
+            })
+            .collect();
+        assert!(children.iter().all(|c| c.zero_outside().is_some()));
+        let fast = CompositeVolume::new(children.clone());
+        let slow =
+            CompositeVolume::new(children.into_iter().map(|c| Arc::new(Unbounded(c)) as Arc<dyn Volume>).collect());
+        assert!(slow.bounds.iter().all(Option::is_none));
+        let cos = [0.3f32, -0.7, 0.95];
+        for _ in 0..20_000 {
+            let p = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5) * 1.6;
+            assert_eq!(fast.sample_physical(p, 0.0, true, true), slow.sample_physical(p, 0.0, true, true), "at {p}");
+            assert_eq!(fast.sample(Attr::Emission, p, 0.0), slow.sample(Attr::Emission, p, 0.0));
+            let (mut a, mut b) = ([0.0f32; 3], [0.0f32; 3]);
+            fast.phase_at_each(p, 0.0, &cos, &mut a);
+            slow.phase_at_each(p, 0.0, &cos, &mut b);
+            assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "at {p}");
+        }
     }
 
     /// PVR 10.8's example: A in front of B, disjoint. Rendering A with B held out plus B

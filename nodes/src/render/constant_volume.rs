@@ -142,6 +142,10 @@ impl Volume for ConstantVolume {
         self.attrs.iter().any(|(a, _)| *a == attr)
     }
 
+    fn zero_outside(&self) -> Option<BBox> {
+        self.cull.clone()
+    }
+
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
         let m = self.world_to_local(ray.time);
         let (o, d) = (m.transform_point3(ray.origin), m.transform_vector3(ray.dir));

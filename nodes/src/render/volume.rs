@@ -121,6 +121,11 @@ pub trait Volume: Send + Sync {
     fn sample_physical_positive(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
         self.sample_physical(ws_p, time, absorption, emission)
     }
+    /// A world box outside which every attribute is exactly 0 at every time (`None`:
+    /// unknown). Composites test it before asking a child.
+    fn zero_outside(&self) -> Option<BBox> {
+        None
+    }
     /// Whether the volume has this attribute at all (lets samplers skip work).
     fn has(&self, attr: Attr) -> bool;
     /// Appends the intervals where the ray overlaps the volume.
