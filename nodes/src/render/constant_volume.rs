@@ -143,7 +143,7 @@ impl Volume for ConstantVolume {
     }
 
     fn zero_outside(&self) -> Option<BBox> {
-        self.cull.clone()
+        self.cull
     }
 
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
