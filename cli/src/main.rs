@@ -129,12 +129,13 @@ fn parse_bytes(s: &str) -> Result<u64, String> {
 /// glibc's malloc raises its mmap threshold (to up to 32 MB) each time a large block is
 /// freed; from then on such blocks come from the heap, which is not given back, so every
 /// transient buffer (a cache entry's encoding, a map's rows) stays in the peak. A fixed
-/// threshold keeps large blocks mapped and returned to the system when freed.
+/// 8 MB threshold keeps large blocks mapped and returned to the system when freed, while
+/// smaller ones are reused from the heap without fresh page faults.
 fn fix_malloc_mmap_threshold() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only sets an allocator tunable; called before any threads start.
     unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 8 << 20);
     }
 }
 

@@ -29,53 +29,41 @@ impl Occupancy {
         let tres = res.map(|r| r.div_ceil(TILE));
         let n = tres.iter().product::<usize>();
         let coords = |t: usize| [t % tres[0], (t / tres[0]) % tres[1], t / (tres[0] * tres[1])];
-        let tile_of = |i: usize, j: usize, k: usize| i / TILE + tres[0] * (j / TILE + tres[1] * (k / TILE));
-        // The tiles holding a nonzero voxel, found by reading the storage in its own order.
-        let nonzero: Vec<usize> = match &buf.storage {
-            Storage::Dense(d) => (0..res[2])
-                .into_par_iter()
-                .flat_map_iter(|k| {
-                    // The slice's tiles, each noted once.
-                    let mut seen = vec![false; tres[0] * tres[1]];
-                    for j in 0..res[1] {
-                        let row = &d[res[0] * (j + res[1] * k)..][..res[0]];
-                        for (i, v) in row.iter().enumerate() {
-                            if *v != [0.0; 3] {
-                                seen[i / TILE + tres[0] * (j / TILE)] = true;
-                            }
-                        }
+        // Each tile is read until its first nonzero voxel (most nonzero tiles stop at once).
+        let zero: Vec<bool> = (0..n)
+            .into_par_iter()
+            .with_min_len(256)
+            .map(|t| {
+                let tc = coords(t);
+                let lo = tc.map(|c| c * TILE);
+                let hi = [0, 1, 2].map(|a| (lo[a] + TILE).min(res[a]));
+                match &buf.storage {
+                    Storage::Dense(d) => (lo[2]..hi[2]).all(|k| {
+                        (lo[1]..hi[1]).all(|j| {
+                            let row = res[0] * (j + res[1] * k);
+                            d[row + lo[0]..row + hi[0]].iter().all(|v| *v == [0.0; 3])
+                        })
+                    }),
+                    // A tile lies inside one block when blocks (powers of two) are ≥ 4.
+                    Storage::Sparse(b) if b.block_size() >= TILE => {
+                        let (o, m) = (b.order, b.block_size() - 1);
+                        let bi = (lo[0] >> o) + b.bres[0] * ((lo[1] >> o) + b.bres[1] * (lo[2] >> o));
+                        b.blocks[bi].as_ref().is_none_or(|block| {
+                            (lo[2]..hi[2]).all(|k| {
+                                (lo[1]..hi[1]).all(|j| {
+                                    let row = ((j & m) << o) + ((k & m) << (2 * o));
+                                    block[row + (lo[0] & m)..row + (lo[0] & m) + (hi[0] - lo[0])]
+                                        .iter()
+                                        .all(|v| *v == [0.0; 3])
+                                })
+                            })
+                        })
                     }
-                    let base = tres[0] * tres[1] * (k / TILE);
-                    seen.into_iter().enumerate().filter(|(_, s)| *s).map(move |(t, _)| base + t)
-                })
-                .collect(),
-            Storage::Sparse(b) => {
-                let (bs, o) = (b.block_size(), b.order);
-                (0..b.blocks.len())
-                    .into_par_iter()
-                    .flat_map_iter(|bi| {
-                        let mut hit = Vec::new();
-                        if let Some(block) = &b.blocks[bi] {
-                            let origin = [bi % b.bres[0], (bi / b.bres[0]) % b.bres[1], bi / (b.bres[0] * b.bres[1])];
-                            for (vi, v) in block.iter().enumerate() {
-                                let (i, j, k) = (vi & (bs - 1), (vi >> o) & (bs - 1), vi >> (2 * o));
-                                let (i, j, k) = (origin[0] * bs + i, origin[1] * bs + j, origin[2] * bs + k);
-                                if *v != [0.0; 3] && i < res[0] && j < res[1] && k < res[2] {
-                                    hit.push(tile_of(i, j, k));
-                                }
-                            }
-                        }
-                        hit.sort_unstable();
-                        hit.dedup();
-                        hit
-                    })
-                    .collect()
-            }
-        };
-        let mut zero = vec![true; n];
-        for t in nonzero {
-            zero[t] = false;
-        }
+                    Storage::Sparse(_) => (lo[2]..hi[2])
+                        .all(|k| (lo[1]..hi[1]).all(|j| (lo[0]..hi[0]).all(|i| buf.value(i, j, k) == [0.0; 3]))),
+                }
+            })
+            .collect();
         let is_zero = |x: i64, y: i64, z: i64| {
             let out = |v: i64, a: usize| v < 0 || v >= tres[a] as i64;
             // Beyond the grid, reads clamp to the edge voxels, which are in the grid.

@@ -19,7 +19,7 @@ use pvr_engine::{downcast, ComputeCtx, Key, NodeError, Value};
 use super::light::Light;
 use super::raymarcher::{PerLight, Raymarcher, Scratch, UniformRaymarcher};
 use super::render_node::{Image, Shot};
-use super::volume::RayState;
+use super::volume::{Attr, RayState};
 
 /// The render as a mix of light images, cached or marched; `None` when this render
 /// cannot be split (see the module notes).
@@ -65,34 +65,67 @@ fn march(
     lights: &[Arc<Light>],
 ) -> Result<Vec<Image>, NodeError> {
     let groups = lights.len() + 1;
-    let init = || (Scratch::default(), vec![[0.0f32; 3]; 2 * groups]);
-    let rows = shot.rows(ctx, init, |(scratch, buf), rays| {
-        let (mut sums, mut a) = (vec![[0.0f32; 3]; groups], [0.0f32; 3]);
+    let [width, height] = shot.camera.resolution;
+    // One light and no emission: the summed luminance is that light's, the same sums.
+    let single = lights.len() == 1 && !shot.volume.has(Attr::Emission);
+    // Per row: scratch, the sink's buffer, and the row's pixels (alpha, then each
+    // group's luminance), written in place.
+    let init = || Row {
+        scratch: Scratch::default(),
+        sink: vec![[0.0f32; 3]; 2 * groups],
+        alpha: Vec::with_capacity(width),
+        lum: Vec::with_capacity(width * groups),
+    };
+    let rows = shot.row_states(ctx, init, |row, rays| {
+        let at = row.lum.len();
+        row.lum.resize(at + groups, [0.0; 3]);
+        let mut a = [0.0f32; 3];
         rays(&mut |ray: RayState| {
-            let mut sink = PerLight::new(buf);
-            let r = rm.integrate_into(&ray, shot.volume, lights, scratch, &mut sink);
-            for (s, g) in sums.iter_mut().zip(sink.groups()) {
+            let sums = &mut row.lum[at..];
+            let r = if single {
+                let r = rm.integrate(&ray, shot.volume, lights, &mut row.scratch);
                 for c in 0..3 {
-                    s[c] += g[c];
+                    sums[1][c] += r.luminance[c];
                 }
-            }
+                r
+            } else {
+                let mut sink = PerLight::new(&mut row.sink);
+                let r = rm.integrate_into(&ray, shot.volume, lights, &mut row.scratch, &mut sink);
+                for (s, g) in sums.iter_mut().zip(sink.groups()) {
+                    for c in 0..3 {
+                        s[c] += g[c];
+                    }
+                }
+                r
+            };
             for c in 0..3 {
                 a[c] += 1.0 - r.transmittance[c];
             }
         });
-        let alpha = shot.average([0.0; 3], a).1;
-        (alpha, sums.into_iter().map(|s| shot.average(s, [0.0; 3]).0).collect::<Vec<_>>())
+        for s in &mut row.lum[at..] {
+            *s = shot.average(*s, [0.0; 3]).0;
+        }
+        row.alpha.push(shot.average([0.0; 3], a).1);
     })?;
-    let [width, height] = shot.camera.resolution;
     let mut images: Vec<Image> = (0..groups)
         .map(|_| Image { width, height, rgba: Vec::with_capacity(width * height), deep_t: None, deep_l: None })
         .collect();
-    for (alpha, sums) in rows.into_iter().flatten() {
-        for (g, (image, s)) in images.iter_mut().zip(sums).enumerate() {
-            image.rgba.push([s[0], s[1], s[2], if g == 0 { alpha } else { 0.0 }]);
+    for row in rows {
+        for (alpha, sums) in row.alpha.iter().zip(row.lum.chunks(groups)) {
+            for (g, (image, s)) in images.iter_mut().zip(sums).enumerate() {
+                image.rgba.push([s[0], s[1], s[2], if g == 0 { *alpha } else { 0.0 }]);
+            }
         }
     }
     Ok(images)
+}
+
+/// One row of a light-image march.
+struct Row {
+    scratch: Scratch,
+    sink: Vec<[f32; 3]>,
+    alpha: Vec<f32>,
+    lum: Vec<[f32; 3]>,
 }
 
 /// L_emission + Σ_j I_j ⊙ L_j per pixel, in light order; alpha from the emission image.

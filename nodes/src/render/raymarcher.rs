@@ -450,7 +450,14 @@ impl UniformRaymarcher {
         scratch: &mut Scratch,
         sink: &mut S,
     ) -> IntegrationResult {
-        let (intervals, empty) = scratch.intervals_and_empty(ray, volume);
+        // Stepping over empty space pays where steps are short beside the 4³ tiles walked
+        // (about 2.4 one-voxel samples per tile crossed); at longer steps the walk costs
+        // more than the samples it saves.
+        let (intervals, empty) = if self.use_volume_step_length && self.step_multiplier <= 1.5 {
+            scratch.intervals_and_empty(ray, volume)
+        } else {
+            (scratch.intervals(ray, volume), &[][..])
+        };
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
         let mut deep = DeepCurves::start(ray, first.t0);
         let sampler = BoundSampler::for_uniform(self.sampler, volume);

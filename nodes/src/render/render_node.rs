@@ -215,12 +215,29 @@ impl Shot<'_> {
     /// sub-samples stratified in time, from the renderer's Rand48(0) stream, each row
     /// starting where the sequential loop would be) and returns the pixel's value.
     /// `init` makes each row's working state (scratch buffers), reused across its pixels.
-    pub fn rows<S, P: Send>(
+    pub fn rows<S: Send, P: Send>(
         &self,
         ctx: &ComputeCtx,
         init: impl Fn() -> S + Sync,
         pixel: impl Fn(&mut S, PixelRays) -> P + Sync,
     ) -> Result<Vec<Vec<P>>, NodeError> {
+        let w = self.camera.resolution[0];
+        let rows = self.row_states(
+            ctx,
+            || (init(), Vec::with_capacity(w)),
+            |(state, row): &mut (S, Vec<P>), rays| row.push(pixel(state, rays)),
+        )?;
+        Ok(rows.into_iter().map(|(_, row)| row).collect())
+    }
+
+    /// `rows` for pixels that write into their row's state (no value per pixel): the
+    /// states, one per row, bottom row first.
+    pub fn row_states<S: Send>(
+        &self,
+        ctx: &ComputeCtx,
+        init: impl Fn() -> S + Sync,
+        pixel: impl Fn(&mut S, PixelRays) + Sync,
+    ) -> Result<Vec<S>, NodeError> {
         let [w, h] = self.camera.resolution;
         let n = self.n;
         let draws = n * n * if self.randomize { 3 } else { 1 };
@@ -228,25 +245,23 @@ impl Shot<'_> {
         let rows = (0..h)
             .into_par_iter()
             .map(|y| {
+                let mut state = init();
                 if ctx.cancelled() {
-                    return Vec::new();
+                    return state;
                 }
                 let mut rng = Rand48::new(0);
                 rng.skip((y * w * draws) as u64);
-                let mut state = init();
-                let row = (0..w)
-                    .map(|x| {
-                        pixel(&mut state, &mut |f: &mut dyn FnMut(RayState)| {
-                            for ix in 0..n {
-                                for iy in 0..n {
-                                    f(self.ray(x, y, ix + iy * n, &mut rng));
-                                }
+                for x in 0..w {
+                    pixel(&mut state, &mut |f: &mut dyn FnMut(RayState)| {
+                        for ix in 0..n {
+                            for iy in 0..n {
+                                f(self.ray(x, y, ix + iy * n, &mut rng));
                             }
-                        })
-                    })
-                    .collect();
+                        }
+                    });
+                }
                 ctx.progress(done.fetch_add(1, Ordering::Relaxed) + 1, h as u64);
-                row
+                state
             })
             .collect();
         ctx.check_cancel()?;

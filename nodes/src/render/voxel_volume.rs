@@ -164,9 +164,14 @@ impl Volume for VoxelVolume {
     }
 
     /// Exactly zero in the buffer's clear tiles (the map is built on first use). Runs of
-    /// touching intervals are walked once; runs too short to skip much are not walked.
+    /// touching intervals are walked once; runs too short to skip much are not walked,
+    /// nor are a sparse uniform buffer's (its optimiser already leaves out empty blocks
+    /// for every ray, and the walk would cost more than it finds).
     fn empty_ranges(&self, ray: &RayState, intervals: &[Interval], out: &mut Vec<(f64, f64)>) {
         const MIN_STEPS: f64 = 12.0;
+        if self.eso && !self.buffer.mapping.is_frustum() {
+            return;
+        }
         let mut i = 0;
         while i < intervals.len() {
             let (t0, mut t1, mut steps) = (intervals[i].t0, intervals[i].t1, 0.0);
