@@ -96,11 +96,16 @@ impl DeepCurves {
     }
     #[inline]
     pub fn push(&mut self, t: f64, transmittance: [f32; 3], luminance: [f32; 3]) {
+        self.push_with(t, transmittance, || luminance);
+    }
+    /// `push`, with the luminance computed only when a luminance curve is recorded.
+    #[inline]
+    pub fn push_with(&mut self, t: f64, transmittance: [f32; 3], luminance: impl FnOnce() -> [f32; 3]) {
         if let Some(c) = self.t.as_mut() {
             c.samples.push((t as f32, transmittance));
         }
         if let Some(c) = self.l.as_mut() {
-            c.samples.push((t as f32, luminance));
+            c.samples.push((t as f32, luminance()));
         }
     }
     pub fn finish(mut self, luminance: [f32; 3], transmittance: [f32; 3]) -> IntegrationResult {
@@ -483,7 +488,7 @@ impl UniformRaymarcher {
                 if next_empty < empty.len() && empty[next_empty].0 <= t_mid {
                     // Exactly zero here (Volume::empty_ranges): the sample would change
                     // nothing but add a point to the deep curve.
-                    deep.push(t1, t_e, sink.total());
+                    deep.push_with(t1, t_e, || sink.total());
                     t0 = t1;
                     t1 = t_end.min(t1 + base);
                     continue;
@@ -525,7 +530,7 @@ impl UniformRaymarcher {
                     t_e = [0.0; 3];
                     t_alpha = t_m;
                 }
-                deep.push(t1, t_e, sink.total());
+                deep.push_with(t1, t_e, || sink.total());
                 if terminate {
                     break 'intervals;
                 }
