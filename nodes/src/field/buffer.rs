@@ -48,11 +48,6 @@ impl Blocks {
             None => [0.0; 3],
         }
     }
-    /// Whether the block holding voxel (i, j, k) is allocated.
-    #[inline]
-    pub fn is_allocated_at(&self, i: usize, j: usize, k: usize) -> bool {
-        self.blocks[self.locate(i, j, k).0].is_some()
-    }
     #[inline]
     pub fn is_allocated(&self, bi: usize, bj: usize, bk: usize) -> bool {
         self.blocks[bi + self.bres[0] * (bj + self.bres[1] * bk)].is_some()

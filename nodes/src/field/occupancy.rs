@@ -86,6 +86,7 @@ impl Occupancy {
     }
 
     /// The number of clear tiles.
+    #[cfg(test)]
     pub fn clear_tiles(&self) -> usize {
         self.clear.iter().filter(|c| **c).count()
     }

@@ -42,9 +42,8 @@ impl CompositeVolume {
     /// The children that may be nonzero at `ws_p`, with their attribute flags.
     #[inline]
     fn near(&self, ws_p: DVec3) -> impl Iterator<Item = (&Arc<dyn Volume>, &[bool; 3])> {
-        let outside =
-            move |b: &Option<BBox>| b.as_ref().is_some_and(|b| ws_p.cmplt(b.min).any() || ws_p.cmpgt(b.max).any());
-        self.children.iter().zip(&self.has).zip(&self.bounds).filter(move |(_, b)| !outside(b)).map(|(c, _)| c)
+        let near = move |b: &Option<BBox>| !b.is_some_and(|b| b.excludes(ws_p));
+        self.children.iter().zip(&self.has).zip(&self.bounds).filter(move |(_, b)| near(b)).map(|(c, _)| c)
     }
 }
 

@@ -57,13 +57,19 @@ fn lerp_matrices(s: &[(f64, DMat4)], t: f64) -> DMat4 {
 /// distance from the origin: far more than the rounding of a world→local transform, so a
 /// point outside them is outside the cube exactly. `None` for a non-finite matrix.
 fn padded_bounds(ls_to_ws: &DMat4) -> Option<BBox> {
+    let b = cube_bounds(ls_to_ws);
+    let pad = 1e-9 * ((b.max - b.min).max_element() + b.max.abs().max(b.min.abs()).max_element());
+    (b.min.is_finite() && b.max.is_finite() && pad.is_finite())
+        .then(|| BBox { min: b.min - DVec3::splat(pad), max: b.max + DVec3::splat(pad) })
+}
+
+/// The world bounds of the unit cube's corners under `ls_to_ws`.
+fn cube_bounds(ls_to_ws: &DMat4) -> BBox {
     let mut b = BBox::EMPTY;
     for c in (BBox { min: DVec3::ZERO, max: DVec3::ONE }).corners() {
         b.extend(ls_to_ws.transform_point3(c));
     }
-    let pad = 1e-9 * ((b.max - b.min).max_element() + b.max.abs().max(b.min.abs()).max_element());
-    (b.min.is_finite() && b.max.is_finite() && pad.is_finite())
-        .then(|| BBox { min: b.min - DVec3::splat(pad), max: b.max + DVec3::splat(pad) })
+    b
 }
 
 impl ConstantVolume {
@@ -86,10 +92,8 @@ impl ConstantVolume {
     /// Whether `ws_p` is in the box at `time`: its world→local image lies in [0, 1]³.
     #[inline]
     fn inside(&self, ws_p: DVec3, time: f64) -> bool {
-        if let Some(b) = &self.cull {
-            if ws_p.cmplt(b.min).any() || ws_p.cmpgt(b.max).any() {
-                return false;
-            }
+        if self.cull.is_some_and(|b| b.excludes(ws_p)) {
+            return false;
         }
         let ls = self.world_to_local(time).transform_point3(ws_p);
         ls.min_element() >= 0.0 && ls.max_element() <= 1.0
@@ -158,9 +162,7 @@ impl Volume for ConstantVolume {
     fn ws_bounds(&self) -> BBox {
         let mut b = BBox::EMPTY;
         for m in &self.ls_to_ws {
-            for c in (BBox { min: DVec3::ZERO, max: DVec3::ONE }).corners() {
-                b.extend(m.transform_point3(c));
-            }
+            b.union(&cube_bounds(m));
         }
         b
     }

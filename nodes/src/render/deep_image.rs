@@ -20,7 +20,9 @@ impl DeepImage {
     }
 
     /// Bilinear lookup at raster (x, y) and depth z. Pixel i sits at coordinate i (no
-    /// half-pixel shift, as in PVR); a pixel never set reads 0.
+    /// half-pixel shift, as in PVR); a pixel never set reads 0. (Shadow lookups use
+    /// `LookupDeepImage::lerp`; this is the reference its tests compare with.)
+    #[cfg(test)]
     pub fn lerp(&self, rs_x: f32, rs_y: f32, z: f32) -> [f32; 3] {
         bilinear(self.width, self.height, rs_x, rs_y, |x, y| self.pixels[x + y * self.width].interpolate(z))
     }

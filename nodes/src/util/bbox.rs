@@ -24,6 +24,12 @@ impl BBox {
             self.extend(b.max);
         }
     }
+    /// Whether `p` is outside the box (a NaN coordinate is not: callers that skip work
+    /// for excluded points then fall back to their exact test).
+    #[inline]
+    pub fn excludes(&self, p: DVec3) -> bool {
+        p.cmplt(self.min).any() || p.cmpgt(self.max).any()
+    }
     pub fn size(&self) -> DVec3 {
         self.max - self.min
     }
