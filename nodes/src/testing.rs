@@ -2,8 +2,13 @@
 
 use std::sync::Arc;
 
+use glam::DVec3;
 use pvr_engine::events::CollectSink;
 use pvr_engine::{Engine, EngineOptions, GraphDoc, ValidateOptions, Value};
+
+use crate::render::phase::Phase;
+use crate::render::volume::{Attr, Interval, RayState, Volume};
+use crate::util::bbox::BBox;
 
 /// Evaluates `targets` of an inline graph (no disk cache) and returns their values.
 pub fn eval_graph(graph: serde_json::Value, targets: &[&str]) -> Vec<Value> {
@@ -47,4 +52,42 @@ pub fn eval_session(graphs: &[serde_json::Value], target: &str) -> Vec<(Value, V
         out.push((report.outputs[target].clone(), details));
     }
     out
+}
+
+/// A volume through only its required methods: every optional shortcut a volume may take
+/// (`empty_ranges`, `sample_physical_positive`, `zero_outside`) falls back to the trait's
+/// plain default, so tests can check that taking it changes no bit.
+pub struct Plain(pub Arc<dyn Volume>);
+
+impl Volume for Plain {
+    fn type_name(&self) -> &'static str {
+        "Plain"
+    }
+    fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
+        self.0.sample(attr, ws_p, time)
+    }
+    fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
+        self.0.sample_physical(ws_p, time, absorption, emission)
+    }
+    fn has(&self, attr: Attr) -> bool {
+        self.0.has(attr)
+    }
+    fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+        self.0.intersect(ray, out)
+    }
+    fn ws_bounds(&self) -> BBox {
+        self.0.ws_bounds()
+    }
+    fn phase(&self) -> &Phase {
+        self.0.phase()
+    }
+    fn phase_at(&self, ws_p: DVec3, time: f64, cos_theta: f32) -> f32 {
+        self.0.phase_at(ws_p, time, cos_theta)
+    }
+    fn phase_at_each(&self, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
+        self.0.phase_at_each(ws_p, time, cos_theta, out)
+    }
+    fn info(&self) -> Vec<String> {
+        self.0.info()
+    }
 }

@@ -303,33 +303,6 @@ mod tests {
     use super::*;
     use crate::render::constant_volume::{ConstantVolume, ConstantVolumeNode};
 
-    /// The cloud with only `sample_physical` (every sample computed in full).
-    struct Full(FractalCloud);
-
-    impl Volume for Full {
-        fn type_name(&self) -> &'static str {
-            "Full"
-        }
-        fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
-            self.0.sample(attr, ws_p, time)
-        }
-        fn has(&self, attr: Attr) -> bool {
-            self.0.has(attr)
-        }
-        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
-            self.0.intersect(ray, out)
-        }
-        fn ws_bounds(&self) -> BBox {
-            self.0.ws_bounds()
-        }
-        fn phase(&self) -> &Phase {
-            self.0.phase()
-        }
-        fn info(&self) -> Vec<String> {
-            vec![]
-        }
-    }
-
     #[test]
     fn fractal_cloud_skips_noise_only_where_it_changes_nothing() {
         let cloud = |noise: &str| {
@@ -342,7 +315,7 @@ mod tests {
         let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
         let mut scratch = Scratch::default();
         for noise in ["perlin", "abs_perlin"] {
-            let (fast, full) = (cloud(noise), Full(cloud(noise)));
+            let (fast, full) = (cloud(noise), Plain(Arc::new(cloud(noise))));
             let mut zeroed = 0;
             for _ in 0..20_000 {
                 let p = DVec3::new(rng.nextf_range(-4.0, 4.0), rng.nextf_range(-4.0, 4.0), rng.nextf_range(-4.0, 4.0));
@@ -365,46 +338,13 @@ mod tests {
         }
     }
     use crate::render::raymarcher::{Scratch, UniformRaymarcher};
-    use crate::testing::params;
+    use crate::testing::{params, Plain};
 
     fn cube(z: f64, attrs: serde_json::Value) -> Arc<dyn Volume> {
         Arc::new(ConstantVolume::new(&params(
             &ConstantVolumeNode.decl(),
             json!({"transform": {"translate": [0, 0, z], "scale": 1.0}, "attributes": attrs}),
         )))
-    }
-
-    /// A child volume without its bounds: always asked.
-    struct Unbounded(Arc<dyn Volume>);
-
-    impl Volume for Unbounded {
-        fn type_name(&self) -> &'static str {
-            "Unbounded"
-        }
-        fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
-            self.0.sample(attr, ws_p, time)
-        }
-        fn sample_physical(&self, ws_p: DVec3, time: f64, a: bool, e: bool) -> [[f32; 3]; 3] {
-            self.0.sample_physical(ws_p, time, a, e)
-        }
-        fn has(&self, attr: Attr) -> bool {
-            self.0.has(attr)
-        }
-        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
-            self.0.intersect(ray, out)
-        }
-        fn ws_bounds(&self) -> BBox {
-            self.0.ws_bounds()
-        }
-        fn phase(&self) -> &Phase {
-            self.0.phase()
-        }
-        fn phase_at(&self, ws_p: DVec3, time: f64, cos_theta: f32) -> f32 {
-            self.0.phase_at(ws_p, time, cos_theta)
-        }
-        fn info(&self) -> Vec<String> {
-            vec![]
-        }
     }
 
     #[test]
@@ -425,8 +365,7 @@ mod tests {
             .collect();
         assert!(children.iter().all(|c| c.zero_outside().is_some()));
         let fast = CompositeVolume::new(children.clone());
-        let slow =
-            CompositeVolume::new(children.into_iter().map(|c| Arc::new(Unbounded(c)) as Arc<dyn Volume>).collect());
+        let slow = CompositeVolume::new(children.into_iter().map(|c| Arc::new(Plain(c)) as Arc<dyn Volume>).collect());
         assert!(slow.bounds.iter().all(Option::is_none));
         let cos = [0.3f32, -0.7, 0.95];
         for _ in 0..20_000 {

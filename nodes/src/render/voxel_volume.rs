@@ -327,38 +327,8 @@ mod skipping_tests {
     use super::*;
     use crate::render::light::{Light, NullOccluder};
     use crate::render::raymarcher::{Scratch, UniformRaymarcher};
-    use crate::testing::eval_graph;
+    use crate::testing::{eval_graph, Plain};
     use crate::util::rand::Rand48;
-
-    /// The same volume without empty ranges: every sample taken.
-    struct NoSkip(Arc<dyn Volume>);
-
-    impl Volume for NoSkip {
-        fn type_name(&self) -> &'static str {
-            "NoSkip"
-        }
-        fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
-            self.0.sample(attr, ws_p, time)
-        }
-        fn sample_physical(&self, ws_p: DVec3, time: f64, a: bool, e: bool) -> [[f32; 3]; 3] {
-            self.0.sample_physical(ws_p, time, a, e)
-        }
-        fn has(&self, attr: Attr) -> bool {
-            self.0.has(attr)
-        }
-        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
-            self.0.intersect(ray, out)
-        }
-        fn ws_bounds(&self) -> BBox {
-            self.0.ws_bounds()
-        }
-        fn phase(&self) -> &Phase {
-            self.0.phase()
-        }
-        fn info(&self) -> Vec<String> {
-            vec![]
-        }
-    }
 
     /// Two pyroclastic balls far apart, modeled sparse in a uniform and in a frustum
     /// buffer, and dense: empty space between and around them (block-level empty-space
@@ -401,7 +371,7 @@ mod skipping_tests {
         let mut rng = Rand48::new(17);
         let mut scratch = Scratch::default();
         for volume in volumes() {
-            let plain = NoSkip(volume.clone());
+            let plain = Plain(volume.clone());
             let (mut skipped, mut marched) = (0.0, 0.0);
             for i in 0..400 {
                 let dir = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5).normalize();
