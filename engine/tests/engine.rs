@@ -10,25 +10,10 @@ use pvr_engine::scheduler::{compute_keys, PlanStatus};
 use pvr_engine::*;
 use serde_json::json;
 
-struct Num(f64);
-impl Data for Num {
-    fn summary(&self) -> String {
-        format!("{}", self.0)
-    }
-    fn size_bytes(&self) -> usize {
-        8
-    }
-    fn encode(&self, enc: &mut Encoder) -> bool {
-        enc.f64(self.0);
-        true
-    }
-}
+mod common;
+use common::{decode_num, Num};
 
 static COMPUTES: AtomicUsize = AtomicUsize::new(0);
-
-fn decode_num(dec: &mut Decoder) -> Result<Value, String> {
-    Ok(Arc::new(Num(dec.f64()?)))
-}
 
 /// `Const`: outputs its `value` param. `Sum`: adds its list input. `Dt`: outputs dt.
 /// `FileLen`: byte length of a file. `Fail`: always fails.

@@ -27,20 +27,8 @@ impl Data for Lamp {
     }
 }
 
-struct Num(f64);
-
-impl Data for Num {
-    fn summary(&self) -> String {
-        format!("{}", self.0)
-    }
-    fn size_bytes(&self) -> usize {
-        8
-    }
-    fn encode(&self, enc: &mut Encoder) -> bool {
-        enc.f64(self.0);
-        true
-    }
-}
+mod common;
+use common::{decode_num, Num};
 
 static SHADES: AtomicUsize = AtomicUsize::new(0);
 static PARTS: AtomicUsize = AtomicUsize::new(0);
@@ -104,7 +92,7 @@ impl NodeType for Toy {
     }
 
     fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
-        Ok(Arc::new(Num(dec.f64()?)))
+        decode_num(dec)
     }
 }
 
