@@ -543,16 +543,23 @@ impl Engine {
             .zip(&ctx.inputs)
             .flat_map(|(ids, vals)| ids.iter().zip(vals).map(|(&d, v)| (value_addr(v), keys[d])))
             .collect();
+        let ty = if node.decl.sink { FILE_RECORD } else { node.decl.type_name };
+        self.write_entry(disk, &keys[i], ty, &node.id, &addrs, value);
+    }
+
+    /// Encodes `value` (its references to inputs as `addrs` gives them) and writes it to
+    /// disk under `key`; a value that cannot be encoded is simply not written, and a
+    /// failed write is a warning naming the node.
+    fn write_entry(&self, disk: &DiskCache, key: &Key, ty: &str, id: &str, addrs: &[(usize, Key)], value: &Value) {
         // size_bytes is an estimate: 1/16 more covers headers without a regrowth.
         let size = value.size_bytes().min(1 << 32);
-        let mut enc = Encoder::new(&addrs, size + size / 16 + 4096);
+        let mut enc = Encoder::new(addrs, size + size / 16 + 4096);
         if !value.encode(&mut enc) || enc.failed {
             return;
         }
-        let ty = if node.decl.sink { FILE_RECORD } else { node.decl.type_name };
-        if let Err(e) = disk.write(&keys[i], ty, &enc.refs, &enc.bytes) {
+        if let Err(e) = disk.write(key, ty, &enc.refs, &enc.bytes) {
             self.events.emit(&Event::Warning {
-                id: Some(node.id.clone()),
+                id: Some(id.to_string()),
                 message: format!("could not write cache entry: {e}"),
             });
         }
@@ -626,27 +633,17 @@ struct SubResults<'e> {
 
 impl SubStore for SubResults<'_> {
     fn get(&self, key: &Key) -> Option<Value> {
-        if let Some(v) = self.engine.memory.get(key) {
-            return Some(v);
+        if self.disk {
+            self.engine.load_key(key, Some(self.id), 0)
+        } else {
+            self.engine.memory.get(key)
         }
-        if !self.disk {
-            return None;
-        }
-        self.engine.load_key(key, Some(self.id), 0)
     }
 
     fn put(&self, key: &Key, value: &Value) {
         self.engine.memory.insert(*key, value.clone());
-        let Some(disk) = self.engine.disk.as_ref().filter(|_| self.disk) else { return };
-        let mut enc = Encoder::new(&[], value.size_bytes().min(1 << 32) + 4096);
-        if !value.encode(&mut enc) || enc.failed {
-            return;
-        }
-        if let Err(e) = disk.write(key, self.node_type, &enc.refs, &enc.bytes) {
-            self.engine.events.emit(&Event::Warning {
-                id: Some(self.id.to_string()),
-                message: format!("could not write cache entry: {e}"),
-            });
+        if let Some(disk) = self.engine.disk.as_ref().filter(|_| self.disk) {
+            self.engine.write_entry(disk, key, self.node_type, self.id, &[], value);
         }
     }
 }
