@@ -116,31 +116,35 @@ impl MapSetup {
             Err(c) => (c, false),
         }
     }
+}
 
-    /// Lookup shared by both occluders (PVR `TransmittanceMapOccluder::sample`).
-    fn lookup(
-        &self,
-        ws_p: DVec3,
-        ray: &RayState,
-        inclusive: bool,
-        value: impl Fn(f32, f32, f32) -> [f32; 3],
-    ) -> [f32; 3] {
-        let (w, h) = (self.camera.resolution[0] as f64, self.camera.resolution[1] as f64);
-        if self.camera.clips_behind() && self.camera.world_to_camera(ws_p, ray.time).z < 0.0 {
-            return [1.0; 3];
-        }
-        let rs = self.camera.world_to_raster(ws_p, ray.time);
-        let outside = if inclusive {
-            rs.x < 0.0 || rs.x > w || rs.y < 0.0 || rs.y > h
-        } else {
-            rs.x < 0.0 || rs.x >= w || rs.y < 0.0 || rs.y >= h
-        };
-        if outside || !rs.x.is_finite() || !rs.y.is_finite() {
-            return [1.0; 3];
-        }
-        let depth = (ws_p - self.camera.position_at(ray.time)).length() as f32;
-        value(rs.x as f32, rs.y as f32, depth)
+/// The shadow lookup both map occluders make (PVR `TransmittanceMapOccluder::sample`):
+/// transmittance 1 behind a clipping camera or outside the map (`inclusive`: the far
+/// edges count as inside), else `value` at the raster position and the distance to the
+/// camera.
+#[inline]
+fn map_lookup(
+    camera: &Camera,
+    ws_p: DVec3,
+    ray: &RayState,
+    inclusive: bool,
+    value: impl Fn(f32, f32, f32) -> [f32; 3],
+) -> [f32; 3] {
+    let (w, h) = (camera.resolution[0] as f64, camera.resolution[1] as f64);
+    if camera.clips_behind() && camera.world_to_camera(ws_p, ray.time).z < 0.0 {
+        return [1.0; 3];
     }
+    let rs = camera.world_to_raster(ws_p, ray.time);
+    let outside = if inclusive {
+        rs.x < 0.0 || rs.x > w || rs.y < 0.0 || rs.y > h
+    } else {
+        rs.x < 0.0 || rs.x >= w || rs.y < 0.0 || rs.y >= h
+    };
+    if outside || !rs.x.is_finite() || !rs.y.is_finite() {
+        return [1.0; 3];
+    }
+    let depth = (ws_p - camera.position_at(ray.time)).length() as f32;
+    value(rs.x as f32, rs.y as f32, depth)
 }
 
 /// A spot light's own camera, else a spherical camera at the light.
@@ -267,17 +271,7 @@ struct MapOccluder {
 
 impl Occluder for MapOccluder {
     fn sample(&self, ws_p: DVec3, _light: DVec3, ray: &RayState) -> [f32; 3] {
-        let cam = &self.map.camera;
-        let (w, h) = (cam.resolution[0] as f64, cam.resolution[1] as f64);
-        if cam.clips_behind() && cam.world_to_camera(ws_p, ray.time).z < 0.0 {
-            return [1.0; 3];
-        }
-        let rs = cam.world_to_raster(ws_p, ray.time);
-        if !(rs.x >= 0.0 && rs.x <= w && rs.y >= 0.0 && rs.y <= h) {
-            return [1.0; 3];
-        }
-        let depth = (ws_p - cam.position_at(ray.time)).length() as f32;
-        self.map.map.lerp(rs.x as f32, rs.y as f32, depth)
+        map_lookup(&self.map.camera, ws_p, ray, true, |rs_x, rs_y, depth| self.map.map.lerp(rs_x, rs_y, depth))
     }
     fn name(&self) -> &'static str {
         "TransmittanceMapOccluder"
@@ -342,7 +336,7 @@ impl OtfMapOccluder {
 impl Occluder for OtfMapOccluder {
     fn sample(&self, ws_p: DVec3, _light: DVec3, ray: &RayState) -> [f32; 3] {
         let [w, h] = self.setup.camera.resolution;
-        self.setup.lookup(ws_p, ray, false, |rs_x, rs_y, depth| {
+        map_lookup(&self.setup.camera, ws_p, ray, false, |rs_x, rs_y, depth| {
             // updateCoordinate: make sure the 2x2 neighbourhood is traced, then blend.
             bilinear(w, h, rs_x, rs_y, |x, y| self.pixel(x, y).interpolate(depth))
         })
