@@ -18,5 +18,6 @@ pub mod transmittance_map;
 pub mod volume;
 pub mod voxel_intersect;
 pub mod voxel_occluder;
+pub mod voxel_ray;
 pub mod voxel_volume;
 pub mod write_image;

@@ -21,6 +21,7 @@ use serde_json::json;
 use super::adaptive_raymarcher::AdaptiveRaymarcher;
 use super::light::Light;
 use super::volume::{Attr, Interval, RayState, Volume};
+use super::voxel_ray::VoxelRay;
 use crate::util::curve::ColorCurve;
 use crate::util::math::max3;
 
@@ -218,19 +219,59 @@ impl BoundSampler {
                 d
             }
             SamplerKind::Physical => {
-                let [sa, l, ss] = if self.positive {
+                let physical = if self.positive {
                     volume.sample_physical_positive(ws_p, t, self.absorption, self.emission)
                 } else {
                     volume.sample_physical(ws_p, t, self.absorption, self.emission)
                 };
-                sink.begin(l);
-                if max3(ss) > 0.0 && !ray.transmittance_only {
-                    in_scatter(sink, ss, ray, ws_p, volume, lights);
-                }
-                [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
+                physical_into(physical, ray, ws_p, volume, lights, sink)
             }
         }
     }
+
+    /// The physical sampler bound to `ray`, where the volume offers one (`Volume::voxel_ray`).
+    pub fn voxel_ray<'v>(&self, ray: &RayState, volume: &'v dyn Volume) -> Option<VoxelRay<'v>> {
+        match self.kind {
+            SamplerKind::Physical => volume.voxel_ray(ray, self.absorption, self.emission),
+            SamplerKind::Density => None,
+        }
+    }
+
+    /// `sample_into` at ray distance `t`, through a bound ray when there is one.
+    #[inline]
+    pub fn sample_at<S: LumSink>(
+        &self,
+        bound: Option<&VoxelRay>,
+        ray: &RayState,
+        t: f64,
+        volume: &dyn Volume,
+        lights: &[Arc<Light>],
+        sink: &mut S,
+    ) -> [f32; 3] {
+        let ws_p = ray.at(t);
+        match bound {
+            Some(vr) => physical_into(vr.sample(t), ray, ws_p, volume, lights, sink),
+            None => self.sample_into(ray, ws_p, volume, lights, sink),
+        }
+    }
+}
+
+/// Starts a sample in `sink` from its absorption, emission and scattering; returns the
+/// extinction.
+#[inline]
+fn physical_into<S: LumSink>(
+    [sa, l, ss]: [[f32; 3]; 3],
+    ray: &RayState,
+    ws_p: DVec3,
+    volume: &dyn Volume,
+    lights: &[Arc<Light>],
+    sink: &mut S,
+) -> [f32; 3] {
+    sink.begin(l);
+    if max3(ss) > 0.0 && !ray.transmittance_only {
+        in_scatter(sink, ss, ray, ws_p, volume, lights);
+    }
+    [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
 }
 
 /// Where a ray's luminance goes, sample by sample: summed ([`Summed`]), or kept apart
@@ -466,6 +507,7 @@ impl UniformRaymarcher {
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
         let mut deep = DeepCurves::start(ray, first.t0);
         let sampler = BoundSampler::for_uniform(self.sampler, volume);
+        let bound = sampler.voxel_ray(ray, volume);
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
@@ -493,10 +535,9 @@ impl UniformRaymarcher {
                     t1 = t_end.min(t1 + base);
                     continue;
                 }
-                let ws_p = ray.at(t_mid);
                 let dt = t1 - t0;
-                let hold = if use_holdout { volume.sample(Attr::Holdout, ws_p, ray.time) } else { [0.0; 3] };
-                let mut se = sampler.sample_into(ray, ws_p, volume, lights, sink);
+                let hold = if use_holdout { volume.sample(Attr::Holdout, ray.at(t_mid), ray.time) } else { [0.0; 3] };
+                let mut se = sampler.sample_at(bound.as_ref(), ray, t_mid, volume, lights, sink);
                 // PVR updateTransmittance.
                 let mut e_h = [1.0f32; 3];
                 if !primary {

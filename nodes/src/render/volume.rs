@@ -8,6 +8,7 @@ use glam::DVec3;
 use pvr_engine::Data;
 
 use super::phase::Phase;
+use super::voxel_ray::VoxelRay;
 use crate::util::bbox::BBox;
 
 /// Well-known attribute ids (PVR `VolumeAttr`).
@@ -120,6 +121,11 @@ pub trait Volume: Send + Sync {
     #[inline]
     fn sample_physical_positive(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
         self.sample_physical(ws_p, time, absorption, emission)
+    }
+    /// `sample_physical` bound to one ray, for volumes that can find their lookup once per
+    /// ray (a voxel buffer's voxel-space ray); `None`: sample point by point.
+    fn voxel_ray(&self, _ray: &RayState, _absorption: bool, _emission: bool) -> Option<VoxelRay<'_>> {
+        None
     }
     /// A world box outside which every attribute is exactly 0 at every time (`None`:
     /// unknown). Composites test it before asking a child.

@@ -21,6 +21,7 @@ use serde_json::{json, Map, Value as J};
 use super::phase::{phase_param, Phase};
 use super::volume::{attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RayState, Volume, VolumeValue};
 use super::voxel_intersect;
+use super::voxel_ray::VoxelRay;
 use crate::field::interp::{in_bounds, Interpolation};
 use crate::field::occupancy::Occupancy;
 use crate::field::VoxelBuffer;
@@ -144,6 +145,10 @@ impl Volume for VoxelVolume {
             }
         }
         out
+    }
+
+    fn voxel_ray(&self, ray: &RayState, absorption: bool, emission: bool) -> Option<VoxelRay<'_>> {
+        Some(VoxelRay::new(&self.buffer, self.interp, &self.physical, ray, absorption, emission))
     }
 
     fn has(&self, attr: Attr) -> bool {

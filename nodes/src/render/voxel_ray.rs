@@ -1,0 +1,145 @@
+//! A voxel volume's physical sampler bound to one ray (`Volume::voxel_ray`).
+//!
+//! Point by point, each step transforms its world point to voxel space (an affine
+//! matrix, or for frustum buffers a projective one, whose moving form is interpolated
+//! and inverted at the ray's time) and dispatches through `dyn Volume`. Along one ray
+//! the world → voxel map is fixed, and a line stays a line: in homogeneous coordinates
+//! `vs_h(t) = M·(o, 1) + t·M·(d, 0)`. So the ray is transformed once, and each step is
+//! four multiply-adds (and, for frustum buffers, one divide) before the lookup. The
+//! voxel position differs from the point-by-point one only in rounding (~1e-16
+//! relative).
+
+use glam::{DMat4, DVec3, DVec4};
+
+use super::volume::{wanted_attrs, RayState};
+use crate::field::interp::{in_bounds_res, Interpolation};
+use crate::field::VoxelBuffer;
+
+pub struct VoxelRay<'a> {
+    buffer: &'a VoxelBuffer,
+    interp: Interpolation,
+    /// Absorption, emission and scattering scales, as `sample_physical` asks for them.
+    scales: [Option<[f32; 3]>; 3],
+    /// Homogeneous voxel-space origin and direction.
+    vs_o: DVec4,
+    vs_d: DVec4,
+    projective: bool,
+}
+
+impl<'a> VoxelRay<'a> {
+    pub fn new(
+        buffer: &'a VoxelBuffer,
+        interp: Interpolation,
+        physical: &[Option<[f32; 3]>; 3],
+        ray: &RayState,
+        absorption: bool,
+        emission: bool,
+    ) -> Self {
+        let m = &buffer.mapping;
+        // World → local (PVR 3.3, 3.4), then local → voxel: a scale by the resolution.
+        let ws_to_vs = DMat4::from_scale(m.res_f()) * m.world_to_local_matrix_at(ray.time);
+        VoxelRay {
+            buffer,
+            interp,
+            scales: wanted_attrs(physical, absorption, emission),
+            vs_o: ws_to_vs * ray.origin.extend(1.0),
+            vs_d: ws_to_vs * ray.dir.extend(0.0),
+            projective: m.is_frustum(),
+        }
+    }
+
+    /// The voxel-space point at ray distance `t`.
+    #[inline]
+    pub fn vs_at(&self, t: f64) -> DVec3 {
+        let h = self.vs_o + self.vs_d * t;
+        if self.projective {
+            h.truncate() * h.w.recip()
+        } else {
+            h.truncate()
+        }
+    }
+
+    /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
+    #[inline]
+    pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
+        let mut out = [[0.0f32; 3]; 3];
+        let vs = self.vs_at(t);
+        if !in_bounds_res(self.buffer.res(), vs) {
+            return out;
+        }
+        let v = self.interp.sample(self.buffer, vs);
+        for (o, s) in out.iter_mut().zip(self.scales) {
+            if let Some(s) = s {
+                *o = [s[0] * v[0], s[1] * v[1], s[2] * v[2]];
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::{Mapping, VoxelBuffer};
+    use crate::util::bbox::BBox;
+
+    /// A buffer whose value at voxel (i, j, k) is i + 10 j + 100 k.
+    fn ramp(mapping: Mapping) -> VoxelBuffer {
+        let mut b = VoxelBuffer::dense(mapping);
+        let r = b.res();
+        for k in 0..r[2] {
+            for j in 0..r[1] {
+                for i in 0..r[0] {
+                    b.set(i, j, k, [(i + 10 * j + 100 * k) as f32; 3]);
+                }
+            }
+        }
+        b
+    }
+
+    fn agrees_point_by_point(b: &VoxelBuffer, ray: &RayState, dt: f64) {
+        let physical = [Some([2.0; 3]), None, Some([1.0; 3])];
+        let vr = VoxelRay::new(b, Interpolation::Linear, &physical, ray, true, false);
+        let mut inside = 0;
+        for s in 0..200 {
+            let t = s as f64 * dt;
+            let vs = b.mapping.world_to_voxel_at(ray.at(t), ray.time);
+            assert!((vr.vs_at(t) - vs).abs().max_element() < 1e-9, "t {t}: {} vs {vs}", vr.vs_at(t));
+            let v = vr.sample(t);
+            if in_bounds_res(b.res(), vs) {
+                let want = Interpolation::Linear.sample(b, vs)[0];
+                assert!((v[2][0] - want).abs() <= 1e-3, "t {t}: {} vs {want}", v[2][0]);
+                assert_eq!(v[0][0], 2.0 * v[2][0]);
+                inside += 1;
+            }
+            assert_eq!(v[1], [0.0; 3], "emission is not asked for");
+        }
+        assert!(inside > 20, "the ray crosses the buffer");
+    }
+
+    #[test]
+    fn uniform_ray_matches_the_point_by_point_transform() {
+        let m = Mapping::from_bounds(
+            &BBox { min: DVec3::new(-1.0, -2.0, -1.0), max: DVec3::new(3.0, 2.0, 1.0) },
+            [8, 6, 4],
+        );
+        let b = ramp(m);
+        let ray = RayState::primary(DVec3::new(-2.0, -1.5, -3.0), DVec3::new(0.6, 0.3, 0.7).normalize(), 0.0);
+        agrees_point_by_point(&b, &ray, 0.05);
+        // Voxel (2, 3, 1) has its centre at vs (2.5, 3.5, 1.5): the ramp's value there.
+        let ws_c = b.mapping.voxel_to_world(DVec3::new(2.5, 3.5, 1.5));
+        let hit = RayState::primary(ws_c - DVec3::X, DVec3::X, 0.0);
+        let vr = VoxelRay::new(&b, Interpolation::Linear, &[None, None, Some([1.0; 3])], &hit, false, false);
+        assert!((vr.sample(1.0)[2][0] - 132.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn frustum_ray_matches_the_projective_transform() {
+        // A camera at the origin looking down -z, near 0.1, far 5.
+        let ss_to_ws = DMat4::perspective_rh(0.7, 4.0 / 3.0, 0.1, 5.0).inverse();
+        let m = Mapping::frustum(&[ss_to_ws], &[DMat4::IDENTITY], 0.1, 5.0, [16, 12, 10]);
+        let b = ramp(m);
+        let ray = RayState::primary(DVec3::new(0.02, -0.01, -0.12), DVec3::new(0.05, 0.02, -1.0).normalize(), 0.0);
+        agrees_point_by_point(&b, &ray, 0.002);
+    }
+}
