@@ -150,21 +150,29 @@ pub struct ParamSpec {
     /// it is left out of unlit keys and a node can re-mix what it cached under them
     /// (see [`crate::sub_result`]). It is in the node's key like any other param.
     pub lighting: bool,
+    /// A resource param (a memory budget): it changes how a node computes, never what,
+    /// so it is left out of every key and changing it reuses cached results.
+    pub resource: bool,
 }
 
 impl ParamSpec {
     pub fn new(name: &'static str, kind: ParamKind, default: J, doc: &'static str) -> Self {
-        ParamSpec { name, kind, default: Some(default), required: false, doc, lighting: false }
+        ParamSpec { name, kind, default: Some(default), required: false, doc, lighting: false, resource: false }
     }
     pub fn optional(name: &'static str, kind: ParamKind, doc: &'static str) -> Self {
-        ParamSpec { name, kind, default: None, required: false, doc, lighting: false }
+        ParamSpec { name, kind, default: None, required: false, doc, lighting: false, resource: false }
     }
     pub fn required(name: &'static str, kind: ParamKind, doc: &'static str) -> Self {
-        ParamSpec { name, kind, default: None, required: true, doc, lighting: false }
+        ParamSpec { name, kind, default: None, required: true, doc, lighting: false, resource: false }
     }
     /// Marks the param lighting-only.
     pub fn lighting(mut self) -> Self {
         self.lighting = true;
+        self
+    }
+    /// Marks the param a resource param (left out of keys).
+    pub fn resource(mut self) -> Self {
+        self.resource = true;
         self
     }
 }

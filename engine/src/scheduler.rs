@@ -780,7 +780,7 @@ fn with_inputs(mut h: blake3::Hasher, node: &crate::validate::VNode, keys: &[Key
 fn hashed_params(node: &crate::validate::VNode, errs: &mut Vec<Diagnostic>) -> Option<BTreeMap<String, J>> {
     let mut params: BTreeMap<String, J> = BTreeMap::new();
     let mut ok = true;
-    for spec in &node.decl.params {
+    for spec in node.decl.params.iter().filter(|p| !p.resource) {
         let Some(v) = node.params.values.get(spec.name) else {
             continue;
         };

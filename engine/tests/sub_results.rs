@@ -44,6 +44,7 @@ impl NodeType for Toy {
                 vec![
                     ParamSpec::new("pos", float(), json!(1.0), "position"),
                     ParamSpec::new("gain", float(), json!(1.0), "gain").lighting(),
+                    ParamSpec::new("budget", float(), json!(1.0), "memory budget").resource(),
                 ],
                 "Lamp",
                 false,
@@ -105,8 +106,12 @@ fn registry() -> Registry {
 }
 
 fn graph(gains: [f64; 2], pos: [f64; 2]) -> ValidGraph {
+    graph_with_budget(gains, pos, 1.0)
+}
+
+fn graph_with_budget(gains: [f64; 2], pos: [f64; 2], budget: f64) -> ValidGraph {
     let v = json!({"format": "pvr-graph/1", "nodes": {
-        "l0": {"type": "Lamp", "params": {"pos": pos[0], "gain": gains[0]}},
+        "l0": {"type": "Lamp", "params": {"pos": pos[0], "gain": gains[0], "budget": budget}},
         "l1": {"type": "Lamp", "params": {"pos": pos[1], "gain": gains[1]}},
         "shade": {"type": "Shade", "inputs": {"lamp": "l0"}},
         "mix": {"type": "Mix", "inputs": {"lamps": ["l0", "l1"]}}
@@ -147,6 +152,19 @@ fn unlit_keys_leave_out_lighting_params_only() {
     }
     // Unlit keys are not node keys.
     assert!(ka_unlit.values().all(|k| !ka_key.values().any(|n| n == k)));
+}
+
+#[test]
+fn resource_params_are_in_no_key() {
+    let (a, b) = (graph([1.0, 1.0], [2.0, 3.0]), graph_with_budget([1.0, 1.0], [2.0, 3.0], 64.0));
+    let (ka, kb) = (compute_all_keys(&a).unwrap(), compute_all_keys(&b).unwrap());
+    assert_eq!(by_id(&a, &ka.key), by_id(&b, &kb.key));
+    assert_eq!(by_id(&a, &ka.unlit), by_id(&b, &kb.unlit));
+    // Still validated and given to the node.
+    let bad = json!({"format": "pvr-graph/1", "nodes": {"l0": {"type": "Lamp", "params": {"budget": "lots"}}}});
+    let doc = GraphDoc::from_json(&bad, std::env::temp_dir()).unwrap();
+    assert!(validate(&doc, &registry(), &ValidateOptions::default()).is_err());
+    assert_eq!(b.nodes.iter().find(|n| n.id == "l0").unwrap().params.f64("budget"), 64.0);
 }
 
 #[test]
