@@ -140,7 +140,7 @@ pub fn bilinear(
     height: usize,
     rs_x: f32,
     rs_y: f32,
-    value: impl Fn(usize, usize) -> [f32; 3],
+    mut value: impl FnMut(usize, usize) -> [f32; 3],
 ) -> [f32; 3] {
     // clamp(floor(v)) and clamp(ceil(v)) without libm: for v >= 0 the cast is the floor,
     // and negative (or NaN) values clamp to 0 either way.

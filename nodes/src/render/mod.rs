@@ -9,6 +9,7 @@ pub mod constant_volume;
 pub mod deep_image;
 pub mod light;
 mod light_images;
+pub mod otf_tiles;
 pub mod phase;
 pub mod raymarch_occluder;
 pub mod raymarcher;

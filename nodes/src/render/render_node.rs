@@ -12,7 +12,7 @@
 //! the image is identical for any thread count. Time per sub-sample is
 //! `(iX + iY·N + ξ) / N²`.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 use glam::DVec3;
@@ -207,6 +207,10 @@ pub(super) struct Shot<'a> {
     pub randomize: bool,
 }
 
+/// Rows a thread takes at a time: neighbouring rows, but far enough apart that threads
+/// seldom wait for one another on the same lazily traced map pixel.
+const ROW_CHUNK: usize = 8;
+
 /// A pixel's rays, given one at a time to the callback.
 pub(super) type PixelRays<'r> = &'r mut dyn FnMut(&mut dyn FnMut(RayState));
 
@@ -242,30 +246,42 @@ impl Shot<'_> {
         let n = self.n;
         let draws = n * n * if self.randomize { 3 } else { 1 };
         let done = AtomicU64::new(0);
-        let rows = (0..h)
-            .into_par_iter()
-            .map(|y| {
-                let mut state = init();
-                if ctx.cancelled() {
-                    return state;
-                }
-                let mut rng = Rand48::new(0);
-                rng.skip((y * w * draws) as u64);
-                for x in 0..w {
-                    pixel(&mut state, &mut |f: &mut dyn FnMut(RayState)| {
-                        for ix in 0..n {
-                            for iy in 0..n {
-                                f(self.ray(x, y, ix + iy * n, &mut rng));
-                            }
+        // Rows are handed out in order from one counter (not split in halves), so the
+        // threads work on neighbouring rows: one band of voxels and of lazily traced map
+        // tiles at a time.
+        let next = AtomicUsize::new(0);
+        let render_row = |y: usize| {
+            let mut state = init();
+            let mut rng = Rand48::new(0);
+            rng.skip((y * w * draws) as u64);
+            for x in 0..w {
+                pixel(&mut state, &mut |f: &mut dyn FnMut(RayState)| {
+                    for ix in 0..n {
+                        for iy in 0..n {
+                            f(self.ray(x, y, ix + iy * n, &mut rng));
                         }
-                    });
+                    }
+                });
+            }
+            ctx.progress(done.fetch_add(1, Ordering::Relaxed) + 1, h as u64);
+            state
+        };
+        let mut rows: Vec<(usize, S)> = (0..rayon::current_num_threads())
+            .into_par_iter()
+            .flat_map_iter(|_| {
+                let mut out = Vec::new();
+                loop {
+                    let y0 = next.fetch_add(ROW_CHUNK, Ordering::Relaxed);
+                    if y0 >= h || ctx.cancelled() {
+                        return out;
+                    }
+                    out.extend((y0..h.min(y0 + ROW_CHUNK)).map(|y| (y, render_row(y))));
                 }
-                ctx.progress(done.fetch_add(1, Ordering::Relaxed) + 1, h as u64);
-                state
             })
             .collect();
         ctx.check_cancel()?;
-        Ok(rows)
+        rows.sort_unstable_by_key(|r| r.0);
+        Ok(rows.into_iter().map(|r| r.1).collect())
     }
 
     /// Sub-sample `i` of pixel (x, y).

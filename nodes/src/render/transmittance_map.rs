@@ -8,12 +8,14 @@
 //!   equal the eager map's.
 //!
 //! Params: `resolution` ([w, h] of the default camera, 640×480), `samples` (deep samples
-//! per pixel, PVR's numSamples, 32), `pixel_samples` (N for N² rays per pixel, 1). The
+//! per pixel, PVR's numSamples, 32), `pixel_samples` (N for N² rays per pixel, 1); the
+//! OTF occluder also has `memory_mb` (20), the memory its traced pixels may hold before
+//! tiles are let go and traced again when needed (same values; in no key). The
 //! default camera is a SphericalCamera at a point light. Lookups use the Euclidean
 //! distance to the camera as depth; outside the map (or behind a perspective camera)
 //! transmittance is 1.
 
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 
 use glam::{DQuat, DVec3};
 use pvr_engine::{
@@ -26,6 +28,7 @@ use super::camera::{Camera, Curve, Projection};
 use super::camera_nodes::CameraValue;
 use super::deep_image::{bilinear, LookupDeepImage};
 use super::light::{input_light, light_port, light_value, Light, Occluder};
+use super::otf_tiles::TileCache;
 use super::raymarcher::{input_raymarcher, Raymarcher, Scratch};
 use super::volume::{RayState, Volume};
 use super::voxel_volume::as_volume;
@@ -49,6 +52,21 @@ fn map_params() -> Vec<ParamSpec> {
         ),
         ParamSpec::new("pixel_samples", ParamKind::Int { min: 1, max: 64 }, json!(1), "N: N² rays per map pixel"),
     ]
+}
+
+/// The map's params and the memory budget of its traced pixels.
+fn otf_params() -> Vec<ParamSpec> {
+    let mut p = map_params();
+    p.push(
+        ParamSpec::new(
+            "memory_mb",
+            ParamKind::Float { min: 0.0, max: f64::INFINITY },
+            json!(20.0),
+            "memory for traced pixels, in MB; past it, tiles are let go and traced again when needed (same values)",
+        )
+        .resource(),
+    );
+    p
 }
 
 fn map_inputs() -> Vec<PortSpec> {
@@ -302,34 +320,26 @@ impl NodeType for TransmittanceMapOccluderNode {
     }
 }
 
-/// Shadows from a map whose pixels are traced on first use (PVR 15.8). Pixels live in
-/// tiles of `OTF_TILE`² whose slots are allocated when a lookup first lands in them, so a
-/// large map the volume covers a corner of costs memory for that corner only.
+/// Shadows from a map whose pixels are traced on first use (PVR 15.8), in tiles held
+/// under a memory budget (`otf_tiles`): a large map the volume covers a corner of costs
+/// memory for that corner only, and a map larger than the budget retraces what it let go.
 struct OtfMapOccluder {
     setup: MapSetup,
-    tiles: Vec<OnceLock<Box<[OnceLock<LookupCurve>]>>>,
-    tiles_x: usize,
+    tiles: TileCache,
 }
 
-const OTF_TILE: usize = 8;
-
 impl OtfMapOccluder {
-    fn new(setup: MapSetup) -> Self {
+    fn new(setup: MapSetup, budget: usize) -> Self {
         let [w, h] = setup.camera.resolution;
-        let (tiles_x, tiles_y) = (w.div_ceil(OTF_TILE), h.div_ceil(OTF_TILE));
-        OtfMapOccluder { setup, tiles: (0..tiles_x * tiles_y).map(|_| OnceLock::new()).collect(), tiles_x }
+        OtfMapOccluder { setup, tiles: TileCache::new(w, h, budget) }
     }
 
-    fn pixel(&self, x: usize, y: usize) -> &LookupCurve {
-        let tile = self.tiles[x / OTF_TILE + (y / OTF_TILE) * self.tiles_x]
-            .get_or_init(|| (0..OTF_TILE * OTF_TILE).map(|_| OnceLock::new()).collect());
-        tile[x % OTF_TILE + (y % OTF_TILE) * OTF_TILE].get_or_init(|| {
-            let w = self.setup.camera.resolution[0];
-            let n2 = self.setup.pixel_samples * self.setup.pixel_samples;
-            let mut rng = Rand48::new((x + y * w) as u64);
-            let times = (0..n2).map(move |i| (i as f64 + rng.nextf()) / n2 as f64);
-            Scratch::with_thread_local(|s| LookupCurve::from(&self.setup.pixel(x, y, times, s).0))
-        })
+    fn trace(&self, x: usize, y: usize) -> LookupCurve {
+        let w = self.setup.camera.resolution[0];
+        let n2 = self.setup.pixel_samples * self.setup.pixel_samples;
+        let mut rng = Rand48::new((x + y * w) as u64);
+        let times = (0..n2).map(move |i| (i as f64 + rng.nextf()) / n2 as f64);
+        Scratch::with_thread_local(|s| LookupCurve::from(&self.setup.pixel(x, y, times, s).0))
     }
 }
 
@@ -338,7 +348,9 @@ impl Occluder for OtfMapOccluder {
         let [w, h] = self.setup.camera.resolution;
         map_lookup(&self.setup.camera, ws_p, ray, false, |rs_x, rs_y, depth| {
             // updateCoordinate: make sure the 2x2 neighbourhood is traced, then blend.
-            bilinear(w, h, rs_x, rs_y, |x, y| self.pixel(x, y).interpolate(depth))
+            self.tiles.lookups(|l| {
+                bilinear(w, h, rs_x, rs_y, |x, y| l.with_pixel(x, y, || self.trace(x, y), |c| c.interpolate(depth)))
+            })
         })
     }
     fn name(&self) -> &'static str {
@@ -356,7 +368,7 @@ impl NodeType for OtfTransmittanceMapOccluderNode {
             version: 1,
             inputs: map_inputs(),
             output: "Light",
-            params: map_params(),
+            params: otf_params(),
             disk_cache: false,
             sink: false,
             globals: &[],
@@ -366,7 +378,8 @@ impl NodeType for OtfTransmittanceMapOccluderNode {
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let light = input_light(ctx)?;
         let setup = MapSetup::from_ctx(ctx, &light)?;
-        Ok(light_value(light.with_occluder(Arc::new(OtfMapOccluder::new(setup)))))
+        let budget = (ctx.params.f64("memory_mb") * 1e6) as usize;
+        Ok(light_value(light.with_occluder(Arc::new(OtfMapOccluder::new(setup, budget)))))
     }
 }
 
@@ -405,7 +418,7 @@ mod tests {
             2,
         );
         let setup = slab_setup(cam);
-        let occ = OtfMapOccluder::new(setup);
+        let occ = OtfMapOccluder::new(setup, usize::MAX);
         // Behind the slab: 8 one-voxel steps sampled at midpoints, of which the first
         // falls in the cut-off last half-voxel (reads 0), so T = exp(-σ · 7 · 0.25).
         let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
@@ -440,7 +453,9 @@ mod equality_tests {
             .collect();
         let map = LookupDeepImage { width: 48, height: 32, num_samples: s.samples, pixels };
         let eager = MapOccluder { map: Arc::new(TransmittanceMapValue { camera: cam.clone(), map }) };
-        let otf = OtfMapOccluder::new(setup());
+        let otf = OtfMapOccluder::new(setup(), usize::MAX);
+        // No room for even one tile in the shared table (threads keep a few at hand).
+        let starved = OtfMapOccluder::new(setup(), 0);
         let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
         let mut rng = crate::util::rand::Rand48::new(7);
         for _ in 0..200 {
@@ -449,7 +464,9 @@ mod equality_tests {
             for c in 0..3 {
                 assert!((a[c] - b[c]).abs() < 1e-6, "at {p}: {a:?} vs {b:?}");
             }
+            assert_eq!(starved.sample(p, cam.position_at(0.0), &ray).map(f32::to_bits), b.map(f32::to_bits));
         }
+        assert!(starved.tiles.stats().evicted > 0, "{:?}", starved.tiles.stats());
     }
 }
 

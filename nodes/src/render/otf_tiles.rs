@@ -1,0 +1,287 @@
+//! The pixels of an on-the-fly transmittance map (PVR 15.8), under a memory budget.
+//!
+//! Pixels are traced the first time a shadow lookup needs them, in tiles of `TILE`².
+//! A pixel is a pure function of its position (it seeds its own random stream), so a
+//! tile can be let go and traced again later with the same bits: the budget bounds
+//! memory without changing the image, at the cost of retracing.
+//!
+//! Lookups go through a small per-thread table of recently used tiles, which costs no
+//! atomic operation on a hit. On a miss the thread locks the tile's slot in the shared
+//! table and takes its tile (making an empty one the first time), and the slot is marked
+//! used. Bytes are counted as pixels are traced; past the budget the shared table lets
+//! tiles go in clock order (a tile used since the hand last passed gets a second
+//! chance), and a tile is freed when the last per-thread table holding it moves on.
+//! Memory is then the budget plus at most `RECENT` tiles per thread.
+
+use std::cell::RefCell;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use crate::util::lookup_curve::LookupCurve;
+
+/// Tile side, in pixels.
+pub const TILE: usize = 8;
+/// Tiles each thread keeps at hand (direct-mapped by map and tile).
+const RECENT: usize = 256;
+/// Bytes a tile's slots take before any pixel is traced.
+const TILE_BYTES: usize = TILE * TILE * std::mem::size_of::<OnceLock<LookupCurve>>();
+
+struct Tile {
+    pixels: Box<[OnceLock<LookupCurve>]>,
+    /// Bytes this tile has added to the resident count (while it is resident).
+    bytes: AtomicUsize,
+    /// Still in the shared table: pixels traced after it left are not counted.
+    resident: AtomicBool,
+}
+
+/// Statistics, for the render's detail line and for tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TileStats {
+    pub traced: u64,
+    pub evicted: u64,
+    pub peak_bytes: usize,
+}
+
+pub struct TileCache {
+    id: u64,
+    tiles_x: usize,
+    slots: Box<[Mutex<Option<Arc<Tile>>>]>,
+    used: Box<[AtomicBool]>,
+    resident_bytes: AtomicUsize,
+    budget: usize,
+    hand: Mutex<usize>,
+    traced: AtomicU64,
+    evicted: AtomicU64,
+    peak_bytes: AtomicUsize,
+}
+
+type Recent = [(u64, usize, Option<Arc<Tile>>); RECENT];
+
+thread_local! {
+    static RECENT_TILES: RefCell<Recent> = const { RefCell::new([const { (0, 0, None) }; RECENT]) };
+}
+
+/// Cache ids start at 1, so that 0 marks an empty per-thread entry.
+static NEXT_ID: AtomicU64 = AtomicU64::new(1);
+
+impl TileCache {
+    /// Tiles for a `width`×`height` map, holding at most about `budget` bytes.
+    pub fn new(width: usize, height: usize, budget: usize) -> Self {
+        let (tiles_x, tiles_y) = (width.div_ceil(TILE), height.div_ceil(TILE));
+        let n = tiles_x * tiles_y;
+        TileCache {
+            id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
+            tiles_x,
+            slots: (0..n).map(|_| Mutex::new(None)).collect(),
+            used: (0..n).map(|_| AtomicBool::new(false)).collect(),
+            resident_bytes: AtomicUsize::new(0),
+            budget,
+            hand: Mutex::new(0),
+            traced: AtomicU64::new(0),
+            evicted: AtomicU64::new(0),
+            peak_bytes: AtomicUsize::new(0),
+        }
+    }
+
+    pub fn stats(&self) -> TileStats {
+        TileStats {
+            traced: self.traced.load(Ordering::Relaxed),
+            evicted: self.evicted.load(Ordering::Relaxed),
+            peak_bytes: self.peak_bytes.load(Ordering::Relaxed),
+        }
+    }
+
+    /// `f` with this thread's tiles at hand, for a few lookups in a row (one access to
+    /// the thread's table for all of them).
+    #[inline]
+    pub fn lookups<R>(&self, f: impl FnOnce(&mut Lookups) -> R) -> R {
+        RECENT_TILES.with(|recent| {
+            // A nested lookup (none is known) would find the table borrowed: it just
+            // does not keep tiles at hand.
+            let mut recent = recent.try_borrow_mut().ok();
+            f(&mut Lookups { cache: self, recent: recent.as_deref_mut() })
+        })
+    }
+
+    /// `f` of pixel (x, y)'s curve, tracing it with `trace` if it is not at hand.
+    pub fn with_pixel<R>(
+        &self,
+        x: usize,
+        y: usize,
+        trace: impl FnOnce() -> LookupCurve,
+        f: impl FnOnce(&LookupCurve) -> R,
+    ) -> R {
+        self.lookups(|l| l.with_pixel(x, y, trace, f))
+    }
+}
+
+/// Lookups with a thread's tiles at hand (`TileCache::lookups`).
+pub struct Lookups<'a> {
+    cache: &'a TileCache,
+    recent: Option<&'a mut Recent>,
+}
+
+impl Lookups<'_> {
+    /// `f` of pixel (x, y)'s curve, tracing it with `trace` if it is not traced yet.
+    #[inline]
+    pub fn with_pixel<R>(
+        &mut self,
+        x: usize,
+        y: usize,
+        trace: impl FnOnce() -> LookupCurve,
+        f: impl FnOnce(&LookupCurve) -> R,
+    ) -> R {
+        let c = self.cache;
+        let t = x / TILE + (y / TILE) * c.tiles_x;
+        let p = x % TILE + (y % TILE) * TILE;
+        let entry = (c.id as usize).wrapping_mul(31).wrapping_add(t) % RECENT;
+        if let Some(recent) = self.recent.as_deref_mut() {
+            if let (id, tile, Some(arc)) = &recent[entry] {
+                if *id == c.id && *tile == t {
+                    // Marked used for the clock (a load first: no write while marked).
+                    if !c.used[t].load(Ordering::Relaxed) {
+                        c.used[t].store(true, Ordering::Relaxed);
+                    }
+                    return f(c.pixel_in(arc, p, trace));
+                }
+            }
+            let arc = c.shared(t);
+            let out = f(c.pixel_in(&arc, p, trace));
+            recent[entry] = (c.id, t, Some(arc));
+            return out;
+        }
+        f(c.pixel_in(&c.shared(t), p, trace))
+    }
+}
+
+impl TileCache {
+    fn pixel_in<'t>(&self, tile: &'t Tile, p: usize, trace: impl FnOnce() -> LookupCurve) -> &'t LookupCurve {
+        tile.pixels[p].get_or_init(|| {
+            let curve = trace();
+            self.traced.fetch_add(1, Ordering::Relaxed);
+            if tile.resident.load(Ordering::Acquire) {
+                tile.bytes.fetch_add(curve.bytes(), Ordering::Relaxed);
+                self.add_bytes(curve.bytes());
+            }
+            curve
+        })
+    }
+
+    /// Tile t from the shared table, made (empty) if it is not there.
+    fn shared(&self, t: usize) -> Arc<Tile> {
+        self.used[t].store(true, Ordering::Relaxed);
+        let mut slot = self.slots[t].lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(tile) = &*slot {
+            return tile.clone();
+        }
+        let tile = Arc::new(Tile {
+            pixels: (0..TILE * TILE).map(|_| OnceLock::new()).collect(),
+            bytes: AtomicUsize::new(TILE_BYTES),
+            resident: AtomicBool::new(true),
+        });
+        *slot = Some(tile.clone());
+        drop(slot);
+        self.add_bytes(TILE_BYTES);
+        tile
+    }
+
+    fn add_bytes(&self, n: usize) {
+        let now = self.resident_bytes.fetch_add(n, Ordering::Relaxed) + n;
+        self.peak_bytes.fetch_max(now, Ordering::Relaxed);
+        if now > self.budget {
+            self.evict();
+        }
+    }
+
+    /// Lets tiles go, in clock order, until the resident bytes are 7/8 of the budget.
+    fn evict(&self) {
+        // One evicting thread at a time; the others go on tracing.
+        let Ok(mut hand) = self.hand.try_lock() else { return };
+        let target = self.budget / 8 * 7;
+        let n = self.slots.len();
+        // Two turns of the clock clear every used mark, so this ends.
+        for _ in 0..2 * n {
+            if self.resident_bytes.load(Ordering::Relaxed) <= target {
+                break;
+            }
+            let t = *hand;
+            *hand = (t + 1) % n;
+            if self.used[t].swap(false, Ordering::Relaxed) {
+                continue;
+            }
+            let taken = self.slots[t].lock().unwrap_or_else(|e| e.into_inner()).take();
+            if let Some(tile) = taken {
+                tile.resident.store(false, Ordering::Release);
+                self.resident_bytes.fetch_sub(tile.bytes.load(Ordering::Relaxed), Ordering::Relaxed);
+                self.evicted.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::util::curve::ColorCurve;
+
+    /// Pixel (x, y)'s curve: two samples, the second x + 1000 y.
+    fn curve(x: usize, y: usize) -> LookupCurve {
+        let mut c = ColorCurve::default();
+        c.add(0.0, [1.0, 1.0, 0.5]);
+        c.add(1.0, [(x + 1000 * y) as f32, 0.0, 0.0]);
+        LookupCurve::from(&c)
+    }
+
+    fn read(cache: &TileCache, x: usize, y: usize) -> f32 {
+        cache.with_pixel(x, y, || curve(x, y), |c| c.interpolate(2.0)[0])
+    }
+
+    #[test]
+    fn pixels_are_traced_once_and_read_back() {
+        let cache = TileCache::new(100, 50, usize::MAX);
+        for _ in 0..3 {
+            for (x, y) in [(0, 0), (99, 49), (8, 7), (37, 20)] {
+                assert_eq!(read(&cache, x, y), (x + 1000 * y) as f32);
+            }
+        }
+        let s = cache.stats();
+        assert_eq!((s.traced, s.evicted), (4, 0));
+        // Four tiles' slots and four curves.
+        assert_eq!(s.peak_bytes, 4 * TILE_BYTES + 4 * curve(0, 0).bytes());
+    }
+
+    #[test]
+    fn a_budget_bounds_memory_and_retraces_the_same_values() {
+        let budget = 6 * (TILE_BYTES + TILE * TILE * curve(0, 0).bytes());
+        let cache = TileCache::new(256, 256, budget);
+        for pass in 0..2 {
+            for y in 0..256 {
+                for x in 0..256 {
+                    assert_eq!(read(&cache, x, y), (x + 1000 * y) as f32, "pass {pass}");
+                }
+            }
+        }
+        let s = cache.stats();
+        assert!(s.evicted > 1000, "{s:?}");
+        assert!(s.traced > 2 * 256 * 256 - 1000, "evicted tiles are traced again: {s:?}");
+        // The budget, plus at most one pixel's worth before eviction runs.
+        assert!(s.peak_bytes <= budget + TILE_BYTES + curve(0, 0).bytes(), "{s:?} over {budget}");
+    }
+
+    #[test]
+    fn threads_share_the_tiles() {
+        let cache = TileCache::new(64, 64, usize::MAX);
+        std::thread::scope(|s| {
+            for _ in 0..4 {
+                s.spawn(|| {
+                    for y in 0..64 {
+                        for x in 0..64 {
+                            assert_eq!(read(&cache, x, y), (x + 1000 * y) as f32);
+                        }
+                    }
+                });
+            }
+        });
+        assert_eq!(cache.stats().traced, 64 * 64);
+    }
+}
