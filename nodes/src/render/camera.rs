@@ -4,7 +4,9 @@
 //! Transforms are computed at `time_samples` shutter times; a point is transformed by the
 //! two nearest matrices and the results are lerped (`Camera::transformPoint`).
 
-use glam::{DMat4, DQuat, DVec3};
+use glam::{DMat4, DQuat, DVec3, DVec4};
+
+use super::volume::RayState;
 
 /// A value sampled over shutter time [0, 1], linearly interpolated (slerp for rotations).
 #[derive(Clone, Debug, PartialEq)]
@@ -202,19 +204,39 @@ impl Camera {
     pub fn world_to_raster(&self, p: DVec3, time: f64) -> DVec3 {
         match self.projection {
             Projection::Perspective { .. } => self.transform(p, &self.world_to_raster, time),
-            Projection::Spherical => {
-                let cs = self.world_to_camera(p, time);
-                let r = cs.length();
-                let ss = if r == 0.0 {
-                    DVec3::ZERO
-                } else {
-                    let lon = cs.x.atan2(cs.z);
-                    let lat = std::f64::consts::FRAC_PI_2 - (cs.y / r).acos();
-                    DVec3::new(lon / std::f64::consts::PI, lat / std::f64::consts::FRAC_PI_2, r)
-                };
-                self.screen_to_raster.transform_point3(ss)
-            }
+            Projection::Spherical => self.spherical_raster(self.world_to_camera(p, time)),
         }
+    }
+
+    /// A spherical camera's raster position of camera-space point `cs`.
+    fn spherical_raster(&self, cs: DVec3) -> DVec3 {
+        let r = cs.length();
+        let ss = if r == 0.0 {
+            DVec3::ZERO
+        } else {
+            let lon = cs.x.atan2(cs.z);
+            let lat = std::f64::consts::FRAC_PI_2 - (cs.y / r).acos();
+            DVec3::new(lon / std::f64::consts::PI, lat / std::f64::consts::FRAC_PI_2, r)
+        };
+        self.screen_to_raster.transform_point3(ss)
+    }
+
+    /// How a still camera sees `ray` (`None` for a moving one, whose interpolated
+    /// projections of a line are not a line).
+    pub fn line(&self, ray: &RayState) -> Option<CameraLine> {
+        if !(self.time_samples == 1 || self.still) || !self.w2c_affine {
+            return None;
+        }
+        let w2c = &self.world_to_camera[0];
+        // Spherical cameras have no raster matrix: their raster position comes from cs.
+        let w2r = self.world_to_raster.first().copied().unwrap_or(DMat4::ZERO);
+        Some(CameraLine {
+            cs_o: w2c.transform_point3(ray.origin),
+            cs_d: w2c.transform_vector3(ray.dir),
+            rs_o: w2r * ray.origin.extend(1.0),
+            rs_d: w2r * ray.dir.extend(0.0),
+            position: self.position_at(ray.time),
+        })
     }
 
     pub fn raster_to_world(&self, p: DVec3, time: f64) -> DVec3 {
@@ -270,6 +292,39 @@ impl Camera {
     }
 }
 
+/// A ray as a still camera sees it (`Camera::line`): camera space is an affine map and
+/// raster space a projective one of world space, so along the ray both are lines in t
+/// (raster space in homogeneous coordinates), found once per ray. Points differ from
+/// `world_to_camera` and `world_to_raster` of `ray.at(t)` in rounding only.
+#[derive(Clone, Copy, Debug)]
+pub struct CameraLine {
+    cs_o: DVec3,
+    cs_d: DVec3,
+    rs_o: DVec4,
+    rs_d: DVec4,
+    /// The camera's position at the ray's time.
+    pub position: DVec3,
+}
+
+impl CameraLine {
+    #[inline]
+    pub fn cs_at(&self, t: f64) -> DVec3 {
+        self.cs_o + self.cs_d * t
+    }
+
+    /// The raster position at t; `camera` is the one that made the line.
+    #[inline]
+    pub fn raster_at(&self, camera: &Camera, t: f64) -> DVec3 {
+        match camera.projection {
+            Projection::Perspective { .. } => {
+                let h = self.rs_o + self.rs_d * t;
+                h.truncate() / h.w
+            }
+            Projection::Spherical => camera.spherical_raster(self.cs_at(t)),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -294,6 +349,46 @@ mod tests {
                 want.to_array().map(f64::to_bits)
             );
         }
+    }
+
+    #[test]
+    fn a_still_cameras_line_follows_the_ray() {
+        let rot = euler_xyz(DVec3::new(-0.61, -0.785, 0.2));
+        let spot = Camera::new(
+            Projection::Perspective { fov_degrees: 20.0, near: 1.0, far: 100.0 },
+            Curve::constant(DVec3::new(-10.0, 10.0, 10.0)),
+            Curve::constant(rot),
+            [256, 256],
+            2,
+        );
+        let sphere = Camera::new(
+            Projection::Spherical,
+            Curve::constant(DVec3::new(3.0, 4.0, 5.0)),
+            Curve::constant(rot),
+            [64, 32],
+            2,
+        );
+        let ray = RayState::primary(DVec3::new(0.5, -0.3, 9.0), DVec3::new(-0.1, 0.05, -1.0).normalize(), 0.25);
+        for cam in [&spot, &sphere] {
+            let line = cam.line(&ray).expect("a still camera has a line");
+            assert_eq!(line.position, cam.position_at(0.25));
+            for i in 0..50 {
+                let t = i as f64 * 0.4;
+                let (cs, rs) = (cam.world_to_camera(ray.at(t), 0.25), cam.world_to_raster(ray.at(t), 0.25));
+                assert!((line.cs_at(t) - cs).length() < 1e-12 * cs.length().max(1.0), "{t}");
+                let err = (line.raster_at(cam, t) - rs).truncate().length();
+                assert!(err < 1e-9 * rs.truncate().length().max(1.0), "{t}: {} vs {rs}", line.raster_at(cam, t));
+            }
+        }
+        // A moving camera's interpolated projections of a line are no line.
+        let moving = Camera::new(
+            Projection::Perspective { fov_degrees: 20.0, near: 1.0, far: 100.0 },
+            Curve { samples: vec![(0.0, DVec3::ZERO), (1.0, DVec3::X)] },
+            Curve::constant(DQuat::IDENTITY),
+            [64, 64],
+            2,
+        );
+        assert!(moving.line(&ray).is_none());
     }
 
     fn persp(pos: DVec3) -> Camera {

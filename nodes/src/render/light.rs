@@ -26,7 +26,7 @@ use pvr_engine::{
 };
 use serde_json::json;
 
-use super::camera::{euler_xyz, Camera, Curve, Projection};
+use super::camera::{euler_xyz, Camera, CameraLine, Curve, Projection};
 use super::phase::K_ISOTROPIC;
 use super::volume::RayState;
 use crate::model::modeler::fmt_g;
@@ -35,6 +35,28 @@ use crate::model::modeler::fmt_g;
 pub trait Occluder: Send + Sync {
     fn sample(&self, ws_p: DVec3, light_pos: DVec3, ray: &RayState) -> [f32; 3];
     fn name(&self) -> &'static str;
+    /// How the occluder's camera sees `ray`, found once per ray for `sample_on`; `None`:
+    /// sample point by point.
+    fn line(&self, _ray: &RayState) -> Option<CameraLine> {
+        None
+    }
+    /// `sample` at `ws_p` = `ray.at(t)`, through this occluder's `line` of the ray.
+    fn sample_on(&self, _line: &CameraLine, _t: f64, ws_p: DVec3, light_pos: DVec3, ray: &RayState) -> [f32; 3] {
+        self.sample(ws_p, light_pos, ray)
+    }
+}
+
+/// A light's and its occluder's views of one ray (`Camera::line`), found once per ray.
+#[derive(Clone, Copy, Debug)]
+pub struct LightRay {
+    cone: Option<CameraLine>,
+    occluder: Option<CameraLine>,
+}
+
+impl LightRay {
+    pub fn of(light: &Light, ray: &RayState) -> Self {
+        LightRay { cone: light.cone.as_ref().and_then(|c| c.camera.line(ray)), occluder: light.occluder.line(ray) }
+    }
 }
 
 /// No shadows (PVR `NullOccluder`).
@@ -60,8 +82,13 @@ pub struct Cone {
 impl Cone {
     #[inline]
     fn term(&self, ws_p: DVec3, time: f64) -> f32 {
-        let cs = self.camera.world_to_camera(ws_p, time).normalize_or_zero();
-        let c = cs.z as f32;
+        self.term_cs(self.camera.world_to_camera(ws_p, time))
+    }
+
+    /// The cone term at camera-space point `cs`.
+    #[inline]
+    fn term_cs(&self, cs: DVec3) -> f32 {
+        let c = cs.normalize_or_zero().z as f32;
         if c < self.cos_width {
             0.0
         } else if c > self.cos_start {
@@ -95,6 +122,39 @@ impl Light {
     #[inline]
     pub fn sample(&self, ws_p: DVec3, time: f64) -> [f32; 3] {
         let cone = self.cone.as_ref().map_or(1.0, |c| c.term(ws_p, time));
+        self.sample_with_cone(cone, ws_p)
+    }
+
+    /// `sample` and the occluder's transmittance at `ws_p` = `ray.at(t)`, through the
+    /// ray's `LightRay` where there is one. Outside the cone the light adds nothing and
+    /// the occluder is not asked.
+    #[inline]
+    pub fn sample_and_occlusion(
+        &self,
+        lr: Option<&LightRay>,
+        t: f64,
+        ws_p: DVec3,
+        light_p: DVec3,
+        ray: &RayState,
+    ) -> ([f32; 3], [f32; 3]) {
+        let cone = match (&self.cone, lr.and_then(|l| l.cone.as_ref())) {
+            (None, _) => 1.0,
+            (Some(c), Some(line)) => c.term_cs(line.cs_at(t)),
+            (Some(c), None) => c.term(ws_p, ray.time),
+        };
+        let ls = self.sample_with_cone(cone, ws_p);
+        if ls == [0.0; 3] {
+            return (ls, [1.0; 3]);
+        }
+        let tr = match lr.and_then(|l| l.occluder.as_ref()) {
+            Some(line) => self.occluder.sample_on(line, t, ws_p, light_p, ray),
+            None => self.occluder.sample(ws_p, light_p, ray),
+        };
+        (ls, tr)
+    }
+
+    #[inline]
+    fn sample_with_cone(&self, cone: f32, ws_p: DVec3) -> [f32; 3] {
         if cone == 0.0 {
             return [0.0; 3];
         }
@@ -350,6 +410,63 @@ mod tests {
             direction: None,
             occluder: Arc::new(NullOccluder),
         }
+    }
+
+    /// Transmittance 0.5, counting its lookups.
+    struct Half(std::sync::atomic::AtomicUsize);
+
+    impl Occluder for Half {
+        fn sample(&self, _: DVec3, _: DVec3, _: &RayState) -> [f32; 3] {
+            self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            [0.5; 3]
+        }
+        fn name(&self) -> &'static str {
+            "Half"
+        }
+    }
+
+    #[test]
+    fn a_ray_bound_spot_light_agrees_and_skips_its_occluder_outside_the_cone() {
+        let camera = Camera::new(
+            Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 },
+            Curve::constant(DVec3::ZERO),
+            Curve::constant(glam::DQuat::IDENTITY),
+            [16, 16],
+            2,
+        );
+        let cos = |d: f64| d.to_radians().cos() as f32;
+        let half = Arc::new(Half(Default::default()));
+        let l = Light {
+            kind: "SpotLight",
+            cone: Some(Cone { camera, cos_width: cos(40.0), cos_start: cos(20.0) }),
+            occluder: half.clone(),
+            ..light(false)
+        };
+        // Across the cone at depth 5: x from -8 to 8.
+        let ray = RayState::primary(DVec3::new(-8.0, 0.0, -5.0), DVec3::X, 0.0);
+        let lr = LightRay::of(&l, &ray);
+        assert!(lr.cone.is_some());
+        let (mut lit, mut dark) = (0, 0);
+        for i in 0..=32 {
+            let t = i as f64 * 0.5;
+            let ws_p = ray.at(t);
+            let (ls, tr) = l.sample_and_occlusion(Some(&lr), t, ws_p, l.position, &ray);
+            let want = l.sample(ws_p, 0.0);
+            for c in 0..3 {
+                assert!((ls[c] - want[c]).abs() <= 1e-6 * want[c].max(1.0), "t {t}: {ls:?} vs {want:?}");
+            }
+            assert_eq!(l.sample_and_occlusion(None, t, ws_p, l.position, &ray).0, want);
+            if want == [0.0; 3] {
+                dark += 1;
+                assert_eq!(tr, [1.0; 3]);
+            } else {
+                lit += 1;
+                assert_eq!(tr, [0.5; 3]);
+            }
+        }
+        assert!(lit > 5 && dark > 5, "{lit} lit, {dark} dark");
+        // Asked only where the light shines (twice: bound and unbound).
+        assert_eq!(half.0.load(std::sync::atomic::Ordering::Relaxed), 2 * lit);
     }
 
     #[test]

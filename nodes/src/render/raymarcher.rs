@@ -19,7 +19,7 @@ use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, Par
 use serde_json::json;
 
 use super::adaptive_raymarcher::AdaptiveRaymarcher;
-use super::light::Light;
+use super::light::{Light, LightRay};
 use super::volume::{Attr, Interval, RayState, Volume};
 use super::voxel_ray::VoxelRay;
 use crate::util::curve::ColorCurve;
@@ -219,13 +219,18 @@ impl BoundSampler {
                 d
             }
             SamplerKind::Physical => {
-                let physical = if self.positive {
-                    volume.sample_physical_positive(ws_p, t, self.absorption, self.emission)
-                } else {
-                    volume.sample_physical(ws_p, t, self.absorption, self.emission)
-                };
-                physical_into(physical, ray, ws_p, volume, lights, sink)
+                physical_into(self.physical(volume, ws_p, t), ray, 0.0, ws_p, volume, lights, &[], sink)
             }
+        }
+    }
+
+    /// Absorption, emission and scattering at `ws_p`.
+    #[inline]
+    fn physical(&self, volume: &dyn Volume, ws_p: DVec3, time: f64) -> [[f32; 3]; 3] {
+        if self.positive {
+            volume.sample_physical_positive(ws_p, time, self.absorption, self.emission)
+        } else {
+            volume.sample_physical(ws_p, time, self.absorption, self.emission)
         }
     }
 
@@ -237,11 +242,11 @@ impl BoundSampler {
         }
     }
 
-    /// `sample_into` at ray distance `t`, through a bound ray when there is one.
+    /// `sample_into` at ray distance `t`, through what was bound to the ray.
     #[inline]
     pub fn sample_at<S: LumSink>(
         &self,
-        bound: Option<&VoxelRay>,
+        bound: &RayBinding,
         ray: &RayState,
         t: f64,
         volume: &dyn Volume,
@@ -249,27 +254,40 @@ impl BoundSampler {
         sink: &mut S,
     ) -> [f32; 3] {
         let ws_p = ray.at(t);
-        match bound {
-            Some(vr) => physical_into(vr.sample(t), ray, ws_p, volume, lights, sink),
-            None => self.sample_into(ray, ws_p, volume, lights, sink),
+        match (&bound.voxels, self.kind) {
+            (Some(vr), _) => physical_into(vr.sample(t), ray, t, ws_p, volume, lights, bound.lights, sink),
+            (None, SamplerKind::Physical) => {
+                physical_into(self.physical(volume, ws_p, ray.time), ray, t, ws_p, volume, lights, bound.lights, sink)
+            }
+            (None, SamplerKind::Density) => self.sample_into(ray, ws_p, volume, lights, sink),
         }
     }
 }
 
+/// What the UniformRaymarcher finds once per ray: the volume's voxel ray and each
+/// light's view of the ray (empty for transmittance-only rays).
+pub struct RayBinding<'a> {
+    pub voxels: Option<VoxelRay<'a>>,
+    pub lights: &'a [LightRay],
+}
+
 /// Starts a sample in `sink` from its absorption, emission and scattering; returns the
 /// extinction.
+#[allow(clippy::too_many_arguments)]
 #[inline]
 fn physical_into<S: LumSink>(
     [sa, l, ss]: [[f32; 3]; 3],
     ray: &RayState,
+    t: f64,
     ws_p: DVec3,
     volume: &dyn Volume,
     lights: &[Arc<Light>],
+    light_rays: &[LightRay],
     sink: &mut S,
 ) -> [f32; 3] {
     sink.begin(l);
     if max3(ss) > 0.0 && !ray.transmittance_only {
-        in_scatter(sink, ss, ray, ws_p, volume, lights);
+        in_scatter(sink, ss, (ray, t, ws_p), volume, lights, light_rays);
     }
     [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
 }
@@ -370,25 +388,26 @@ impl LumSink for PerLight<'_> {
 /// go in batches so that one `phase_at_each` call serves a batch (composites weigh their
 /// children once per sample, not once per light).
 #[inline]
+/// `ws_p` is `ray.at(t)`; `light_rays` are the lights' views of the ray, or empty.
 fn in_scatter<S: LumSink>(
     sink: &mut S,
     ss: [f32; 3],
-    ray: &RayState,
-    ws_p: DVec3,
+    (ray, t, ws_p): (&RayState, f64, DVec3),
     volume: &dyn Volume,
     lights: &[Arc<Light>],
+    light_rays: &[LightRay],
 ) {
     const BATCH: usize = 16;
-    let (t, wo) = (ray.time, -ray.dir);
+    let wo = -ray.dir;
     for (b, batch) in lights.chunks(BATCH).enumerate() {
         let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); BATCH], [0.0f32; BATCH], [0.0f32; BATCH]);
         for (j, light) in batch.iter().enumerate() {
             let light_p = light.position_for(ws_p);
-            seen[j] = (light.sample(ws_p, t), light.occluder.sample(ws_p, light_p, ray));
+            seen[j] = light.sample_and_occlusion(light_rays.get(b * BATCH + j), t, ws_p, light_p, ray);
             cos[j] = (ws_p - light_p).normalize_or_zero().dot(wo) as f32;
         }
         let n = batch.len();
-        volume.phase_at_each(ws_p, t, &cos[..n], &mut phase[..n]);
+        volume.phase_at_each(ws_p, ray.time, &cos[..n], &mut phase[..n]);
         for (j, ((ls, tr), p)) in seen[..n].iter().zip(&phase[..n]).enumerate() {
             sink.light(b * BATCH + j, [0, 1, 2].map(|c| ss[c] * p * ls[c] * tr[c]));
         }
@@ -398,6 +417,13 @@ fn in_scatter<S: LumSink>(
 /// Reusable per-thread buffers, so marching a ray allocates nothing.
 #[derive(Default)]
 pub struct Scratch {
+    march: Intervals,
+    light_rays: Vec<LightRay>,
+}
+
+/// A ray's intervals and empty ranges.
+#[derive(Default)]
+struct Intervals {
     raw: Vec<Interval>,
     split: Vec<Interval>,
     empty: Vec<(f64, f64)>,
@@ -414,14 +440,24 @@ impl Scratch {
 
     /// The volume's intervals along `ray`, split to the smallest covering step.
     pub fn intervals(&mut self, ray: &RayState, volume: &dyn Volume) -> &[Interval] {
+        self.march.intervals(ray, volume)
+    }
+
+    /// `intervals`, and the ranges of the ray where the volume is exactly zero.
+    pub fn intervals_and_empty(&mut self, ray: &RayState, volume: &dyn Volume) -> (&[Interval], &[(f64, f64)]) {
+        self.march.intervals_and_empty(ray, volume)
+    }
+}
+
+impl Intervals {
+    fn intervals(&mut self, ray: &RayState, volume: &dyn Volume) -> &[Interval] {
         self.raw.clear();
         volume.intersect(ray, &mut self.raw);
         split_intervals(&self.raw, &mut self.split);
         &self.split
     }
 
-    /// `intervals`, and the ranges of the ray where the volume is exactly zero.
-    pub fn intervals_and_empty(&mut self, ray: &RayState, volume: &dyn Volume) -> (&[Interval], &[(f64, f64)]) {
+    fn intervals_and_empty(&mut self, ray: &RayState, volume: &dyn Volume) -> (&[Interval], &[(f64, f64)]) {
         self.intervals(ray, volume);
         self.empty.clear();
         if !self.split.is_empty() {
@@ -499,15 +535,20 @@ impl UniformRaymarcher {
         // Stepping over empty space pays where steps are short beside the 4³ tiles walked
         // (about 2.4 one-voxel samples per tile crossed); at longer steps the walk costs
         // more than the samples it saves.
+        let Scratch { march, light_rays } = scratch;
         let (intervals, empty) = if self.use_volume_step_length && self.step_multiplier <= 1.5 {
-            scratch.intervals_and_empty(ray, volume)
+            march.intervals_and_empty(ray, volume)
         } else {
-            (scratch.intervals(ray, volume), &[][..])
+            (march.intervals(ray, volume), &[][..])
         };
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
         let mut deep = DeepCurves::start(ray, first.t0);
         let sampler = BoundSampler::for_uniform(self.sampler, volume);
-        let bound = sampler.voxel_ray(ray, volume);
+        light_rays.clear();
+        if !ray.transmittance_only {
+            light_rays.extend(lights.iter().map(|l| LightRay::of(l, ray)));
+        }
+        let bound = RayBinding { voxels: sampler.voxel_ray(ray, volume), lights: light_rays };
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
@@ -537,7 +578,7 @@ impl UniformRaymarcher {
                 }
                 let dt = t1 - t0;
                 let hold = if use_holdout { volume.sample(Attr::Holdout, ray.at(t_mid), ray.time) } else { [0.0; 3] };
-                let mut se = sampler.sample_at(bound.as_ref(), ray, t_mid, volume, lights, sink);
+                let mut se = sampler.sample_at(&bound, ray, t_mid, volume, lights, sink);
                 // PVR updateTransmittance.
                 let mut e_h = [1.0f32; 3];
                 if !primary {

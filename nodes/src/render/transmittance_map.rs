@@ -24,7 +24,7 @@ use pvr_engine::{
 use rayon::prelude::*;
 use serde_json::json;
 
-use super::camera::{Camera, Curve, Projection};
+use super::camera::{Camera, CameraLine, Curve, Projection};
 use super::camera_nodes::CameraValue;
 use super::deep_image::{bilinear, LookupDeepImage};
 use super::light::{input_light, light_port, light_value, Light, Occluder};
@@ -139,20 +139,28 @@ impl MapSetup {
 /// The shadow lookup both map occluders make (PVR `TransmittanceMapOccluder::sample`):
 /// transmittance 1 behind a clipping camera or outside the map (`inclusive`: the far
 /// edges count as inside), else `value` at the raster position and the distance to the
-/// camera.
+/// camera. Through the camera's `line` of the ray when there is one.
 #[inline]
 fn map_lookup(
     camera: &Camera,
+    at: MapPoint,
     ws_p: DVec3,
     ray: &RayState,
     inclusive: bool,
-    value: impl Fn(f32, f32, f32) -> [f32; 3],
+    value: impl FnOnce(f32, f32, f32) -> [f32; 3],
 ) -> [f32; 3] {
     let (w, h) = (camera.resolution[0] as f64, camera.resolution[1] as f64);
-    if camera.clips_behind() && camera.world_to_camera(ws_p, ray.time).z < 0.0 {
+    let cs_z = |p: MapPoint| match p {
+        MapPoint::On(line, t) => line.cs_at(t).z,
+        MapPoint::Free => camera.world_to_camera(ws_p, ray.time).z,
+    };
+    if camera.clips_behind() && cs_z(at) < 0.0 {
         return [1.0; 3];
     }
-    let rs = camera.world_to_raster(ws_p, ray.time);
+    let rs = match at {
+        MapPoint::On(line, t) => line.raster_at(camera, t),
+        MapPoint::Free => camera.world_to_raster(ws_p, ray.time),
+    };
     let outside = if inclusive {
         rs.x < 0.0 || rs.x > w || rs.y < 0.0 || rs.y > h
     } else {
@@ -161,8 +169,19 @@ fn map_lookup(
     if outside || !rs.x.is_finite() || !rs.y.is_finite() {
         return [1.0; 3];
     }
-    let depth = (ws_p - camera.position_at(ray.time)).length() as f32;
-    value(rs.x as f32, rs.y as f32, depth)
+    let camera_p = match at {
+        MapPoint::On(line, _) => line.position,
+        MapPoint::Free => camera.position_at(ray.time),
+    };
+    value(rs.x as f32, rs.y as f32, (ws_p - camera_p).length() as f32)
+}
+
+/// Where a map lookup is: at distance t along the camera's line of the ray, or at a
+/// world point transformed on its own.
+#[derive(Clone, Copy)]
+enum MapPoint<'a> {
+    On(&'a CameraLine, f64),
+    Free,
 }
 
 /// A spot light's own camera, else a spherical camera at the light.
@@ -287,12 +306,24 @@ struct MapOccluder {
     map: Arc<TransmittanceMapValue>,
 }
 
+impl MapOccluder {
+    fn lookup(&self, at: MapPoint, ws_p: DVec3, ray: &RayState) -> [f32; 3] {
+        map_lookup(&self.map.camera, at, ws_p, ray, true, |rs_x, rs_y, depth| self.map.map.lerp(rs_x, rs_y, depth))
+    }
+}
+
 impl Occluder for MapOccluder {
     fn sample(&self, ws_p: DVec3, _light: DVec3, ray: &RayState) -> [f32; 3] {
-        map_lookup(&self.map.camera, ws_p, ray, true, |rs_x, rs_y, depth| self.map.map.lerp(rs_x, rs_y, depth))
+        self.lookup(MapPoint::Free, ws_p, ray)
     }
     fn name(&self) -> &'static str {
         "TransmittanceMapOccluder"
+    }
+    fn line(&self, ray: &RayState) -> Option<CameraLine> {
+        self.map.camera.line(ray)
+    }
+    fn sample_on(&self, line: &CameraLine, t: f64, ws_p: DVec3, _light: DVec3, ray: &RayState) -> [f32; 3] {
+        self.lookup(MapPoint::On(line, t), ws_p, ray)
     }
 }
 
@@ -345,16 +376,28 @@ impl OtfMapOccluder {
 
 impl Occluder for OtfMapOccluder {
     fn sample(&self, ws_p: DVec3, _light: DVec3, ray: &RayState) -> [f32; 3] {
+        self.lookup(MapPoint::Free, ws_p, ray)
+    }
+    fn name(&self) -> &'static str {
+        "OtfTransmittanceMapOccluder"
+    }
+    fn line(&self, ray: &RayState) -> Option<CameraLine> {
+        self.setup.camera.line(ray)
+    }
+    fn sample_on(&self, line: &CameraLine, t: f64, ws_p: DVec3, _light: DVec3, ray: &RayState) -> [f32; 3] {
+        self.lookup(MapPoint::On(line, t), ws_p, ray)
+    }
+}
+
+impl OtfMapOccluder {
+    fn lookup(&self, at: MapPoint, ws_p: DVec3, ray: &RayState) -> [f32; 3] {
         let [w, h] = self.setup.camera.resolution;
-        map_lookup(&self.setup.camera, ws_p, ray, false, |rs_x, rs_y, depth| {
+        map_lookup(&self.setup.camera, at, ws_p, ray, false, |rs_x, rs_y, depth| {
             // updateCoordinate: make sure the 2x2 neighbourhood is traced, then blend.
             self.tiles.lookups(|l| {
                 bilinear(w, h, rs_x, rs_y, |x, y| l.with_pixel(x, y, || self.trace(x, y), |c| c.interpolate(depth)))
             })
         })
-    }
-    fn name(&self) -> &'static str {
-        "OtfTransmittanceMapOccluder"
     }
 }
 
