@@ -17,7 +17,9 @@ use serde_json::{json, Value as J};
 
 use super::phase::{phase_param, Phase};
 use super::transform::{samples, validate_transform};
-use super::volume::{attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RayState, Volume, VolumeValue};
+use super::volume::{
+    attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RaySampler, RayState, Volume, VolumeValue,
+};
 use super::voxel_volume::{parse_attributes, validate_attributes};
 use crate::util::bbox::{intersect_box, BBox};
 
@@ -109,6 +111,28 @@ impl ConstantVolume {
     }
 }
 
+/// A constant cube bound to one ray: its local-space ray (the transform at the ray's
+/// time, found once) and the values asked for. Local points differ from `inside`'s in
+/// rounding only.
+pub struct ConstantRay {
+    ls_o: DVec3,
+    ls_d: DVec3,
+    values: [[f32; 3]; 3],
+}
+
+impl ConstantRay {
+    /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
+    #[inline]
+    pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
+        let ls = self.ls_o + self.ls_d * t;
+        if ls.min_element() >= 0.0 && ls.max_element() <= 1.0 {
+            self.values
+        } else {
+            [[0.0; 3]; 3]
+        }
+    }
+}
+
 impl Volume for ConstantVolume {
     fn type_name(&self) -> &'static str {
         "ConstantVolume"
@@ -140,6 +164,13 @@ impl Volume for ConstantVolume {
             }
         }
         out
+    }
+
+    fn bind_ray(&self, ray: &RayState, absorption: bool, emission: bool) -> Option<RaySampler<'_>> {
+        let m = self.world_to_local(ray.time);
+        let values = wanted_attrs(&self.physical, absorption, emission).map(|v| v.unwrap_or([0.0; 3]));
+        let (ls_o, ls_d) = (m.transform_point3(ray.origin), m.transform_vector3(ray.dir));
+        Some(RaySampler::Constant(ConstantRay { ls_o, ls_d, values }))
     }
 
     fn has(&self, attr: Attr) -> bool {
@@ -250,6 +281,32 @@ mod tests {
             inside += v.inside(ws, 0.0) as usize;
         }
         assert!(inside > 10_000, "{inside}");
+    }
+
+    #[test]
+    fn a_bound_ray_samples_what_a_moving_cube_holds_at_the_rays_time() {
+        let p = crate::testing::params(
+            &ConstantVolumeNode.decl(),
+            json!({"transform": {"curve": [[0, {"scale": 2.0}], [1, {"translate": [1.5, 0, 0], "rotate_radians": [0, 0, 0.4], "scale": 2.0}]]},
+                   "attributes": {"scattering": [1, 2, 3], "absorption": 0.5}}),
+        );
+        let v = ConstantVolume::new(&p);
+        let (mut inside, mut outside) = (0, 0);
+        for time in [0.0, 0.3, 1.0] {
+            let ray = RayState::primary(DVec3::new(-3.0, 0.2, 0.3), DVec3::new(1.0, 0.1, 0.05).normalize(), time);
+            let Some(RaySampler::Constant(bound)) = v.bind_ray(&ray, true, false) else { panic!("a constant ray") };
+            for i in 0..400 {
+                let t = i as f64 * 0.02;
+                let want = v.sample_physical(ray.at(t), time, true, false);
+                assert_eq!(bound.sample(t), want, "t {t} at time {time}");
+                if want[2] == [1.0, 2.0, 3.0] {
+                    inside += 1;
+                } else {
+                    outside += 1;
+                }
+            }
+        }
+        assert!(inside > 100 && outside > 100, "{inside} in, {outside} out");
     }
 
     #[test]

@@ -20,8 +20,7 @@ use serde_json::json;
 
 use super::adaptive_raymarcher::AdaptiveRaymarcher;
 use super::light::{Light, LightRay};
-use super::volume::{Attr, Interval, RayState, Volume};
-use super::voxel_ray::VoxelRay;
+use super::volume::{Attr, Interval, RaySampler, RayState, Volume};
 use crate::util::curve::ColorCurve;
 use crate::util::math::max3;
 
@@ -234,10 +233,10 @@ impl BoundSampler {
         }
     }
 
-    /// The physical sampler bound to `ray`, where the volume offers one (`Volume::voxel_ray`).
-    pub fn voxel_ray<'v>(&self, ray: &RayState, volume: &'v dyn Volume) -> Option<VoxelRay<'v>> {
+    /// The physical sampler bound to `ray`, where the volume offers one (`Volume::bind_ray`).
+    pub fn bind_ray<'v>(&self, ray: &RayState, volume: &'v dyn Volume) -> Option<RaySampler<'v>> {
         match self.kind {
-            SamplerKind::Physical => volume.voxel_ray(ray, self.absorption, self.emission),
+            SamplerKind::Physical => volume.bind_ray(ray, self.absorption, self.emission),
             SamplerKind::Density => None,
         }
     }
@@ -254,7 +253,7 @@ impl BoundSampler {
         sink: &mut S,
     ) -> [f32; 3] {
         let ws_p = ray.at(t);
-        match (&bound.voxels, self.kind) {
+        match (&bound.volume, self.kind) {
             (Some(vr), _) => physical_into(vr.sample(t), ray, t, ws_p, volume, lights, bound.lights, sink),
             (None, SamplerKind::Physical) => {
                 physical_into(self.physical(volume, ws_p, ray.time), ray, t, ws_p, volume, lights, bound.lights, sink)
@@ -264,10 +263,10 @@ impl BoundSampler {
     }
 }
 
-/// What the UniformRaymarcher finds once per ray: the volume's voxel ray and each
+/// What the UniformRaymarcher finds once per ray: the volume's bound sampler and each
 /// light's view of the ray (empty for transmittance-only rays).
 pub struct RayBinding<'a> {
-    pub voxels: Option<VoxelRay<'a>>,
+    pub volume: Option<RaySampler<'a>>,
     pub lights: &'a [LightRay],
 }
 
@@ -548,7 +547,7 @@ impl UniformRaymarcher {
         if !ray.transmittance_only {
             light_rays.extend(lights.iter().map(|l| LightRay::of(l, ray)));
         }
-        let bound = RayBinding { voxels: sampler.voxel_ray(ray, volume), lights: light_rays };
+        let bound = RayBinding { volume: sampler.bind_ray(ray, volume), lights: light_rays };
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);

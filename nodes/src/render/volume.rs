@@ -7,6 +7,7 @@ use std::sync::Arc;
 use glam::DVec3;
 use pvr_engine::Data;
 
+use super::constant_volume::ConstantRay;
 use super::phase::Phase;
 use super::voxel_ray::VoxelRay;
 use crate::util::bbox::BBox;
@@ -122,9 +123,10 @@ pub trait Volume: Send + Sync {
     fn sample_physical_positive(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
         self.sample_physical(ws_p, time, absorption, emission)
     }
-    /// `sample_physical` bound to one ray, for volumes that can find their lookup once per
-    /// ray (a voxel buffer's voxel-space ray); `None`: sample point by point.
-    fn voxel_ray(&self, _ray: &RayState, _absorption: bool, _emission: bool) -> Option<VoxelRay<'_>> {
+    /// `sample_physical` bound to one ray, for volumes that can find their transform once
+    /// per ray (a voxel buffer's voxel-space ray, a constant cube's local-space ray);
+    /// `None`: sample point by point.
+    fn bind_ray(&self, _ray: &RayState, _absorption: bool, _emission: bool) -> Option<RaySampler<'_>> {
         None
     }
     /// A world box outside which every attribute is exactly 0 at every time (`None`:
@@ -151,6 +153,24 @@ pub trait Volume: Send + Sync {
     }
     /// PVR's scene-info lines (`a scattering`, `i scattering : (4 6 8)`, ...).
     fn info(&self) -> Vec<String>;
+}
+
+/// A volume's physical sampler bound to one ray (`Volume::bind_ray`): a concrete type,
+/// so each step costs no `dyn` call.
+pub enum RaySampler<'a> {
+    Voxels(VoxelRay<'a>),
+    Constant(ConstantRay),
+}
+
+impl RaySampler<'_> {
+    /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
+    #[inline]
+    pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
+        match self {
+            RaySampler::Voxels(v) => v.sample(t),
+            RaySampler::Constant(c) => c.sample(t),
+        }
+    }
 }
 
 /// The absorption, emission and scattering values of an attribute list, looked up once

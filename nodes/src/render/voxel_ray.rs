@@ -1,4 +1,4 @@
-//! A voxel volume's physical sampler bound to one ray (`Volume::voxel_ray`).
+//! A voxel volume's physical sampler bound to one ray (`Volume::bind_ray`).
 //!
 //! Point by point, each step transforms its world point to voxel space (an affine
 //! matrix, or for frustum buffers a projective one, whose moving form is interpolated

@@ -19,7 +19,9 @@ use pvr_engine::{
 use serde_json::{json, Map, Value as J};
 
 use super::phase::{phase_param, Phase};
-use super::volume::{attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RayState, Volume, VolumeValue};
+use super::volume::{
+    attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RaySampler, RayState, Volume, VolumeValue,
+};
 use super::voxel_intersect;
 use super::voxel_ray::VoxelRay;
 use crate::field::interp::{in_bounds, Interpolation};
@@ -147,8 +149,8 @@ impl Volume for VoxelVolume {
         out
     }
 
-    fn voxel_ray(&self, ray: &RayState, absorption: bool, emission: bool) -> Option<VoxelRay<'_>> {
-        Some(VoxelRay::new(&self.buffer, self.interp, &self.physical, ray, absorption, emission))
+    fn bind_ray(&self, ray: &RayState, absorption: bool, emission: bool) -> Option<RaySampler<'_>> {
+        Some(RaySampler::Voxels(VoxelRay::new(&self.buffer, self.interp, &self.physical, ray, absorption, emission)))
     }
 
     fn has(&self, attr: Attr) -> bool {
