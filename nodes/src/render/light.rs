@@ -54,8 +54,15 @@ pub struct LightRay {
 }
 
 impl LightRay {
+    /// Once per ray, out of line: inlined, it crowds the raymarcher's step loop.
+    #[inline(never)]
     pub fn of(light: &Light, ray: &RayState) -> Self {
         LightRay { cone: light.cone.as_ref().and_then(|c| c.camera.line(ray)), occluder: light.occluder.line(ray) }
+    }
+
+    /// Binds nothing: the light samples point by point.
+    pub fn is_none(&self) -> bool {
+        self.cone.is_none() && self.occluder.is_none()
     }
 }
 

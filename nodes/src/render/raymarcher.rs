@@ -546,6 +546,11 @@ impl UniformRaymarcher {
         light_rays.clear();
         if !ray.transmittance_only {
             light_rays.extend(lights.iter().map(|l| LightRay::of(l, ray)));
+            // None binds anything (point and distant lights, raymarched shadows): every
+            // sample takes the point-by-point path without looking.
+            if light_rays.iter().all(LightRay::is_none) {
+                light_rays.clear();
+            }
         }
         let bound = RayBinding { volume: sampler.bind_ray(ray, volume), lights: light_rays };
         let primary = ray.depth == 0;

@@ -18,8 +18,11 @@ use crate::field::VoxelBuffer;
 pub struct VoxelRay<'a> {
     buffer: &'a VoxelBuffer,
     interp: Interpolation,
-    /// Absorption, emission and scattering scales, as `sample_physical` asks for them.
-    scales: [Option<[f32; 3]>; 3],
+    /// Absorption, emission and scattering scales, as `sample_physical` asks for them
+    /// (`wanted`; the others are never read). Plain arrays and flags, not options: the
+    /// step loop keeps them in registers.
+    scales: [[f32; 3]; 3],
+    wanted: [bool; 3],
     /// Homogeneous voxel-space origin and direction.
     vs_o: DVec4,
     vs_d: DVec4,
@@ -38,10 +41,12 @@ impl<'a> VoxelRay<'a> {
         let m = &buffer.mapping;
         // World → local (PVR 3.3, 3.4), then local → voxel: a scale by the resolution.
         let ws_to_vs = DMat4::from_scale(m.res_f()) * m.world_to_local_matrix_at(ray.time);
+        let wanted = wanted_attrs(physical, absorption, emission);
         VoxelRay {
             buffer,
             interp,
-            scales: wanted_attrs(physical, absorption, emission),
+            scales: wanted.map(|s| s.unwrap_or_default()),
+            wanted: wanted.map(|s| s.is_some()),
             vs_o: ws_to_vs * ray.origin.extend(1.0),
             vs_d: ws_to_vs * ray.dir.extend(0.0),
             projective: m.is_frustum(),
@@ -68,9 +73,10 @@ impl<'a> VoxelRay<'a> {
             return out;
         }
         let v = self.interp.sample(self.buffer, vs);
-        for (o, s) in out.iter_mut().zip(self.scales) {
-            if let Some(s) = s {
-                *o = [s[0] * v[0], s[1] * v[1], s[2] * v[2]];
+        for a in 0..3 {
+            if self.wanted[a] {
+                let s = self.scales[a];
+                out[a] = [s[0] * v[0], s[1] * v[1], s[2] * v[2]];
             }
         }
         out
