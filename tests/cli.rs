@@ -96,6 +96,24 @@ fn editing_the_light_recomputes_only_light_occluder_render_and_writes() {
     assert!(status_of(&log, "density").contains("cached (disk)"), "{log}");
 }
 
+/// A lazily traced map's memory budget changes how it is traced, never the image: a new
+/// budget leaves every node cached, and a budget too small to hold a tile (every lookup
+/// retraces) renders the same bytes.
+#[test]
+fn an_otf_memory_budget_is_in_no_key_and_changes_no_pixel() {
+    let dir = smoke_dir();
+    assert!(run(dir.path(), &args(&["eval", "smoke.json"], SMALL)).status.success());
+    let before = std::fs::read(dir.path().join("out/smoke.exr")).unwrap();
+    let starved = args(SMALL, &["--set", "key_shadow.memory_mb=0"]);
+    let o = run(dir.path(), &args(&["plan", "smoke.json"], &starved));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let plan = stdout(&o);
+    assert!(!plan.lines().any(|l| l.contains(" compute ")), "{plan}");
+    let o = run(dir.path(), &args(&["eval", "smoke.json", "--no-cache"], &starved));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(dir.path().join("out/smoke.exr")).unwrap(), before);
+}
+
 #[test]
 fn images_are_identical_for_any_thread_count() {
     let (d1, d2) = (smoke_dir(), smoke_dir());
