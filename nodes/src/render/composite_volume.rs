@@ -14,8 +14,9 @@ use glam::DVec3;
 use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
+use super::constant_volume::ConstantRay;
 use super::phase::{phase_param, Phase};
-use super::volume::{Attr, Interval, RayState, Volume, VolumeValue};
+use super::volume::{Attr, Interval, RaySampler, RayState, Volume, VolumeValue};
 use super::voxel_volume::as_volume;
 use crate::noise::fbm::Bounded;
 use crate::noise::{Fbm, NoiseKind};
@@ -47,9 +48,101 @@ impl CompositeVolume {
     }
 }
 
+/// A composite of constant cubes bound to one ray: the children the ray meets, each
+/// bound to it (`ConstantRay`), in child order, with the ray's span through its cube.
+/// Children the ray misses would add exact zeros, so they are not asked; the sums are
+/// `sample_physical`'s and `phase_at_each`'s, up to the children's own rounding.
+pub struct CompositeRay<'a> {
+    composite: &'a CompositeVolume,
+    children: Vec<ChildRay>,
+}
+
+/// A child the ray meets: its index, its bound ray, and the t range through its cube
+/// (padded for rounding).
+type ChildRay = (usize, ConstantRay, f64, f64);
+
+thread_local! {
+    /// Child lists of finished rays, reused: binding a ray allocates nothing.
+    static CHILD_LISTS: std::cell::RefCell<Vec<Vec<ChildRay>>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+impl Drop for CompositeRay<'_> {
+    fn drop(&mut self) {
+        let mut list = std::mem::take(&mut self.children);
+        list.clear();
+        let _ = CHILD_LISTS.try_with(|l| l.borrow_mut().push(list));
+    }
+}
+
+impl CompositeRay<'_> {
+    /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
+    #[inline]
+    pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
+        let mut out = [[0.0f32; 3]; 3];
+        for (_, c, t0, t1) in &self.children {
+            if t < *t0 || t > *t1 {
+                continue;
+            }
+            let v = c.sample(t);
+            for a in 0..3 {
+                for k in 0..3 {
+                    out[a][k] += v[a][k];
+                }
+            }
+        }
+        out
+    }
+
+    /// `phase_at_each` at ray distance `t` (`ws_p` = `ray.at(t)`): the children's phase
+    /// functions weighted by their scattering there.
+    pub fn phase_at_each(&self, t: f64, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
+        const MAX: usize = 16;
+        let n = cos_theta.len();
+        let v = self.composite;
+        if n > MAX {
+            return v.phase_at_each(ws_p, time, cos_theta, out);
+        }
+        let (mut num, mut den, mut child) = ([0.0f32; MAX], 0.0f32, [0.0f32; MAX]);
+        for (i, c, t0, t1) in &self.children {
+            if t < *t0 || t > *t1 || !v.has[*i][2] {
+                continue;
+            }
+            let w = max3(c.sample(t)[2]);
+            if w != 0.0 {
+                v.children[*i].phase_at_each(ws_p, time, cos_theta, &mut child[..n]);
+                for j in 0..n {
+                    num[j] += child[j] * w;
+                }
+                den += w;
+            }
+        }
+        for j in 0..n {
+            out[j] = if den == 0.0 { v.phase().eval(cos_theta[j]) } else { num[j] / den };
+        }
+    }
+}
+
 impl Volume for CompositeVolume {
     fn type_name(&self) -> &'static str {
         "CompositeVolume"
+    }
+
+    /// Bound when every child is a constant cube (each binds as a `ConstantRay`).
+    fn bind_ray(&self, ray: &RayState, absorption: bool, emission: bool) -> Option<RaySampler<'_>> {
+        let children = CHILD_LISTS.with(|l| l.borrow_mut().pop()).unwrap_or_default();
+        // Dropped (back to the pool) if a child does not bind.
+        let mut bound = CompositeRay { composite: self, children };
+        for (i, c) in self.children.iter().enumerate() {
+            let has = self.has[i];
+            let Some(RaySampler::Constant(child)) = c.bind_ray(ray, absorption && has[0], emission && has[1]) else {
+                return None;
+            };
+            if let Some((t0, t1)) = child.span() {
+                bound.children.push((i, child, t0, t1));
+            }
+        }
+        Some(RaySampler::Composite(bound))
     }
 
     #[inline]
@@ -377,6 +470,53 @@ mod tests {
             slow.phase_at_each(p, 0.0, &cos, &mut b);
             assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "at {p}");
         }
+    }
+
+    #[test]
+    fn a_bound_composite_ray_sums_and_weighs_what_the_point_path_does() {
+        let mut rng = crate::util::rand::Rand48::new(9);
+        let children: Vec<Arc<dyn Volume>> = (0..10)
+            .map(|i| {
+                let p = params(
+                    &ConstantVolumeNode.decl(),
+                    json!({"transform": {"translate": [rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5],
+                                         "rotate_radians": [rng.nextf() * 6.0, rng.nextf() * 6.0, rng.nextf() * 6.0],
+                                         "scale": 0.2 + rng.nextf() * 0.5},
+                           "attributes": {"scattering": [1.0 + i as f64, 2.0, 0.5], "absorption": 0.1 * i as f64},
+                           "phase": {"type": "HenyeyGreenstein", "g": 0.1 * i as f64 - 0.5}}),
+                );
+                Arc::new(ConstantVolume::new(&p)) as Arc<dyn Volume>
+            })
+            .collect();
+        let v = CompositeVolume::new(children.clone());
+        let cos = [0.3f32, -0.7, 0.95];
+        let (mut met, mut inside) = (0, 0);
+        for _ in 0..200 {
+            let o = DVec3::new(rng.nextf_range(-2.0, 2.0), rng.nextf_range(-2.0, 2.0), 3.0);
+            let target = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5);
+            let ray = RayState::primary(o, (target - o).normalize(), 0.0);
+            let Some(RaySampler::Composite(bound)) = v.bind_ray(&ray, true, false) else {
+                panic!("constant children bind")
+            };
+            met += bound.children.len();
+            for i in 0..300 {
+                let t = i as f64 * 0.02;
+                let ws_p = ray.at(t);
+                let want = v.sample_physical(ws_p, 0.0, true, false);
+                assert_eq!(bound.sample(t), want, "t {t}");
+                let (mut a, mut b) = ([0.0f32; 3], [0.0f32; 3]);
+                bound.phase_at_each(t, ws_p, 0.0, &cos, &mut a);
+                v.phase_at_each(ws_p, 0.0, &cos, &mut b);
+                assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "t {t}");
+                inside += (want[2] != [0.0; 3]) as usize;
+            }
+        }
+        assert!(inside > 1000 && met < 200 * 10, "{inside} samples inside, {met} children met");
+        // A child that does not bind (here one seen through `Plain`) leaves the composite unbound.
+        let mut mixed = children;
+        mixed.push(Arc::new(Plain(mixed[0].clone())));
+        let ray = RayState::primary(DVec3::new(0.0, 0.0, 3.0), DVec3::NEG_Z, 0.0);
+        assert!(CompositeVolume::new(mixed).bind_ray(&ray, true, false).is_none());
     }
 
     /// PVR 10.8's example: A in front of B, disjoint. Rendering A with B held out plus B

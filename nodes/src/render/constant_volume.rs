@@ -121,6 +121,14 @@ pub struct ConstantRay {
 }
 
 impl ConstantRay {
+    /// The ray's span through the cube, padded by far more than rounding: the ray is
+    /// outside the cube at every other t. `None`: it misses.
+    pub fn span(&self) -> Option<(f64, f64)> {
+        let (t0, t1) = intersect_box(self.ls_o, self.ls_d, &BBox { min: DVec3::ZERO, max: DVec3::ONE })?;
+        let pad = 1e-9 * (1.0 + t0.abs().max(t1.abs()));
+        Some((t0 - pad, t1 + pad))
+    }
+
     /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
     #[inline]
     pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {

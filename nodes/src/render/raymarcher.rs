@@ -218,7 +218,7 @@ impl BoundSampler {
                 d
             }
             SamplerKind::Physical => {
-                physical_into(self.physical(volume, ws_p, t), ray, 0.0, ws_p, volume, lights, &[], sink)
+                physical_into(self.physical(volume, ws_p, t), ray, 0.0, ws_p, volume, lights, None, sink)
             }
         }
     }
@@ -254,9 +254,9 @@ impl BoundSampler {
     ) -> [f32; 3] {
         let ws_p = ray.at(t);
         match (&bound.volume, self.kind) {
-            (Some(vr), _) => physical_into(vr.sample(t), ray, t, ws_p, volume, lights, bound.lights, sink),
+            (Some(vr), _) => physical_into(vr.sample(t), ray, t, ws_p, volume, lights, Some(bound), sink),
             (None, SamplerKind::Physical) => {
-                physical_into(self.physical(volume, ws_p, ray.time), ray, t, ws_p, volume, lights, bound.lights, sink)
+                physical_into(self.physical(volume, ws_p, ray.time), ray, t, ws_p, volume, lights, Some(bound), sink)
             }
             (None, SamplerKind::Density) => self.sample_into(ray, ws_p, volume, lights, sink),
         }
@@ -281,12 +281,12 @@ fn physical_into<S: LumSink>(
     ws_p: DVec3,
     volume: &dyn Volume,
     lights: &[Arc<Light>],
-    light_rays: &[LightRay],
+    bound: Option<&RayBinding>,
     sink: &mut S,
 ) -> [f32; 3] {
     sink.begin(l);
     if max3(ss) > 0.0 && !ray.transmittance_only {
-        in_scatter(sink, ss, (ray, t, ws_p), volume, lights, light_rays);
+        in_scatter(sink, ss, (ray, t, ws_p), volume, lights, bound);
     }
     [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
 }
@@ -387,17 +387,19 @@ impl LumSink for PerLight<'_> {
 /// go in batches so that one `phase_at_each` call serves a batch (composites weigh their
 /// children once per sample, not once per light).
 #[inline]
-/// `ws_p` is `ray.at(t)`; `light_rays` are the lights' views of the ray, or empty.
+/// `ws_p` is `ray.at(t)`; `bound` is what was bound to the ray, if anything.
 fn in_scatter<S: LumSink>(
     sink: &mut S,
     ss: [f32; 3],
     (ray, t, ws_p): (&RayState, f64, DVec3),
     volume: &dyn Volume,
     lights: &[Arc<Light>],
-    light_rays: &[LightRay],
+    bound: Option<&RayBinding>,
 ) {
     const BATCH: usize = 16;
     let wo = -ray.dir;
+    let light_rays = bound.map_or(&[][..], |b| b.lights);
+    let sampler = bound.and_then(|b| b.volume.as_ref());
     for (b, batch) in lights.chunks(BATCH).enumerate() {
         let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); BATCH], [0.0f32; BATCH], [0.0f32; BATCH]);
         for (j, light) in batch.iter().enumerate() {
@@ -406,7 +408,10 @@ fn in_scatter<S: LumSink>(
             cos[j] = (ws_p - light_p).normalize_or_zero().dot(wo) as f32;
         }
         let n = batch.len();
-        volume.phase_at_each(ws_p, ray.time, &cos[..n], &mut phase[..n]);
+        match sampler {
+            Some(s) => s.phase_at_each(volume, (t, ws_p, ray.time), &cos[..n], &mut phase[..n]),
+            None => volume.phase_at_each(ws_p, ray.time, &cos[..n], &mut phase[..n]),
+        }
         for (j, ((ls, tr), p)) in seen[..n].iter().zip(&phase[..n]).enumerate() {
             sink.light(b * BATCH + j, [0, 1, 2].map(|c| ss[c] * p * ls[c] * tr[c]));
         }

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use glam::DVec3;
 use pvr_engine::Data;
 
+use super::composite_volume::CompositeRay;
 use super::constant_volume::ConstantRay;
 use super::phase::Phase;
 use super::voxel_ray::VoxelRay;
@@ -160,6 +161,7 @@ pub trait Volume: Send + Sync {
 pub enum RaySampler<'a> {
     Voxels(VoxelRay<'a>),
     Constant(ConstantRay),
+    Composite(CompositeRay<'a>),
 }
 
 impl RaySampler<'_> {
@@ -169,6 +171,23 @@ impl RaySampler<'_> {
         match self {
             RaySampler::Voxels(v) => v.sample(t),
             RaySampler::Constant(c) => c.sample(t),
+            RaySampler::Composite(c) => c.sample(t),
+        }
+    }
+
+    /// `volume.phase_at_each` at ray distance `t` (`ws_p` = `ray.at(t)`), `volume` being
+    /// the one bound.
+    #[inline]
+    pub fn phase_at_each(
+        &self,
+        volume: &dyn Volume,
+        (t, ws_p, time): (f64, DVec3, f64),
+        cos_theta: &[f32],
+        out: &mut [f32],
+    ) {
+        match self {
+            RaySampler::Composite(c) => c.phase_at_each(t, ws_p, time, cos_theta, out),
+            _ => volume.phase_at_each(ws_p, time, cos_theta, out),
         }
     }
 }
