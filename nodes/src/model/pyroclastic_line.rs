@@ -15,14 +15,13 @@ use serde_json::json;
 
 use super::line::{line_type_warnings, LinePoints};
 use super::primitive::{Primitive, Rasterizer};
-use super::pyroclastic_point::pyroclastic_density;
+use super::pyroclastic_point::{eroded_density, pyroclastic_density};
 use super::raster::{rasterize, Sample};
 use crate::field::VoxelBuffer;
 use crate::geo::attr::AttrTable;
 use crate::geo::Geometry;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
-use crate::util::math::gamma64;
 
 #[derive(Clone, Debug)]
 pub struct PyroclasticLine {
@@ -161,8 +160,7 @@ impl Rasterizer for PyroclasticLine {
                     let sphere = (s.distance / s.radius - 1.0) as f32;
                     pyroclastic_density(&st.fbm, ns, sphere, filter_width, gamma as f64, amp as f64)
                 } else {
-                    let fractal = gamma64(st.fbm.eval(ns) as f64, gamma as f64) * amp as f64;
-                    (1.0 - s.distance / s.radius + fractal).max(0.0) as f32
+                    eroded_density(&st.fbm, ns, 1.0 - s.distance / s.radius, gamma as f64, amp as f64)
                 };
                 Sample { value: density.map(|d| d * k), ws_velocity: lp.lerp_velocity(&s) }
             })?;

@@ -252,6 +252,24 @@ pub fn pyroclastic_density(fbm: &Fbm, ns: [f32; 3], sphere: f32, filter_width: f
     }
 }
 
+/// The non-pyroclastic density `max(0, sphere + gamma(fBm(ns))·amplitude)` (PVR 7.5.1,
+/// `sphere` = 1 − |P|), without the fBm octaves that cannot lift it off 0. Bit-identical
+/// to the full evaluation; the early-out needs gamma 1 and a positive amplitude.
+pub fn eroded_density(fbm: &Fbm, ns: [f32; 3], sphere: f64, gamma: f64, amplitude: f64) -> f32 {
+    let full = |n: f32| (sphere + gamma64(n as f64, gamma) * amplitude).max(0.0) as f32;
+    if gamma != 1.0 || amplitude <= 0.0 {
+        return full(fbm.eval(ns));
+    }
+    // 0 wherever n·amplitude ≤ −sphere; the margin is far above the rounding of both.
+    let lo = -sphere / amplitude;
+    let margin = 1e-4 * (1.0 + lo.abs());
+    match fbm.eval_bounded(ns, (lo - margin) as f32, f32::INFINITY) {
+        Bounded::Below => 0.0,
+        Bounded::Value(n) => full(n),
+        Bounded::Above => full(fbm.eval(ns)),
+    }
+}
+
 impl PointState {
     /// Bounds radius: r + r·amplitude·range.max (PVR 7.5.3).
     fn total_radius(&self) -> f64 {
@@ -278,8 +296,7 @@ impl PointState {
             let d = pyroclastic_density(&self.fbm, ns, sphere as f32, filter_width, self.gamma, self.amplitude);
             [self.density[0] * d, self.density[1] * d, self.density[2] * d]
         } else {
-            let fractal = gamma64(self.fbm.eval(ns) as f64, self.gamma) * self.amplitude;
-            let d = (1.0 - ls_p.length() + fractal).max(0.0) as f32;
+            let d = eroded_density(&self.fbm, ns, 1.0 - ls_p.length(), self.gamma, self.amplitude);
             [self.density[0] * d, self.density[1] * d, self.density[2] * d]
         };
         Sample { value, ws_velocity: self.velocity }
@@ -411,6 +428,37 @@ mod tests {
                 }
             }
             assert!(decided > 48 * 48 * 48 / 2, "most voxels are empty or full: {decided}");
+        }
+    }
+
+    /// The eroded (non-pyroclastic) early-out changes no voxel: every sample over a 40³
+    /// grid of the bounds equals `max(0, 1 − |P| + fBm·amplitude)` bit for bit.
+    #[test]
+    fn eroded_early_out_samples_equal_the_full_fbm_bit_for_bit() {
+        for (abs, amplitude) in [(1, 1.0), (0, 0.6), (1, 2.5)] {
+            let p = PyroclasticPoint { abs_noise: abs, amplitude, pyroclastic: 0, pyro_2d: 0, ..defaults() };
+            let s = p.point(origin().particles.as_ref().unwrap(), 0);
+            let r = s.total_radius();
+            let (mut zero, mut positive) = (0, 0);
+            for k in 0..40 {
+                for j in 0..40 {
+                    for i in 0..40 {
+                        let ws = (DVec3::new(i as f64, j as f64, k as f64) / 39.0 * 2.0 - 1.0) * r;
+                        let ls = s.inv_rotation * ((ws - s.center) / s.radius);
+                        let n = s.offset + ls;
+                        let f = s.fbm.eval([n.x as f32, n.y as f32, n.z as f32]) as f64 * s.amplitude;
+                        let d = (1.0 - ls.length() + f).max(0.0) as f32;
+                        let got = s.sample(ws, DVec3::splat(0.05)).value;
+                        assert_eq!(got.map(f32::to_bits), s.density.map(|c| (c * d).to_bits()), "at {ws}");
+                        if d == 0.0 {
+                            zero += 1;
+                        } else {
+                            positive += 1;
+                        }
+                    }
+                }
+            }
+            assert!(zero > 1000 && positive > 1000, "{zero} empty, {positive} inside");
         }
     }
 }
