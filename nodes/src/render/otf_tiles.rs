@@ -55,10 +55,12 @@ pub struct TileCache {
     peak_bytes: AtomicUsize,
 }
 
-type Recent = [(u64, usize, Option<Arc<Tile>>); RECENT];
+/// Per entry: cache id, tile, the tile, and each pixel's lookup hint
+/// (`LookupCurve::interpolate_hinted`).
+type Recent = [(u64, usize, Option<Arc<Tile>>, [u16; TILE * TILE]); RECENT];
 
 thread_local! {
-    static RECENT_TILES: RefCell<Recent> = const { RefCell::new([const { (0, 0, None) }; RECENT]) };
+    static RECENT_TILES: RefCell<Recent> = const { RefCell::new([const { (0, 0, None, [0; TILE * TILE]) }; RECENT]) };
 }
 
 /// Cache ids start at 1, so that 0 marks an empty per-thread entry.
@@ -103,13 +105,14 @@ impl TileCache {
         })
     }
 
-    /// `f` of pixel (x, y)'s curve, tracing it with `trace` if it is not at hand.
+    /// `f` of pixel (x, y)'s curve and this thread's lookup hint for it, tracing the
+    /// curve with `trace` if it is not at hand.
     pub fn with_pixel<R>(
         &self,
         x: usize,
         y: usize,
         trace: impl FnOnce() -> LookupCurve,
-        f: impl FnOnce(&LookupCurve) -> R,
+        f: impl FnOnce(&LookupCurve, &mut u16) -> R,
     ) -> R {
         self.lookups(|l| l.with_pixel(x, y, trace, f))
     }
@@ -122,35 +125,37 @@ pub struct Lookups<'a> {
 }
 
 impl Lookups<'_> {
-    /// `f` of pixel (x, y)'s curve, tracing it with `trace` if it is not traced yet.
+    /// `f` of pixel (x, y)'s curve and this thread's lookup hint for it (0 when the tile
+    /// was not at hand), tracing the curve with `trace` if it is not traced yet.
     #[inline]
     pub fn with_pixel<R>(
         &mut self,
         x: usize,
         y: usize,
         trace: impl FnOnce() -> LookupCurve,
-        f: impl FnOnce(&LookupCurve) -> R,
+        f: impl FnOnce(&LookupCurve, &mut u16) -> R,
     ) -> R {
         let c = self.cache;
         let t = x / TILE + (y / TILE) * c.tiles_x;
         let p = x % TILE + (y % TILE) * TILE;
         let entry = (c.id as usize).wrapping_mul(31).wrapping_add(t) % RECENT;
         if let Some(recent) = self.recent.as_deref_mut() {
-            if let (id, tile, Some(arc)) = &recent[entry] {
+            if let (id, tile, Some(arc), hints) = &mut recent[entry] {
                 if *id == c.id && *tile == t {
                     // Marked used for the clock (a load first: no write while marked).
                     if !c.used[t].load(Ordering::Relaxed) {
                         c.used[t].store(true, Ordering::Relaxed);
                     }
-                    return f(c.pixel_in(arc, p, trace));
+                    return f(c.pixel_in(arc, p, trace), &mut hints[p]);
                 }
             }
             let arc = c.shared(t);
-            let out = f(c.pixel_in(&arc, p, trace));
-            recent[entry] = (c.id, t, Some(arc));
+            let mut hints = [0; TILE * TILE];
+            let out = f(c.pixel_in(&arc, p, trace), &mut hints[p]);
+            recent[entry] = (c.id, t, Some(arc), hints);
             return out;
         }
-        f(c.pixel_in(&c.shared(t), p, trace))
+        f(c.pixel_in(&c.shared(t), p, trace), &mut 0)
     }
 }
 
@@ -233,7 +238,7 @@ mod tests {
     }
 
     fn read(cache: &TileCache, x: usize, y: usize) -> f32 {
-        cache.with_pixel(x, y, || curve(x, y), |c| c.interpolate(2.0)[0])
+        cache.with_pixel(x, y, || curve(x, y), |c, hint| c.interpolate_hinted(2.0, hint)[0])
     }
 
     #[test]

@@ -395,7 +395,9 @@ impl OtfMapOccluder {
         map_lookup(&self.setup.camera, at, ws_p, ray, false, |rs_x, rs_y, depth| {
             // updateCoordinate: make sure the 2x2 neighbourhood is traced, then blend.
             self.tiles.lookups(|l| {
-                bilinear(w, h, rs_x, rs_y, |x, y| l.with_pixel(x, y, || self.trace(x, y), |c| c.interpolate(depth)))
+                bilinear(w, h, rs_x, rs_y, |x, y| {
+                    l.with_pixel(x, y, || self.trace(x, y), |c, hint| c.interpolate_hinted(depth, hint))
+                })
             })
         })
     }

@@ -150,11 +150,36 @@ impl LookupCurve {
     /// Value at t: 0 for an empty curve, constant beyond the ends.
     #[inline]
     pub fn interpolate(&self, t: f32) -> Color {
+        if self.n == 0 {
+            return [0.0; 3];
+        }
+        self.value_before(self.first_after(t), t)
+    }
+
+    /// `interpolate`, trying first the segment the last lookup found (`hint`, the index
+    /// of the first sample past it; 0 for none) and keeping the one found. Along a ray
+    /// the depth moves little from one lookup to the next, so the search is seldom made.
+    #[inline]
+    pub fn interpolate_hinted(&self, t: f32, hint: &mut u16) -> Color {
         let n = self.n as usize;
         if n == 0 {
             return [0.0; 3];
         }
+        let h = *hint as usize;
+        // In sorted positions (guided curves have them) the first sample past t is h when
+        // t lies in [t_{h-1}, t_h); NaN never does.
+        if self.guided && h > 0 && h < n && self.data[h - 1] <= t && t < self.data[h] {
+            return self.value_before(h, t);
+        }
         let i = self.first_after(t);
+        *hint = u16::try_from(i).unwrap_or(0);
+        self.value_before(i, t)
+    }
+
+    /// The value at t, given `i`, the first sample past t.
+    #[inline(always)]
+    fn value_before(&self, i: usize, t: f32) -> Color {
+        let n = self.n as usize;
         if i == n {
             return self.value(n - 1);
         }
@@ -181,8 +206,20 @@ mod tests {
         for (i, s) in c.samples.iter().enumerate() {
             assert_eq!(l.sample(i), *s);
         }
-        for x in queries {
-            assert_eq!(l.interpolate(x).map(f32::to_bits), c.interpolate(x).map(f32::to_bits), "at {x} of {c:?}");
+        let queries: Vec<f32> = queries.collect();
+        let mut hint = 0;
+        for &x in &queries {
+            let want = c.interpolate(x).map(f32::to_bits);
+            assert_eq!(l.interpolate(x).map(f32::to_bits), want, "at {x} of {c:?}");
+            // A hint kept across the queries, whatever they jump to...
+            assert_eq!(l.interpolate_hinted(x, &mut hint).map(f32::to_bits), want, "hinted at {x} of {c:?}");
+        }
+        // ...and across a sweep, as along a ray, where it is mostly right.
+        let mut sorted = queries;
+        sorted.sort_by(f32::total_cmp);
+        for &x in &sorted {
+            let want = c.interpolate(x).map(f32::to_bits);
+            assert_eq!(l.interpolate_hinted(x, &mut hint).map(f32::to_bits), want, "swept at {x} of {c:?}");
         }
     }
 
