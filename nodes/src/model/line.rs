@@ -4,8 +4,8 @@
 //! For each voxel the segment with the smallest distance/radius is chosen; the voxel is
 //! written when its distance is below radius·(1 + displacement) + half the voxel
 //! diagonal. At the first and last segment ends the unclamped parameter also
-//! extrapolates the attributes. PVR narrows the candidate segments with a uniform grid;
-//! here each segment's padded bounding box does the same job.
+//! extrapolates the attributes. As in PVR, a uniform grid narrows the candidate segments
+//! (`CandidateGrid`), and each candidate's padded bounding box rejects far points.
 //!
 //! Per-point attributes or params: `P`, `v`, `density` (vector), `radius` (float);
 //! per-polygon: `antialiased` (int).
@@ -34,6 +34,89 @@ pub struct LinePoints {
     pub displ: Vec<f32>,
     /// Padded segment boxes, for candidate selection.
     boxes: Vec<BBox>,
+    /// The segments each cell of a world grid may accept (`with_candidates`).
+    grid: Option<CandidateGrid>,
+}
+
+/// A uniform world grid over the segments' boxes: cell c lists, in order, the segments
+/// whose box, grown by the largest half voxel diagonal, overlaps c. `closest` rejects
+/// every other segment at every point of c anyway (its box test is the same comparison,
+/// with a reach no larger, and the cell of a point is monotone in it), so asking the
+/// listed ones alone changes no bit.
+struct CandidateGrid {
+    min: DVec3,
+    /// Cells per world unit, per axis.
+    scale: DVec3,
+    dims: [usize; 3],
+    /// Cell c's segments are `segments[offsets[c]..offsets[c + 1]]`.
+    offsets: Vec<u32>,
+    segments: Vec<u32>,
+}
+
+/// Cells along the longest axis.
+const GRID_CELLS: f64 = 32.0;
+
+impl CandidateGrid {
+    fn new(boxes: &[BBox], max_reach: f64) -> Option<CandidateGrid> {
+        let reach = DVec3::splat(max_reach);
+        let grown: Vec<BBox> = boxes.iter().map(|b| BBox { min: b.min - reach, max: b.max + reach }).collect();
+        let mut all = BBox::EMPTY;
+        grown.iter().for_each(|b| all.union(b));
+        let size = all.max - all.min;
+        if !(size.is_finite() && size.max_element() > 0.0) {
+            return None;
+        }
+        let cell = size.max_element() / GRID_CELLS;
+        let dims = [size.x, size.y, size.z].map(|s| ((s / cell).ceil() as usize).clamp(1, GRID_CELLS as usize));
+        let scale = DVec3::new(
+            dims[0] as f64 / size.x.max(cell),
+            dims[1] as f64 / size.y.max(cell),
+            dims[2] as f64 / size.z.max(cell),
+        );
+        let mut g = CandidateGrid { min: all.min, scale, dims, offsets: vec![], segments: vec![] };
+        let ranges: Vec<([usize; 3], [usize; 3])> =
+            grown.iter().map(|b| (g.cell_of(b.min), g.cell_of(b.max))).collect();
+        let n = dims[0] * dims[1] * dims[2];
+        let mut lists: Vec<Vec<u32>> = vec![vec![]; n];
+        for (i, (lo, hi)) in ranges.iter().enumerate() {
+            for z in lo[2]..=hi[2] {
+                for y in lo[1]..=hi[1] {
+                    for x in lo[0]..=hi[0] {
+                        lists[x + dims[0] * (y + dims[1] * z)].push(i as u32);
+                    }
+                }
+            }
+        }
+        g.offsets = std::iter::once(0)
+            .chain(lists.iter().scan(0u32, |acc, l| {
+                *acc += l.len() as u32;
+                Some(*acc)
+            }))
+            .collect();
+        g.segments = lists.concat();
+        Some(g)
+    }
+
+    /// The cell of a world point, clamped to the grid (monotone in each coordinate).
+    #[inline]
+    fn cell_of(&self, ws_p: DVec3) -> [usize; 3] {
+        let c = (ws_p - self.min) * self.scale;
+        [0, 1, 2].map(|a| {
+            let v = c[a].floor();
+            if v >= 0.0 {
+                (v as usize).min(self.dims[a] - 1)
+            } else {
+                0
+            }
+        })
+    }
+
+    #[inline]
+    fn candidates(&self, ws_p: DVec3) -> &[u32] {
+        let [x, y, z] = self.cell_of(ws_p);
+        let c = x + self.dims[0] * (y + self.dims[1] * z);
+        &self.segments[self.offsets[c] as usize..self.offsets[c + 1] as usize]
+    }
 }
 
 /// The closest segment (PVR `SegmentInfo`).
@@ -71,6 +154,7 @@ impl LinePoints {
             density: range.clone().map(|i| dl.at(i)).collect(),
             displ: (0..poly.count).map(displ).collect(),
             boxes: vec![],
+            grid: None,
         };
         lp.boxes = (0..lp.p.len().saturating_sub(1))
             .map(|i| {
@@ -95,17 +179,25 @@ impl LinePoints {
         b
     }
 
+    /// The same lines, with a candidate grid for voxels whose half diagonal is at most
+    /// that of `buf`'s largest (PVR's uniform grid of segments).
+    pub fn with_candidates(mut self, buf: &VoxelBuffer) -> LinePoints {
+        let max_reach = (0..buf.res()[2]).map(|k| buf.mapping.ws_voxel_size(k).length() * 0.5).fold(0.0f64, f64::max);
+        self.grid = CandidateGrid::new(&self.boxes, max_reach);
+        self
+    }
+
     /// PVR `findClosestSegment`.
     pub fn closest(&self, ws_p: DVec3, ws_voxel_size: DVec3) -> Option<Segment> {
         let n = self.p.len();
         let half_diag = ws_voxel_size.length() * 0.5;
         let mut best: Option<Segment> = None;
         let mut min_rel = f64::MAX;
-        for i in 0..n - 1 {
+        let mut consider = |i: usize| {
             let b = &self.boxes[i];
             let reach = DVec3::splat(half_diag);
             if ws_p.cmplt(b.min - reach).any() || ws_p.cmpgt(b.max + reach).any() {
-                continue;
+                return;
             }
             let (p0, p1) = (self.p[i], self.p[i + 1]);
             let d = p1 - p0;
@@ -127,6 +219,11 @@ impl LinePoints {
                     displacement: self.displ[i].max(self.displ[i + 1]) as f64,
                 });
             }
+        };
+        // Segments in index order, the grid's candidates or all of them.
+        match &self.grid {
+            Some(g) => g.candidates(ws_p).iter().for_each(|&i| consider(i as usize)),
+            None => (0..n.saturating_sub(1)).for_each(consider),
         }
         best.filter(|s| s.distance < s.radius * (1.0 + s.displacement) + half_diag)
     }
@@ -205,6 +302,7 @@ impl Rasterizer for Line {
     fn rasterize(&self, geo: &Geometry, buf: &mut VoxelBuffer, dt: f64, ctx: &ComputeCtx) -> Result<(), NodeError> {
         for (lp, aa) in self.lines(geo) {
             ctx.check_cancel()?;
+            let lp = lp.with_candidates(buf);
             let bounds = lp.vs_bounds(buf);
             rasterize(buf, &bounds, dt, ctx, |ws_p, vsize| {
                 let Some(s) = lp.closest(ws_p, vsize) else { return Sample::default() };
@@ -302,6 +400,46 @@ mod tests {
         }
         assert_eq!(buf.value(20, 20, 20)[0], 2.0, "full density on the axis");
         assert_eq!(buf.value(20, 35, 20)[0], 0.0, "nothing beyond the radius");
+    }
+
+    /// The candidate grid changes no answer: a helix of 120 segments, every point of a
+    /// grid around it and voxel sizes up to the buffer's, with and without the grid.
+    #[test]
+    fn the_candidate_grid_finds_what_the_full_search_finds() {
+        let pts: Vec<serde_json::Value> = (0..121)
+            .map(|i| {
+                let a = i as f64 * 0.2;
+                json!([a.cos(), a.sin(), i as f64 * 0.02 - 1.2])
+            })
+            .collect();
+        let radius: Vec<f64> = (0..121).map(|i| 0.05 + 0.1 * ((i as f64) * 0.37).sin().abs()).collect();
+        let polys =
+            polygons_from(&json!({"points": {"P": pts, "radius": radius}, "polygons": [(0..121).collect::<Vec<_>>()]}))
+                .unwrap();
+        let full =
+            LinePoints::new(&polys.points, &polys.polys[0], (&[1.0; 3], &[0.0; 3], 0.1), |i| (i % 3) as f32 * 0.2);
+        let buf = VoxelBuffer::sparse(
+            Mapping::from_bounds(&BBox { min: DVec3::splat(-1.5), max: DVec3::splat(1.5) }, [40; 3]),
+            8,
+        );
+        let gridded =
+            LinePoints::new(&polys.points, &polys.polys[0], (&[1.0; 3], &[0.0; 3], 0.1), |i| (i % 3) as f32 * 0.2)
+                .with_candidates(&buf);
+        assert!(gridded.grid.is_some() && full.grid.is_none());
+        let (mut hits, vsize) = (0, buf.mapping.ws_voxel_size(0));
+        for k in 0..50 {
+            for j in 0..50 {
+                for i in 0..50 {
+                    let p = DVec3::new(i as f64, j as f64, k as f64) / 49.0 * 3.2 - DVec3::splat(1.6);
+                    for v in [vsize, vsize * 0.25] {
+                        let (a, b) = (full.closest(p, v), gridded.closest(p, v));
+                        assert_eq!(format!("{a:?}"), format!("{b:?}"), "at {p}");
+                        hits += a.is_some() as usize;
+                    }
+                }
+            }
+        }
+        assert!(hits > 5000, "{hits}");
     }
 
     #[test]

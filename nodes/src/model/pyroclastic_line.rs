@@ -124,6 +124,7 @@ impl Rasterizer for PyroclasticLine {
     fn rasterize(&self, geo: &Geometry, buf: &mut VoxelBuffer, dt: f64, ctx: &ComputeCtx) -> Result<(), NodeError> {
         for (lp, frame, st) in self.lines(geo) {
             ctx.check_cancel()?;
+            let lp = lp.with_candidates(buf);
             let bounds = lp.vs_bounds(buf);
             rasterize(buf, &bounds, dt, ctx, |ws_p, vsize| {
                 let Some(s) = lp.closest(ws_p, vsize) else { return Sample::default() };
