@@ -32,7 +32,48 @@ pub struct CompositeVolume {
     bounds: Vec<Option<BBox>>,
 }
 
+/// The most angles `CompositeVolume::weighted_phases` weighs at once.
+const PHASE_BATCH: usize = 16;
+
 impl CompositeVolume {
+    /// PVR `Phase::Composite` per angle: Σ pᵢ·wᵢ / Σ wᵢ over the children `weights` gives
+    /// ((child, wᵢ) in child order; children with wᵢ = 0 add nothing), or the default
+    /// phase where no child scatters. Angles go `PHASE_BATCH` at a time, each batch
+    /// asking every child once.
+    fn weighted_phases<'c, I: Iterator<Item = (&'c Arc<dyn Volume>, f32)>>(
+        &self,
+        weights: impl Fn() -> I,
+        ws_p: DVec3,
+        time: f64,
+        cos_theta: &[f32],
+        out: &mut [f32],
+    ) {
+        for (cos, out) in cos_theta.chunks(PHASE_BATCH).zip(out.chunks_mut(PHASE_BATCH)) {
+            let n = cos.len();
+            let (mut num, mut den, mut child) = ([0.0f32; PHASE_BATCH], 0.0f32, [0.0f32; PHASE_BATCH]);
+            for (c, w) in weights() {
+                if w != 0.0 {
+                    c.phase_at_each(ws_p, time, cos, &mut child[..n]);
+                    for j in 0..n {
+                        num[j] += child[j] * w;
+                    }
+                    den += w;
+                }
+            }
+            for j in 0..n {
+                out[j] = if den == 0.0 { self.phase().eval(cos[j]) } else { num[j] / den };
+            }
+        }
+    }
+
+    /// The children that may scatter at `ws_p` with their weight there.
+    fn weights_at(&self, ws_p: DVec3, time: f64) -> impl Iterator<Item = (&Arc<dyn Volume>, f32)> {
+        self.near(ws_p).map(move |(c, has)| {
+            let w = if has[2] { max3(c.sample(Attr::Scattering, ws_p, time)) } else { 0.0 };
+            (c, w)
+        })
+    }
+
     pub fn new(children: Vec<Arc<dyn Volume>>) -> Self {
         let has =
             children.iter().map(|c| [Attr::Absorption, Attr::Emission, Attr::Scattering].map(|a| c.has(a))).collect();
@@ -97,29 +138,14 @@ impl CompositeRay<'_> {
     /// `phase_at_each` at ray distance `t` (`ws_p` = `ray.at(t)`): the children's phase
     /// functions weighted by their scattering there.
     pub fn phase_at_each(&self, t: f64, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
-        const MAX: usize = 16;
-        let n = cos_theta.len();
         let v = self.composite;
-        if n > MAX {
-            return v.phase_at_each(ws_p, time, cos_theta, out);
-        }
-        let (mut num, mut den, mut child) = ([0.0f32; MAX], 0.0f32, [0.0f32; MAX]);
-        for (i, c, t0, t1) in &self.children {
-            if t < *t0 || t > *t1 || !v.has[*i][2] {
-                continue;
-            }
-            let w = max3(c.sample(t)[2]);
-            if w != 0.0 {
-                v.children[*i].phase_at_each(ws_p, time, cos_theta, &mut child[..n]);
-                for j in 0..n {
-                    num[j] += child[j] * w;
-                }
-                den += w;
-            }
-        }
-        for j in 0..n {
-            out[j] = if den == 0.0 { v.phase().eval(cos_theta[j]) } else { num[j] / den };
-        }
+        let weights = || {
+            self.children
+                .iter()
+                .filter(move |(i, _, t0, t1)| t >= *t0 && t <= *t1 && v.has[*i][2])
+                .map(move |(i, c, _, _)| (&v.children[*i], max3(c.sample(t)[2])))
+        };
+        v.weighted_phases(weights, ws_p, time, cos_theta, out);
     }
 }
 
@@ -200,42 +226,15 @@ impl Volume for CompositeVolume {
 
     /// PVR `Phase::Composite`: Σ pᵢ·wᵢ / Σ wᵢ with wᵢ the child's scattering here.
     fn phase_at(&self, ws_p: DVec3, time: f64, cos_theta: f32) -> f32 {
-        let (mut num, mut den) = (0.0f32, 0.0f32);
-        for (c, has) in self.near(ws_p) {
-            let w = if has[2] { max3(c.sample(Attr::Scattering, ws_p, time)) } else { 0.0 };
-            if w != 0.0 {
-                num += c.phase_at(ws_p, time, cos_theta) * w;
-                den += w;
-            }
-        }
-        if den == 0.0 {
-            self.phase().eval(cos_theta)
-        } else {
-            num / den
-        }
+        let mut out = [0.0f32];
+        self.phase_at_each(ws_p, time, &[cos_theta], &mut out);
+        out[0]
     }
 
-    /// The same sums as `phase_at`, per angle, with each child's weight sampled once.
+    /// The same sums as `phase_at`, per angle, with each child's weight sampled once per
+    /// batch of angles.
     fn phase_at_each(&self, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
-        const MAX: usize = 16;
-        let n = cos_theta.len();
-        if n > MAX {
-            return cos_theta.iter().zip(out.iter_mut()).for_each(|(&c, o)| *o = self.phase_at(ws_p, time, c));
-        }
-        let (mut num, mut den, mut child) = ([0.0f32; MAX], 0.0f32, [0.0f32; MAX]);
-        for (c, has) in self.near(ws_p) {
-            let w = if has[2] { max3(c.sample(Attr::Scattering, ws_p, time)) } else { 0.0 };
-            if w != 0.0 {
-                c.phase_at_each(ws_p, time, cos_theta, &mut child[..n]);
-                for j in 0..n {
-                    num[j] += child[j] * w;
-                }
-                den += w;
-            }
-        }
-        for j in 0..n {
-            out[j] = if den == 0.0 { self.phase().eval(cos_theta[j]) } else { num[j] / den };
-        }
+        self.weighted_phases(|| self.weights_at(ws_p, time), ws_p, time, cos_theta, out);
     }
 
     fn info(&self) -> Vec<String> {
@@ -440,22 +439,28 @@ mod tests {
         )))
     }
 
-    #[test]
-    fn children_outside_their_bounds_are_not_asked_and_sums_do_not_change() {
-        let mut rng = crate::util::rand::Rand48::new(4);
-        let children: Vec<Arc<dyn Volume>> = (0..12)
+    /// `n` cubes scattered around the origin, rotated and scaled at random, with rising
+    /// scattering, a second attribute `second` and Henyey-Greenstein phases.
+    fn random_cubes(rng: &mut crate::util::rand::Rand48, n: usize, second: &str) -> Vec<Arc<dyn Volume>> {
+        (0..n)
             .map(|i| {
                 let p = params(
                     &ConstantVolumeNode.decl(),
                     json!({"transform": {"translate": [rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5],
                                          "rotate_radians": [rng.nextf() * 6.0, rng.nextf() * 6.0, rng.nextf() * 6.0],
                                          "scale": 0.2 + rng.nextf() * 0.5},
-                           "attributes": {"scattering": [1.0 + i as f64, 2.0, 0.5], "emission": 0.1 * i as f64},
+                           "attributes": {"scattering": [1.0 + i as f64, 2.0, 0.5], second: 0.1 * i as f64},
                            "phase": {"type": "HenyeyGreenstein", "g": 0.1 * i as f64 - 0.5}}),
                 );
                 Arc::new(ConstantVolume::new(&p)) as Arc<dyn Volume>
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn children_outside_their_bounds_are_not_asked_and_sums_do_not_change() {
+        let mut rng = crate::util::rand::Rand48::new(4);
+        let children = random_cubes(&mut rng, 12, "emission");
         assert!(children.iter().all(|c| c.zero_outside().is_some()));
         let fast = CompositeVolume::new(children.clone());
         let slow = CompositeVolume::new(children.into_iter().map(|c| Arc::new(Plain(c)) as Arc<dyn Volume>).collect());
@@ -475,19 +480,7 @@ mod tests {
     #[test]
     fn a_bound_composite_ray_sums_and_weighs_what_the_point_path_does() {
         let mut rng = crate::util::rand::Rand48::new(9);
-        let children: Vec<Arc<dyn Volume>> = (0..10)
-            .map(|i| {
-                let p = params(
-                    &ConstantVolumeNode.decl(),
-                    json!({"transform": {"translate": [rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5],
-                                         "rotate_radians": [rng.nextf() * 6.0, rng.nextf() * 6.0, rng.nextf() * 6.0],
-                                         "scale": 0.2 + rng.nextf() * 0.5},
-                           "attributes": {"scattering": [1.0 + i as f64, 2.0, 0.5], "absorption": 0.1 * i as f64},
-                           "phase": {"type": "HenyeyGreenstein", "g": 0.1 * i as f64 - 0.5}}),
-                );
-                Arc::new(ConstantVolume::new(&p)) as Arc<dyn Volume>
-            })
-            .collect();
+        let children = random_cubes(&mut rng, 10, "absorption");
         let v = CompositeVolume::new(children.clone());
         let cos = [0.3f32, -0.7, 0.95];
         let (mut met, mut inside) = (0, 0);
