@@ -65,10 +65,16 @@ fn padded_bounds(ls_to_ws: &DMat4) -> Option<BBox> {
         .then(|| BBox { min: b.min - DVec3::splat(pad), max: b.max + DVec3::splat(pad) })
 }
 
+/// Whether a local point is in the closed unit cube, the volume's extent.
+#[inline]
+fn in_unit_cube(ls_p: DVec3) -> bool {
+    ls_p.min_element() >= 0.0 && ls_p.max_element() <= 1.0
+}
+
 /// The world bounds of the unit cube's corners under `ls_to_ws`.
 fn cube_bounds(ls_to_ws: &DMat4) -> BBox {
     let mut b = BBox::EMPTY;
-    for c in (BBox { min: DVec3::ZERO, max: DVec3::ONE }).corners() {
+    for c in BBox::UNIT.corners() {
         b.extend(ls_to_ws.transform_point3(c));
     }
     b
@@ -97,8 +103,7 @@ impl ConstantVolume {
         if self.cull.is_some_and(|b| b.excludes(ws_p)) {
             return false;
         }
-        let ls = self.world_to_local(time).transform_point3(ws_p);
-        ls.min_element() >= 0.0 && ls.max_element() <= 1.0
+        in_unit_cube(self.world_to_local(time).transform_point3(ws_p))
     }
 
     #[inline]
@@ -124,7 +129,7 @@ impl ConstantRay {
     /// The ray's span through the cube, padded by far more than rounding: the ray is
     /// outside the cube at every other t. `None`: it misses.
     pub fn span(&self) -> Option<(f64, f64)> {
-        let (t0, t1) = intersect_box(self.ls_o, self.ls_d, &BBox { min: DVec3::ZERO, max: DVec3::ONE })?;
+        let (t0, t1) = intersect_box(self.ls_o, self.ls_d, &BBox::UNIT)?;
         let pad = 1e-9 * (1.0 + t0.abs().max(t1.abs()));
         Some((t0 - pad, t1 + pad))
     }
@@ -132,8 +137,7 @@ impl ConstantRay {
     /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
     #[inline]
     pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
-        let ls = self.ls_o + self.ls_d * t;
-        if ls.min_element() >= 0.0 && ls.max_element() <= 1.0 {
+        if in_unit_cube(self.ls_o + self.ls_d * t) {
             self.values
         } else {
             [[0.0; 3]; 3]
@@ -192,7 +196,7 @@ impl Volume for ConstantVolume {
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
         let m = self.world_to_local(ray.time);
         let (o, d) = (m.transform_point3(ray.origin), m.transform_vector3(ray.dir));
-        if let Some((t0, t1)) = intersect_box(o, d, &BBox { min: DVec3::ZERO, max: DVec3::ONE }) {
+        if let Some((t0, t1)) = intersect_box(o, d, &BBox::UNIT) {
             let step = (t1 - t0) / (self.max_attr.sqrt() as f64 * 20.0);
             out.push(Interval { t0, t1, step });
         }

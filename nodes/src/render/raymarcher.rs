@@ -210,15 +210,20 @@ impl BoundSampler {
         lights: &[Arc<Light>],
         sink: &mut S,
     ) -> [f32; 3] {
-        let t = ray.time;
+        self.point_sample(At { ray, t: 0.0, ws_p, bound: None }, volume, lights, sink)
+    }
+
+    /// `sample_into` at `at.ws_p`, asking the volume itself.
+    #[inline]
+    fn point_sample<S: LumSink>(&self, at: At, volume: &dyn Volume, lights: &[Arc<Light>], sink: &mut S) -> [f32; 3] {
         match self.kind {
             SamplerKind::Density => {
-                let d = volume.sample(Attr::Density, ws_p, t);
+                let d = volume.sample(Attr::Density, at.ws_p, at.ray.time);
                 sink.begin(d);
                 d
             }
             SamplerKind::Physical => {
-                physical_into(self.physical(volume, ws_p, t), ray, 0.0, ws_p, volume, lights, None, sink)
+                physical_into(self.physical(volume, at.ws_p, at.ray.time), at, volume, lights, sink)
             }
         }
     }
@@ -252,15 +257,22 @@ impl BoundSampler {
         lights: &[Arc<Light>],
         sink: &mut S,
     ) -> [f32; 3] {
-        let ws_p = ray.at(t);
-        match (&bound.volume, self.kind) {
-            (Some(vr), _) => physical_into(vr.sample(t), ray, t, ws_p, volume, lights, Some(bound), sink),
-            (None, SamplerKind::Physical) => {
-                physical_into(self.physical(volume, ws_p, ray.time), ray, t, ws_p, volume, lights, Some(bound), sink)
-            }
-            (None, SamplerKind::Density) => self.sample_into(ray, ws_p, volume, lights, sink),
+        let at = At { ray, t, ws_p: ray.at(t), bound: Some(bound) };
+        match &bound.volume {
+            Some(vr) => physical_into(vr.sample(t), at, volume, lights, sink),
+            None => self.point_sample(at, volume, lights, sink),
         }
     }
+}
+
+/// Where a sample is: on `ray` at distance `t`, the world point `ws_p` = `ray.at(t)`,
+/// with what was bound to the ray, if anything.
+#[derive(Clone, Copy)]
+struct At<'a> {
+    ray: &'a RayState,
+    t: f64,
+    ws_p: DVec3,
+    bound: Option<&'a RayBinding<'a>>,
 }
 
 /// What the UniformRaymarcher finds once per ray: the volume's bound sampler and each
@@ -272,21 +284,17 @@ pub struct RayBinding<'a> {
 
 /// Starts a sample in `sink` from its absorption, emission and scattering; returns the
 /// extinction.
-#[allow(clippy::too_many_arguments)]
 #[inline]
 fn physical_into<S: LumSink>(
     [sa, l, ss]: [[f32; 3]; 3],
-    ray: &RayState,
-    t: f64,
-    ws_p: DVec3,
+    at: At,
     volume: &dyn Volume,
     lights: &[Arc<Light>],
-    bound: Option<&RayBinding>,
     sink: &mut S,
 ) -> [f32; 3] {
     sink.begin(l);
-    if max3(ss) > 0.0 && !ray.transmittance_only {
-        in_scatter(sink, ss, (ray, t, ws_p), volume, lights, bound);
+    if max3(ss) > 0.0 && !at.ray.transmittance_only {
+        in_scatter(sink, ss, at, volume, lights);
     }
     [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
 }
@@ -387,16 +395,9 @@ impl LumSink for PerLight<'_> {
 /// go in batches so that one `phase_at_each` call serves a batch (composites weigh their
 /// children once per sample, not once per light).
 #[inline]
-/// `ws_p` is `ray.at(t)`; `bound` is what was bound to the ray, if anything.
-fn in_scatter<S: LumSink>(
-    sink: &mut S,
-    ss: [f32; 3],
-    (ray, t, ws_p): (&RayState, f64, DVec3),
-    volume: &dyn Volume,
-    lights: &[Arc<Light>],
-    bound: Option<&RayBinding>,
-) {
+fn in_scatter<S: LumSink>(sink: &mut S, ss: [f32; 3], at: At, volume: &dyn Volume, lights: &[Arc<Light>]) {
     const BATCH: usize = 16;
+    let At { ray, t, ws_p, bound } = at;
     let wo = -ray.dir;
     let light_rays = bound.map_or(&[][..], |b| b.lights);
     let sampler = bound.and_then(|b| b.volume.as_ref());

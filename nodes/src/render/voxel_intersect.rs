@@ -30,7 +30,7 @@ pub fn intersect(buf: &VoxelBuffer, ray: &RayState) -> Option<Interval> {
         // Local space with an unnormalised direction, so t stays world t (PVR §5.13).
         let o = m.world_to_local_at(ray.origin, ray.time);
         let d = m.world_to_local_dir(ray.dir);
-        intersect_box(o, d, &BBox { min: DVec3::ZERO, max: DVec3::ONE })?
+        intersect_box(o, d, &BBox::UNIT)?
     };
     Some(make_interval(ray, t0, t1, m))
 }
@@ -55,7 +55,7 @@ impl Plane {
 /// PVR `FrustumMappingIntersection`: planes through the world-space corners of the local
 /// cube; a plane whose normal faces along the ray bounds t1, the others t0 (clamped to 0).
 fn intersect_frustum(m: &Mapping, ray: &RayState) -> Option<(f64, f64)> {
-    let c = (BBox { min: DVec3::ZERO, max: DVec3::ONE }).corners().map(|p| m.local_to_world_at(p, ray.time));
+    let c = BBox::UNIT.corners().map(|p| m.local_to_world_at(p, ray.time));
     let planes = [
         Plane::new(c[4], c[0], c[6]),
         Plane::new(c[1], c[5], c[3]),

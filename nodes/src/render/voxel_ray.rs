@@ -67,20 +67,33 @@ impl<'a> VoxelRay<'a> {
     /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
     #[inline]
     pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
-        let mut out = [[0.0f32; 3]; 3];
-        let vs = self.vs_at(t);
-        if !in_bounds_res(self.buffer.res(), vs) {
-            return out;
-        }
-        let v = self.interp.sample(self.buffer, vs);
-        for a in 0..3 {
-            if self.wanted[a] {
-                let s = self.scales[a];
-                out[a] = [s[0] * v[0], s[1] * v[1], s[2] * v[2]];
-            }
-        }
-        out
+        physical_at(self.buffer, self.interp, self.vs_at(t), &self.scales, self.wanted)
     }
+}
+
+/// The buffer's value at voxel-space `vs` scaled for each wanted attribute (absorption,
+/// emission, scattering); 0 outside the data window or for attributes not wanted. What
+/// `VoxelVolume::sample_physical` and a bound ray both return.
+#[inline]
+pub fn physical_at(
+    buffer: &VoxelBuffer,
+    interp: Interpolation,
+    vs: DVec3,
+    scales: &[[f32; 3]; 3],
+    wanted: [bool; 3],
+) -> [[f32; 3]; 3] {
+    let mut out = [[0.0f32; 3]; 3];
+    if !in_bounds_res(buffer.res(), vs) {
+        return out;
+    }
+    let v = interp.sample(buffer, vs);
+    for a in 0..3 {
+        if wanted[a] {
+            let s = scales[a];
+            out[a] = [s[0] * v[0], s[1] * v[1], s[2] * v[2]];
+        }
+    }
+    out
 }
 
 #[cfg(test)]

@@ -23,7 +23,7 @@ use super::volume::{
     attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RaySampler, RayState, Volume, VolumeValue,
 };
 use super::voxel_intersect;
-use super::voxel_ray::VoxelRay;
+use super::voxel_ray::{physical_at, VoxelRay};
 use crate::field::interp::{in_bounds, Interpolation};
 use crate::field::occupancy::Occupancy;
 use crate::field::VoxelBuffer;
@@ -131,22 +131,13 @@ impl Volume for VoxelVolume {
     /// One buffer lookup scaled per attribute (the same products `sample` makes).
     #[inline]
     fn sample_physical(&self, ws_p: DVec3, time: f64, absorption: bool, emission: bool) -> [[f32; 3]; 3] {
-        let scales = wanted_attrs(&self.physical, absorption, emission);
-        let mut out = [[0.0f32; 3]; 3];
-        if scales.iter().all(Option::is_none) {
-            return out;
+        let wanted = wanted_attrs(&self.physical, absorption, emission);
+        if wanted.iter().all(Option::is_none) {
+            return [[0.0; 3]; 3];
         }
         let vs = self.buffer.mapping.world_to_voxel_at(ws_p, time);
-        if !in_bounds(&self.buffer, vs) {
-            return out;
-        }
-        let v = self.interp.sample(&self.buffer, vs);
-        for (o, s) in out.iter_mut().zip(scales) {
-            if let Some(s) = s {
-                *o = [s[0] * v[0], s[1] * v[1], s[2] * v[2]];
-            }
-        }
-        out
+        let scales = wanted.map(Option::unwrap_or_default);
+        physical_at(&self.buffer, self.interp, vs, &scales, wanted.map(|s| s.is_some()))
     }
 
     fn bind_ray(&self, ray: &RayState, absorption: bool, emission: bool) -> Option<RaySampler<'_>> {

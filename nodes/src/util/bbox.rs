@@ -10,6 +10,8 @@ pub struct BBox {
 
 impl BBox {
     pub const EMPTY: BBox = BBox { min: DVec3::splat(f64::MAX), max: DVec3::splat(f64::MIN) };
+    /// [0, 1]³: a constant volume's local cube, a voxel buffer's local space.
+    pub const UNIT: BBox = BBox { min: DVec3::ZERO, max: DVec3::ONE };
 
     pub fn is_empty(&self) -> bool {
         self.max.x < self.min.x || self.max.y < self.min.y || self.max.z < self.min.z
