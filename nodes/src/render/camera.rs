@@ -329,16 +329,20 @@ impl CameraLine {
 mod tests {
     use super::*;
 
-    #[test]
-    fn affine_world_to_camera_gives_the_projected_bits() {
-        let rot = euler_xyz(DVec3::new(-0.61, -0.785, 0.2));
-        let cam = Camera::new(
+    /// A spot light's camera as the reference scenes place the key light.
+    fn key_camera() -> Camera {
+        Camera::new(
             Projection::Perspective { fov_degrees: 20.0, near: 1.0, far: 100.0 },
             Curve::constant(DVec3::new(-10.0, 10.0, 10.0)),
-            Curve::constant(rot),
+            Curve::constant(euler_xyz(DVec3::new(-0.61, -0.785, 0.2))),
             [256, 256],
             2,
-        );
+        )
+    }
+
+    #[test]
+    fn affine_world_to_camera_gives_the_projected_bits() {
+        let cam = key_camera();
         assert!(cam.w2c_affine);
         let mut rng = crate::util::rand::Rand48::new(2);
         for _ in 0..10_000 {
@@ -353,14 +357,7 @@ mod tests {
 
     #[test]
     fn a_still_cameras_line_follows_the_ray() {
-        let rot = euler_xyz(DVec3::new(-0.61, -0.785, 0.2));
-        let spot = Camera::new(
-            Projection::Perspective { fov_degrees: 20.0, near: 1.0, far: 100.0 },
-            Curve::constant(DVec3::new(-10.0, 10.0, 10.0)),
-            Curve::constant(rot),
-            [256, 256],
-            2,
-        );
+        let (spot, rot) = (key_camera(), euler_xyz(DVec3::new(-0.61, -0.785, 0.2)));
         let sphere = Camera::new(
             Projection::Spherical,
             Curve::constant(DVec3::new(3.0, 4.0, 5.0)),

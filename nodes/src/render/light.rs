@@ -419,6 +419,23 @@ mod tests {
         }
     }
 
+    /// A spot light at the origin looking down −z: full to 20°, nothing past 40°.
+    fn spot() -> Light {
+        let camera = Camera::new(
+            Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 },
+            Curve::constant(DVec3::ZERO),
+            Curve::constant(glam::DQuat::IDENTITY),
+            [16, 16],
+            2,
+        );
+        let cos = |d: f64| d.to_radians().cos() as f32;
+        Light {
+            kind: "SpotLight",
+            cone: Some(Cone { camera, cos_width: cos(40.0), cos_start: cos(20.0) }),
+            ..light(false)
+        }
+    }
+
     /// Transmittance 0.5, counting its lookups.
     struct Half(std::sync::atomic::AtomicUsize);
 
@@ -434,21 +451,8 @@ mod tests {
 
     #[test]
     fn a_ray_bound_spot_light_agrees_and_skips_its_occluder_outside_the_cone() {
-        let camera = Camera::new(
-            Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 },
-            Curve::constant(DVec3::ZERO),
-            Curve::constant(glam::DQuat::IDENTITY),
-            [16, 16],
-            2,
-        );
-        let cos = |d: f64| d.to_radians().cos() as f32;
         let half = Arc::new(Half(Default::default()));
-        let l = Light {
-            kind: "SpotLight",
-            cone: Some(Cone { camera, cos_width: cos(40.0), cos_start: cos(20.0) }),
-            occluder: half.clone(),
-            ..light(false)
-        };
+        let l = Light { occluder: half.clone(), ..spot() };
         // Across the cone at depth 5: x from -8 to 8.
         let ray = RayState::primary(DVec3::new(-8.0, 0.0, -5.0), DVec3::X, 0.0);
         let lr = LightRay::of(&l, &ray);
@@ -484,19 +488,8 @@ mod tests {
 
     #[test]
     fn spot_light_is_zero_outside_its_cone_and_full_inside_its_start_angle() {
-        let camera = Camera::new(
-            Projection::Perspective { fov_degrees: 45.0, near: 1.0, far: 100.0 },
-            Curve::constant(DVec3::ZERO),
-            Curve::constant(glam::DQuat::IDENTITY),
-            [16, 16],
-            2,
-        );
+        let l = spot();
         let cos = |d: f64| d.to_radians().cos() as f32;
-        let l = Light {
-            kind: "SpotLight",
-            cone: Some(Cone { camera, cos_width: cos(40.0), cos_start: cos(20.0) }),
-            ..light(false)
-        };
         let at = |deg: f64| {
             let a = deg.to_radians();
             l.sample(DVec3::new(a.sin(), 0.0, -a.cos()) * 5.0, 0.0)[0]

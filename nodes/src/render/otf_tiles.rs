@@ -34,7 +34,7 @@ struct Tile {
     resident: AtomicBool,
 }
 
-/// Statistics, for the render's detail line and for tests.
+/// Statistics counters (pixels traced, tiles let go, the most bytes held), read by tests.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct TileStats {
     pub traced: u64,
@@ -107,7 +107,8 @@ impl TileCache {
 
     /// `f` of pixel (x, y)'s curve and this thread's lookup hint for it, tracing the
     /// curve with `trace` if it is not at hand.
-    pub fn with_pixel<R>(
+    #[cfg(test)]
+    fn with_pixel<R>(
         &self,
         x: usize,
         y: usize,

@@ -150,11 +150,11 @@ fn map_lookup(
     value: impl FnOnce(f32, f32, f32) -> [f32; 3],
 ) -> [f32; 3] {
     let (w, h) = (camera.resolution[0] as f64, camera.resolution[1] as f64);
-    let cs_z = |p: MapPoint| match p {
+    let cs_z = || match at {
         MapPoint::On(line, t) => line.cs_at(t).z,
         MapPoint::Free => camera.world_to_camera(ws_p, ray.time).z,
     };
-    if camera.clips_behind() && cs_z(at) < 0.0 {
+    if camera.clips_behind() && cs_z() < 0.0 {
         return [1.0; 3];
     }
     let rs = match at {
