@@ -86,24 +86,34 @@ fn clamp_idx(v: i64, n: usize) -> usize {
 pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
     // One storage dispatch per lookup, not per corner.
     let r = buf.res();
+    let w = Trilinear::at(vs);
+    let lo = w.c1;
     match &buf.storage {
-        Storage::Dense(d) => linear_by(r, vs, |i, j, k| d[i + r[0] * (j + r[1] * k)]),
+        Storage::Dense(d) => {
+            if !w.inner(r) {
+                return w.clamped(r, |i, j, k| d[i + r[0] * (j + r[1] * k)]);
+            }
+            // All eight corners inside: no clamping, one base index and fixed strides.
+            let (sy, sz) = (r[0], r[0] * r[1]);
+            let base = lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize;
+            let v = |o: usize| d[base + o];
+            w.blend([v(0), v(sz), v(sy), v(sy + sz), v(1), v(1 + sz), v(1 + sy), v(1 + sy + sz)])
+        }
         Storage::Sparse(b) => {
             // Most lookups have all eight corners in one block: find it once.
-            let p = vs - DVec3::splat(0.5);
-            let lo = [floor_i64(p.x), floor_i64(p.y), floor_i64(p.z)];
             let (o, m) = (b.order, (1i64 << b.order) - 1);
-            let inner = (0..3).all(|a| lo[a] >= 0 && (lo[a] + 1) < r[a] as i64 && lo[a] & m != m);
-            if !inner {
-                return linear_by(r, vs, |i, j, k| b.value(i, j, k));
+            if !(w.inner(r) && (0..3).all(|a| lo[a] & m != m)) {
+                return w.clamped(r, |i, j, k| b.value(i, j, k));
             }
             let bi = (lo[0] >> o) as usize + b.bres[0] * ((lo[1] >> o) as usize + b.bres[1] * (lo[2] >> o) as usize);
             match &b.blocks[bi] {
                 None => [0.0; 3],
-                Some(block) => linear_by(r, vs, |i, j, k| {
-                    let (i, j, k) = (i & m as usize, j & m as usize, k & m as usize);
-                    block[i + (j << o) + (k << (2 * o))]
-                }),
+                Some(block) => {
+                    let (sy, sz) = (1usize << o, 1usize << (2 * o));
+                    let base = (lo[0] & m) as usize + sy * (lo[1] & m) as usize + sz * (lo[2] & m) as usize;
+                    let v = |o: usize| block[base + o];
+                    w.blend([v(0), v(sz), v(sy), v(sy + sz), v(1), v(1 + sz), v(1 + sy), v(1 + sy + sz)])
+                }
             }
         }
     }
@@ -112,23 +122,64 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
 /// Field3D trilinear over any voxel source (lazily computed occlusion, for one).
 #[inline]
 pub fn linear_by(r: [usize; 3], vs: DVec3, v: impl Fn(usize, usize, usize) -> V3f) -> V3f {
-    let p = vs - DVec3::splat(0.5);
-    let c1 = [floor_i64(p.x), floor_i64(p.y), floor_i64(p.z)];
-    // Fractions toward the lower corner (f1) and the upper corner (f2), as Field3D does.
-    let f1 = [(c1[0] + 1) as f64 - p.x, (c1[1] + 1) as f64 - p.y, (c1[2] + 1) as f64 - p.z];
-    let f1 = [f1[0] as f32, f1[1] as f32, f1[2] as f32];
-    let f2 = [1.0 - f1[0], 1.0 - f1[1], 1.0 - f1[2]];
-    let (x1, x2) = (clamp_idx(c1[0], r[0]), clamp_idx(c1[0] + 1, r[0]));
-    let (y1, y2) = (clamp_idx(c1[1], r[1]), clamp_idx(c1[1] + 1, r[1]));
-    let (z1, z2) = (clamp_idx(c1[2], r[2]), clamp_idx(c1[2] + 1, r[2]));
-    let mut out = [0.0f32; 3];
-    let (a, b, c, d) = (v(x1, y1, z1), v(x1, y1, z2), v(x1, y2, z1), v(x1, y2, z2));
-    let (e, f, g, h) = (v(x2, y1, z1), v(x2, y1, z2), v(x2, y2, z1), v(x2, y2, z2));
-    for ch in 0..3 {
-        out[ch] = f1[0] * (f1[1] * (f1[2] * a[ch] + f2[2] * b[ch]) + f2[1] * (f1[2] * c[ch] + f2[2] * d[ch]))
-            + f2[0] * (f1[1] * (f1[2] * e[ch] + f2[2] * f[ch]) + f2[1] * (f1[2] * g[ch] + f2[2] * h[ch]));
+    Trilinear::at(vs).clamped(r, v)
+}
+
+/// A trilinear lookup's lower corner and its weights (Field3D `LinearFieldInterp`).
+struct Trilinear {
+    c1: [i64; 3],
+    /// Fractions toward the lower corner (f1) and the upper corner (f2), as Field3D has them.
+    f1: [f32; 3],
+    f2: [f32; 3],
+}
+
+impl Trilinear {
+    #[inline(always)]
+    fn at(vs: DVec3) -> Self {
+        let p = vs - DVec3::splat(0.5);
+        let c1 = [floor_i64(p.x), floor_i64(p.y), floor_i64(p.z)];
+        let f1 = [(c1[0] + 1) as f64 - p.x, (c1[1] + 1) as f64 - p.y, (c1[2] + 1) as f64 - p.z];
+        let f1 = [f1[0] as f32, f1[1] as f32, f1[2] as f32];
+        Trilinear { c1, f1, f2: [1.0 - f1[0], 1.0 - f1[1], 1.0 - f1[2]] }
     }
-    out
+
+    /// Whether all eight corners lie inside resolution `r` (no clamping needed).
+    #[inline(always)]
+    fn inner(&self, r: [usize; 3]) -> bool {
+        (0..3).all(|a| self.c1[a] >= 0 && self.c1[a] + 1 < r[a] as i64)
+    }
+
+    /// The blend of corners read from `v` with indices clamped to resolution `r`.
+    #[inline(always)]
+    fn clamped(&self, r: [usize; 3], v: impl Fn(usize, usize, usize) -> V3f) -> V3f {
+        let c1 = self.c1;
+        let (x1, x2) = (clamp_idx(c1[0], r[0]), clamp_idx(c1[0] + 1, r[0]));
+        let (y1, y2) = (clamp_idx(c1[1], r[1]), clamp_idx(c1[1] + 1, r[1]));
+        let (z1, z2) = (clamp_idx(c1[2], r[2]), clamp_idx(c1[2] + 1, r[2]));
+        self.blend([
+            v(x1, y1, z1),
+            v(x1, y1, z2),
+            v(x1, y2, z1),
+            v(x1, y2, z2),
+            v(x2, y1, z1),
+            v(x2, y1, z2),
+            v(x2, y2, z1),
+            v(x2, y2, z2),
+        ])
+    }
+
+    /// The corners in order (x, y, z from low to high, z fastest): x1y1z1, x1y1z2,
+    /// x1y2z1, x1y2z2, then the same at x2.
+    #[inline(always)]
+    fn blend(&self, [a, b, c, d, e, f, g, h]: [V3f; 8]) -> V3f {
+        let (f1, f2) = (self.f1, self.f2);
+        let mut out = [0.0f32; 3];
+        for ch in 0..3 {
+            out[ch] = f1[0] * (f1[1] * (f1[2] * a[ch] + f2[2] * b[ch]) + f2[1] * (f1[2] * c[ch] + f2[2] * d[ch]))
+                + f2[0] * (f1[1] * (f1[2] * e[ch] + f2[2] * f[ch]) + f2[1] * (f1[2] * g[ch] + f2[2] * h[ch]));
+        }
+        out
+    }
 }
 
 /// The 4³ neighbourhood starting at `c` (clamped), indexed [x][y][z].

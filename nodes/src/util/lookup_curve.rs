@@ -156,24 +156,35 @@ impl LookupCurve {
         self.value_before(self.first_after(t), t)
     }
 
-    /// `interpolate`, trying first the segment the last lookup found (`hint`, the index
-    /// of the first sample past it; 0 for none) and keeping the one found. Along a ray
-    /// the depth moves little from one lookup to the next, so the search is seldom made.
+    /// `interpolate`, trying first the segment the last lookup found and its two
+    /// neighbours, and keeping the one found. `hint` is 1 + the index of the first
+    /// sample past the last lookup's t (0 for none); indices 0 and n stand for before
+    /// the first and past the last sample. Along a ray the depth moves little from one
+    /// lookup to the next, so the search is seldom made.
     #[inline]
     pub fn interpolate_hinted(&self, t: f32, hint: &mut u16) -> Color {
-        let n = self.n as usize;
-        if n == 0 {
+        if self.n == 0 {
             return [0.0; 3];
         }
-        let h = *hint as usize;
-        // In sorted positions (guided curves have them) the first sample past t is h when
-        // t lies in [t_{h-1}, t_h); NaN never does.
-        if self.guided && h > 0 && h < n && self.data[h - 1] <= t && t < self.data[h] {
-            return self.value_before(h, t);
+        if let (true, Some(h)) = (self.guided, (*hint as usize).checked_sub(1)) {
+            for i in [h, h + 1, h.wrapping_sub(1)] {
+                if self.first_after_is(i, t) {
+                    *hint = (i + 1) as u16;
+                    return self.value_before(i, t);
+                }
+            }
         }
         let i = self.first_after(t);
-        *hint = u16::try_from(i).unwrap_or(0);
+        *hint = u16::try_from(i + 1).unwrap_or(0);
         self.value_before(i, t)
+    }
+
+    /// Whether i is `first_after(t)` in sorted positions (guided curves have them):
+    /// t lies in [t_{i-1}, t_i), with t_{-1} = -∞ and t_n = +∞. NaN never does.
+    #[inline(always)]
+    fn first_after_is(&self, i: usize, t: f32) -> bool {
+        let n = self.n as usize;
+        i <= n && (i == 0 || self.data[i - 1] <= t) && (i == n || t < self.data[i])
     }
 
     /// The value at t, given `i`, the first sample past t.
@@ -221,6 +232,31 @@ mod tests {
             let want = c.interpolate(x).map(f32::to_bits);
             assert_eq!(l.interpolate_hinted(x, &mut hint).map(f32::to_bits), want, "swept at {x} of {c:?}");
         }
+    }
+
+    #[test]
+    fn hint_keeps_the_ends_and_steps_to_neighbours() {
+        let mut c = ColorCurve::default();
+        for (t, v) in [(1.0, 1.0), (2.0, 0.5), (3.0, 0.25), (4.0, 0.125)] {
+            c.add(t, [v; 3]);
+        }
+        let l = LookupCurve::from(&c);
+        let mut hint = 0;
+        // Before the first sample: index 0, kept as hint 1.
+        assert_eq!(l.interpolate_hinted(0.5, &mut hint), [1.0; 3]);
+        assert_eq!(hint, 1);
+        // One segment on, then one back: the neighbours of the hint.
+        assert_eq!(l.interpolate_hinted(1.5, &mut hint), [0.75; 3]);
+        assert_eq!(hint, 2);
+        assert_eq!(l.interpolate_hinted(2.5, &mut hint), [0.375; 3]);
+        assert_eq!(hint, 3);
+        assert_eq!(l.interpolate_hinted(1.25, &mut hint), [0.875; 3]);
+        assert_eq!(hint, 2);
+        // Past the last sample: index n, hint n + 1; NaN is searched and reads sample 0.
+        assert_eq!(l.interpolate_hinted(9.0, &mut hint), [0.125; 3]);
+        assert_eq!(hint, 5);
+        assert_eq!(l.interpolate_hinted(f32::NAN, &mut hint), [1.0; 3]);
+        assert_eq!(hint, 1);
     }
 
     fn random_curve(rng: &mut Rand48, n: usize, grey: bool, clustered: bool) -> ColorCurve {
