@@ -254,12 +254,22 @@ pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64,
         (slope > 0.0) as i64 - (slope < 0.0) as i64
     });
     // The t where the ray reaches voxel coordinate c on axis a: res·(A_a + t·B_a) = c·w(t).
+    // Tile faces in local space, and for affine maps (w = 1) the inverse slope, are found
+    // once: the walk divides only for frustum maps. Rounding moves a face by ulps, which
+    // the clear tiles' slack absorbs (`Occupancy`).
+    let ls_tile = DVec3::splat(tile) / res;
+    let affine = hb.w == 0.0 && ha.w == 1.0;
+    let inv_slope = [0, 1, 2].map(|a| 1.0 / hb[a]);
     let face_t = |a: usize, i: i64| {
         if sgn[a] == 0 {
             return f64::INFINITY;
         }
-        let c = (i + (sgn[a] > 0) as i64) as f64 * tile / res[a];
-        (c * ha.w - ha[a]) / (hb[a] - c * hb.w)
+        let c = (i + (sgn[a] > 0) as i64) as f64 * ls_tile[a];
+        if affine {
+            (c - ha[a]) * inv_slope[a]
+        } else {
+            (c * ha.w - ha[a]) / (hb[a] - c * hb.w)
+        }
     };
     let mut next = [0, 1, 2].map(|a| face_t(a, idx[a]));
     let mut t = t0;
