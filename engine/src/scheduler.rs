@@ -19,6 +19,9 @@
 //!   dependency counting: a node is spawned when its last input finishes, so no task ever
 //!   blocks waiting for another, and heavy nodes can use rayon inside. Results do not
 //!   depend on scheduling: every node is a pure function of its inputs.
+//! * **Disk writes off the critical path.** A computed node's entry goes to one writer
+//!   thread, and its users are spawned at once; `run_computes` joins the writer, so every
+//!   entry is on disk when evaluation returns (`evaluation_returns_with_every_entry_written`).
 //! * **Cancellation.** Ctrl-C sets a flag that long loops poll; a cancelled node returns
 //!   an error, nothing further is spawned, and nothing partial is stored (cache entries and
 //!   sink outputs are written by rename).
@@ -26,7 +29,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::Instant;
 
 use serde_json::{json, Map, Value as J};
@@ -422,19 +425,31 @@ impl Engine {
                 users[d].push(i);
             }
         }
-        let shared = Shared {
-            values: Mutex::new(values),
-            statuses: Mutex::new(vec![None; n]),
-            error: Mutex::new(None),
-            abort: AtomicBool::new(false),
-            pending,
-            users,
-        };
-        rayon::scope(|s| {
-            for i in (0..n).filter(|&i| compute[i] && shared.pending[i].load(Ordering::SeqCst) == 0) {
-                let shared = &shared;
-                s.spawn(move |s| self.run_node(s, vg, keys, i, shared));
+        // Disk entries are written by one writer thread while the graph goes on: a node's
+        // users start as soon as its value is in memory, not after its entry is on disk.
+        // The scope joins the writer, so every entry is written when evaluation returns.
+        let shared = std::thread::scope(|ts| {
+            let (tx, rx) = mpsc::channel::<StoreJob>();
+            if let Some(disk) = &self.disk {
+                ts.spawn(move || rx.into_iter().for_each(|job| self.write_job(disk, job)));
             }
+            let shared = Shared {
+                values: Mutex::new(values),
+                statuses: Mutex::new(vec![None; n]),
+                error: Mutex::new(None),
+                abort: AtomicBool::new(false),
+                pending,
+                users,
+                stores: self.disk.is_some().then_some(tx),
+            };
+            rayon::scope(|s| {
+                for i in (0..n).filter(|&i| compute[i] && shared.pending[i].load(Ordering::SeqCst) == 0) {
+                    let shared = &shared;
+                    s.spawn(move |s| self.run_node(s, vg, keys, i, shared));
+                }
+            });
+            // No more jobs: the writer ends once it has written those queued.
+            Shared { stores: None, ..shared }
         });
         if let Some(e) = shared.error.into_inner().unwrap_or_else(|p| p.into_inner()) {
             return Err(e);
@@ -526,16 +541,18 @@ impl Engine {
         };
         let seconds = start.elapsed().as_secs_f64();
         self.memory.insert(keys[i], value.clone());
-        if node.decl.disk_cache {
-            self.store(vg, keys, i, &ctx, &value);
+        if let (true, Some(stores)) = (node.decl.disk_cache, &shared.stores) {
+            // A send fails only once the writer is gone, which it is not while nodes run.
+            let _ = stores.send(self.store_job(vg, keys, i, &ctx, &value));
         }
         let status = Status::Computed { seconds };
         self.finished(vg, i, status.clone(), &value);
         Ok((value, status))
     }
 
-    fn store(&self, vg: &ValidGraph, keys: &[Key], i: usize, ctx: &ComputeCtx, value: &Value) {
-        let Some(disk) = &self.disk else { return };
+    /// What writing node i's value to disk takes: its key, type, id, the keys its
+    /// references to inputs stand for, and the value.
+    fn store_job(&self, vg: &ValidGraph, keys: &[Key], i: usize, ctx: &ComputeCtx, value: &Value) -> StoreJob {
         let node = &vg.nodes[i];
         let addrs: Vec<(usize, Key)> = node
             .inputs
@@ -544,7 +561,11 @@ impl Engine {
             .flat_map(|(ids, vals)| ids.iter().zip(vals).map(|(&d, v)| (value_addr(v), keys[d])))
             .collect();
         let ty = if node.decl.sink { FILE_RECORD } else { node.decl.type_name };
-        self.write_entry(disk, &keys[i], ty, &node.id, &addrs, value);
+        StoreJob { key: keys[i], ty, id: node.id.clone(), addrs, value: value.clone() }
+    }
+
+    fn write_job(&self, disk: &DiskCache, job: StoreJob) {
+        self.write_entry(disk, &job.key, job.ty, &job.id, &job.addrs, &job.value);
     }
 
     /// Encodes `value` (its references to inputs as `addrs` gives them) and writes it to
@@ -620,6 +641,17 @@ struct Shared {
     abort: AtomicBool,
     pending: Vec<AtomicUsize>,
     users: Vec<Vec<usize>>,
+    /// The disk writer's queue (none without a disk cache).
+    stores: Option<mpsc::Sender<StoreJob>>,
+}
+
+/// A computed value on its way to the disk cache.
+struct StoreJob {
+    key: Key,
+    ty: &'static str,
+    id: String,
+    addrs: Vec<(usize, Key)>,
+    value: Value,
 }
 
 /// Sub-results of one computing node: in the memory tier, and on disk when the node

@@ -32,7 +32,7 @@ impl NodeType for Toy {
                 vec![ParamSpec::new("scale", ParamKind::Float { min: 0.0, max: 10.0 }, json!(1.0), "scale")],
                 &[],
             ),
-            "Pick" => (vec![PortSpec::one("x", "Num", "input")], vec![], &[]),
+            "Pick" | "Slow" => (vec![PortSpec::one("x", "Num", "input")], vec![], &[]),
             "Dt" => (vec![], vec![], &["dt"]),
             "FileLen" => (vec![], vec![ParamSpec::required("path", ParamKind::InputPath, "file")], &[]),
             _ => (vec![], vec![], &[]),
@@ -51,6 +51,12 @@ impl NodeType for Toy {
     }
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         COMPUTES.fetch_add(1, Ordering::SeqCst);
+        if self.0 == "Slow" {
+            // Its input is a SlowToEncode computed here, or a Num decoded from disk.
+            let x = &ctx.inputs[0][0];
+            let x = downcast::<Num>(x).map(|n| n.0).or_else(|| downcast::<SlowToEncode>(x).map(|n| n.0));
+            return Ok(Arc::new(SlowToEncode(x.ok_or_else(|| NodeError::msg("not a number"))? + 1.0)));
+        }
         let v = match self.0 {
             "Const" => ctx.params.f64("value"),
             "Sum" => ctx.list::<Num>("terms")?.iter().map(|n| n.0).sum::<f64>() * ctx.params.f64("scale"),
@@ -66,9 +72,27 @@ impl NodeType for Toy {
     }
 }
 
+/// A number whose disk encoding takes a while, so that the disk writer lags behind the
+/// nodes that use it. It decodes as a `Num`.
+struct SlowToEncode(f64);
+
+impl Data for SlowToEncode {
+    fn summary(&self) -> String {
+        format!("{}", self.0)
+    }
+    fn size_bytes(&self) -> usize {
+        8
+    }
+    fn encode(&self, enc: &mut Encoder) -> bool {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        enc.f64(self.0);
+        true
+    }
+}
+
 fn registry() -> Registry {
     let mut r = Registry::new();
-    for t in ["Const", "Sum", "Pick", "Dt", "FileLen", "Fail"] {
+    for t in ["Const", "Sum", "Pick", "Dt", "FileLen", "Fail", "Slow"] {
         r.register(Toy(t));
     }
     r
@@ -192,6 +216,29 @@ fn second_evaluation_comes_from_memory_then_disk_in_a_fresh_engine() {
     let st = statuses(&fsink);
     assert_eq!(st["t"], Status::Cached(Tier::Disk));
     assert_eq!(st["s"], Status::Skipped, "inputs of a cached node are not even loaded");
+}
+
+#[test]
+fn evaluation_returns_with_every_entry_written() {
+    // Entries are written beside the evaluation (a node's users do not wait for its
+    // entry), but all of them are on disk when evaluate returns: a fresh engine finds each.
+    let dir = tempfile::tempdir().unwrap();
+    let g = graph(json!({"format": "pvr-graph/1", "nodes": {
+        "a": {"type": "Const", "params": {"value": 1}},
+        "s1": {"type": "Slow", "inputs": {"x": "a"}},
+        "s2": {"type": "Slow", "inputs": {"x": "s1"}},
+        "s3": {"type": "Slow", "inputs": {"x": "s2"}}
+    }}));
+    let (e, _) = engine(Some(dir.path()));
+    let r = e.evaluate(&g, &["s3".to_string()]).unwrap();
+    assert_eq!(downcast::<SlowToEncode>(&r.outputs["s3"]).unwrap().0, 4.0);
+    drop(e);
+    for (id, want) in [("a", 1.0), ("s1", 2.0), ("s2", 3.0), ("s3", 4.0)] {
+        let (fresh, fsink) = engine(Some(dir.path()));
+        let r = fresh.evaluate(&g, &[id.to_string()]).unwrap();
+        assert_eq!(statuses(&fsink)[id], Status::Cached(Tier::Disk), "{id}");
+        assert_eq!(downcast::<Num>(&r.outputs[id]).unwrap().0, want, "{id}");
+    }
 }
 
 #[test]
