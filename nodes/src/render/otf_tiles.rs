@@ -26,8 +26,17 @@ const RECENT: usize = 256;
 /// Bytes a tile's slots take before any pixel is traced.
 const TILE_BYTES: usize = TILE * TILE * std::mem::size_of::<OnceLock<LookupCurve>>();
 
+/// Cache-line aligned, with the counters on a line of their own: a trace counting its
+/// bytes does not disturb the other thread's lookups of neighbouring pixels.
+#[repr(C, align(64))]
 struct Tile {
-    pixels: Box<[OnceLock<LookupCurve>]>,
+    /// In the tile itself, not behind another pointer: one dependent load less per lookup.
+    pixels: [OnceLock<LookupCurve>; TILE * TILE],
+    counts: TileCounts,
+}
+
+#[repr(align(64))]
+struct TileCounts {
     /// Bytes this tile has added to the resident count (while it is resident).
     bytes: AtomicUsize,
     /// Still in the shared table: pixels traced after it left are not counted.
@@ -165,8 +174,8 @@ impl TileCache {
         tile.pixels[p].get_or_init(|| {
             let curve = trace();
             self.traced.fetch_add(1, Ordering::Relaxed);
-            if tile.resident.load(Ordering::Acquire) {
-                tile.bytes.fetch_add(curve.bytes(), Ordering::Relaxed);
+            if tile.counts.resident.load(Ordering::Acquire) {
+                tile.counts.bytes.fetch_add(curve.bytes(), Ordering::Relaxed);
                 self.add_bytes(curve.bytes());
             }
             curve
@@ -181,9 +190,8 @@ impl TileCache {
             return tile.clone();
         }
         let tile = Arc::new(Tile {
-            pixels: (0..TILE * TILE).map(|_| OnceLock::new()).collect(),
-            bytes: AtomicUsize::new(TILE_BYTES),
-            resident: AtomicBool::new(true),
+            pixels: [const { OnceLock::new() }; TILE * TILE],
+            counts: TileCounts { bytes: AtomicUsize::new(TILE_BYTES), resident: AtomicBool::new(true) },
         });
         *slot = Some(tile.clone());
         drop(slot);
@@ -217,8 +225,8 @@ impl TileCache {
             }
             let taken = self.slots[t].lock().unwrap_or_else(|e| e.into_inner()).take();
             if let Some(tile) = taken {
-                tile.resident.store(false, Ordering::Release);
-                self.resident_bytes.fetch_sub(tile.bytes.load(Ordering::Relaxed), Ordering::Relaxed);
+                tile.counts.resident.store(false, Ordering::Release);
+                self.resident_bytes.fetch_sub(tile.counts.bytes.load(Ordering::Relaxed), Ordering::Relaxed);
                 self.evicted.fetch_add(1, Ordering::Relaxed);
             }
         }
