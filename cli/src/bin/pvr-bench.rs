@@ -246,8 +246,10 @@ fn peer(runs: usize) -> Result<String, String> {
     std::fs::create_dir_all(&out).map_err(|e| e.to_string())?;
     let vdb = out.join("density_256.vdb");
     if !vdb.exists() {
-        let gen = Command::new("python3").arg(peers.join("gen_grid.py")).arg(&out).arg("256").status();
-        let make = Command::new("/usr/bin/python3").arg(peers.join("make_vdb.py")).arg(&out).arg("256").status();
+        // Debian's python3 for both: its python3-numpy and python3-openvdb are what the
+        // setup installs (a python3 earlier on PATH may have neither).
+        let py = |script: &str| Command::new("/usr/bin/python3").arg(peers.join(script)).arg(&out).arg("256").status();
+        let (gen, make) = (py("gen_grid.py"), py("make_vdb.py"));
         if !gen.is_ok_and(|s| s.success()) || !make.is_ok_and(|s| s.success()) {
             return Err("could not make the peer grid (needs numpy and python3-openvdb)".into());
         }
