@@ -19,8 +19,8 @@
 //!   dependency counting: a node is spawned when its last input finishes, so no task ever
 //!   blocks waiting for another, and heavy nodes can use rayon inside. Results do not
 //!   depend on scheduling: every node is a pure function of its inputs.
-//! * **Disk writes off the critical path.** A computed node's entry goes to one writer
-//!   thread, and its users are spawned at once; `run_computes` joins the writer, so every
+//! * **Disk writes off the critical path.** A computed node's entry, and each
+//!   sub-result it stores, goes to one writer thread, and its users are spawned at once; `run_computes` joins the writer, so every
 //!   entry is on disk when evaluation returns (`evaluation_returns_with_every_entry_written`).
 //! * **Cancellation.** Ctrl-C sets a flag that long loops poll; a cancelled node returns
 //!   an error, nothing further is spawned, and nothing partial is stored (cache entries and
@@ -431,9 +431,9 @@ impl Engine {
         let shared = std::thread::scope(|ts| {
             let (tx, rx) = mpsc::channel::<StoreJob>();
             if let Some(disk) = &self.disk {
-                ts.spawn(move || rx.into_iter().for_each(|job| self.write_job(disk, job)));
+                ts.spawn(move || rx.into_iter().for_each(|job| self.write_entry(disk, &job)));
             }
-            let shared = Shared {
+            let mut shared = Shared {
                 values: Mutex::new(values),
                 statuses: Mutex::new(vec![None; n]),
                 error: Mutex::new(None),
@@ -449,7 +449,8 @@ impl Engine {
                 }
             });
             // No more jobs: the writer ends once it has written those queued.
-            Shared { stores: None, ..shared }
+            shared.stores = None;
+            shared
         });
         if let Some(e) = shared.error.into_inner().unwrap_or_else(|p| p.into_inner()) {
             return Err(e);
@@ -504,8 +505,12 @@ impl Engine {
             let values = lock(&shared.values);
             node.inputs.iter().map(|port| port.iter().filter_map(|&d| values[d].clone()).collect()).collect()
         };
-        let store =
-            SubResults { engine: self, node_type: node.decl.type_name, id: &node.id, disk: node.decl.disk_cache };
+        let store = SubResults {
+            engine: self,
+            node_type: node.decl.type_name,
+            id: &node.id,
+            stores: shared.stores.as_ref().filter(|_| node.decl.disk_cache),
+        };
         let unlit = Unlit {
             base: all_keys.unlit_base[i],
             inputs: node.inputs.iter().map(|port| port.iter().map(|&d| all_keys.unlit[d]).collect()).collect(),
@@ -564,23 +569,19 @@ impl Engine {
         StoreJob { key: keys[i], ty, id: node.id.clone(), addrs, value: value.clone() }
     }
 
-    fn write_job(&self, disk: &DiskCache, job: StoreJob) {
-        self.write_entry(disk, &job.key, job.ty, &job.id, &job.addrs, &job.value);
-    }
-
-    /// Encodes `value` (its references to inputs as `addrs` gives them) and writes it to
-    /// disk under `key`; a value that cannot be encoded is simply not written, and a
-    /// failed write is a warning naming the node.
-    fn write_entry(&self, disk: &DiskCache, key: &Key, ty: &str, id: &str, addrs: &[(usize, Key)], value: &Value) {
+    /// Encodes the job's value (its references to inputs as `addrs` gives them) and
+    /// writes it to disk under its key; a value that cannot be encoded is simply not
+    /// written, and a failed write is a warning naming the node.
+    fn write_entry(&self, disk: &DiskCache, job: &StoreJob) {
         // size_bytes is an estimate: 1/16 more covers headers without a regrowth.
-        let size = value.size_bytes().min(1 << 32);
-        let mut enc = Encoder::new(addrs, size + size / 16 + 4096);
-        if !value.encode(&mut enc) || enc.failed {
+        let size = job.value.size_bytes().min(1 << 32);
+        let mut enc = Encoder::new(&job.addrs, size + size / 16 + 4096);
+        if !job.value.encode(&mut enc) || enc.failed {
             return;
         }
-        if let Err(e) = disk.write(key, ty, &enc.refs, &enc.bytes) {
+        if let Err(e) = disk.write(&job.key, job.ty, &enc.refs, &enc.bytes) {
             self.events.emit(&Event::Warning {
-                id: Some(id.to_string()),
+                id: Some(job.id.clone()),
                 message: format!("could not write cache entry: {e}"),
             });
         }
@@ -645,7 +646,7 @@ struct Shared {
     stores: Option<mpsc::Sender<StoreJob>>,
 }
 
-/// A computed value on its way to the disk cache.
+/// A computed value (a node's output or a sub-result) on its way to the disk cache.
 struct StoreJob {
     key: Key,
     ty: &'static str,
@@ -654,18 +655,20 @@ struct StoreJob {
     value: Value,
 }
 
-/// Sub-results of one computing node: in the memory tier, and on disk when the node
-/// type's outputs go there; decoded as the node's outputs are.
+/// Sub-results of one computing node: in the memory tier, and on disk (through the disk
+/// writer, as node outputs go) when the node type's outputs go there; decoded as the
+/// node's outputs are.
 struct SubResults<'e> {
     engine: &'e Engine,
     node_type: &'static str,
     id: &'e str,
-    disk: bool,
+    /// The disk writer's queue, for node types cached on disk.
+    stores: Option<&'e mpsc::Sender<StoreJob>>,
 }
 
 impl SubStore for SubResults<'_> {
     fn get(&self, key: &Key) -> Option<Value> {
-        if self.disk {
+        if self.stores.is_some() {
             self.engine.load_key(key, Some(self.id), 0)
         } else {
             self.engine.memory.get(key)
@@ -674,8 +677,16 @@ impl SubStore for SubResults<'_> {
 
     fn put(&self, key: &Key, value: &Value) {
         self.engine.memory.insert(*key, value.clone());
-        if let Some(disk) = self.engine.disk.as_ref().filter(|_| self.disk) {
-            self.engine.write_entry(disk, key, self.node_type, self.id, &[], value);
+        if let Some(stores) = self.stores {
+            let job = StoreJob {
+                key: *key,
+                ty: self.node_type,
+                id: self.id.to_string(),
+                addrs: vec![],
+                value: value.clone(),
+            };
+            // A send fails only once the writer is gone, which it is not while nodes run.
+            let _ = stores.send(job);
         }
     }
 }

@@ -95,9 +95,7 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
             }
             // All eight corners inside: no clamping, one base index and fixed strides.
             let (sy, sz) = (r[0], r[0] * r[1]);
-            let base = lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize;
-            let v = |o: usize| d[base + o];
-            w.blend([v(0), v(sz), v(sy), v(sy + sz), v(1), v(1 + sz), v(1 + sy), v(1 + sy + sz)])
+            w.strided(d, lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize, sy, sz)
         }
         Storage::Sparse(b) => {
             // Most lookups have all eight corners in one block: find it once.
@@ -110,9 +108,12 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
                 None => [0.0; 3],
                 Some(block) => {
                     let (sy, sz) = (1usize << o, 1usize << (2 * o));
-                    let base = (lo[0] & m) as usize + sy * (lo[1] & m) as usize + sz * (lo[2] & m) as usize;
-                    let v = |o: usize| block[base + o];
-                    w.blend([v(0), v(sz), v(sy), v(sy + sz), v(1), v(1 + sz), v(1 + sy), v(1 + sy + sz)])
+                    w.strided(
+                        block,
+                        (lo[0] & m) as usize + sy * (lo[1] & m) as usize + sz * (lo[2] & m) as usize,
+                        sy,
+                        sz,
+                    )
                 }
             }
         }
@@ -166,6 +167,14 @@ impl Trilinear {
             v(x2, y2, z1),
             v(x2, y2, z2),
         ])
+    }
+
+    /// The blend of the corners at `base` in `data`, whose rows are `sy` and slices `sz`
+    /// apart (all eight inside: no clamping).
+    #[inline(always)]
+    fn strided(&self, data: &[V3f], base: usize, sy: usize, sz: usize) -> V3f {
+        let v = |o: usize| data[base + o];
+        self.blend([v(0), v(sz), v(sy), v(sy + sz), v(1), v(1 + sz), v(1 + sy), v(1 + sy + sz)])
     }
 
     /// The corners in order (x, y, z from low to high, z fastest): x1y1z1, x1y1z2,
