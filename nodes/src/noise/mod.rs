@@ -2,6 +2,8 @@
 
 pub mod fbm;
 pub mod perlin;
+#[cfg(target_arch = "x86_64")]
+mod perlin_sse2;
 
 pub use fbm::Fbm;
 pub use perlin::{perlin3, perlin3_vec, NoiseKind};

@@ -124,6 +124,27 @@ fn blend8(g: [f32; 8], [u, v, w]: [f32; 3]) -> f32 {
 #[inline(always)]
 pub fn perlin3(p: [f32; 3]) -> f32 {
     let (i, f, fade) = cell(p);
+    #[cfg(target_arch = "x86_64")]
+    return super::perlin_sse2::perlin3(i, f, fade);
+    #[cfg(not(target_arch = "x86_64"))]
+    perlin3_portable(i, f, fade)
+}
+
+/// Vector noise: one hash per corner split into three bytes, one per channel, each
+/// blended like `perlin3`.
+#[inline]
+pub fn perlin3_vec(p: [f32; 3]) -> [f32; 3] {
+    let (i, f, fade) = cell(p);
+    #[cfg(target_arch = "x86_64")]
+    return super::perlin_sse2::perlin3_vec(i, f, fade);
+    #[cfg(not(target_arch = "x86_64"))]
+    perlin3_vec_portable(i, f, fade)
+}
+
+/// `perlin3` in plain Rust (other targets; the SSE2 version's reference).
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline(always)]
+fn perlin3_portable(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32 {
     let mut g = [0.0f32; 8];
     for (n, g) in g.iter_mut().enumerate() {
         let (h, o) = corner(i, f, n);
@@ -132,10 +153,10 @@ pub fn perlin3(p: [f32; 3]) -> f32 {
     blend8(g, fade)
 }
 
-/// Vector noise: one hash per corner split into three bytes, one per channel, each
-/// blended like `perlin3`.
-pub fn perlin3_vec(p: [f32; 3]) -> [f32; 3] {
-    let (i, f, fade) = cell(p);
+/// `perlin3_vec` in plain Rust.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline]
+fn perlin3_vec_portable(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3] {
     let mut g = [[0.0f32; 8]; 3];
     for n in 0..8 {
         let (h, o) = corner(i, f, n);
@@ -178,6 +199,21 @@ mod tests {
             assert_eq!(perlin3(p).to_bits(), blend_by_hand(hash3, p).to_bits(), "{p:?}");
             let by_channel = [0u32, 8, 16].map(|s| blend_by_hand(|x, y, z| (hash3(x, y, z) >> s) & 0xff, p));
             assert_eq!(perlin3_vec(p).map(f32::to_bits), by_channel.map(f32::to_bits), "{p:?}");
+        }
+    }
+
+    /// The dispatched kernels (SSE2 on x86-64) equal the plain ones bit for bit, over
+    /// every cell of a lattice block, negative corners and big ones included.
+    #[test]
+    fn kernels_equal_the_portable_noise() {
+        let mut rng = crate::util::rand::Rand48::new(19);
+        for n in 0..200_000 {
+            let span = if n % 2 == 0 { 20.0 } else { 2.0e6 };
+            let p = [0, 1, 2].map(|_| ((rng.nextf() * 2.0 - 1.0) * span) as f32);
+            let (i, f, fade) = cell(p);
+            assert_eq!(perlin3(p).to_bits(), perlin3_portable(i, f, fade).to_bits(), "{p:?}");
+            let (v, w) = (perlin3_vec(p), perlin3_vec_portable(i, f, fade));
+            assert_eq!(v.map(f32::to_bits), w.map(f32::to_bits), "{p:?}");
         }
     }
 
