@@ -70,11 +70,13 @@ pub struct VoxelBuffer {
     pub storage: Storage,
 }
 
-/// A mutable view of the voxels with k in `k0..k1`, disjoint from other slabs, so
-/// slabs can be written in parallel.
+/// A mutable view of the voxels in its `k_range` and `j_range`, disjoint from other
+/// slabs, so slabs can be written in parallel.
 pub enum SlabMut<'a> {
+    /// One z-slice.
     Dense { res: [usize; 3], k0: usize, data: &'a mut [V3f] },
-    Sparse { res: [usize; 3], k0: usize, order: u32, bres: [usize; 3], blocks: &'a mut [Option<Box<[V3f]>>] },
+    /// One row of blocks: those with block coordinates (·, j0 >> order, k0 >> order).
+    Sparse { res: [usize; 3], j0: usize, k0: usize, order: u32, blocks: &'a mut [Option<Box<[V3f]>>] },
 }
 
 impl SlabMut<'_> {
@@ -83,10 +85,10 @@ impl SlabMut<'_> {
     pub fn add(&mut self, i: usize, j: usize, k: usize, v: V3f) {
         let cell = match self {
             SlabMut::Dense { res, k0, data } => &mut data[i + res[0] * (j + res[1] * (k - *k0))],
-            SlabMut::Sparse { k0, order, bres, blocks, .. } => {
+            SlabMut::Sparse { j0, k0, order, blocks, .. } => {
                 let (o, m) = (*order, (1usize << *order) - 1);
-                let b = (i >> o) + bres[0] * ((j >> o) + bres[1] * ((k - *k0) >> o));
-                let block = blocks[b].get_or_insert_with(|| vec![[0.0; 3]; 1 << (3 * o)].into_boxed_slice());
+                debug_assert!(j >> o == *j0 >> o && k >> o == *k0 >> o, "({j}, {k}) outside the slab");
+                let block = blocks[i >> o].get_or_insert_with(|| vec![[0.0; 3]; 1 << (3 * o)].into_boxed_slice());
                 &mut block[(i & m) + ((j & m) << o) + ((k & m) << (2 * o))]
             }
         };
@@ -104,6 +106,13 @@ impl SlabMut<'_> {
         match self {
             SlabMut::Dense { k0, .. } => (*k0, *k0),
             SlabMut::Sparse { res, k0, order, .. } => (*k0, (*k0 + (1 << order) - 1).min(res[2] - 1)),
+        }
+    }
+    /// The slab's j range (inclusive), clipped to the buffer.
+    pub fn j_range(&self) -> (usize, usize) {
+        match self {
+            SlabMut::Dense { res, .. } => (0, res[1] - 1),
+            SlabMut::Sparse { res, j0, order, .. } => (*j0, (*j0 + (1 << order) - 1).min(res[1] - 1)),
         }
     }
 }
@@ -162,8 +171,10 @@ impl VoxelBuffer {
         self.set(i, j, k, [old[0] + v[0], old[1] + v[1], old[2] + v[2]]);
     }
 
-    /// Disjoint z-slabs for parallel writing: single slices for dense storage, block
-    /// layers for sparse storage. Only slabs touching `k_lo..=k_hi` are returned.
+    /// Disjoint slabs for parallel writing, in z then y order: single slices for dense
+    /// storage, rows of blocks for sparse storage (a layer of blocks would leave a few
+    /// big units, too few to share the work out evenly). Only slabs touching
+    /// `k_lo..=k_hi` are returned.
     pub fn slabs_mut(&mut self, k_lo: usize, k_hi: usize) -> Vec<SlabMut<'_>> {
         let res = self.mapping.res;
         match &mut self.storage {
@@ -180,9 +191,12 @@ impl VoxelBuffer {
                 let layer = bres[0] * bres[1];
                 let (b_lo, b_hi) = (k_lo >> o, k_hi >> o);
                 b.blocks[b_lo * layer..(b_hi + 1) * layer]
-                    .chunks_mut(layer)
+                    .chunks_mut(bres[0])
                     .enumerate()
-                    .map(|(dk, blocks)| SlabMut::Sparse { res, k0: (b_lo + dk) << o, order: o, bres, blocks })
+                    .map(|(row, blocks)| {
+                        let (bj, bk) = (row % bres[1], b_lo + row / bres[1]);
+                        SlabMut::Sparse { res, j0: bj << o, k0: bk << o, order: o, blocks }
+                    })
                     .collect()
             }
         }
@@ -425,14 +439,18 @@ mod tests {
                 Some(bs) => VoxelBuffer::sparse(m, bs),
             };
             for mut slab in b.slabs_mut(3, 25) {
-                let (k0, k1) = slab.k_range();
+                let ((k0, k1), (j0, j1)) = (slab.k_range(), slab.j_range());
                 for k in k0.max(3)..=k1.min(25) {
-                    slab.add(5, 7, k, [k as f32; 3]);
+                    for j in j0..=j1 {
+                        slab.add(5, j, k, [(k * 100 + j) as f32; 3]);
+                    }
                 }
             }
             for k in 0..30 {
-                let expect = if (3..=25).contains(&k) { k as f32 } else { 0.0 };
-                assert_eq!(b.value(5, 7, k)[0], expect);
+                for j in 0..12 {
+                    let expect = if (3..=25).contains(&k) { (k * 100 + j) as f32 } else { 0.0 };
+                    assert_eq!(b.value(5, j, k)[0], expect, "({j}, {k})");
+                }
             }
         }
     }

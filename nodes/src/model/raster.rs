@@ -3,9 +3,9 @@
 //!
 //! Voxels are visited in the discrete bounds of a primitive (floor/ceil, padded by one
 //! voxel, clipped to the data window), sampled at their centres, and positive samples are
-//! added in float32. The loop runs in parallel over z-slices: each voxel is written by
-//! exactly one sample per primitive, so the sum is the same for any thread count. Samples
-//! that move (velocity · dt) are smeared with antialiased splats; those writes cross
+//! added in float32. The loop runs in parallel over slabs (z-slices, or rows of sparse
+//! blocks): each voxel is written by exactly one sample per primitive, so the sum is the
+//! same for any thread count. Samples that move (velocity · dt) are smeared with antialiased splats; those writes cross
 //! voxels, so they are gathered in parallel and applied in voxel order.
 
 use glam::DVec3;
@@ -61,17 +61,20 @@ where
     let done = std::sync::atomic::AtomicU64::new(0);
     let slabs = buf.slabs_mut(lo[2], hi[2]);
     let total = slabs.len() as u64;
+    // One job per slab (`with_max_len`): slabs differ widely in work, and rayon would
+    // otherwise hand a thread a run of slabs that no idle thread can take a part of.
     let moving: Vec<Vec<(DVec3, DVec3, V3f)>> = slabs
         .into_par_iter()
+        .with_max_len(1)
         .map(|mut slab| {
             let mut moves = Vec::new();
             if ctx.cancelled() {
                 return moves;
             }
-            let (k0, k1) = slab.k_range();
+            let ((k0, k1), (j0, j1)) = (slab.k_range(), slab.j_range());
             for k in k0.max(lo[2])..=k1.min(hi[2]) {
                 let ws_voxel_size = mapping.ws_voxel_size(k);
-                for j in lo[1]..=hi[1] {
+                for j in j0.max(lo[1])..=j1.min(hi[1]) {
                     for i in lo[0]..=hi[0] {
                         let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);
                         let ws_p = mapping.voxel_to_world(vs_p);
@@ -94,7 +97,11 @@ where
         })
         .collect();
     ctx.check_cancel()?;
-    for (start, end, value) in moving.into_iter().flatten() {
+    // Smears go in voxel order (z, y, x), as one slab per z-layer gathered them: rows of
+    // blocks list each layer's slices row by row, and the stable sort by z interleaves them.
+    let mut moving: Vec<_> = moving.into_iter().flatten().collect();
+    moving.sort_by(|a, b| a.0.z.total_cmp(&b.0.z));
+    for (start, end, value) in moving {
         write_line(buf, start, end, value);
     }
     Ok(())

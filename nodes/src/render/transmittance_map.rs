@@ -258,8 +258,10 @@ impl NodeType for TransmittanceMapNode {
             setup.pixel_samples, setup.pixel_samples
         ));
         let done = std::sync::atomic::AtomicU64::new(0);
+        // One job per row, so that an idle thread can take any of them (rows differ in work).
         let rows: Vec<Vec<(LookupCurve, bool)>> = (0..h)
             .into_par_iter()
+            .with_max_len(1)
             .map(|y| {
                 let mut scratch = Scratch::default();
                 // The renderer's time stream: one Rand48(0) across all pixels in scanline order.

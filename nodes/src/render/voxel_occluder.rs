@@ -110,14 +110,15 @@ impl NodeType for VoxelOcclusionNode {
         let done = std::sync::atomic::AtomicU64::new(0);
         let slabs = buf.slabs_mut(0, r[2] - 1);
         let n = slabs.len() as u64;
-        slabs.into_par_iter().for_each(|mut slab| {
+        // One job per slice, so that an idle thread can take any of them (slices differ in work).
+        slabs.into_par_iter().with_max_len(1).for_each(|mut slab| {
             if ctx.cancelled() {
                 return;
             }
             let mut scratch = Scratch::default();
-            let (k0, k1) = slab.k_range();
+            let ((k0, k1), (j0, j1)) = (slab.k_range(), slab.j_range());
             for k in k0..=k1 {
-                for j in 0..r[1] {
+                for j in j0..=j1 {
                     for i in 0..r[0] {
                         slab.add(i, j, k, tracer.trace(i, j, k, &mut scratch));
                     }
