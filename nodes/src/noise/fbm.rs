@@ -1,6 +1,8 @@
 //! Fractional Brownian motion with fractional octaves (PVR `fBm`, `Noise.cpp`).
 
-use super::perlin::{perlin3_vec, NoiseKind};
+#[cfg(target_arch = "x86_64")]
+use super::perlin::{has_avx2, Avx2};
+use super::perlin::{perlin3_vec_with, Baseline, Kernel, NoiseKind};
 
 /// A strict bound on |perlin3|, with margin: its maximum is about 1.018 (improved
 /// noise's 1.036 × OSL's 0.982; `perlin_stays_inside_its_bound` samples it).
@@ -23,21 +25,24 @@ pub struct Fbm {
     pub lacunarity: f32,
 }
 
+/// `$self.$generic::<K>(args)` with the fastest noise kernel this processor has: the
+/// AVX2 one through `$avx2`, a `#[target_feature]` copy of the generic loop, or the
+/// baseline one. All give the same bits.
+macro_rules! with_kernel {
+    ($self:ident.$generic:ident / $avx2:ident ($($arg:expr),*)) => {{
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: the processor has AVX2.
+            return unsafe { $self.$avx2($($arg),*) };
+        }
+        $self.$generic::<Baseline>($($arg),*)
+    }};
+}
+
 impl Fbm {
     /// `p /= scale`; full octaves while more than one remains, then the fractional rest.
     pub fn eval(&self, p: [f32; 3]) -> f32 {
-        let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
-        let (mut r, mut amp, mut o) = (0.0f32, 1.0f32, self.octaves);
-        while o > 1.0 {
-            r += self.noise.eval(p) * amp;
-            amp *= self.gain;
-            p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
-            o -= 1.0;
-        }
-        if o > 0.0 {
-            r += self.noise.eval(p) * amp * o;
-        }
-        r
+        with_kernel!(self.eval_in / eval_avx2(p))
     }
 
     /// `eval`, stopping early once the result is certain to be below `below` or above
@@ -45,6 +50,50 @@ impl Fbm {
     /// amplitude (at least 0 for absolute noise). When it does not stop, the value is
     /// `eval`'s, bit for bit (the same operations in the same order).
     pub fn eval_bounded(&self, p: [f32; 3], below: f32, above: f32) -> Bounded {
+        with_kernel!(self.eval_bounded_in / eval_bounded_avx2(p, below, above))
+    }
+
+    /// Vector fBm (`evalVec`), signed Perlin per channel.
+    pub fn eval_vec(&self, p: [f32; 3]) -> [f32; 3] {
+        with_kernel!(self.eval_vec_in / eval_vec_avx2(p))
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn eval_avx2(&self, p: [f32; 3]) -> f32 {
+        self.eval_in::<Avx2>(p)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn eval_bounded_avx2(&self, p: [f32; 3], below: f32, above: f32) -> Bounded {
+        self.eval_bounded_in::<Avx2>(p, below, above)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn eval_vec_avx2(&self, p: [f32; 3]) -> [f32; 3] {
+        self.eval_vec_in::<Avx2>(p)
+    }
+
+    #[inline(always)]
+    fn eval_in<K: Kernel>(&self, p: [f32; 3]) -> f32 {
+        let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
+        let (mut r, mut amp, mut o) = (0.0f32, 1.0f32, self.octaves);
+        while o > 1.0 {
+            r += self.noise.eval_with::<K>(p) * amp;
+            amp *= self.gain;
+            p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
+            o -= 1.0;
+        }
+        if o > 0.0 {
+            r += self.noise.eval_with::<K>(p) * amp * o;
+        }
+        r
+    }
+
+    #[inline(always)]
+    fn eval_bounded_in<K: Kernel>(&self, p: [f32; 3], below: f32, above: f32) -> Bounded {
         let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
         let signed = self.noise == NoiseKind::Perlin;
         let (mut r, mut amp, mut o) = (0.0f32, 1.0f32, self.octaves);
@@ -62,7 +111,7 @@ impl Fbm {
             if let Some(d) = decided(r, rest) {
                 return d;
             }
-            r += self.noise.eval(p) * amp;
+            r += self.noise.eval_with::<K>(p) * amp;
             rest -= amp.abs() * PERLIN_BOUND;
             amp *= self.gain;
             p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
@@ -72,17 +121,17 @@ impl Fbm {
             if let Some(d) = decided(r, rest) {
                 return d;
             }
-            r += self.noise.eval(p) * amp * o;
+            r += self.noise.eval_with::<K>(p) * amp * o;
         }
         Bounded::Value(r)
     }
 
-    /// Vector fBm (`evalVec`), signed Perlin per channel.
-    pub fn eval_vec(&self, p: [f32; 3]) -> [f32; 3] {
+    #[inline(always)]
+    fn eval_vec_in<K: Kernel>(&self, p: [f32; 3]) -> [f32; 3] {
         let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
         let (mut r, mut amp, mut o) = ([0.0f32; 3], 1.0f32, self.octaves);
         let add = |r: &mut [f32; 3], p: [f32; 3], w: f32| {
-            let n = perlin3_vec(p);
+            let n = perlin3_vec_with::<K>(p);
             for k in 0..3 {
                 r[k] += n[k] * w;
             }

@@ -3,6 +3,8 @@
 pub mod fbm;
 pub mod perlin;
 #[cfg(target_arch = "x86_64")]
+mod perlin_avx2;
+#[cfg(target_arch = "x86_64")]
 mod perlin_sse2;
 
 pub use fbm::Fbm;

@@ -12,9 +12,14 @@ pub enum NoiseKind {
 impl NoiseKind {
     #[inline(always)]
     pub fn eval(self, p: [f32; 3]) -> f32 {
+        self.eval_with::<Baseline>(p)
+    }
+    /// `eval` through kernel `K`.
+    #[inline(always)]
+    pub(crate) fn eval_with<K: Kernel>(self, p: [f32; 3]) -> f32 {
         match self {
-            NoiseKind::Perlin => perlin3(p),
-            NoiseKind::AbsPerlin => perlin3(p).abs(),
+            NoiseKind::Perlin => perlin3_with::<K>(p),
+            NoiseKind::AbsPerlin => perlin3_with::<K>(p).abs(),
         }
     }
     /// Nominal range of one octave.
@@ -123,22 +128,81 @@ fn blend8(g: [f32; 8], [u, v, w]: [f32; 3]) -> f32 {
 /// Signed 3D noise (OSL `snoise`).
 #[inline(always)]
 pub fn perlin3(p: [f32; 3]) -> f32 {
-    let (i, f, fade) = cell(p);
-    #[cfg(target_arch = "x86_64")]
-    return super::perlin_sse2::perlin3(i, f, fade);
-    #[cfg(not(target_arch = "x86_64"))]
-    perlin3_portable(i, f, fade)
+    perlin3_with::<Baseline>(p)
 }
 
 /// Vector noise: one hash per corner split into three bytes, one per channel, each
 /// blended like `perlin3`.
 #[inline]
 pub fn perlin3_vec(p: [f32; 3]) -> [f32; 3] {
+    perlin3_vec_with::<Baseline>(p)
+}
+
+/// `perlin3` through kernel `K`.
+#[inline(always)]
+pub(crate) fn perlin3_with<K: Kernel>(p: [f32; 3]) -> f32 {
     let (i, f, fade) = cell(p);
-    #[cfg(target_arch = "x86_64")]
-    return super::perlin_sse2::perlin3_vec(i, f, fade);
-    #[cfg(not(target_arch = "x86_64"))]
-    perlin3_vec_portable(i, f, fade)
+    K::perlin3(i, f, fade)
+}
+
+/// `perlin3_vec` through kernel `K`.
+#[inline(always)]
+pub(crate) fn perlin3_vec_with<K: Kernel>(p: [f32; 3]) -> [f32; 3] {
+    let (i, f, fade) = cell(p);
+    K::perlin3_vec(i, f, fade)
+}
+
+/// How a cell's noise is computed from its corner `i`, fraction `f` and fade weights.
+/// Every kernel gives the same bits; they differ only in speed.
+pub(crate) trait Kernel {
+    fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32;
+    fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3];
+}
+
+/// What every processor of the target has: SSE2 on x86-64, plain Rust elsewhere.
+pub(crate) struct Baseline;
+
+impl Kernel for Baseline {
+    #[inline(always)]
+    fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32 {
+        #[cfg(target_arch = "x86_64")]
+        return super::perlin_sse2::perlin3(i, f, fade);
+        #[cfg(not(target_arch = "x86_64"))]
+        perlin3_portable(i, f, fade)
+    }
+    #[inline(always)]
+    fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3] {
+        #[cfg(target_arch = "x86_64")]
+        return super::perlin_sse2::perlin3_vec(i, f, fade);
+        #[cfg(not(target_arch = "x86_64"))]
+        perlin3_vec_portable(i, f, fade)
+    }
+}
+
+/// The AVX2 kernel. Only code that has checked `has_avx2()` may use it: it is how the
+/// `#[target_feature(enable = "avx2")]` entry points in `fbm` evaluate noise.
+#[cfg(target_arch = "x86_64")]
+pub(crate) struct Avx2;
+
+#[cfg(target_arch = "x86_64")]
+impl Kernel for Avx2 {
+    #[inline(always)]
+    fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32 {
+        // SAFETY: `Avx2` is only used where the processor has AVX2 (see the type).
+        unsafe { super::perlin_avx2::perlin3(i, f, fade) }
+    }
+    #[inline(always)]
+    fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3] {
+        // SAFETY: as above.
+        unsafe { super::perlin_avx2::perlin3_vec(i, f, fade) }
+    }
+}
+
+/// Whether this processor has AVX2 (detected once, then a cached load).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub(crate) fn has_avx2() -> bool {
+    std::is_x86_feature_detected!("avx2")
 }
 
 /// `perlin3` in plain Rust (other targets; the SSE2 version's reference).
@@ -202,8 +266,8 @@ mod tests {
         }
     }
 
-    /// The dispatched kernels (SSE2 on x86-64) equal the plain ones bit for bit, over
-    /// every cell of a lattice block, negative corners and big ones included.
+    /// The kernels (SSE2, and AVX2 where the processor has it) equal the plain noise bit
+    /// for bit at 200,000 random points, negative and large coordinates included.
     #[test]
     fn kernels_equal_the_portable_noise() {
         let mut rng = crate::util::rand::Rand48::new(19);
@@ -214,6 +278,11 @@ mod tests {
             assert_eq!(perlin3(p).to_bits(), perlin3_portable(i, f, fade).to_bits(), "{p:?}");
             let (v, w) = (perlin3_vec(p), perlin3_vec_portable(i, f, fade));
             assert_eq!(v.map(f32::to_bits), w.map(f32::to_bits), "{p:?}");
+            #[cfg(target_arch = "x86_64")]
+            if has_avx2() {
+                assert_eq!(perlin3_with::<Avx2>(p).to_bits(), perlin3_portable(i, f, fade).to_bits(), "{p:?}");
+                assert_eq!(perlin3_vec_with::<Avx2>(p).map(f32::to_bits), w.map(f32::to_bits), "{p:?}");
+            }
         }
     }
 

@@ -12,7 +12,7 @@
 use std::arch::x86_64::*;
 
 /// OSL `inthash<3>`'s seed (`0xdeadbeef + (3 << 2) + 13`).
-const HASH_INIT: i32 = 0xdead_beefu32.wrapping_add(3 << 2).wrapping_add(13) as i32;
+pub(super) const HASH_INIT: i32 = 0xdead_beefu32.wrapping_add(3 << 2).wrapping_add(13) as i32;
 
 /// The cell's corner hashes and the offsets from each corner to the point.
 struct Corners {
