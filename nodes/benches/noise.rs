@@ -1,9 +1,10 @@
-//! Noise kernels: Perlin, vector Perlin and 8-octave fBm evaluations per second.
+//! Noise kernels: Perlin, vector Perlin and 8-octave fBm (scalar, vector, and bounded to
+//! [-0.2, 0.2] as pyroclastic modelling asks) evaluations per second.
 //!
 //! `cargo bench -p pvr-nodes --bench noise`
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughput};
-use pvr_nodes::noise::fbm::Fbm;
+use pvr_nodes::noise::fbm::{Bounded, Fbm};
 use pvr_nodes::noise::perlin::{perlin3, perlin3_vec, NoiseKind};
 use pvr_nodes::util::rand::Rand48;
 
@@ -22,6 +23,14 @@ fn noise(c: &mut Criterion) {
     g.bench_function("perlin3", |b| b.iter(|| pts.iter().map(|p| perlin3(black_box(*p))).sum::<f32>()));
     g.bench_function("perlin3_vec", |b| b.iter(|| pts.iter().map(|p| perlin3_vec(black_box(*p))[1]).sum::<f32>()));
     g.bench_function("fbm_8_octaves", |b| b.iter(|| pts.iter().map(|p| fbm.eval(black_box(*p))).sum::<f32>()));
+    g.bench_function("fbm_vec_8_octaves", |b| {
+        b.iter(|| pts.iter().map(|p| fbm.eval_vec(black_box(*p))[1]).sum::<f32>())
+    });
+    g.bench_function("fbm_bounded_8_octaves", |b| {
+        b.iter(|| {
+            pts.iter().filter(|p| matches!(fbm.eval_bounded(black_box(**p), -0.2, 0.2), Bounded::Value(_))).count()
+        })
+    });
     g.finish();
 }
 

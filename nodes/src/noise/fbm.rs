@@ -2,7 +2,7 @@
 
 #[cfg(target_arch = "x86_64")]
 use super::perlin::{has_avx2, Avx2};
-use super::perlin::{perlin3_vec_with, Baseline, Kernel, NoiseKind};
+use super::perlin::{Baseline, Kernel, NoiseKind};
 
 /// A strict bound on |perlin3|, with margin: its maximum is about 1.018 (improved
 /// noise's 1.036 × OSL's 0.982; `perlin_stays_inside_its_bound` samples it).
@@ -23,6 +23,14 @@ pub struct Fbm {
     pub octaves: f32,
     pub gain: f32,
     pub lacunarity: f32,
+}
+
+/// How an octave's noise enters the sum: times its amplitude, or for the fractional
+/// last octave times its amplitude and then the fraction left.
+#[derive(Clone, Copy)]
+enum Weight {
+    Full(f32),
+    Last(f32, f32),
 }
 
 /// `$self.$generic::<K>(args)` with the fastest noise kernel this processor has: the
@@ -76,19 +84,21 @@ impl Fbm {
         self.eval_vec_in::<Avx2>(p)
     }
 
+    /// The octaves eight at a time (`Kernel::perlin3_x8`: eight independent evaluations in
+    /// flight), summed in octave order with the scalar loop's operations.
     #[inline(always)]
     fn eval_in<K: Kernel>(&self, p: [f32; 3]) -> f32 {
-        let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
-        let (mut r, mut amp, mut o) = (0.0f32, 1.0f32, self.octaves);
-        while o > 1.0 {
-            r += self.noise.eval_with::<K>(p) * amp;
-            amp *= self.gain;
-            p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
-            o -= 1.0;
-        }
-        if o > 0.0 {
-            r += self.noise.eval_with::<K>(p) * amp * o;
-        }
+        let mut r = 0.0f32;
+        self.octaves_by_eight(p, |ps, ws| {
+            let n = K::perlin3_x8(ps);
+            for (&n, w) in n.iter().zip(ws) {
+                let n = if self.noise == NoiseKind::AbsPerlin { n.abs() } else { n };
+                r += match *w {
+                    Weight::Full(amp) => n * amp,
+                    Weight::Last(amp, o) => n * amp * o,
+                };
+            }
+        });
         r
     }
 
@@ -128,24 +138,51 @@ impl Fbm {
 
     #[inline(always)]
     fn eval_vec_in<K: Kernel>(&self, p: [f32; 3]) -> [f32; 3] {
+        let mut r = [0.0f32; 3];
+        self.octaves_by_eight(p, |ps, ws| {
+            let n = K::perlin3_vec_x8(ps);
+            for (n, w) in n.iter().zip(ws) {
+                let w = match *w {
+                    Weight::Full(amp) => amp,
+                    Weight::Last(amp, o) => amp * o,
+                };
+                for k in 0..3 {
+                    r[k] += n[k] * w;
+                }
+            }
+        });
+        r
+    }
+
+    /// `f(positions, weights)` for the octaves at `p` in order, up to eight at a time
+    /// (unused lanes are at the origin, with no weight): `p /= scale`, full octaves while
+    /// more than one remains, then the fractional rest.
+    #[inline(always)]
+    fn octaves_by_eight(&self, p: [f32; 3], mut f: impl FnMut(&[[f32; 3]; 8], &[Weight])) {
         let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
-        let (mut r, mut amp, mut o) = ([0.0f32; 3], 1.0f32, self.octaves);
-        let add = |r: &mut [f32; 3], p: [f32; 3], w: f32| {
-            let n = perlin3_vec_with::<K>(p);
-            for k in 0..3 {
-                r[k] += n[k] * w;
+        let (mut amp, mut o) = (1.0f32, self.octaves);
+        let (mut ps, mut ws, mut m) = ([[0.0f32; 3]; 8], [Weight::Full(0.0); 8], 0);
+        let mut push = |p: [f32; 3], w: Weight| {
+            (ps[m], ws[m]) = (p, w);
+            m += 1;
+            if m == 8 {
+                f(&ps, &ws);
+                m = 0;
             }
         };
         while o > 1.0 {
-            add(&mut r, p, amp);
+            push(p, Weight::Full(amp));
             amp *= self.gain;
             p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
             o -= 1.0;
         }
         if o > 0.0 {
-            add(&mut r, p, amp * o);
+            push(p, Weight::Last(amp, o));
         }
-        r
+        if m > 0 {
+            ps[m..].fill([0.0; 3]);
+            f(&ps, &ws[..m]);
+        }
     }
 
     /// Σ |octave amplitude|, the fractional last octave included.

@@ -100,7 +100,7 @@ fn grad(hash: u32, x: f32, y: f32, z: f32) -> f32 {
 
 /// The lattice cell holding `p`: integer corner, fractional position, fade weights.
 #[inline]
-fn cell(p: [f32; 3]) -> ([i32; 3], [f32; 3], [f32; 3]) {
+pub(super) fn cell(p: [f32; 3]) -> ([i32; 3], [f32; 3], [f32; 3]) {
     let (xi, fx) = floorfrac(p[0]);
     let (yi, fy) = floorfrac(p[1]);
     let (zi, fz) = floorfrac(p[2]);
@@ -154,9 +154,19 @@ pub(crate) fn perlin3_vec_with<K: Kernel>(p: [f32; 3]) -> [f32; 3] {
 
 /// How a cell's noise is computed from its corner `i`, fraction `f` and fade weights.
 /// Every kernel gives the same bits; they differ only in speed.
-pub(crate) trait Kernel {
+pub(crate) trait Kernel: Sized {
     fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32;
     fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3];
+    /// `perlin3` at eight points (lane j for point j).
+    #[inline(always)]
+    fn perlin3_x8(ps: &[[f32; 3]; 8]) -> [f32; 8] {
+        ps.map(perlin3_with::<Self>)
+    }
+    /// `perlin3_vec` at eight points.
+    #[inline(always)]
+    fn perlin3_vec_x8(ps: &[[f32; 3]; 8]) -> [[f32; 3]; 8] {
+        ps.map(perlin3_vec_with::<Self>)
+    }
 }
 
 /// What every processor of the target has: SSE2 on x86-64, plain Rust elsewhere.
@@ -195,6 +205,16 @@ impl Kernel for Avx2 {
     fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3] {
         // SAFETY: as above.
         unsafe { super::perlin_avx2::perlin3_vec(i, f, fade) }
+    }
+    #[inline(always)]
+    fn perlin3_x8(ps: &[[f32; 3]; 8]) -> [f32; 8] {
+        // SAFETY: as above.
+        unsafe { super::perlin_avx2::perlin3_x8(ps) }
+    }
+    #[inline(always)]
+    fn perlin3_vec_x8(ps: &[[f32; 3]; 8]) -> [[f32; 3]; 8] {
+        // SAFETY: as above.
+        unsafe { super::perlin_avx2::perlin3_vec_x8(ps) }
     }
 }
 
@@ -282,6 +302,31 @@ mod tests {
             if has_avx2() {
                 assert_eq!(perlin3_with::<Avx2>(p).to_bits(), perlin3_portable(i, f, fade).to_bits(), "{p:?}");
                 assert_eq!(perlin3_vec_with::<Avx2>(p).map(f32::to_bits), w.map(f32::to_bits), "{p:?}");
+            }
+        }
+    }
+
+    /// Eight points at once equal one at a time, bit for bit: spans small and large, a
+    /// lane past the vector floor's range (it takes the scalar cell), NaN and -0. A NaN
+    /// result only has to be NaN: Rust leaves the sign and payload of NaNs unspecified.
+    #[test]
+    fn eight_lane_kernels_equal_one_point_at_a_time() {
+        let bits = |x: f32| if x.is_nan() { u32::MAX } else { x.to_bits() };
+        let mut rng = crate::util::rand::Rand48::new(23);
+        for n in 0..20_000 {
+            let span = [3.0, 300.0, 3.0e9][n % 3];
+            let mut ps: [[f32; 3]; 8] =
+                std::array::from_fn(|_| [0, 1, 2].map(|_| ((rng.nextf() * 2.0 - 1.0) * span) as f32));
+            if n % 7 == 0 {
+                ps[n % 8] = [-0.0, f32::NAN, 2.5e9];
+            }
+            let one: [u32; 8] = ps.map(|p| bits(perlin3(p)));
+            let one_vec: [[u32; 3]; 8] = ps.map(|p| perlin3_vec(p).map(bits));
+            assert_eq!(Baseline::perlin3_x8(&ps).map(bits), one, "{ps:?}");
+            #[cfg(target_arch = "x86_64")]
+            if has_avx2() {
+                assert_eq!(Avx2::perlin3_x8(&ps).map(bits), one, "{ps:?}");
+                assert_eq!(Avx2::perlin3_vec_x8(&ps).map(|v| v.map(bits)), one_vec, "{ps:?}");
             }
         }
     }

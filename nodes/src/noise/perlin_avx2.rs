@@ -102,3 +102,129 @@ pub fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3] {
         blend8(grad(_mm256_srli_epi32::<16>(h), o), fade),
     ]
 }
+
+/// Eight points at once, one per lane (octaves of one fBm: independent evaluations,
+/// which keeps eight hash chains in flight instead of one).
+pub struct Cells8 {
+    i: [__m256i; 3],
+    f: [__m256; 3],
+    fade: [__m256; 3],
+}
+
+/// `perlin::cell` for eight points, lane by lane. The floor is the vector truncation
+/// where every coordinate is small enough for it to equal the scalar cast (and not NaN);
+/// otherwise each lane takes the scalar `cell`.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub fn cells8(ps: &[[f32; 3]; 8]) -> Cells8 {
+    let axis =
+        |a: usize| _mm256_setr_ps(ps[0][a], ps[1][a], ps[2][a], ps[3][a], ps[4][a], ps[5][a], ps[6][a], ps[7][a]);
+    let p = [axis(0), axis(1), axis(2)];
+    let limit = _mm256_set1_ps(2147483520.0); // the largest f32 below 2^31
+    let small = |x: __m256| {
+        let abs = _mm256_andnot_ps(_mm256_set1_ps(-0.0), x);
+        _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(abs, limit)) == 0xff
+    };
+    let (i, f) = if small(p[0]) && small(p[1]) && small(p[2]) {
+        // quick_floor: the truncation, one less below 0 (the mask is -1 there).
+        let floor = |x: __m256| {
+            let below = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(x, _mm256_setzero_ps()));
+            _mm256_add_epi32(_mm256_cvttps_epi32(x), below)
+        };
+        let i = p.map(floor);
+        (i, [0, 1, 2].map(|a| _mm256_sub_ps(p[a], _mm256_cvtepi32_ps(i[a]))))
+    } else {
+        let cells = ps.map(super::perlin::cell);
+        let ints = |a: usize| {
+            _mm256_setr_epi32(
+                cells[0].0[a],
+                cells[1].0[a],
+                cells[2].0[a],
+                cells[3].0[a],
+                cells[4].0[a],
+                cells[5].0[a],
+                cells[6].0[a],
+                cells[7].0[a],
+            )
+        };
+        let fracs = |a: usize| {
+            _mm256_setr_ps(
+                cells[0].1[a],
+                cells[1].1[a],
+                cells[2].1[a],
+                cells[3].1[a],
+                cells[4].1[a],
+                cells[5].1[a],
+                cells[6].1[a],
+                cells[7].1[a],
+            )
+        };
+        ([ints(0), ints(1), ints(2)], [fracs(0), fracs(1), fracs(2)])
+    };
+    // fade(t) = t·t·t·(t·(t·6 − 15) + 10), in the scalar version's order.
+    let fade = f.map(|t| {
+        let t3 = _mm256_mul_ps(_mm256_mul_ps(t, t), t);
+        let inner = _mm256_sub_ps(_mm256_mul_ps(t, _mm256_set1_ps(6.0)), _mm256_set1_ps(15.0));
+        _mm256_mul_ps(t3, _mm256_add_ps(_mm256_mul_ps(t, inner), _mm256_set1_ps(10.0)))
+    });
+    Cells8 { i, f, fade }
+}
+
+/// Corner n's hashes and offsets for the eight cells.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn corner8(c: &Cells8, n: usize) -> (__m256i, [__m256; 3]) {
+    let d = [(n & 1) as i32, ((n >> 1) & 1) as i32, (n >> 2) as i32];
+    let h = [0, 1, 2].map(|a| _mm256_add_epi32(_mm256_set1_epi32(HASH_INIT.wrapping_add(d[a])), c.i[a]));
+    let o = [0, 1, 2].map(|a| if d[a] == 1 { _mm256_sub_ps(c.f[a], _mm256_set1_ps(1.0)) } else { c.f[a] });
+    (bjfinal(h[0], h[1], h[2]), o)
+}
+
+/// `perlin::blend8` lane by lane.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn blend8_lanes(g: [__m256; 8], [u, v, w]: [__m256; 3]) -> __m256 {
+    let lerp = |t: __m256, a: __m256, b: __m256| {
+        _mm256_add_ps(_mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(1.0), t), a), _mm256_mul_ps(t, b))
+    };
+    let z0 = lerp(v, lerp(u, g[0], g[1]), lerp(u, g[2], g[3]));
+    let z1 = lerp(v, lerp(u, g[4], g[5]), lerp(u, g[6], g[7]));
+    _mm256_mul_ps(_mm256_set1_ps(0.9820), lerp(w, z0, z1))
+}
+
+/// `perlin3` at eight points.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub fn perlin3_x8(ps: &[[f32; 3]; 8]) -> [f32; 8] {
+    let c = cells8(ps);
+    let g: [__m256; 8] = std::array::from_fn(|n| {
+        let (h, o) = corner8(&c, n);
+        grad(h, o)
+    });
+    to_array(blend8_lanes(g, c.fade))
+}
+
+/// `perlin3_vec` at eight points.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub fn perlin3_vec_x8(ps: &[[f32; 3]; 8]) -> [[f32; 3]; 8] {
+    let c = cells8(ps);
+    let mut g = [[_mm256_setzero_ps(); 8]; 3];
+    for n in 0..8 {
+        let (h, o) = corner8(&c, n);
+        g[0][n] = grad(h, o);
+        g[1][n] = grad(_mm256_srli_epi32::<8>(h), o);
+        g[2][n] = grad(_mm256_srli_epi32::<16>(h), o);
+    }
+    let ch = g.map(|g| to_array(blend8_lanes(g, c.fade)));
+    std::array::from_fn(|j| [ch[0][j], ch[1][j], ch[2][j]])
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn to_array(v: __m256) -> [f32; 8] {
+    let mut out = [0.0f32; 8];
+    // SAFETY: `out` has room for eight floats; the store is unaligned.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
+    out
+}
