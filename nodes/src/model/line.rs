@@ -188,9 +188,9 @@ impl LinePoints {
     }
 
     /// PVR `findClosestSegment`.
-    pub fn closest(&self, ws_p: DVec3, ws_voxel_size: DVec3) -> Option<Segment> {
+    pub fn closest(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> Option<Segment> {
         let n = self.p.len();
-        let half_diag = ws_voxel_size.length() * 0.5;
+        let half_diag = ws_voxel_diagonal * 0.5;
         let mut best: Option<Segment> = None;
         let mut min_rel = f64::MAX;
         let mut consider = |i: usize| {
@@ -307,7 +307,7 @@ impl Rasterizer for Line {
             rasterize(buf, &bounds, dt, ctx, |ws_p, vsize| {
                 let Some(s) = lp.closest(ws_p, vsize) else { return Sample::default() };
                 let falloff = if aa {
-                    let h = vsize.length() * 0.5;
+                    let h = vsize * 0.5;
                     (1.0 - smooth_step(s.distance, s.radius - h, s.radius + h)) as f32
                 } else if s.distance < s.radius {
                     1.0
@@ -426,7 +426,7 @@ mod tests {
             LinePoints::new(&polys.points, &polys.polys[0], (&[1.0; 3], &[0.0; 3], 0.1), |i| (i % 3) as f32 * 0.2)
                 .with_candidates(&buf);
         assert!(gridded.grid.is_some() && full.grid.is_none());
-        let (mut hits, vsize) = (0, buf.mapping.ws_voxel_size(0));
+        let (mut hits, vsize) = (0, buf.mapping.ws_voxel_size(0).length());
         for k in 0..50 {
             for j in 0..50 {
                 for i in 0..50 {
@@ -447,10 +447,10 @@ mod tests {
         let polys = polygons_from(&json!({"points": {"P": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]], "radius": [0.2, 0.4, 0.6]}, "polygons": [[0, 1, 2]]})).unwrap();
         let lp = LinePoints::new(&polys.points, &polys.polys[0], (&[1.0; 3], &[0.0; 3], 0.1), |_| 0.0);
         // The radius comes from the clamped parameter; attributes extrapolate at the ends.
-        let s = lp.closest(DVec3::new(-0.1, 0.05, 0.0), DVec3::splat(0.01)).unwrap();
+        let s = lp.closest(DVec3::new(-0.1, 0.05, 0.0), DVec3::splat(0.01).length()).unwrap();
         assert_eq!(s.index, 0);
         assert!((s.t + 0.1).abs() < 1e-12 && (s.radius - 0.2).abs() < 1e-7, "{s:?}");
-        let s = lp.closest(DVec3::new(1.2, 0.05, 0.0), DVec3::splat(0.01)).unwrap();
+        let s = lp.closest(DVec3::new(1.2, 0.05, 0.0), DVec3::splat(0.01).length()).unwrap();
         assert_eq!(s.index, 1);
         assert!((s.t - 0.2).abs() < 1e-12);
     }

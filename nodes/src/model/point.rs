@@ -99,8 +99,8 @@ impl PointState {
     /// PVR `Point::getSample`: a linear cone `fit(d, f·R, R, 1, 0)` (unclamped, so it
     /// exceeds 1 inside and is negative outside R), R = r + h, f = (r - h)/r, scaled by
     /// 1/(1 + (h/r)³) with h half the voxel diagonal.
-    fn sample(&self, ws_p: DVec3, ws_voxel_size: DVec3) -> Sample {
-        let h = 0.5 * (ws_voxel_size.length() as f32) as f64;
+    fn sample(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> Sample {
+        let h = 0.5 * (ws_voxel_diagonal as f32) as f64;
         let r = self.radius;
         let factor = (1.0 / (1.0 + (h / r).powi(3))) as f32;
         let big_r = r + h;

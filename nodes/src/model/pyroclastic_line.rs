@@ -157,7 +157,7 @@ impl Rasterizer for PyroclasticLine {
                     (ls_p.z / st.scale[2] as f64) as f32,
                 ];
                 let k = if st.pyro {
-                    let filter_width = (vsize.length() / s.radius) as f32;
+                    let filter_width = (vsize / s.radius) as f32;
                     let sphere = (s.distance / s.radius - 1.0) as f32;
                     pyroclastic_density(&st.fbm, ns, sphere, filter_width, gamma as f64, amp as f64)
                 } else {

@@ -278,25 +278,24 @@ impl PointState {
     }
 
     /// PVR `PyroclasticPoint::getSample`.
-    fn sample(&self, ws_p: DVec3, ws_voxel_size: DVec3) -> Sample {
+    fn sample(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> Sample {
         let ls_unrot = (ws_p - self.center) / self.radius;
         let ls_p = self.inv_rotation * ls_unrot;
+        // |ls_p|, found once for the projection onto the sphere and the distance to it.
+        let ls_len = ls_p.length();
         let mut ns_p = ls_p;
-        if self.pyro && self.pyro_2d {
-            let len = ns_p.length();
-            if len != 0.0 {
-                ns_p /= len;
-            }
+        if self.pyro && self.pyro_2d && ls_len != 0.0 {
+            ns_p /= ls_len;
         }
         ns_p += self.offset;
         let ns = [ns_p.x as f32, ns_p.y as f32, ns_p.z as f32];
         let value = if self.pyro {
-            let sphere = ls_p.length() - 1.0;
-            let filter_width = (ws_voxel_size.length() / self.radius) as f32;
+            let sphere = ls_len - 1.0;
+            let filter_width = (ws_voxel_diagonal / self.radius) as f32;
             let d = pyroclastic_density(&self.fbm, ns, sphere as f32, filter_width, self.gamma, self.amplitude);
             [self.density[0] * d, self.density[1] * d, self.density[2] * d]
         } else {
-            let d = eroded_density(&self.fbm, ns, 1.0 - ls_p.length(), self.gamma, self.amplitude);
+            let d = eroded_density(&self.fbm, ns, 1.0 - ls_len, self.gamma, self.amplitude);
             [self.density[0] * d, self.density[1] * d, self.density[2] * d]
         };
         Sample { value, ws_velocity: self.velocity }
@@ -380,8 +379,8 @@ mod tests {
     fn centre_is_full_density_and_far_away_is_empty() {
         let p = defaults();
         let s = p.point(origin().particles.as_ref().unwrap(), 0);
-        assert_eq!(s.sample(DVec3::splat(1e-3), DVec3::splat(0.03)).value, [1.0; 3]);
-        assert_eq!(s.sample(DVec3::new(2.99, 0.0, 0.0), DVec3::splat(0.03)).value, [0.0; 3]);
+        assert_eq!(s.sample(DVec3::splat(1e-3), DVec3::splat(0.03).length()).value, [1.0; 3]);
+        assert_eq!(s.sample(DVec3::new(2.99, 0.0, 0.0), DVec3::splat(0.03).length()).value, [0.0; 3]);
     }
 
     #[test]
@@ -398,7 +397,7 @@ mod tests {
         let w = (vsize.length() as f32) * 0.5;
         let d = ws.length() as f32 - 1.0 - f;
         let expect = (-((d + w) / (2.0 * w)) + 1.0).clamp(0.0, 1.0);
-        let got = s.sample(ws, vsize).value[0];
+        let got = s.sample(ws, vsize.length()).value[0];
         assert!((got - expect).abs() < 1e-5, "{got} vs {expect}");
     }
 
@@ -421,7 +420,7 @@ mod tests {
                         let f = s.fbm.eval([n.x as f32, n.y as f32, n.z as f32]) as f64 * s.amplitude;
                         let w = (vs.length() / s.radius) as f32;
                         let d = pyroclastic((ls.length() - 1.0) as f32, f as f32, w);
-                        let got = s.sample(ws, vs).value;
+                        let got = s.sample(ws, vs.length()).value;
                         assert_eq!(got.map(f32::to_bits), s.density.map(|c| (c * d).to_bits()), "at {ws}");
                         decided += (d == 0.0 || d == 1.0) as usize;
                     }
@@ -448,7 +447,7 @@ mod tests {
                         let n = s.offset + ls;
                         let f = s.fbm.eval([n.x as f32, n.y as f32, n.z as f32]) as f64 * s.amplitude;
                         let d = (1.0 - ls.length() + f).max(0.0) as f32;
-                        let got = s.sample(ws, DVec3::splat(0.05)).value;
+                        let got = s.sample(ws, DVec3::splat(0.05).length()).value;
                         assert_eq!(got.map(f32::to_bits), s.density.map(|c| (c * d).to_bits()), "at {ws}");
                         if d == 0.0 {
                             zero += 1;

@@ -42,7 +42,9 @@ pub fn discrete_bounds(vs: &BBox, res: [usize; 3]) -> Option<([usize; 3], [usize
     Some((lo, hi))
 }
 
-/// Runs `sample(wsP, wsVoxelSize)` over the voxels of `vs_bounds` and adds the results.
+/// Runs `sample(wsP, |wsVoxelSize|)` over the voxels of `vs_bounds` and adds the results.
+/// Every primitive reads only the length of the voxel's world-space diagonal, so it is
+/// found once per slice here, not once per voxel.
 pub fn rasterize<F>(
     buf: &mut VoxelBuffer,
     vs_bounds: &BBox,
@@ -51,7 +53,7 @@ pub fn rasterize<F>(
     sample: F,
 ) -> Result<(), NodeError>
 where
-    F: Fn(DVec3, DVec3) -> Sample + Sync,
+    F: Fn(DVec3, f64) -> Sample + Sync,
 {
     let res = buf.res();
     let Some((lo, hi)) = discrete_bounds(vs_bounds, res) else {
@@ -73,12 +75,12 @@ where
             }
             let ((k0, k1), (j0, j1)) = (slab.k_range(), slab.j_range());
             for k in k0.max(lo[2])..=k1.min(hi[2]) {
-                let ws_voxel_size = mapping.ws_voxel_size(k);
+                let ws_voxel_diagonal = mapping.ws_voxel_size(k).length();
                 for j in j0.max(lo[1])..=j1.min(hi[1]) {
                     for i in lo[0]..=hi[0] {
                         let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);
                         let ws_p = mapping.voxel_to_world(vs_p);
-                        let s = sample(ws_p, ws_voxel_size);
+                        let s = sample(ws_p, ws_voxel_diagonal);
                         if max3(s.value) <= 0.0 {
                             continue;
                         }
