@@ -66,26 +66,30 @@ impl ColorCurve {
         }
     }
 
-    /// Drops interior samples equal to both neighbours (PVR `removeDuplicates`).
+    /// Drops interior samples equal to both neighbours (PVR `removeDuplicates`), in place.
     pub fn remove_duplicates(&mut self) {
-        let s = &self.samples;
+        let s = &mut self.samples;
         let n = s.len();
         if n <= 1 {
             return;
         }
-        let mut out = Vec::with_capacity(n);
-        if s[0] != s[1] {
-            out.push(s[0]);
-        }
+        let (keep_first, keep_last) = (s[0] != s[1], s[n - 1] != s[n - 2]);
+        // Each interior sample is judged against its original neighbours: the one before
+        // is kept aside, since compaction may already have written over its slot.
+        let (mut prev, mut w) = (s[0], keep_first as usize);
         for i in 1..n - 1 {
-            if s[i].1 != s[i - 1].1 || s[i].1 != s[i + 1].1 {
-                out.push(s[i]);
+            let cur = s[i];
+            if cur.1 != prev.1 || cur.1 != s[i + 1].1 {
+                s[w] = cur;
+                w += 1;
             }
+            prev = cur;
         }
-        if s[n - 1] != s[n - 2] {
-            out.push(s[n - 1]);
+        if keep_last {
+            s[w] = s[n - 1];
+            w += 1;
         }
-        self.samples = out;
+        s.truncate(w);
     }
 
     /// The mean of several curves, sampled at the union of their sample positions.
@@ -213,6 +217,31 @@ mod tests {
         c.remove_duplicates();
         let ts: Vec<f32> = c.samples.iter().map(|s| s.0).collect();
         assert_eq!(ts, vec![0.0, 2.0, 3.0, 4.0]);
+    }
+
+    /// In place, it keeps exactly what judging every sample against its original
+    /// neighbours keeps, on curves full of flat runs of every length.
+    #[test]
+    fn remove_duplicates_in_place_matches_the_copying_rule() {
+        let mut rng = crate::util::rand::Rand48::new(17);
+        for _ in 0..2000 {
+            let n = (rng.nextf() * 12.0) as usize;
+            let samples: Vec<(f32, Color)> =
+                (0..n).map(|i| (i as f32, grey((rng.nextf() * 3.0) as u32 as f32))).collect();
+            let s = &samples;
+            let want: Vec<(f32, Color)> = (0..n)
+                .filter(|&i| match i {
+                    _ if n <= 1 => true,
+                    0 => s[0] != s[1],
+                    i if i == n - 1 => s[n - 1] != s[n - 2],
+                    i => s[i].1 != s[i - 1].1 || s[i].1 != s[i + 1].1,
+                })
+                .map(|i| s[i])
+                .collect();
+            let mut c = ColorCurve { samples: samples.clone() };
+            c.remove_duplicates();
+            assert_eq!(c.samples, want, "{samples:?}");
+        }
     }
 
     #[test]
