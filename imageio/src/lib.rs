@@ -13,8 +13,9 @@ pub enum ImageError {
     Png(String),
 }
 
-/// Encodes linear float RGBA (top row first) as a ZIP-compressed EXR.
-pub fn encode_exr(width: usize, height: usize, rgba: &[[f32; 4]]) -> Result<Vec<u8>, ImageError> {
+/// Encodes linear float RGBA (top row first) as a ZIP-compressed EXR. With `parallel`, the
+/// blocks are compressed on one thread per core (the bytes are the same either way).
+pub fn encode_exr(width: usize, height: usize, rgba: &[[f32; 4]], parallel: bool) -> Result<Vec<u8>, ImageError> {
     use exr::prelude::*;
     if rgba.len() != width * height {
         return Err(ImageError::Exr("pixel count does not match the size".into()));
@@ -27,7 +28,8 @@ pub fn encode_exr(width: usize, height: usize, rgba: &[[f32; 4]]) -> Result<Vec<
         Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
     let image = Image::from_encoded_channels((width, height), encoding, channels);
     let mut bytes = Vec::new();
-    image.write().non_parallel().to_buffered(Cursor::new(&mut bytes)).map_err(|e| ImageError::Exr(e.to_string()))?;
+    let write = if parallel { image.write() } else { image.write().non_parallel() };
+    write.to_buffered(Cursor::new(&mut bytes)).map_err(|e| ImageError::Exr(e.to_string()))?;
     Ok(bytes)
 }
 
@@ -92,10 +94,18 @@ mod tests {
     #[test]
     fn exr_round_trips() {
         let px: Vec<[f32; 4]> = (0..12).map(|i| [i as f32, 0.5, -1.0, 0.25]).collect();
-        let b = encode_exr(4, 3, &px).unwrap();
+        let b = encode_exr(4, 3, &px, false).unwrap();
         let (w, h, back) = decode_exr(&b).unwrap();
         assert_eq!((w, h), (4, 3));
         assert_eq!(back, px);
+    }
+
+    /// Parallel compression writes the same file, block for block (7 blocks of 16 rows).
+    #[test]
+    fn parallel_exr_has_the_same_bytes() {
+        let (w, h) = (64, 100);
+        let px: Vec<[f32; 4]> = (0..w * h).map(|i| [(i % 97) as f32 * 0.1, (i / w) as f32, 0.5, 1.0]).collect();
+        assert_eq!(encode_exr(w, h, &px, true).unwrap(), encode_exr(w, h, &px, false).unwrap());
     }
 
     #[test]

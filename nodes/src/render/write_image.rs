@@ -25,7 +25,10 @@ pub fn encode(img: &Image, path: &Path) -> Result<Vec<u8>, String> {
     let top_down = flipped(img);
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_lowercase);
     match ext.as_deref() {
-        Some("exr") => encode_exr(img.width, img.height, &top_down).map_err(|e| e.to_string()),
+        // Compressed in parallel unless the evaluation was held to one thread (--threads 1).
+        Some("exr") => {
+            encode_exr(img.width, img.height, &top_down, rayon::current_num_threads() > 1).map_err(|e| e.to_string())
+        }
         Some("png") => {
             let bytes = top_down
                 .iter()
