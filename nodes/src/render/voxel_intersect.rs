@@ -233,10 +233,12 @@ pub fn optimize_frustum(
 ///
 /// Local space is a projective image of world space (a frustum mapping's perspective),
 /// so the ray is a line there too: homogeneous h(t) = A + t·B with A = M·(o, 1) and
-/// B = M·(d, 0), and each voxel coordinate res·(A_a + t·B_a)/(A_w + t·B_w) moves
-/// monotonically (its derivative has the constant sign of B_a·A_w − A_a·B_w) while w
-/// stays positive. The walk is Amanatides–Woo over 4³ tiles, with each tile face's t
-/// solved from that relation.
+/// B = M·(d, 0), and while w stays positive the voxel point res·(A + t·B)/(A_w + t·B_w)
+/// runs along the straight segment between its ends, in order. The walk is
+/// Amanatides–Woo over 4³ tiles along that segment, in a parameter u ∈ [0, 1] linear in
+/// tile space, so each face costs a multiply, not a divide; only the ends of the clear
+/// runs are taken back to ray distances. Rounding moves them by ulps, which the clear
+/// tiles' slack absorbs (`Occupancy`).
 pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {
     let m = &buf.mapping;
     let mat = m.world_to_local_matrix_at(ray.time);
@@ -245,59 +247,96 @@ pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64,
     if !(w(t0) > 0.0 && w(t1) > 0.0 && t0 < t1) {
         return;
     }
-    let res = m.res_f();
-    let tile = TILE as f64;
-    let vs0 = [0, 1, 2].map(|a| res[a] * (ha[a] + t0 * hb[a]) / w(t0));
-    let mut idx = [0, 1, 2].map(|a| ((vs0[a] / tile).floor().max(0.0) as i64).min(occ.tres[a] as i64 - 1));
-    let sgn = [0, 1, 2].map(|a| {
-        let slope = hb[a] * ha.w - ha[a] * hb.w;
-        (slope > 0.0) as i64 - (slope < 0.0) as i64
+    // Tile space: voxel coordinates over the tile size.
+    let tiles_per_ls = m.res_f() / TILE as f64;
+    let ts_at = |t: f64| [0, 1, 2].map(|a| tiles_per_ls[a] * (ha[a] + t * hb[a]) / w(t));
+    let (p0, p1) = (ts_at(t0), ts_at(t1));
+    let d = [0, 1, 2].map(|a| p1[a] - p0[a]);
+    let walk = TileWalk::new(p0, d, occ.tres);
+    // u back to t through the axis that moves most: ls_b = A_b + t·B_b over w(t).
+    let b = (0..3).max_by(|&i, &j| d[i].abs().total_cmp(&d[j].abs())).unwrap_or(0);
+    let t_at = |u: f64| {
+        if u <= 0.0 {
+            return t0;
+        }
+        if u >= 1.0 {
+            return t1;
+        }
+        let ls = (p0[b] + u * d[b]) / tiles_per_ls[b];
+        (ls * ha.w - ha[b]) / (hb[b] - ls * hb.w)
+    };
+    walk.clear_runs(occ, |u0, u1| {
+        let (a, z) = (t_at(u0), t_at(u1));
+        match out.last_mut() {
+            Some(last) if last.1 == a => last.1 = z,
+            _ if a < z => out.push((a, z)),
+            _ => {}
+        }
     });
-    // The t where the ray reaches voxel coordinate c on axis a: res·(A_a + t·B_a) = c·w(t).
-    // Tile faces in local space, and for affine maps (w = 1) the inverse slope, are found
-    // once: the walk divides only for frustum maps. Rounding moves a face by ulps, which
-    // the clear tiles' slack absorbs (`Occupancy`).
-    let ls_tile = DVec3::splat(tile) / res;
-    let affine = hb.w == 0.0 && ha.w == 1.0;
-    let inv_slope = [0, 1, 2].map(|a| 1.0 / hb[a]);
-    let face_t = |a: usize, i: i64| {
-        if sgn[a] == 0 {
+}
+
+/// Amanatides–Woo over the tiles of the segment p0 + u·d, u ∈ [0, 1], in tile space.
+struct TileWalk {
+    p0: [f64; 3],
+    sgn: [i64; 3],
+    inv_d: [f64; 3],
+    idx: [i64; 3],
+    tres: [usize; 3],
+}
+
+impl TileWalk {
+    fn new(p0: [f64; 3], d: [f64; 3], tres: [usize; 3]) -> Self {
+        let idx = [0, 1, 2].map(|a| (p0[a].floor().max(0.0) as i64).min(tres[a] as i64 - 1));
+        let sgn = d.map(|x| (x > 0.0) as i64 - (x < 0.0) as i64);
+        TileWalk { p0, sgn, inv_d: d.map(|x| 1.0 / x), idx, tres }
+    }
+
+    /// The u where the segment leaves tile `i` on axis `a`.
+    #[inline]
+    fn face_u(&self, a: usize, i: i64) -> f64 {
+        if self.sgn[a] == 0 {
             return f64::INFINITY;
         }
-        let c = (i + (sgn[a] > 0) as i64) as f64 * ls_tile[a];
-        if affine {
-            (c - ha[a]) * inv_slope[a]
-        } else {
-            (c * ha.w - ha[a]) / (hb[a] - c * hb.w)
-        }
-    };
-    let mut next = [0, 1, 2].map(|a| face_t(a, idx[a]));
-    let mut t = t0;
-    let limit = occ.tres.iter().sum::<usize>() + 3;
-    for _ in 0..limit {
-        let a = if next[0] < next[1] && next[0] < next[2] {
-            0
-        } else if next[1] < next[2] {
-            1
-        } else {
-            2
-        };
-        let end = next[a].min(t1);
-        if end > t && occ.is_clear(idx[0] as usize, idx[1] as usize, idx[2] as usize) {
-            match out.last_mut() {
-                Some(last) if last.1 == t => last.1 = end,
-                _ => out.push((t, end)),
+        ((i + (self.sgn[a] > 0) as i64) as f64 - self.p0[a]) * self.inv_d[a]
+    }
+
+    /// `f(u0, u1)` for each run of clear tiles, merged, in order.
+    fn clear_runs(mut self, occ: &Occupancy, mut f: impl FnMut(f64, f64)) {
+        let mut next = [0, 1, 2].map(|a| self.face_u(a, self.idx[a]));
+        let (mut u, mut run): (f64, Option<(f64, f64)>) = (0.0, None);
+        let limit = self.tres.iter().sum::<usize>() + 3;
+        for _ in 0..limit {
+            let a = if next[0] < next[1] && next[0] < next[2] {
+                0
+            } else if next[1] < next[2] {
+                1
+            } else {
+                2
+            };
+            let end = next[a].min(1.0);
+            if end > u && occ.is_clear(self.idx[0] as usize, self.idx[1] as usize, self.idx[2] as usize) {
+                run = match run {
+                    Some((r0, r1)) if r1 == u => Some((r0, end)),
+                    Some(r) => {
+                        f(r.0, r.1);
+                        Some((u, end))
+                    }
+                    None => Some((u, end)),
+                };
             }
+            if next[a] >= 1.0 || next[a].is_nan() {
+                break;
+            }
+            u = next[a].max(u);
+            self.idx[a] += self.sgn[a];
+            if self.idx[a] < 0 || self.idx[a] >= self.tres[a] as i64 {
+                break;
+            }
+            next[a] = self.face_u(a, self.idx[a]);
         }
-        if next[a] >= t1 || next[a].is_nan() {
-            return;
+        if let Some((r0, r1)) = run {
+            f(r0, r1);
         }
-        t = next[a].max(t);
-        idx[a] += sgn[a];
-        if idx[a] < 0 || idx[a] >= occ.tres[a] as i64 {
-            return;
-        }
-        next[a] = face_t(a, idx[a]);
     }
 }
 
