@@ -116,14 +116,13 @@ impl LookupDeepImage {
         for _ in 0..count {
             let head = dec.u32()?;
             let (n, grey) = ((head & !GREY) as usize, head & GREY != 0);
-            let mut samples = Vec::with_capacity(n.min(1 << 16));
-            for _ in 0..n {
-                samples.push((dec.f32()?, [0.0; 3]));
-            }
-            for s in &mut samples {
-                s.1 = if grey { [dec.f32()?; 3] } else { [dec.f32()?, dec.f32()?, dec.f32()?] };
-            }
-            pixels.push(LookupCurve::from(&ColorCurve { samples }));
+            // The encoding is the curve's own layout (positions, then values): read in
+            // one piece, with no intermediate curve.
+            let words = n.checked_mul(if grey { 2 } else { 4 }).ok_or("implausible deep pixel size")?;
+            let bytes = dec.bytes(words.checked_mul(4).ok_or("implausible deep pixel size")?)?;
+            let mut data = LookupCurve::buffer(n, grey);
+            data.extend(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])));
+            pixels.push(LookupCurve::from_parts(data, n, grey));
         }
         Ok(LookupDeepImage { width, height, num_samples, pixels })
     }
