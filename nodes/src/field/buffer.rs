@@ -174,8 +174,8 @@ impl VoxelBuffer {
     /// Disjoint slabs for parallel writing, in z then y order: single slices for dense
     /// storage, rows of blocks for sparse storage (a layer of blocks would leave a few
     /// big units, too few to share the work out evenly). Only slabs touching
-    /// `k_lo..=k_hi` are returned.
-    pub fn slabs_mut(&mut self, k_lo: usize, k_hi: usize) -> Vec<SlabMut<'_>> {
+    /// `j_lo..=j_hi` × `k_lo..=k_hi` are returned: a small primitive gets a few.
+    pub fn slabs_mut(&mut self, (j_lo, j_hi): (usize, usize), (k_lo, k_hi): (usize, usize)) -> Vec<SlabMut<'_>> {
         let res = self.mapping.res;
         match &mut self.storage {
             Storage::Dense(d) => {
@@ -190,13 +190,13 @@ impl VoxelBuffer {
                 let (o, bres) = (b.order, b.bres);
                 let layer = bres[0] * bres[1];
                 let (b_lo, b_hi) = (k_lo >> o, k_hi >> o);
+                let rows = (j_lo >> o)..=(j_hi >> o);
                 b.blocks[b_lo * layer..(b_hi + 1) * layer]
                     .chunks_mut(bres[0])
                     .enumerate()
-                    .map(|(row, blocks)| {
-                        let (bj, bk) = (row % bres[1], b_lo + row / bres[1]);
-                        SlabMut::Sparse { res, j0: bj << o, k0: bk << o, order: o, blocks }
-                    })
+                    .map(|(row, blocks)| (row % bres[1], b_lo + row / bres[1], blocks))
+                    .filter(|(bj, ..)| rows.contains(bj))
+                    .map(|(bj, bk, blocks)| SlabMut::Sparse { res, j0: bj << o, k0: bk << o, order: o, blocks })
                     .collect()
             }
         }
@@ -438,7 +438,7 @@ mod tests {
                 None => VoxelBuffer::dense(m),
                 Some(bs) => VoxelBuffer::sparse(m, bs),
             };
-            for mut slab in b.slabs_mut(3, 25) {
+            for mut slab in b.slabs_mut((0, 11), (3, 25)) {
                 let ((k0, k1), (j0, j1)) = (slab.k_range(), slab.j_range());
                 for k in k0.max(3)..=k1.min(25) {
                     for j in j0..=j1 {
@@ -452,6 +452,11 @@ mod tests {
                     assert_eq!(b.value(5, j, k)[0], expect, "({j}, {k})");
                 }
             }
+            // A narrow request gets only the slabs it touches: the dense slices 3..=25, or
+            // the block row holding j 9..=10 in each of the four block layers.
+            let slabs = b.slabs_mut((9, 10), (3, 25));
+            assert!(slabs.iter().all(|s| s.j_range().0 <= 10 && s.j_range().1 >= 9));
+            assert_eq!(slabs.len(), if bs.is_some() { 4 } else { 23 });
         }
     }
 }

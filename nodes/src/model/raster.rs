@@ -61,7 +61,7 @@ where
     };
     let mapping = buf.mapping.clone();
     let done = std::sync::atomic::AtomicU64::new(0);
-    let slabs = buf.slabs_mut(lo[2], hi[2]);
+    let slabs = buf.slabs_mut((lo[1], hi[1]), (lo[2], hi[2]));
     let total = slabs.len() as u64;
     // One job per slab (`with_max_len`): slabs differ widely in work, and rayon would
     // otherwise hand a thread a run of slabs that no idle thread can take a part of.

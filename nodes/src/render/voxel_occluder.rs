@@ -108,7 +108,7 @@ impl NodeType for VoxelOcclusionNode {
         let mut buf = VoxelBuffer::dense(tracer.mapping.clone());
         let r = buf.res();
         let done = std::sync::atomic::AtomicU64::new(0);
-        let slabs = buf.slabs_mut(0, r[2] - 1);
+        let slabs = buf.slabs_mut((0, r[1] - 1), (0, r[2] - 1));
         let n = slabs.len() as u64;
         // One job per slice, so that an idle thread can take any of them (slices differ in work).
         slabs.into_par_iter().with_max_len(1).for_each(|mut slab| {
