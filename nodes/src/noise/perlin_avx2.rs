@@ -117,6 +117,7 @@ pub struct Cells8 {
 #[target_feature(enable = "avx2")]
 #[inline]
 pub fn cells8(ps: &[[f32; 3]; 8]) -> Cells8 {
+    // Set lane by lane (`lanes_ps`, through memory, is slower on this hot path).
     let axis =
         |a: usize| _mm256_setr_ps(ps[0][a], ps[1][a], ps[2][a], ps[3][a], ps[4][a], ps[5][a], ps[6][a], ps[7][a]);
     let p = [axis(0), axis(1), axis(2)];
@@ -135,30 +136,8 @@ pub fn cells8(ps: &[[f32; 3]; 8]) -> Cells8 {
         (i, [0, 1, 2].map(|a| _mm256_sub_ps(p[a], _mm256_cvtepi32_ps(i[a]))))
     } else {
         let cells = ps.map(super::perlin::cell);
-        let ints = |a: usize| {
-            _mm256_setr_epi32(
-                cells[0].0[a],
-                cells[1].0[a],
-                cells[2].0[a],
-                cells[3].0[a],
-                cells[4].0[a],
-                cells[5].0[a],
-                cells[6].0[a],
-                cells[7].0[a],
-            )
-        };
-        let fracs = |a: usize| {
-            _mm256_setr_ps(
-                cells[0].1[a],
-                cells[1].1[a],
-                cells[2].1[a],
-                cells[3].1[a],
-                cells[4].1[a],
-                cells[5].1[a],
-                cells[6].1[a],
-                cells[7].1[a],
-            )
-        };
+        let ints = |a: usize| lanes_epi32(|j| cells[j].0[a]);
+        let fracs = |a: usize| lanes_ps(|j| cells[j].1[a]);
         ([ints(0), ints(1), ints(2)], [fracs(0), fracs(1), fracs(2)])
     };
     // fade(t) = t·t·t·(t·(t·6 − 15) + 10), in the scalar version's order.
@@ -218,6 +197,24 @@ pub fn perlin3_vec_x8(ps: &[[f32; 3]; 8]) -> [[f32; 3]; 8] {
     }
     let ch = g.map(|g| to_array(blend8_lanes(g, c.fade)));
     std::array::from_fn(|j| [ch[0][j], ch[1][j], ch[2][j]])
+}
+
+/// Eight float lanes, lane j holding `f(j)` (through memory: for rare paths).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn lanes_ps(f: impl Fn(usize) -> f32) -> __m256 {
+    let v: [f32; 8] = std::array::from_fn(f);
+    // SAFETY: `v` holds eight floats; the load is unaligned.
+    unsafe { _mm256_loadu_ps(v.as_ptr()) }
+}
+
+/// Eight integer lanes, lane j holding `f(j)` (through memory: for rare paths).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn lanes_epi32(f: impl Fn(usize) -> i32) -> __m256i {
+    let v: [i32; 8] = std::array::from_fn(f);
+    // SAFETY: `v` holds eight 32-bit integers; the load is unaligned.
+    unsafe { _mm256_loadu_si256(v.as_ptr().cast()) }
 }
 
 #[target_feature(enable = "avx2")]
