@@ -1,6 +1,6 @@
 //! `perlin3` and `perlin3_vec` in SSE2 (every x86-64 has it): the eight corners of a
-//! lattice cell in two lanes of four, z = 0 (corners 0–3) and z = 1 (corners 4–7), each
-//! lane holding x = 0, 1, 0, 1 and y = 0, 0, 1, 1.
+//! lattice cell in two registers of four lanes, z = 0 (corners 0–3) and z = 1 (corners
+//! 4–7), the lanes of each holding x = 0, 1, 0, 1 and y = 0, 0, 1, 1.
 //!
 //! Written out with intrinsics because the compiler's own vectorisation of the scalar
 //! loop is fragile: small changes to `grad`, or `-C target-cpu=native`, turn it into
