@@ -5,8 +5,9 @@
 //! voxel, clipped to the data window), sampled at their centres, and positive samples are
 //! added in float32. The loop runs in parallel over slabs (z-slices, or rows of sparse
 //! blocks): each voxel is written by exactly one sample per primitive, so the sum is the
-//! same for any thread count. Samples that move (velocity · dt) are smeared with antialiased splats; those writes cross
-//! voxels, so they are gathered in parallel and applied in voxel order.
+//! same for any thread count. Samples that move (velocity · dt) are smeared with
+//! antialiased splats; those writes cross voxels, so they are gathered in parallel and
+//! applied in voxel order.
 
 use glam::DVec3;
 use pvr_engine::{ComputeCtx, NodeError};

@@ -135,7 +135,11 @@ pub fn perlin3(p: [f32; 3]) -> f32 {
 /// blended like `perlin3`.
 #[inline]
 pub fn perlin3_vec(p: [f32; 3]) -> [f32; 3] {
-    perlin3_vec_with::<Baseline>(p)
+    let (i, f, fade) = cell(p);
+    #[cfg(target_arch = "x86_64")]
+    return super::perlin_sse2::perlin3_vec(i, f, fade);
+    #[cfg(not(target_arch = "x86_64"))]
+    perlin3_vec_portable(i, f, fade)
 }
 
 /// `perlin3` through kernel `K`.
@@ -145,28 +149,18 @@ pub(crate) fn perlin3_with<K: Kernel>(p: [f32; 3]) -> f32 {
     K::perlin3(i, f, fade)
 }
 
-/// `perlin3_vec` through kernel `K`.
-#[inline(always)]
-pub(crate) fn perlin3_vec_with<K: Kernel>(p: [f32; 3]) -> [f32; 3] {
-    let (i, f, fade) = cell(p);
-    K::perlin3_vec(i, f, fade)
-}
-
 /// How a cell's noise is computed from its corner `i`, fraction `f` and fade weights.
 /// Every kernel gives the same bits; they differ only in speed.
+/// Vector noise is only asked for eight points at a time (a vector fBm's octaves).
 pub(crate) trait Kernel: Sized {
     fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32;
-    fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3];
     /// `perlin3` at eight points (lane j for point j).
     #[inline(always)]
     fn perlin3_x8(ps: &[[f32; 3]; 8]) -> [f32; 8] {
         ps.map(perlin3_with::<Self>)
     }
     /// `perlin3_vec` at eight points.
-    #[inline(always)]
-    fn perlin3_vec_x8(ps: &[[f32; 3]; 8]) -> [[f32; 3]; 8] {
-        ps.map(perlin3_vec_with::<Self>)
-    }
+    fn perlin3_vec_x8(ps: &[[f32; 3]; 8]) -> [[f32; 3]; 8];
 }
 
 /// What every processor of the target has: SSE2 on x86-64, plain Rust elsewhere.
@@ -181,11 +175,8 @@ impl Kernel for Baseline {
         perlin3_portable(i, f, fade)
     }
     #[inline(always)]
-    fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3] {
-        #[cfg(target_arch = "x86_64")]
-        return super::perlin_sse2::perlin3_vec(i, f, fade);
-        #[cfg(not(target_arch = "x86_64"))]
-        perlin3_vec_portable(i, f, fade)
+    fn perlin3_vec_x8(ps: &[[f32; 3]; 8]) -> [[f32; 3]; 8] {
+        ps.map(perlin3_vec)
     }
 }
 
@@ -200,11 +191,6 @@ impl Kernel for Avx2 {
     fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32 {
         // SAFETY: `Avx2` is only used where the processor has AVX2 (see the type).
         unsafe { super::perlin_avx2::perlin3(i, f, fade) }
-    }
-    #[inline(always)]
-    fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3] {
-        // SAFETY: as above.
-        unsafe { super::perlin_avx2::perlin3_vec(i, f, fade) }
     }
     #[inline(always)]
     fn perlin3_x8(ps: &[[f32; 3]; 8]) -> [f32; 8] {
@@ -301,7 +287,8 @@ mod tests {
             #[cfg(target_arch = "x86_64")]
             if has_avx2() {
                 assert_eq!(perlin3_with::<Avx2>(p).to_bits(), perlin3_portable(i, f, fade).to_bits(), "{p:?}");
-                assert_eq!(perlin3_vec_with::<Avx2>(p).map(f32::to_bits), w.map(f32::to_bits), "{p:?}");
+                let v8 = Avx2::perlin3_vec_x8(&[p; 8]);
+                assert!(v8.iter().all(|v| v.map(f32::to_bits) == w.map(f32::to_bits)), "{p:?}");
             }
         }
     }

@@ -1,9 +1,11 @@
-//! `perlin3` and `perlin3_vec` in AVX2, for processors that have it (chosen at run
-//! time, per fBm evaluation): the eight corners of a lattice cell in the eight lanes of
-//! one register, corner n in lane n (x = n & 1, y = n >> 1 & 1, z = n >> 2), so the
-//! lookup3 hash and the gradients take half the instructions of the SSE2 kernel's two
-//! registers. The same IEEE operations on the same operands in the same order as the
-//! scalar version, so the same bits (`perlin::tests` checks it).
+//! Noise in AVX2, for processors that have it (chosen at run time, per fBm evaluation).
+//! `perlin3` takes one point, with the eight corners of its lattice cell in the eight
+//! lanes of one register, corner n in lane n (x = n & 1, y = n >> 1 & 1, z = n >> 2),
+//! so the lookup3 hash and the gradients take half the instructions of the SSE2
+//! kernel's two registers (a bounded fBm, octave by octave). `perlin3_x8` and
+//! `perlin3_vec_x8` take eight points, one per lane (a full fBm's octaves). The same
+//! IEEE operations on the same operands in the same order as the scalar version, so
+//! the same bits (`perlin::tests` checks it).
 //!
 //! Every function here needs AVX2: callers must have checked that the processor has it.
 
@@ -89,18 +91,6 @@ fn blend8(g: __m256, [u, v, w]: [f32; 3]) -> f32 {
 pub fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32 {
     let (h, o) = corners(i, f);
     blend8(grad(h, o), fade)
-}
-
-/// Vector noise: channel k reads byte k of each corner's hash.
-#[target_feature(enable = "avx2")]
-#[inline]
-pub fn perlin3_vec(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> [f32; 3] {
-    let (h, o) = corners(i, f);
-    [
-        blend8(grad(h, o), fade),
-        blend8(grad(_mm256_srli_epi32::<8>(h), o), fade),
-        blend8(grad(_mm256_srli_epi32::<16>(h), o), fade),
-    ]
 }
 
 /// Eight points at once, one per lane (octaves of one fBm: independent evaluations,

@@ -120,7 +120,7 @@ impl LookupDeepImage {
             // one piece, with no intermediate curve.
             let words = n.checked_mul(if grey { 2 } else { 4 }).ok_or("implausible deep pixel size")?;
             let bytes = dec.bytes(words.checked_mul(4).ok_or("implausible deep pixel size")?)?;
-            let mut data = LookupCurve::buffer(n, grey);
+            let mut data = LookupCurve::data_for(n, grey);
             data.extend(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])));
             pixels.push(LookupCurve::from_parts(data, n, grey));
         }

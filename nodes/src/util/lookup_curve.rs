@@ -33,7 +33,7 @@ impl From<&ColorCurve> for LookupCurve {
         let s = &c.samples;
         let n = s.len();
         let grey = s.iter().all(|(_, v)| v[0] == v[1] && v[1] == v[2]);
-        let mut data = LookupCurve::buffer(n, grey);
+        let mut data = LookupCurve::data_for(n, grey);
         data.extend(s.iter().map(|x| x.0));
         if grey {
             data.extend(s.iter().map(|x| x.1[0]));
@@ -47,12 +47,12 @@ impl From<&ColorCurve> for LookupCurve {
 impl LookupCurve {
     /// Room for exactly the words a curve of `n` samples holds (positions, values, scale,
     /// guide): no regrowth and no shrinking copy in `into_boxed_slice`.
-    pub fn buffer(n: usize, grey: bool) -> Vec<f32> {
+    pub fn data_for(n: usize, grey: bool) -> Vec<f32> {
         Vec::with_capacity(n * if grey { 2 } else { 4 } + 1 + (n + 1).div_ceil(4))
     }
 
     /// The curve whose `data` holds its n positions, then its values (n grey, or 3n RGB
-    /// interleaved), as `buffer` made it. Grey curves must have equal channels in every
+    /// interleaved), as `data_for` made it. Grey curves must have equal channels in every
     /// sample, as `From<&ColorCurve>` finds them.
     pub fn from_parts(mut data: Vec<f32>, n: usize, grey: bool) -> Self {
         debug_assert_eq!(data.len(), n * if grey { 2 } else { 4 });
