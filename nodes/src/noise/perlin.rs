@@ -57,10 +57,13 @@ fn bjfinal(mut a: u32, mut b: u32, mut c: u32) -> u32 {
     c
 }
 
+/// OSL `inthash<3>`'s seed (`0xdeadbeef + (3 << 2) + 13`), shared with the SIMD kernels.
+pub(super) const HASH_INIT: u32 = 0xdead_beefu32.wrapping_add(3 << 2).wrapping_add(13);
+
 /// OSL `inthash<3>`.
 #[inline]
 pub fn hash3(x: i32, y: i32, z: i32) -> u32 {
-    let init = 0xdead_beefu32.wrapping_add(3 << 2).wrapping_add(13);
+    let init = HASH_INIT;
     let c = init.wrapping_add(z as u32);
     let b = init.wrapping_add(y as u32);
     let a = init.wrapping_add(x as u32);

@@ -11,8 +11,8 @@
 
 use std::arch::x86_64::*;
 
-/// OSL `inthash<3>`'s seed (`0xdeadbeef + (3 << 2) + 13`).
-pub(super) const HASH_INIT: i32 = 0xdead_beefu32.wrapping_add(3 << 2).wrapping_add(13) as i32;
+/// `perlin::HASH_INIT` as the signed lanes take it (the AVX2 kernel's too).
+pub(super) const HASH_INIT: i32 = super::perlin::HASH_INIT as i32;
 
 /// The cell's corner hashes and the offsets from each corner to the point.
 struct Corners {
