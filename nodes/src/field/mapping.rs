@@ -166,9 +166,17 @@ impl Mapping {
     }
 
     pub fn local_to_world_at(&self, ls: DVec3, time: f64) -> DVec3 {
+        self.local_to_world_points_at([ls], time)[0]
+    }
+
+    /// `local_to_world_at` of several points, the time's matrix found once.
+    pub fn local_to_world_points_at<const N: usize>(&self, ls: [DVec3; N], time: f64) -> [DVec3; N] {
         match &self.kind {
-            Kind::Frustum { lps_to_ws, .. } => lerp_matrix(lps_to_ws, time).project_point3(ls),
-            _ => self.local_to_world(ls),
+            Kind::Frustum { lps_to_ws, .. } => {
+                let m = lerp_matrix(lps_to_ws, time);
+                ls.map(|p| m.project_point3(p))
+            }
+            _ => ls.map(|p| self.local_to_world(p)),
         }
     }
 

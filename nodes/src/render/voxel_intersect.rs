@@ -55,7 +55,7 @@ impl Plane {
 /// PVR `FrustumMappingIntersection`: planes through the world-space corners of the local
 /// cube; a plane whose normal faces along the ray bounds t1, the others t0 (clamped to 0).
 fn intersect_frustum(m: &Mapping, ray: &RayState) -> Option<(f64, f64)> {
-    let c = BBox::UNIT.corners().map(|p| m.local_to_world_at(p, ray.time));
+    let c = m.local_to_world_points_at(BBox::UNIT.corners(), ray.time);
     let planes = [
         Plane::new(c[4], c[0], c[6]),
         Plane::new(c[1], c[5], c[3]),
