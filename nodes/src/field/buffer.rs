@@ -88,7 +88,7 @@ impl SlabMut<'_> {
             SlabMut::Sparse { j0, k0, order, blocks, .. } => {
                 let (o, m) = (*order, (1usize << *order) - 1);
                 debug_assert!(j >> o == *j0 >> o && k >> o == *k0 >> o, "({j}, {k}) outside the slab");
-                let block = blocks[i >> o].get_or_insert_with(|| vec![[0.0; 3]; 1 << (3 * o)].into_boxed_slice());
+                let block = blocks[i >> o].get_or_insert_with(|| zeroed(1 << (3 * o)).into_boxed_slice());
                 &mut block[(i & m) + ((j & m) << o) + ((k & m) << (2 * o))]
             }
         };
@@ -117,11 +117,27 @@ impl SlabMut<'_> {
     }
 }
 
+/// `n` zero voxels, written rather than allocated zeroed. Memory fresh from the system
+/// reads as the shared zero page until written, so accumulating into it (`SlabMut::add`
+/// reads first) takes a copy-on-write fault per page, and each of those interrupts the
+/// other threads to flush their TLBs. Written zeros fault pages in ready to write. Large
+/// buffers are written on all cores.
+fn zeroed(n: usize) -> Vec<V3f> {
+    const PAR: usize = 1 << 18;
+    if n < PAR {
+        let mut v = Vec::with_capacity(n);
+        v.resize(n, [0.0; 3]);
+        return v;
+    }
+    use rayon::iter::ParallelIterator;
+    rayon::iter::repeat_n([0.0f32; 3], n).collect()
+}
+
 impl VoxelBuffer {
     /// A zeroed dense buffer.
     pub fn dense(mapping: Mapping) -> VoxelBuffer {
         let n = mapping.res.iter().product();
-        VoxelBuffer { mapping, storage: Storage::Dense(vec![[0.0; 3]; n]) }
+        VoxelBuffer { mapping, storage: Storage::Dense(zeroed(n)) }
     }
 
     /// An empty sparse buffer with blocks of `block_size`³ (8, 16 or 32).
@@ -160,7 +176,7 @@ impl VoxelBuffer {
             Storage::Sparse(b) => {
                 let (bi, vi) = b.locate(i, j, k);
                 let n = 1 << (3 * b.order);
-                b.blocks[bi].get_or_insert_with(|| vec![[0.0; 3]; n].into_boxed_slice())[vi] = v;
+                b.blocks[bi].get_or_insert_with(|| zeroed(n).into_boxed_slice())[vi] = v;
             }
         }
     }
@@ -368,6 +384,17 @@ mod tests {
     use crate::util::bbox::BBox;
     use crate::util::rand::Rand48;
     use glam::DVec3;
+
+    /// Both ways of writing zeros (one thread below 2¹⁸ voxels, all cores above) give
+    /// exactly n zero voxels.
+    #[test]
+    fn zeroed_voxels_are_n_zeros() {
+        for n in [0, 1, 4096, (1 << 18) - 1, 1 << 18, 3 << 18] {
+            let v = zeroed(n);
+            assert_eq!(v.len(), n);
+            assert!(v.iter().all(|x| x.map(f32::to_bits) == [0; 3]), "n = {n}");
+        }
+    }
 
     fn mapping(res: [usize; 3]) -> Mapping {
         Mapping::from_bounds(&BBox { min: DVec3::splat(-1.5), max: DVec3::new(2.0, 1.0, 0.3) }, res)
