@@ -61,6 +61,10 @@ where
         return Ok(());
     };
     let mapping = buf.mapping.clone();
+    // Voxel → local is a division per axis (PVR 3.4): x's are found once for every row.
+    let res_f = mapping.res_f();
+    let ls = |v: usize, a: usize| (v as f64 + 0.5) / res_f[a];
+    let ls_xs: Vec<f64> = (lo[0]..=hi[0]).map(|i| ls(i, 0)).collect();
     let done = std::sync::atomic::AtomicU64::new(0);
     let slabs = buf.slabs_mut((lo[1], hi[1]), (lo[2], hi[2]));
     let total = slabs.len() as u64;
@@ -77,10 +81,13 @@ where
             let ((k0, k1), (j0, j1)) = (slab.k_range(), slab.j_range());
             for k in k0.max(lo[2])..=k1.min(hi[2]) {
                 let ws_voxel_diagonal = mapping.ws_voxel_size(k).length();
+                let ls_z = ls(k, 2);
                 for j in j0.max(lo[1])..=j1.min(hi[1]) {
-                    for i in lo[0]..=hi[0] {
+                    let ls_y = ls(j, 1);
+                    for (i, &ls_x) in (lo[0]..=hi[0]).zip(&ls_xs) {
                         let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);
-                        let ws_p = mapping.voxel_to_world(vs_p);
+                        // `mapping.voxel_to_world(vs_p)`, its divisions found above.
+                        let ws_p = mapping.local_to_world(DVec3::new(ls_x, ls_y, ls_z));
                         let s = sample(ws_p, ws_voxel_diagonal);
                         if max3(s.value) <= 0.0 {
                             continue;
