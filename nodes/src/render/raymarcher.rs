@@ -392,20 +392,36 @@ impl LumSink for PerLight<'_> {
 }
 
 /// Adds each light's single scattering `σs·p·L·T` to the sample, in light order. Lights
-/// go in batches so that one `phase_at_each` call serves a batch (composites weigh their
-/// children once per sample, not once per light).
+/// go in batches of 16 so that one `phase_at_each` call serves a batch (composites weigh
+/// their children once per sample, not once per light). Up to four lights make one
+/// batch of four: the same single batch, without zeroing room for sixteen per sample.
 #[inline]
 fn in_scatter<S: LumSink>(sink: &mut S, ss: [f32; 3], at: At, volume: &dyn Volume, lights: &[Arc<Light>]) {
-    const BATCH: usize = 16;
+    match lights.len() {
+        0 => {}
+        1 => in_scatter_by::<1, S>(sink, ss, at, volume, lights),
+        2..=4 => in_scatter_by::<4, S>(sink, ss, at, volume, lights),
+        _ => in_scatter_by::<16, S>(sink, ss, at, volume, lights),
+    }
+}
+
+#[inline]
+fn in_scatter_by<const BATCH: usize, S: LumSink>(
+    sink: &mut S,
+    ss: [f32; 3],
+    at: At,
+    volume: &dyn Volume,
+    lights: &[Arc<Light>],
+) {
     let At { ray, t, ws_p, bound } = at;
     let wo = -ray.dir;
     let light_rays = bound.map_or(&[][..], |b| b.lights);
     let sampler = bound.and_then(|b| b.volume.as_ref());
-    for (b, batch) in lights.chunks(BATCH).enumerate() {
+    for (b, batch) in lights.chunks(16).enumerate() {
         let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); BATCH], [0.0f32; BATCH], [0.0f32; BATCH]);
         for (j, light) in batch.iter().enumerate() {
             let light_p = light.position_for(ws_p);
-            seen[j] = light.sample_and_occlusion(light_rays.get(b * BATCH + j), t, ws_p, light_p, ray);
+            seen[j] = light.sample_and_occlusion(light_rays.get(b * 16 + j), t, ws_p, light_p, ray);
             cos[j] = (ws_p - light_p).normalize_or_zero().dot(wo) as f32;
         }
         let n = batch.len();
@@ -414,7 +430,7 @@ fn in_scatter<S: LumSink>(sink: &mut S, ss: [f32; 3], at: At, volume: &dyn Volum
             None => volume.phase_at_each(ws_p, ray.time, &cos[..n], &mut phase[..n]),
         }
         for (j, ((ls, tr), p)) in seen[..n].iter().zip(&phase[..n]).enumerate() {
-            sink.light(b * BATCH + j, [0, 1, 2].map(|c| ss[c] * p * ls[c] * tr[c]));
+            sink.light(b * 16 + j, [0, 1, 2].map(|c| ss[c] * p * ls[c] * tr[c]));
         }
     }
 }
