@@ -50,22 +50,6 @@ impl ColorCurve {
         lerp_color(lo.1, hi.1, lerpfactor32(t, lo.0, hi.0))
     }
 
-    /// `interpolate(t)` for increasing `t`: `cursor` is the first sample after the last
-    /// `t` asked for, advanced instead of searched for.
-    #[inline]
-    fn interpolate_from(&self, t: f32, cursor: &mut usize) -> Color {
-        let s = &self.samples;
-        while *cursor < s.len() && s[*cursor].0 <= t {
-            *cursor += 1;
-        }
-        match *cursor {
-            _ if s.is_empty() => [0.0; 3],
-            i if i == s.len() => s[s.len() - 1].1,
-            0 => s[0].1,
-            i => lerp_color(s[i - 1].1, s[i].1, lerpfactor32(t, s[i - 1].0, s[i].0)),
-        }
-    }
-
     /// Drops interior samples equal to both neighbours (PVR `removeDuplicates`), in place.
     pub fn remove_duplicates(&mut self) {
         let s = &mut self.samples;
@@ -101,27 +85,74 @@ impl ColorCurve {
                 let mut ts: Vec<f32> = curves.iter().flat_map(|c| c.samples.iter().map(|s| s.0)).collect();
                 ts.sort_by(f32::total_cmp);
                 ts.dedup();
-                // One sweep over the sorted union: each curve's cursor only moves forward, so
-                // every value is `interpolate(t)` without its binary search.
-                let mut cursors = vec![0usize; n];
-                let samples = ts
-                    .into_iter()
-                    .map(|t| {
-                        let mut sum = [0.0f32; 3];
-                        for (c, i) in curves.iter().zip(cursors.iter_mut()) {
-                            let v = c.interpolate_from(t, i);
-                            for k in 0..3 {
-                                sum[k] += v[k];
-                            }
-                        }
-                        (t, [sum[0] / n as f32, sum[1] / n as f32, sum[2] / n as f32])
-                    })
-                    .collect();
+                // Curve by curve, each adding its value at every t to that t's sum: per t
+                // the same additions in the same order (curve 0 first) as summing across
+                // the curves, and a curve's values between two of its samples are one
+                // loop the compiler vectorises. Grey curves (the usual white scattering)
+                // sum one channel, the same operations as each of three.
+                let nf = n as f32;
+                let samples: Vec<(f32, Color)> = if curves.iter().all(ColorCurve::is_grey) {
+                    let [acc] = sum_over(curves, &ts, [0]);
+                    ts.iter().zip(acc).map(|(&t, a)| (t, [a / nf; 3])).collect()
+                } else {
+                    let [r, g, b] = sum_over(curves, &ts, [0, 1, 2]);
+                    let rgb = r.into_iter().zip(g).zip(b);
+                    ts.iter().zip(rgb).map(|(&t, ((r, g), b))| (t, [r / nf, g / nf, b / nf])).collect()
+                };
                 ColorCurve { samples }
             }
         }
     }
 
+    /// Whether every sample has equal channels.
+    fn is_grey(&self) -> bool {
+        self.samples.iter().all(|(_, v)| v[0] == v[1] && v[1] == v[2])
+    }
+
+    /// Adds `interpolate(t)`'s channels `chans` at each of the sorted positions `ts` to
+    /// `acc`. One forward sweep: a cursor (the first sample past t) only moves on, and
+    /// each stretch of t it stays on is interpolated in one loop.
+    fn add_to<const C: usize>(&self, ts: &[f32], chans: [usize; C], acc: &mut [Vec<f32>; C]) {
+        let s = &self.samples;
+        let (mut cursor, mut u) = (0, 0);
+        while u < ts.len() {
+            while cursor < s.len() && s[cursor].0 <= ts[u] {
+                cursor += 1;
+            }
+            // The t's that would not move the cursor on.
+            let end = match s.get(cursor) {
+                Some(&(next, _)) => u + ts[u..].iter().position(|&t| next <= t).unwrap_or(ts.len() - u),
+                None => ts.len(),
+            };
+            for (a, &k) in acc.iter_mut().zip(&chans) {
+                let run = &mut a[u..end];
+                match cursor {
+                    _ if s.is_empty() => run.iter_mut().for_each(|x| *x += 0.0),
+                    i if i == s.len() => run.iter_mut().for_each(|x| *x += s[i - 1].1[k]),
+                    0 => run.iter_mut().for_each(|x| *x += s[0].1[k]),
+                    i => {
+                        let ((t0, v0), (t1, v1)) = (s[i - 1], s[i]);
+                        for (x, &t) in run.iter_mut().zip(&ts[u..end]) {
+                            *x += lerp32(v0[k], v1[k], lerpfactor32(t, t0, t1));
+                        }
+                    }
+                }
+            }
+            u = end;
+        }
+    }
+}
+
+/// The sums over `curves` (in order) of their channels `chans` at each position of `ts`.
+fn sum_over<const C: usize>(curves: &[ColorCurve], ts: &[f32], chans: [usize; C]) -> [Vec<f32>; C] {
+    let mut acc = [(); C].map(|_| vec![0.0f32; ts.len()]);
+    for c in curves {
+        c.add_to(ts, chans, &mut acc);
+    }
+    acc
+}
+
+impl ColorCurve {
     /// Resamples into `n` samples evenly spaced in transmittance (`makeFixedSample`).
     /// An empty curve gives 0; a single sample or a constant curve gives a constant
     /// (PVR indexes `samples[-1]` for a constant curve: that bug is not copied); a
@@ -168,31 +199,39 @@ impl ColorCurve {
 mod tests {
     use super::*;
 
+    /// Grey curves (summed in one channel) and coloured ones, with repeated positions
+    /// and an empty curve among them.
     #[test]
-    fn average_sweep_equals_interpolating_every_curve() {
+    fn average_equals_interpolating_every_curve() {
         let mut rng = crate::util::rand::Rand48::new(9);
-        let curves: Vec<ColorCurve> = (0..6)
-            .map(|_| {
-                let mut c = ColorCurve::default();
-                let mut t = 0.0f32;
-                for _ in 0..(3 + rng.nextf_range(0.0, 20.0) as usize) {
-                    t += rng.nextf_range(0.01, 1.0) as f32;
-                    c.add(t, [rng.nextf() as f32, 0.5, rng.nextf() as f32]);
+        for grey_curves in [false, true] {
+            let mut curves: Vec<ColorCurve> = (0..6)
+                .map(|_| {
+                    let mut c = ColorCurve::default();
+                    let mut t = 0.0f32;
+                    for _ in 0..(3 + rng.nextf_range(0.0, 20.0) as usize) {
+                        // Some steps repeat a position (a zero step).
+                        t += [0.0, 0.25, rng.nextf_range(0.01, 1.0) as f32][(rng.nextf() * 3.0) as usize];
+                        let v = rng.nextf() as f32;
+                        c.add(t, if grey_curves { [v; 3] } else { [v, 0.5, rng.nextf() as f32] });
+                    }
+                    c
+                })
+                .collect();
+            curves.insert(2, ColorCurve::default());
+            let avg = ColorCurve::average(&curves);
+            assert!(avg.samples.len() > 20);
+            for &(t, v) in &avg.samples {
+                let mut sum = [0.0f32; 3];
+                for c in &curves {
+                    let x = c.interpolate(t);
+                    for k in 0..3 {
+                        sum[k] += x[k];
+                    }
                 }
-                c
-            })
-            .collect();
-        let avg = ColorCurve::average(&curves);
-        for &(t, v) in &avg.samples {
-            let mut sum = [0.0f32; 3];
-            for c in &curves {
-                let x = c.interpolate(t);
-                for k in 0..3 {
-                    sum[k] += x[k];
-                }
+                let want = sum.map(|x| x / curves.len() as f32);
+                assert_eq!(v.map(f32::to_bits), want.map(f32::to_bits), "at {t} (grey {grey_curves})");
             }
-            let want = sum.map(|x| x / curves.len() as f32);
-            assert_eq!(v.map(f32::to_bits), want.map(f32::to_bits), "at {t}");
         }
     }
 
