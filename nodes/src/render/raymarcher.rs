@@ -87,11 +87,19 @@ pub struct DeepCurves {
 }
 
 impl DeepCurves {
-    pub fn start(ray: &RayState, t0: f64) -> Self {
+    /// Curves with room for about `steps` points (each point a step end), so that a
+    /// ray's curve does not grow by reallocation, copy after copy.
+    pub fn start(ray: &RayState, t0: f64, steps: impl Fn() -> f64) -> Self {
         let t0 = t0 as f32;
+        let room = || ((steps() as usize).saturating_add(2)).min(1 << 16);
+        let curve = |v: [f32; 3]| {
+            let mut samples = Vec::with_capacity(room());
+            samples.push((t0, v));
+            ColorCurve { samples }
+        };
         DeepCurves {
-            t: ray.deep_transmittance.then(|| ColorCurve { samples: vec![(t0, [1.0; 3])] }),
-            l: ray.deep_luminance.then(|| ColorCurve { samples: vec![(t0, [0.0; 3])] }),
+            t: ray.deep_transmittance.then(|| curve([1.0; 3])),
+            l: ray.deep_luminance.then(|| curve([0.0; 3])),
         }
     }
     #[inline]
@@ -563,7 +571,10 @@ impl UniformRaymarcher {
             (march.intervals(ray, volume), &[][..])
         };
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
-        let mut deep = DeepCurves::start(ray, first.t0);
+        let mut deep = DeepCurves::start(ray, first.t0, || {
+            let step = |iv: &Interval| if self.use_volume_step_length { iv.step * self.step_multiplier } else { self.step_length };
+            intervals.iter().map(|iv| ((iv.t1.min(ray.t_max) - iv.t0.max(ray.t_min)) / step(iv)).max(0.0)).sum()
+        });
         let sampler = BoundSampler::for_uniform(self.sampler, volume);
         light_rays.clear();
         if !ray.transmittance_only {

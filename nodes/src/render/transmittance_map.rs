@@ -128,7 +128,12 @@ impl MapSetup {
                 curves.push(tf);
             }
         }
-        let curve = if curves.is_empty() { ColorCurve::constant([1.0; 3]) } else { ColorCurve::average(&curves) };
+        // One ray's curve is its own average (taken, not copied).
+        let curve = match curves.len() {
+            0 => ColorCurve::constant([1.0; 3]),
+            1 => curves.pop().unwrap_or_default(),
+            _ => ColorCurve::average(&curves),
+        };
         match curve.fixed_sample(self.samples) {
             Ok(c) => (c, true),
             Err(c) => (c, false),

@@ -79,20 +79,19 @@ fn append_guide(data: &mut Vec<f32>, n: usize) -> bool {
     if !(span > 0.0 && scale.is_finite()) {
         return false;
     }
-    let mut guide = vec![0u8; n + 1];
-    let mut i = 0;
-    for (b, g) in guide.iter_mut().enumerate() {
-        while i < n && bucket(ts[i], ts[0], scale, n) < b {
+    data.push(scale);
+    // The n + 1 guide bytes, four to a word, written as they are found.
+    let (mut i, mut word) = (0, 0u32);
+    for b in 0..=n {
+        while i < n && bucket(data[i], data[0], scale, n) < b {
             i += 1;
         }
-        *g = i as u8;
+        word |= (i as u32) << (8 * (b % 4));
+        if b % 4 == 3 || b == n {
+            data.push(f32::from_bits(word));
+            word = 0;
+        }
     }
-    data.push(scale);
-    data.extend(guide.chunks(4).map(|c| {
-        let mut w = [0u8; 4];
-        w[..c.len()].copy_from_slice(c);
-        f32::from_bits(u32::from_le_bytes(w))
-    }));
     true
 }
 
