@@ -117,20 +117,44 @@ impl SlabMut<'_> {
     }
 }
 
-/// `n` zero voxels, written rather than allocated zeroed. Memory fresh from the system
-/// reads as the shared zero page until written, so accumulating into it (`SlabMut::add`
-/// reads first) takes a copy-on-write fault per page, and each of those interrupts the
-/// other threads to flush their TLBs. Written zeros fault pages in ready to write. Large
-/// buffers are written on all cores.
+/// `n` zero voxels.
+///
+/// Memory fresh from the system reads as the shared zero page until written, so
+/// accumulating into it (`SlabMut::add` reads first) takes a copy-on-write fault per page,
+/// and each of those interrupts the other threads to flush their TLBs. Small buffers (a
+/// sparse block) are written with zeros, which faults their pages in ready to write.
+/// Large ones (a dense buffer, mostly empty space as often as not) are left to fault in
+/// on use, in 2 MB pages where the kernel gives them: a copy-on-write fault per 2 MB,
+/// not per 4 KB, no memory for the untouched parts, and fewer TLB misses when the
+/// buffer is marched.
 fn zeroed(n: usize) -> Vec<V3f> {
-    const PAR: usize = 1 << 18;
-    if n < PAR {
+    const HUGE: usize = 2 << 20;
+    if n * std::mem::size_of::<V3f>() < 2 * HUGE {
         let mut v = Vec::with_capacity(n);
         v.resize(n, [0.0; 3]);
         return v;
     }
-    use rayon::iter::ParallelIterator;
-    rayon::iter::repeat_n([0.0f32; 3], n).collect()
+    let v = vec![[0.0f32; 3]; n];
+    advise_huge_pages(bytemuck::cast_slice(&v));
+    v
+}
+
+/// Asks for transparent huge pages over the 2 MB-aligned part of `bytes` (Linux; a hint
+/// the kernel may ignore, and a no-op elsewhere).
+fn advise_huge_pages(bytes: &[u8]) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let start = (bytes.as_ptr() as usize).next_multiple_of(HUGE);
+        let end = (bytes.as_ptr() as usize + bytes.len()) / HUGE * HUGE;
+        if end > start {
+            // SAFETY: the range lies inside `bytes`' allocation; MADV_HUGEPAGE changes
+            // how its pages are backed, never their contents.
+            unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE) };
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = bytes;
 }
 
 impl VoxelBuffer {
@@ -310,7 +334,7 @@ impl VoxelBuffer {
                 if bytes.len() != n * 12 {
                     return Err(format!("voxel data is {} bytes, resolution needs {}", bytes.len(), n * 12));
                 }
-                let mut data = vec![[0.0f32; 3]; n];
+                let mut data = zeroed(n);
                 bytemuck::cast_slice_mut::<V3f, u8>(&mut data).copy_from_slice(bytes);
                 Ok(VoxelBuffer { mapping, storage: Storage::Dense(data) })
             }
@@ -385,8 +409,8 @@ mod tests {
     use crate::util::rand::Rand48;
     use glam::DVec3;
 
-    /// Both ways of writing zeros (one thread below 2¹⁸ voxels, all cores above) give
-    /// exactly n zero voxels.
+    /// Both ways of making zeros (written below 4 MB, left to the kernel above, with
+    /// huge pages asked for) give exactly n zero voxels.
     #[test]
     fn zeroed_voxels_are_n_zeros() {
         for n in [0, 1, 4096, (1 << 18) - 1, 1 << 18, 3 << 18] {
