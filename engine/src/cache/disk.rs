@@ -12,6 +12,7 @@
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::time::{Duration, SystemTime};
 
 use memmap2::Mmap;
@@ -62,11 +63,15 @@ pub struct CacheStats {
 pub struct DiskCache {
     root: PathBuf,
     limit: u64,
+    /// The store's bytes when last listed, plus what this process has written since:
+    /// the store is listed once per process (and after each collection), not per write.
+    /// Other processes' writes show at the next listing.
+    size: Mutex<Option<u64>>,
 }
 
 impl DiskCache {
     pub fn open(root: &Path, limit_bytes: u64) -> Result<DiskCache, EntryError> {
-        let c = DiskCache { root: root.join("v1"), limit: limit_bytes };
+        let c = DiskCache { root: root.join("v1"), limit: limit_bytes, size: Mutex::new(None) };
         for d in [c.objects(), c.tmp()] {
             fs::create_dir_all(&d).map_err(|e| io_err(&d, e))?;
         }
@@ -121,7 +126,7 @@ impl DiskCache {
             .and_then(|_| w.write_all(sum.as_bytes()))
             .map_err(|e| io_err(&path, e))?;
         tmp.persist(&path).map_err(|e| io_err(&path, e.error))?;
-        self.enforce_limit();
+        self.enforce_limit((header.len() + payload.len() + sum.as_bytes().len()) as u64);
         Ok(())
     }
 
@@ -223,11 +228,18 @@ impl DiskCache {
         (n, freed)
     }
 
-    fn enforce_limit(&self) {
-        let total: u64 = self.entries().iter().map(|e| e.1).sum();
-        if total > self.limit {
+    /// Collects when the store, with the `written` bytes just added, is over the limit.
+    fn enforce_limit(&self, written: u64) {
+        let listed = || self.entries().iter().map(|e| e.1).sum::<u64>();
+        let mut size = self.size.lock().unwrap_or_else(|e| e.into_inner());
+        // A first listing already holds the entry just written.
+        let total = size.map_or_else(listed, |s| s + written);
+        *size = Some(if total > self.limit {
             self.gc(self.limit);
-        }
+            listed()
+        } else {
+            total
+        });
     }
 
     /// Removes every entry and temporary file.
@@ -441,5 +453,27 @@ mod tests {
         assert!(!c.contains(&a));
         assert!(c.contains(&b));
         assert_eq!(c.stats().entries, 1);
+    }
+
+    /// Writes keep the store within its limit, counting their own bytes between the
+    /// listings, and let the oldest entries go first.
+    #[test]
+    fn writes_keep_the_store_within_its_limit() {
+        let d = tempfile::tempdir().unwrap();
+        let probe = DiskCache::open(&d.path().join("probe"), u64::MAX).unwrap();
+        probe.write(&Key([9; 32]), "T", &[], &[0u8; 1000]).unwrap();
+        let entry = fs::metadata(probe.entry_path(&Key([9; 32]))).unwrap().len();
+        let c = DiskCache::open(&d.path().join("c"), 2 * entry + entry / 2).unwrap();
+        let old = SystemTime::now() - Duration::from_secs(1000);
+        for i in 0..5u8 {
+            let k = Key([i; 32]);
+            c.write(&k, "T", &[], &[0u8; 1000]).unwrap();
+            // Each entry older than the next, so collection order is write order.
+            let at = old + Duration::from_secs(10 * i as u64);
+            fs::File::options().write(true).open(c.entry_path(&k)).unwrap().set_modified(at).unwrap();
+            assert!(c.stats().bytes <= 2 * entry + entry / 2, "after write {i}");
+        }
+        let kept: Vec<u8> = (0..5u8).filter(|&i| c.contains(&Key([i; 32]))).collect();
+        assert_eq!(kept, vec![3, 4]);
     }
 }

@@ -572,7 +572,13 @@ impl UniformRaymarcher {
         };
         let Some(first) = intervals.first() else { return IntegrationResult::empty() };
         let mut deep = DeepCurves::start(ray, first.t0, || {
-            let step = |iv: &Interval| if self.use_volume_step_length { iv.step * self.step_multiplier } else { self.step_length };
+            let step = |iv: &Interval| {
+                if self.use_volume_step_length {
+                    iv.step * self.step_multiplier
+                } else {
+                    self.step_length
+                }
+            };
             intervals.iter().map(|iv| ((iv.t1.min(ray.t_max) - iv.t0.max(ray.t_min)) / step(iv)).max(0.0)).sum()
         });
         let sampler = BoundSampler::for_uniform(self.sampler, volume);
