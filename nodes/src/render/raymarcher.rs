@@ -91,7 +91,9 @@ impl DeepCurves {
     /// ray's curve does not grow by reallocation, copy after copy.
     pub fn start(ray: &RayState, t0: f64, steps: impl Fn() -> f64) -> Self {
         let t0 = t0 as f32;
-        let room = || ((steps() as usize).saturating_add(2)).min(1 << 16);
+        // At most 4096 points (64 KB, from the heap, not a mapping of its own): a ray
+        // ending early does not pay for the length it might have had.
+        let room = || ((steps() as usize).saturating_add(2)).min(1 << 12);
         let curve = |v: [f32; 3]| {
             let mut samples = Vec::with_capacity(room());
             samples.push((t0, v));
