@@ -6,6 +6,9 @@ use crate::data::{value_addr, Value};
 use crate::key::Key;
 
 /// Writes a payload. Bulk data goes through [`Encoder::raw`] as one copy.
+/// Bytes per independently compressed chunk of [`Encoder::compressed`].
+pub const CHUNK: usize = 1 << 20;
+
 pub struct Encoder<'a> {
     pub(crate) bytes: Vec<u8>,
     pub(crate) refs: Vec<Key>,
@@ -62,6 +65,20 @@ impl<'a> Encoder<'a> {
     }
     pub fn raw(&mut self, data: &[u8]) {
         self.bytes.extend_from_slice(data);
+    }
+    /// Appends bulk data LZ4-compressed, in chunks of [`CHUNK`] compressed on all cores.
+    /// Voxel buffers and images are mostly empty space: a sixteenth of the bytes to hash
+    /// and read back. Read back with [`Decoder::compressed_into`].
+    pub fn compressed(&mut self, data: &[u8]) {
+        use rayon::prelude::*;
+        let chunks: Vec<Vec<u8>> = data.par_chunks(CHUNK).map(lz4_flex::block::compress).collect();
+        self.u64(data.len() as u64);
+        for c in &chunks {
+            self.u64(c.len() as u64);
+        }
+        for c in &chunks {
+            self.raw(c);
+        }
     }
     /// Writes a reference to `value`, which must be one of the node's inputs.
     pub fn put_ref(&mut self, value: &Value) {
@@ -137,6 +154,26 @@ impl<'a> Decoder<'a> {
         }
         self.bytes(n)
     }
+    /// Reads a block written by [`Encoder::compressed`] into `out`, which must be its
+    /// size; chunks are decompressed on all cores.
+    pub fn compressed_into(&mut self, out: &mut [u8]) -> Result<(), String> {
+        use rayon::prelude::*;
+        let n = self.u64()? as usize;
+        if n != out.len() {
+            return Err(format!("compressed data holds {n} bytes, {} expected", out.len()));
+        }
+        let lens: Vec<usize> =
+            (0..n.div_ceil(CHUNK)).map(|_| self.u64().map(|l| l as usize)).collect::<Result<_, _>>()?;
+        let mut inputs = Vec::with_capacity(lens.len());
+        for &l in &lens {
+            inputs.push(self.bytes(l)?);
+        }
+        out.par_chunks_mut(CHUNK).zip(inputs).try_for_each(|(o, i)| match lz4_flex::block::decompress_into(i, o) {
+            Ok(m) if m == o.len() => Ok(()),
+            Ok(m) => Err(format!("a compressed chunk holds {m} bytes, {} expected", o.len())),
+            Err(e) => Err(format!("corrupt compressed chunk: {e}")),
+        })
+    }
     pub fn get_ref(&mut self) -> Result<Value, String> {
         let i = self.u32()? as usize;
         self.refs.get(i).cloned().ok_or_else(|| format!("reference {i} out of range"))
@@ -147,5 +184,34 @@ impl<'a> Decoder<'a> {
         } else {
             Err(format!("{} trailing bytes in payload", self.data.len() - self.pos))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Several chunks (the last a partial one) read back exactly; a wrong size and a
+    /// truncated block are errors, and a damaged chunk does not panic (the entry's
+    /// checksum is what catches damage).
+    #[test]
+    fn compressed_blocks_round_trip_and_reject_damage() {
+        let data: Vec<u8> = (0..(2 * CHUNK + 12345)).map(|i| if i % 7 == 0 { (i % 251) as u8 } else { 0 }).collect();
+        let mut enc = Encoder::standalone();
+        enc.compressed(&data);
+        enc.u32(7);
+        let bytes = enc.into_bytes();
+        assert!(bytes.len() < data.len() / 2);
+        let mut out = vec![1u8; data.len()];
+        let mut dec = Decoder::new(&bytes, vec![]);
+        dec.compressed_into(&mut out).unwrap();
+        assert_eq!(dec.u32().unwrap(), 7);
+        assert!(out == data);
+        assert!(Decoder::new(&bytes, vec![]).compressed_into(&mut vec![0u8; data.len() - 1]).is_err());
+        assert!(Decoder::new(&bytes[..bytes.len() / 2], vec![]).compressed_into(&mut out).is_err());
+        let mut damaged = bytes.clone();
+        let at = 8 + 3 * 8 + 5;
+        damaged[at] ^= 0xff;
+        let _ = Decoder::new(&damaged, vec![]).compressed_into(&mut out);
     }
 }

@@ -298,44 +298,53 @@ impl VoxelBuffer {
         }
     }
 
+    /// Layout 4: the voxels LZ4-compressed (a dense buffer in chunks, a sparse one block
+    /// by block, each decompressed straight into its place). Layout 3 (raw) still reads.
     pub fn encode_into(&self, enc: &mut Encoder) {
-        enc.u32(3); // layout version
+        enc.u32(4); // layout version
         self.mapping.encode_into(enc);
         match &self.storage {
             Storage::Dense(d) => {
                 enc.u8(0);
-                enc.raw_aligned(bytemuck::cast_slice(d));
+                enc.compressed(bytemuck::cast_slice(d));
             }
             Storage::Sparse(b) => {
                 enc.u8(1);
                 enc.u32(b.order);
                 let present: Vec<u8> = b.blocks.iter().map(|x| x.is_some() as u8).collect();
                 enc.raw_aligned(&present);
-                let mut data: Vec<V3f> = Vec::with_capacity(b.allocated() << (3 * b.order));
                 for block in b.blocks.iter().flatten() {
-                    data.extend_from_slice(block);
+                    enc.compressed(bytemuck::cast_slice(block));
                 }
-                enc.raw_aligned(bytemuck::cast_slice(&data));
             }
         }
     }
 
     pub fn decode_from(dec: &mut Decoder) -> Result<VoxelBuffer, String> {
         let layout = dec.u32()?;
-        if layout != 3 {
+        if !(3..=4).contains(&layout) {
             return Err(format!("unknown buffer layout {layout}"));
         }
+        // Voxels into `out`: decompressed (layout 4) or copied (layout 3).
+        let fill = |dec: &mut Decoder, out: &mut [V3f]| -> Result<(), String> {
+            let out = bytemuck::cast_slice_mut::<V3f, u8>(out);
+            if layout == 4 {
+                return dec.compressed_into(out);
+            }
+            let bytes = dec.raw_aligned()?;
+            if bytes.len() != out.len() {
+                return Err(format!("voxel data is {} bytes, {} expected", bytes.len(), out.len()));
+            }
+            out.copy_from_slice(bytes);
+            Ok(())
+        };
         let mapping = Mapping::decode_from(dec)?;
         let res = mapping.res;
         let n = res.iter().try_fold(1usize, |a, &r| a.checked_mul(r)).ok_or("resolution overflows")?;
         match dec.u8()? {
             0 => {
-                let bytes = dec.raw_aligned()?;
-                if bytes.len() != n * 12 {
-                    return Err(format!("voxel data is {} bytes, resolution needs {}", bytes.len(), n * 12));
-                }
                 let mut data = zeroed(n);
-                bytemuck::cast_slice_mut::<V3f, u8>(&mut data).copy_from_slice(bytes);
+                fill(dec, &mut data)?;
                 Ok(VoxelBuffer { mapping, storage: Storage::Dense(data) })
             }
             1 => {
@@ -348,18 +357,20 @@ impl VoxelBuffer {
                 if present.len() != blocks.blocks.len() {
                     return Err("block table does not match the resolution".into());
                 }
-                let bytes = dec.raw_aligned()?;
                 let per = 1usize << (3 * order);
-                let count = present.iter().filter(|&&p| p == 1).count();
-                if bytes.len() != count * per * 12 {
-                    return Err("sparse voxel data does not match its block table".into());
-                }
-                let mut chunks = bytes.chunks_exact(per * 12);
-                for (slot, &p) in blocks.blocks.iter_mut().zip(present) {
-                    if p == 1 {
-                        let mut block = vec![[0.0f32; 3]; per].into_boxed_slice();
-                        bytemuck::cast_slice_mut::<V3f, u8>(&mut block)
-                            .copy_from_slice(chunks.next().ok_or("missing block")?);
+                if layout == 3 {
+                    // One run of every block's voxels, in block order.
+                    let count = present.iter().filter(|&&p| p == 1).count();
+                    let mut all = vec![[0.0f32; 3]; count * per];
+                    fill(dec, &mut all)?;
+                    let mut chunks = all.chunks_exact(per);
+                    for (slot, _) in blocks.blocks.iter_mut().zip(present).filter(|(_, &p)| p == 1) {
+                        *slot = chunks.next().map(Box::from);
+                    }
+                } else {
+                    for (slot, _) in blocks.blocks.iter_mut().zip(present).filter(|(_, &p)| p == 1) {
+                        let mut block = zeroed(per).into_boxed_slice();
+                        fill(dec, &mut block)?;
                         *slot = Some(block);
                     }
                 }
@@ -452,6 +463,51 @@ mod tests {
             assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap(), b);
             assert!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes[..bytes.len() - 4], vec![])).is_err());
         }
+    }
+
+    /// Buffers written before compression (layout 3: raw voxels, a sparse buffer's blocks
+    /// in one run) still read, in cache entries and buffer files alike.
+    #[test]
+    fn raw_layout_3_still_decodes() {
+        for sparse in [None, Some(8)] {
+            let m = mapping([19, 24, 5]);
+            let mut b = match sparse {
+                None => VoxelBuffer::dense(m),
+                Some(bs) => VoxelBuffer::sparse(m, bs),
+            };
+            random_writes(&mut b, 2);
+            let mut enc = Encoder::standalone();
+            enc.u32(3);
+            b.mapping.encode_into(&mut enc);
+            match &b.storage {
+                Storage::Dense(d) => {
+                    enc.u8(0);
+                    enc.raw_aligned(bytemuck::cast_slice(d));
+                }
+                Storage::Sparse(s) => {
+                    enc.u8(1);
+                    enc.u32(s.order);
+                    enc.raw_aligned(&s.blocks.iter().map(|x| x.is_some() as u8).collect::<Vec<u8>>());
+                    let all: Vec<V3f> = s.blocks.iter().flatten().flat_map(|x| x.iter().copied()).collect();
+                    enc.raw_aligned(bytemuck::cast_slice(&all));
+                }
+            }
+            let bytes = enc.into_bytes();
+            assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap(), b);
+        }
+    }
+
+    /// Empty space compresses: a mostly empty dense buffer takes a small fraction of its
+    /// size.
+    #[test]
+    fn empty_space_compresses() {
+        let mut b = VoxelBuffer::dense(mapping([64, 64, 64]));
+        random_writes(&mut b, 3);
+        let mut enc = Encoder::standalone();
+        b.encode_into(&mut enc);
+        let bytes = enc.into_bytes();
+        assert!(bytes.len() < 64 * 64 * 64 * 12 / 20, "{} bytes", bytes.len());
+        assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap(), b);
     }
 
     #[test]

@@ -62,7 +62,7 @@ impl Data for Image {
     fn encode(&self, enc: &mut Encoder) -> bool {
         enc.u64(self.width as u64);
         enc.u64(self.height as u64);
-        enc.raw_aligned(bytemuck::cast_slice(&self.rgba));
+        enc.compressed(bytemuck::cast_slice(&self.rgba));
         for d in [&self.deep_t, &self.deep_l] {
             match d {
                 Some(d) => {
@@ -78,12 +78,9 @@ impl Data for Image {
 
 fn decode_image(dec: &mut Decoder) -> Result<Image, String> {
     let (w, h) = (dec.u64()? as usize, dec.u64()? as usize);
-    let bytes = dec.raw_aligned()?;
-    if w.checked_mul(h).and_then(|n| n.checked_mul(16)) != Some(bytes.len()) {
-        return Err("image data does not match its size".into());
-    }
-    let mut rgba = vec![[0.0f32; 4]; w * h];
-    bytemuck::cast_slice_mut::<[f32; 4], u8>(&mut rgba).copy_from_slice(bytes);
+    let n = w.checked_mul(h).filter(|&n| n <= 1 << 30).ok_or("implausible image size")?;
+    let mut rgba = vec![[0.0f32; 4]; n];
+    dec.compressed_into(bytemuck::cast_slice_mut(&mut rgba))?;
     let mut deep = [None, None];
     for d in deep.iter_mut() {
         if dec.u8()? == 1 {
@@ -101,7 +98,8 @@ impl NodeType for RenderNode {
         NodeDecl {
             type_name: "Render",
             doc: "Renders the volume through the camera with the lights (PVR 11). Disk-cached.",
-            version: 1,
+            // 2: images are cached LZ4-compressed (entries of 1 are not read).
+            version: 2,
             inputs: vec![
                 PortSpec::one("camera", "Camera", "render camera"),
                 PortSpec::one("volume", "Volume", "the scene volume"),
