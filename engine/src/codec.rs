@@ -157,14 +157,30 @@ impl<'a> Decoder<'a> {
     /// Reads a block written by [`Encoder::compressed`] into `out`, which must be its
     /// size; chunks are decompressed on all cores.
     pub fn compressed_into(&mut self, out: &mut [u8]) -> Result<(), String> {
-        use rayon::prelude::*;
         let n = self.u64()? as usize;
         if n != out.len() {
             return Err(format!("compressed data holds {n} bytes, {} expected", out.len()));
         }
-        let lens: Vec<usize> =
-            (0..n.div_ceil(CHUNK)).map(|_| self.u64().map(|l| l as usize)).collect::<Result<_, _>>()?;
-        let mut inputs = Vec::with_capacity(lens.len());
+        self.chunks_into(out)
+    }
+
+    /// Reads a block written by [`Encoder::compressed`] of any size.
+    pub fn compressed_vec(&mut self) -> Result<Vec<u8>, String> {
+        let n = self.u64()? as usize;
+        // LZ4 expands at most 255-fold: a larger size is damage, not an allocation to try.
+        if n / 255 > self.data.len() - self.pos + 8 * n.div_ceil(CHUNK) {
+            return Err(format!("implausible compressed size {n}"));
+        }
+        let mut out = vec![0u8; n];
+        self.chunks_into(&mut out)?;
+        Ok(out)
+    }
+
+    fn chunks_into(&mut self, out: &mut [u8]) -> Result<(), String> {
+        use rayon::prelude::*;
+        let chunks = out.len().div_ceil(CHUNK);
+        let lens: Vec<usize> = (0..chunks).map(|_| self.u64().map(|l| l as usize)).collect::<Result<_, _>>()?;
+        let mut inputs = Vec::with_capacity(chunks);
         for &l in &lens {
             inputs.push(self.bytes(l)?);
         }

@@ -31,10 +31,18 @@ impl DeepImage {
         self.pixels.iter().map(|p| p.samples.len() * 16).sum::<usize>() + self.pixels.len() * 24
     }
 
+    /// The size, then the pixels LZ4-compressed (pixels the volume misses are constant
+    /// curves, which compress to almost nothing).
     pub fn encode_into(&self, enc: &mut Encoder) {
         for d in [self.width, self.height, self.num_samples] {
             enc.u64(d as u64);
         }
+        let mut px = Encoder::standalone();
+        self.encode_pixels(&mut px);
+        enc.compressed(&px.into_bytes());
+    }
+
+    fn encode_pixels(&self, enc: &mut Encoder) {
         for p in &self.pixels {
             enc.u32(p.samples.len() as u32);
             for (t, v) in &p.samples {
@@ -49,6 +57,8 @@ impl DeepImage {
     pub fn decode_from(dec: &mut Decoder) -> Result<DeepImage, String> {
         let (w, h, n) = (dec.u64()? as usize, dec.u64()? as usize, dec.u64()? as usize);
         let count = w.checked_mul(h).filter(|c| *c <= 1 << 28).ok_or("implausible deep image size")?;
+        let bytes = dec.compressed_vec()?;
+        let dec = &mut Decoder::new(&bytes, vec![]);
         let mut pixels = Vec::with_capacity(count);
         for _ in 0..count {
             let k = dec.u32()? as usize;
@@ -58,6 +68,7 @@ impl DeepImage {
             }
             pixels.push(ColorCurve { samples });
         }
+        dec.finish()?;
         Ok(DeepImage { width: w, height: h, num_samples: n, pixels })
     }
 }
@@ -89,10 +100,18 @@ impl LookupDeepImage {
         self.pixels.iter().map(LookupCurve::len).sum::<usize>() as f64 / self.pixels.len().max(1) as f64
     }
 
+    /// The size, then the pixels LZ4-compressed (pixels the volume misses are constant
+    /// curves, which compress to almost nothing).
     pub fn encode_into(&self, enc: &mut Encoder) {
         for d in [self.width, self.height, self.num_samples] {
             enc.u64(d as u64);
         }
+        let mut px = Encoder::standalone();
+        self.encode_pixels(&mut px);
+        enc.compressed(&px.into_bytes());
+    }
+
+    fn encode_pixels(&self, enc: &mut Encoder) {
         for p in &self.pixels {
             let n = p.len();
             enc.u32(n as u32 | if p.is_grey() { GREY } else { 0 });
@@ -112,6 +131,8 @@ impl LookupDeepImage {
     pub fn decode_from(dec: &mut Decoder) -> Result<LookupDeepImage, String> {
         let (width, height, num_samples) = (dec.u64()? as usize, dec.u64()? as usize, dec.u64()? as usize);
         let count = width.checked_mul(height).filter(|c| *c <= 1 << 28).ok_or("implausible deep image size")?;
+        let bytes = dec.compressed_vec()?;
+        let dec = &mut Decoder::new(&bytes, vec![]);
         let mut pixels = Vec::with_capacity(count);
         for _ in 0..count {
             let head = dec.u32()?;
@@ -124,6 +145,7 @@ impl LookupDeepImage {
             data.extend(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])));
             pixels.push(LookupCurve::from_parts(data, n, grey));
         }
+        dec.finish()?;
         Ok(LookupDeepImage { width, height, num_samples, pixels })
     }
 }
@@ -212,7 +234,9 @@ mod tests {
         let mut e = Encoder::standalone();
         l.encode_into(&mut e);
         let b = e.into_bytes();
-        assert_eq!(b.len(), 24 + 4 * 4 + 2 * 4 * 2 + 2 * 4 * 4);
+        let mut px = Encoder::standalone();
+        l.encode_pixels(&mut px);
+        assert_eq!(px.into_bytes().len(), 4 * 4 + 2 * 4 * 2 + 2 * 4 * 4);
         let back = LookupDeepImage::decode_from(&mut Decoder::new(&b, vec![])).unwrap();
         assert_eq!(back, l);
         for (x, y, z) in [(0.0, 0.0, 1.5), (0.5, 0.5, 1.5), (1.0, 1.0, 0.5), (0.75, 1.0, 2.5), (0.2, 0.9, 1.0)] {

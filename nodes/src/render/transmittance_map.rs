@@ -237,8 +237,8 @@ impl NodeType for TransmittanceMapNode {
         NodeDecl {
             type_name: "TransmittanceMap",
             doc: "Renders a deep transmittance map from the light's shadow camera (PVR 15.7). Disk-cached.",
-            // 2: grey pixels encoded with one value per sample.
-            version: 2,
+            // 2: grey pixels encoded with one value per sample. 3: LZ4-compressed.
+            version: 3,
             inputs: map_inputs(),
             output: "DeepImage",
             params: map_params(),
