@@ -10,6 +10,7 @@
 use pvr_engine::{Data, Decoder, Encoder};
 
 use super::mapping::Mapping;
+use crate::util::zeroed::zeroed;
 
 pub type V3f = [f32; 3];
 
@@ -115,46 +116,6 @@ impl SlabMut<'_> {
             SlabMut::Sparse { res, j0, order, .. } => (*j0, (*j0 + (1 << order) - 1).min(res[1] - 1)),
         }
     }
-}
-
-/// `n` zero voxels.
-///
-/// Memory fresh from the system reads as the shared zero page until written, so
-/// accumulating into it (`SlabMut::add` reads first) takes a copy-on-write fault per page,
-/// and each of those interrupts the other threads to flush their TLBs. Small buffers (a
-/// sparse block) are written with zeros, which faults their pages in ready to write.
-/// Large ones (a dense buffer, mostly empty space as often as not) are left to fault in
-/// on use, in 2 MB pages where the kernel gives them: a copy-on-write fault per 2 MB,
-/// not per 4 KB, no memory for the untouched parts, and fewer TLB misses when the
-/// buffer is marched.
-fn zeroed(n: usize) -> Vec<V3f> {
-    const HUGE: usize = 2 << 20;
-    if n * std::mem::size_of::<V3f>() < 2 * HUGE {
-        let mut v = Vec::with_capacity(n);
-        v.resize(n, [0.0; 3]);
-        return v;
-    }
-    let v = vec![[0.0f32; 3]; n];
-    advise_huge_pages(bytemuck::cast_slice(&v));
-    v
-}
-
-/// Asks for transparent huge pages over the 2 MB-aligned part of `bytes` (Linux; a hint
-/// the kernel may ignore, and a no-op elsewhere).
-fn advise_huge_pages(bytes: &[u8]) {
-    #[cfg(target_os = "linux")]
-    {
-        const HUGE: usize = 2 << 20;
-        let start = (bytes.as_ptr() as usize).next_multiple_of(HUGE);
-        let end = (bytes.as_ptr() as usize + bytes.len()) / HUGE * HUGE;
-        if end > start {
-            // SAFETY: the range lies inside `bytes`' allocation; MADV_HUGEPAGE changes
-            // how its pages are backed, never their contents.
-            unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE) };
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    let _ = bytes;
 }
 
 impl VoxelBuffer {
@@ -419,17 +380,6 @@ mod tests {
     use crate::util::bbox::BBox;
     use crate::util::rand::Rand48;
     use glam::DVec3;
-
-    /// Both ways of making zeros (written below 4 MB, left to the kernel above, with
-    /// huge pages asked for) give exactly n zero voxels.
-    #[test]
-    fn zeroed_voxels_are_n_zeros() {
-        for n in [0, 1, 4096, (1 << 18) - 1, 1 << 18, 3 << 18] {
-            let v = zeroed(n);
-            assert_eq!(v.len(), n);
-            assert!(v.iter().all(|x| x.map(f32::to_bits) == [0; 3]), "n = {n}");
-        }
-    }
 
     fn mapping(res: [usize; 3]) -> Mapping {
         Mapping::from_bounds(&BBox { min: DVec3::splat(-1.5), max: DVec3::new(2.0, 1.0, 0.3) }, res)

@@ -79,7 +79,7 @@ impl Data for Image {
 fn decode_image(dec: &mut Decoder) -> Result<Image, String> {
     let (w, h) = (dec.u64()? as usize, dec.u64()? as usize);
     let n = w.checked_mul(h).filter(|&n| n <= 1 << 30).ok_or("implausible image size")?;
-    let mut rgba = vec![[0.0f32; 4]; n];
+    let mut rgba = crate::util::zeroed::zeroed::<[f32; 4]>(n);
     dec.compressed_into(bytemuck::cast_slice_mut(&mut rgba))?;
     let mut deep = [None, None];
     for d in deep.iter_mut() {

@@ -1,4 +1,4 @@
-//! Shared math: Imath-compatible helpers, random streams, curves, boxes.
+//! Shared math: Imath-compatible helpers, random streams, curves, boxes; zeroed bulk memory.
 
 pub mod bbox;
 pub mod curve;
@@ -6,3 +6,4 @@ pub mod lookup_curve;
 pub mod math;
 pub mod rand;
 pub mod reference;
+pub mod zeroed;
