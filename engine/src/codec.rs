@@ -9,6 +9,38 @@ use crate::key::Key;
 /// Bytes per independently compressed chunk of [`Encoder::compressed`].
 pub const CHUNK: usize = 1 << 20;
 
+/// A compressed block's chunks, borrowed from the payload ([`Decoder::compressed`]).
+pub struct Compressed<'a> {
+    len: usize,
+    chunks: Vec<&'a [u8]>,
+}
+
+impl Compressed<'_> {
+    /// The decompressed size in bytes.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Decompresses into `out`, which must be `len()` bytes; chunks on all cores.
+    pub fn decompress_into(&self, out: &mut [u8]) -> Result<(), String> {
+        use rayon::prelude::*;
+        if self.len != out.len() {
+            return Err(format!("compressed data holds {} bytes, {} expected", self.len, out.len()));
+        }
+        out.par_chunks_mut(CHUNK).zip(&self.chunks).try_for_each(|(o, i)| {
+            match lz4_flex::block::decompress_into(i, o) {
+                Ok(m) if m == o.len() => Ok(()),
+                Ok(m) => Err(format!("a compressed chunk holds {m} bytes, {} expected", o.len())),
+                Err(e) => Err(format!("corrupt compressed chunk: {e}")),
+            }
+        })
+    }
+}
+
 pub struct Encoder<'a> {
     pub(crate) bytes: Vec<u8>,
     pub(crate) refs: Vec<Key>,
@@ -157,38 +189,33 @@ impl<'a> Decoder<'a> {
     /// Reads a block written by [`Encoder::compressed`] into `out`, which must be its
     /// size; chunks are decompressed on all cores.
     pub fn compressed_into(&mut self, out: &mut [u8]) -> Result<(), String> {
-        let n = self.u64()? as usize;
-        if n != out.len() {
-            return Err(format!("compressed data holds {n} bytes, {} expected", out.len()));
-        }
-        self.chunks_into(out)
+        self.compressed()?.decompress_into(out)
     }
 
     /// Reads a block written by [`Encoder::compressed`] of any size.
     pub fn compressed_vec(&mut self) -> Result<Vec<u8>, String> {
-        let n = self.u64()? as usize;
+        let c = self.compressed()?;
         // LZ4 expands at most 255-fold: a larger size is damage, not an allocation to try.
-        if n / 255 > self.data.len() - self.pos + 8 * n.div_ceil(CHUNK) {
-            return Err(format!("implausible compressed size {n}"));
+        if c.len / 255 > c.chunks.iter().map(|x| x.len()).sum::<usize>() + 8 * c.chunks.len() {
+            return Err(format!("implausible compressed size {}", c.len));
         }
-        let mut out = vec![0u8; n];
-        self.chunks_into(&mut out)?;
+        let mut out = vec![0u8; c.len];
+        c.decompress_into(&mut out)?;
         Ok(out)
     }
 
-    fn chunks_into(&mut self, out: &mut [u8]) -> Result<(), String> {
-        use rayon::prelude::*;
-        let chunks = out.len().div_ceil(CHUNK);
-        let lens: Vec<usize> = (0..chunks).map(|_| self.u64().map(|l| l as usize)).collect::<Result<_, _>>()?;
-        let mut inputs = Vec::with_capacity(chunks);
-        for &l in &lens {
-            inputs.push(self.bytes(l)?);
+    /// A block written by [`Encoder::compressed`], read but not yet decompressed (so that
+    /// several can be decompressed at once).
+    pub fn compressed(&mut self) -> Result<Compressed<'a>, String> {
+        let len = self.u64()? as usize;
+        let n = len.div_ceil(CHUNK);
+        // Each chunk has an 8-byte length: more chunks than that is damage.
+        if n > (self.data.len() - self.pos) / 8 {
+            return Err(format!("truncated payload: {n} compressed chunks at offset {}", self.pos));
         }
-        out.par_chunks_mut(CHUNK).zip(inputs).try_for_each(|(o, i)| match lz4_flex::block::decompress_into(i, o) {
-            Ok(m) if m == o.len() => Ok(()),
-            Ok(m) => Err(format!("a compressed chunk holds {m} bytes, {} expected", o.len())),
-            Err(e) => Err(format!("corrupt compressed chunk: {e}")),
-        })
+        let lens: Vec<usize> = (0..n).map(|_| self.u64().map(|l| l as usize)).collect::<Result<_, _>>()?;
+        let chunks = lens.iter().map(|&l| self.bytes(l)).collect::<Result<_, _>>()?;
+        Ok(Compressed { len, chunks })
     }
     pub fn get_ref(&mut self) -> Result<Value, String> {
         let i = self.u32()? as usize;

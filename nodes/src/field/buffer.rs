@@ -8,6 +8,7 @@
 //! serialisation).
 
 use pvr_engine::{Data, Decoder, Encoder};
+use rayon::prelude::*;
 
 use super::mapping::Mapping;
 use crate::util::zeroed::zeroed;
@@ -329,11 +330,17 @@ impl VoxelBuffer {
                         *slot = chunks.next().map(Box::from);
                     }
                 } else {
+                    // Blocks read in order, then decompressed on all cores.
+                    let mut parts = Vec::new();
                     for (slot, _) in blocks.blocks.iter_mut().zip(present).filter(|(_, &p)| p == 1) {
-                        let mut block = zeroed(per).into_boxed_slice();
-                        fill(dec, &mut block)?;
-                        *slot = Some(block);
+                        parts.push((slot, dec.compressed()?));
                     }
+                    parts.into_par_iter().try_for_each(|(slot, c)| {
+                        let mut block = zeroed::<V3f>(per).into_boxed_slice();
+                        c.decompress_into(bytemuck::cast_slice_mut(&mut block))?;
+                        *slot = Some(block);
+                        Ok::<(), String>(())
+                    })?;
                 }
                 Ok(VoxelBuffer { mapping, storage: Storage::Sparse(blocks) })
             }
