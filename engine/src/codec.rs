@@ -256,5 +256,13 @@ mod tests {
         let at = 8 + 3 * 8 + 5;
         damaged[at] ^= 0xff;
         let _ = Decoder::new(&damaged, vec![]).compressed_into(&mut out);
+        // A damaged size asks for more chunks than the payload could hold: an error, not
+        // an allocation attempt.
+        let mut huge = Encoder::standalone();
+        huge.u64(1 << 60);
+        huge.u64(3);
+        let huge = huge.into_bytes();
+        assert!(Decoder::new(&huge, vec![]).compressed().is_err());
+        assert!(Decoder::new(&huge, vec![]).compressed_vec().is_err());
     }
 }
