@@ -401,22 +401,27 @@ impl LumSink for PerLight<'_> {
     }
 }
 
+/// Lights per `phase_at_each` call.
+const LIGHT_BATCH: usize = 16;
+
 /// Adds each light's single scattering `σs·p·L·T` to the sample, in light order. Lights
-/// go in batches of 16 so that one `phase_at_each` call serves a batch (composites weigh
-/// their children once per sample, not once per light). Up to four lights make one
-/// batch of four: the same single batch, without zeroing room for sixteen per sample.
+/// go in batches of `LIGHT_BATCH` so that one `phase_at_each` call serves a batch
+/// (composites weigh their children once per sample, not once per light). Up to four
+/// lights are the same single batch in arrays of four (or one), not zeroing room for
+/// sixteen at every sample.
 #[inline]
 fn in_scatter<S: LumSink>(sink: &mut S, ss: [f32; 3], at: At, volume: &dyn Volume, lights: &[Arc<Light>]) {
     match lights.len() {
         0 => {}
         1 => in_scatter_by::<1, S>(sink, ss, at, volume, lights),
         2..=4 => in_scatter_by::<4, S>(sink, ss, at, volume, lights),
-        _ => in_scatter_by::<16, S>(sink, ss, at, volume, lights),
+        _ => in_scatter_by::<LIGHT_BATCH, S>(sink, ss, at, volume, lights),
     }
 }
 
+/// `in_scatter` with per-batch arrays of `ROOM` lights (at least each batch's count).
 #[inline]
-fn in_scatter_by<const BATCH: usize, S: LumSink>(
+fn in_scatter_by<const ROOM: usize, S: LumSink>(
     sink: &mut S,
     ss: [f32; 3],
     at: At,
@@ -427,11 +432,12 @@ fn in_scatter_by<const BATCH: usize, S: LumSink>(
     let wo = -ray.dir;
     let light_rays = bound.map_or(&[][..], |b| b.lights);
     let sampler = bound.and_then(|b| b.volume.as_ref());
-    for (b, batch) in lights.chunks(16).enumerate() {
-        let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); BATCH], [0.0f32; BATCH], [0.0f32; BATCH]);
+    for (b, batch) in lights.chunks(LIGHT_BATCH).enumerate() {
+        debug_assert!(batch.len() <= ROOM);
+        let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); ROOM], [0.0f32; ROOM], [0.0f32; ROOM]);
         for (j, light) in batch.iter().enumerate() {
             let light_p = light.position_for(ws_p);
-            seen[j] = light.sample_and_occlusion(light_rays.get(b * 16 + j), t, ws_p, light_p, ray);
+            seen[j] = light.sample_and_occlusion(light_rays.get(b * LIGHT_BATCH + j), t, ws_p, light_p, ray);
             cos[j] = (ws_p - light_p).normalize_or_zero().dot(wo) as f32;
         }
         let n = batch.len();
@@ -440,7 +446,7 @@ fn in_scatter_by<const BATCH: usize, S: LumSink>(
             None => volume.phase_at_each(ws_p, ray.time, &cos[..n], &mut phase[..n]),
         }
         for (j, ((ls, tr), p)) in seen[..n].iter().zip(&phase[..n]).enumerate() {
-            sink.light(b * 16 + j, [0, 1, 2].map(|c| ss[c] * p * ls[c] * tr[c]));
+            sink.light(b * LIGHT_BATCH + j, [0, 1, 2].map(|c| ss[c] * p * ls[c] * tr[c]));
         }
     }
 }
@@ -784,6 +790,45 @@ mod tests {
         }
         fn info(&self) -> Vec<String> {
             vec![]
+        }
+    }
+
+    /// In-scattering from any number of lights (one, a batch of four, one batch of
+    /// sixteen and more than one) is each light's σs·p·L·T added in light order.
+    #[test]
+    fn in_scatter_adds_every_light_in_order() {
+        use crate::render::light::NullOccluder;
+        let v = Slab { sigma: 0.5, emission: 0.0, step: 0.1 };
+        let ray = RayState::primary(DVec3::new(0.1, -0.2, -5.0), DVec3::new(0.05, 0.02, 1.0).normalize(), 0.0);
+        let (t, ss) = (5.3, [0.7, 0.5, 0.25]);
+        let ws_p = ray.at(t);
+        for n in [0usize, 1, 3, 4, 5, 16, 17, 40] {
+            let lights: Vec<Arc<Light>> = (0..n)
+                .map(|i| {
+                    Arc::new(Light {
+                        kind: "PointLight",
+                        position: DVec3::new(3.0 * (i as f64).sin(), 2.0 + i as f64 * 0.1, -3.0 + 0.2 * i as f64),
+                        cone: None,
+                        intensity: [1.0 + i as f32, 0.5, 0.25 * i as f32],
+                        falloff: true,
+                        direction: None,
+                        occluder: Arc::new(NullOccluder),
+                    })
+                })
+                .collect();
+            let mut sink = Summed::default();
+            sink.begin([0.0; 3]);
+            in_scatter(&mut sink, ss, At { ray: &ray, t, ws_p, bound: None }, &v, &lights);
+            let mut want = [0.0f32; 3];
+            for l in &lights {
+                let light_p = l.position_for(ws_p);
+                let (ls, tr) = l.sample_and_occlusion(None, t, ws_p, light_p, &ray);
+                let p = v.phase_at(ws_p, 0.0, (ws_p - light_p).normalize_or_zero().dot(-ray.dir) as f32);
+                for c in 0..3 {
+                    want[c] += ss[c] * p * ls[c] * tr[c];
+                }
+            }
+            assert_eq!(sink.sample.map(f32::to_bits), want.map(f32::to_bits), "{n} lights");
         }
     }
 
