@@ -5,7 +5,6 @@
 use crate::data::{value_addr, Value};
 use crate::key::Key;
 
-/// Writes a payload. Bulk data goes through [`Encoder::raw`] as one copy.
 /// Bytes per independently compressed chunk of [`Encoder::compressed`].
 pub const CHUNK: usize = 1 << 20;
 
@@ -16,16 +15,7 @@ pub struct Compressed<'a> {
 }
 
 impl Compressed<'_> {
-    /// The decompressed size in bytes.
-    pub fn len(&self) -> usize {
-        self.len
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
-    /// Decompresses into `out`, which must be `len()` bytes; chunks on all cores.
+    /// Decompresses into `out`, which must be the block's size; chunks on all cores.
     pub fn decompress_into(&self, out: &mut [u8]) -> Result<(), String> {
         use rayon::prelude::*;
         if self.len != out.len() {
@@ -41,6 +31,8 @@ impl Compressed<'_> {
     }
 }
 
+/// Writes a payload. Bulk data goes through [`Encoder::raw`] as one copy, or through
+/// [`Encoder::compressed`].
 pub struct Encoder<'a> {
     pub(crate) bytes: Vec<u8>,
     pub(crate) refs: Vec<Key>,
