@@ -31,15 +31,8 @@ impl DeepImage {
         self.pixels.iter().map(|p| p.samples.len() * 16).sum::<usize>() + self.pixels.len() * 24
     }
 
-    /// The size, then the pixels LZ4-compressed (pixels the volume misses are constant
-    /// curves, which compress to almost nothing).
     pub fn encode_into(&self, enc: &mut Encoder) {
-        for d in [self.width, self.height, self.num_samples] {
-            enc.u64(d as u64);
-        }
-        let mut px = Encoder::standalone();
-        self.encode_pixels(&mut px);
-        enc.compressed(&px.into_bytes());
+        encode_framed(enc, [self.width, self.height, self.num_samples], |px| self.encode_pixels(px));
     }
 
     fn encode_pixels(&self, enc: &mut Encoder) {
@@ -55,21 +48,15 @@ impl DeepImage {
     }
 
     pub fn decode_from(dec: &mut Decoder) -> Result<DeepImage, String> {
-        let (w, h, n) = (dec.u64()? as usize, dec.u64()? as usize, dec.u64()? as usize);
-        let count = w.checked_mul(h).filter(|c| *c <= 1 << 28).ok_or("implausible deep image size")?;
-        let bytes = dec.compressed_vec()?;
-        let dec = &mut Decoder::new(&bytes, vec![]);
-        let mut pixels = Vec::with_capacity(count);
-        for _ in 0..count {
+        let ([width, height, num_samples], pixels) = decode_framed(dec, |dec| {
             let k = dec.u32()? as usize;
             let mut samples = Vec::with_capacity(k.min(1 << 16));
             for _ in 0..k {
                 samples.push((dec.f32()?, [dec.f32()?, dec.f32()?, dec.f32()?]));
             }
-            pixels.push(ColorCurve { samples });
-        }
-        dec.finish()?;
-        Ok(DeepImage { width: w, height: h, num_samples: n, pixels })
+            Ok(ColorCurve { samples })
+        })?;
+        Ok(DeepImage { width, height, num_samples, pixels })
     }
 }
 
@@ -100,15 +87,8 @@ impl LookupDeepImage {
         self.pixels.iter().map(LookupCurve::len).sum::<usize>() as f64 / self.pixels.len().max(1) as f64
     }
 
-    /// The size, then the pixels LZ4-compressed (pixels the volume misses are constant
-    /// curves, which compress to almost nothing).
     pub fn encode_into(&self, enc: &mut Encoder) {
-        for d in [self.width, self.height, self.num_samples] {
-            enc.u64(d as u64);
-        }
-        let mut px = Encoder::standalone();
-        self.encode_pixels(&mut px);
-        enc.compressed(&px.into_bytes());
+        encode_framed(enc, [self.width, self.height, self.num_samples], |px| self.encode_pixels(px));
     }
 
     fn encode_pixels(&self, enc: &mut Encoder) {
@@ -129,12 +109,7 @@ impl LookupDeepImage {
     }
 
     pub fn decode_from(dec: &mut Decoder) -> Result<LookupDeepImage, String> {
-        let (width, height, num_samples) = (dec.u64()? as usize, dec.u64()? as usize, dec.u64()? as usize);
-        let count = width.checked_mul(height).filter(|c| *c <= 1 << 28).ok_or("implausible deep image size")?;
-        let bytes = dec.compressed_vec()?;
-        let dec = &mut Decoder::new(&bytes, vec![]);
-        let mut pixels = Vec::with_capacity(count);
-        for _ in 0..count {
+        let ([width, height, num_samples], pixels) = decode_framed(dec, |dec| {
             let head = dec.u32()?;
             let (n, grey) = ((head & !GREY) as usize, head & GREY != 0);
             // The encoding is the curve's own layout (positions, then values): read in
@@ -143,11 +118,39 @@ impl LookupDeepImage {
             let bytes = dec.bytes(words.checked_mul(4).ok_or("implausible deep pixel size")?)?;
             let mut data = LookupCurve::data_for(n, grey);
             data.extend(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])));
-            pixels.push(LookupCurve::from_parts(data, n, grey));
-        }
-        dec.finish()?;
+            Ok(LookupCurve::from_parts(data, n, grey))
+        })?;
         Ok(LookupDeepImage { width, height, num_samples, pixels })
     }
+}
+
+/// Both deep images' encoding: width, height and sample count, then the pixels (written
+/// by `pixels`) LZ4-compressed; pixels the volume misses are constant curves, which
+/// compress to almost nothing.
+fn encode_framed(enc: &mut Encoder, size: [usize; 3], pixels: impl FnOnce(&mut Encoder)) {
+    for d in size {
+        enc.u64(d as u64);
+    }
+    let mut px = Encoder::standalone();
+    pixels(&mut px);
+    enc.compressed(&px.into_bytes());
+}
+
+/// Reads `encode_framed`'s size and its width × height pixels, each with `pixel`.
+fn decode_framed<P>(
+    dec: &mut Decoder,
+    mut pixel: impl FnMut(&mut Decoder) -> Result<P, String>,
+) -> Result<([usize; 3], Vec<P>), String> {
+    let size = [dec.u64()? as usize, dec.u64()? as usize, dec.u64()? as usize];
+    let count = size[0].checked_mul(size[1]).filter(|c| *c <= 1 << 28).ok_or("implausible deep image size")?;
+    let bytes = dec.compressed_vec()?;
+    let px = &mut Decoder::new(&bytes, vec![]);
+    let mut pixels = Vec::with_capacity(count);
+    for _ in 0..count {
+        pixels.push(pixel(px)?);
+    }
+    px.finish()?;
+    Ok((size, pixels))
 }
 
 /// Set in an encoded `LookupDeepImage` pixel's sample count: one value per sample.
