@@ -18,7 +18,7 @@ use super::light::Light;
 use super::raymarcher::{
     BoundSampler, DeepCurves, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch,
 };
-use super::volume::{Interval, RayState, Volume};
+use super::volume::{RayState, Volume};
 use crate::util::math::max3;
 
 /// A step is retried at most this many times (the suggested length converges quickly).
@@ -91,12 +91,11 @@ impl AdaptiveRaymarcher {
         scratch: &mut Scratch,
     ) -> IntegrationResult {
         let intervals = scratch.intervals(ray, volume);
-        let Some(first) = intervals.first() else { return IntegrationResult::empty() };
+        if intervals.is_empty() {
+            return IntegrationResult::empty();
+        }
         // Room for the base steps (adaptive ones may add more).
-        let mut deep = DeepCurves::start(ray, first.t0, || {
-            let span = |iv: &Interval| iv.t1.min(ray.t_max) - iv.t0.max(ray.t_min);
-            intervals.iter().map(|iv| (span(iv) / (iv.step * self.step_multiplier)).max(0.0)).sum()
-        });
+        let mut deep = DeepCurves::start(ray, intervals, |iv| iv.step * self.step_multiplier);
         let sampler = BoundSampler::new(self.sampler, volume);
         let mut m = March { t: [1.0; 3], l: [0.0; 3], prev: ([0.0; 3], [0.0; 3]) };
         'intervals: for iv in intervals.iter() {

@@ -87,10 +87,15 @@ pub struct DeepCurves {
 }
 
 impl DeepCurves {
-    /// Curves with room for about `steps` points (each point a step end), so that a
-    /// ray's curve does not grow by reallocation, copy after copy.
-    pub fn start(ray: &RayState, t0: f64, steps: impl Fn() -> f64) -> Self {
-        let t0 = t0 as f32;
+    /// Curves starting at the first interval, with room for a point per step of
+    /// `step(interval)` through the intervals, so that a ray's curve does not grow by
+    /// reallocation, copy after copy.
+    pub fn start(ray: &RayState, intervals: &[Interval], step: impl Fn(&Interval) -> f64) -> Self {
+        let t0 = intervals.first().map_or(0.0, |iv| iv.t0) as f32;
+        let steps = || -> f64 {
+            let span = |iv: &Interval| iv.t1.min(ray.t_max) - iv.t0.max(ray.t_min);
+            intervals.iter().map(|iv| (span(iv) / step(iv)).max(0.0)).sum()
+        };
         // At most 4096 points (64 KB, from the heap, not a mapping of its own): a ray
         // ending early does not pay for the length it might have had.
         let room = || ((steps() as usize).saturating_add(2)).min(1 << 12);
@@ -561,6 +566,16 @@ impl UniformRaymarcher {
     }
 
     /// `integrate` with the luminance going to `sink` (the result's luminance is its total).
+    /// The step length through interval `iv`.
+    #[inline]
+    fn step_of(&self, iv: &Interval) -> f64 {
+        if self.use_volume_step_length {
+            iv.step * self.step_multiplier
+        } else {
+            self.step_length
+        }
+    }
+
     pub fn integrate_into<S: LumSink>(
         &self,
         ray: &RayState,
@@ -578,17 +593,10 @@ impl UniformRaymarcher {
         } else {
             (march.intervals(ray, volume), &[][..])
         };
-        let Some(first) = intervals.first() else { return IntegrationResult::empty() };
-        let mut deep = DeepCurves::start(ray, first.t0, || {
-            let step = |iv: &Interval| {
-                if self.use_volume_step_length {
-                    iv.step * self.step_multiplier
-                } else {
-                    self.step_length
-                }
-            };
-            intervals.iter().map(|iv| ((iv.t1.min(ray.t_max) - iv.t0.max(ray.t_min)) / step(iv)).max(0.0)).sum()
-        });
+        if intervals.is_empty() {
+            return IntegrationResult::empty();
+        }
+        let mut deep = DeepCurves::start(ray, intervals, |iv| self.step_of(iv));
         let sampler = BoundSampler::for_uniform(self.sampler, volume);
         light_rays.clear();
         if !ray.transmittance_only {
@@ -608,7 +616,7 @@ impl UniformRaymarcher {
         'intervals: for iv in intervals {
             let t_start = iv.t0.max(ray.t_min);
             let t_end = iv.t1.min(ray.t_max);
-            let step = if self.use_volume_step_length { iv.step * self.step_multiplier } else { self.step_length };
+            let step = self.step_of(iv);
             let base = step.min(t_end - t_start);
             let (mut t0, mut t1) = (t_start, t_start + base);
             if t0 == t1 || base.is_nan() || base <= 0.0 {
