@@ -92,16 +92,25 @@ impl ColorCurve {
                 // sum one channel, the same operations as each of three.
                 let nf = n as f32;
                 let samples: Vec<(f32, Color)> = if curves.iter().all(ColorCurve::is_grey) {
-                    let [acc] = sum_over(curves, &ts, [0]);
+                    let [acc] = Self::sum_over(curves, &ts, [0]);
                     ts.iter().zip(acc).map(|(&t, a)| (t, [a / nf; 3])).collect()
                 } else {
-                    let [r, g, b] = sum_over(curves, &ts, [0, 1, 2]);
+                    let [r, g, b] = Self::sum_over(curves, &ts, [0, 1, 2]);
                     let rgb = r.into_iter().zip(g).zip(b);
                     ts.iter().zip(rgb).map(|(&t, ((r, g), b))| (t, [r / nf, g / nf, b / nf])).collect()
                 };
                 ColorCurve { samples }
             }
         }
+    }
+
+    /// The sums over `curves` (in order) of their channels `chans` at each position of `ts`.
+    fn sum_over<const C: usize>(curves: &[ColorCurve], ts: &[f32], chans: [usize; C]) -> [Vec<f32>; C] {
+        let mut acc = [(); C].map(|_| vec![0.0f32; ts.len()]);
+        for c in curves {
+            c.add_to(ts, chans, &mut acc);
+        }
+        acc
     }
 
     /// Whether every sample has equal channels.
@@ -127,6 +136,7 @@ impl ColorCurve {
             for (a, &k) in acc.iter_mut().zip(&chans) {
                 let run = &mut a[u..end];
                 match cursor {
+                    // An empty curve reads 0, added like any value (so −0 sums become +0).
                     _ if s.is_empty() => run.iter_mut().for_each(|x| *x += 0.0),
                     i if i == s.len() => run.iter_mut().for_each(|x| *x += s[i - 1].1[k]),
                     0 => run.iter_mut().for_each(|x| *x += s[0].1[k]),
@@ -141,18 +151,7 @@ impl ColorCurve {
             u = end;
         }
     }
-}
 
-/// The sums over `curves` (in order) of their channels `chans` at each position of `ts`.
-fn sum_over<const C: usize>(curves: &[ColorCurve], ts: &[f32], chans: [usize; C]) -> [Vec<f32>; C] {
-    let mut acc = [(); C].map(|_| vec![0.0f32; ts.len()]);
-    for c in curves {
-        c.add_to(ts, chans, &mut acc);
-    }
-    acc
-}
-
-impl ColorCurve {
     /// Resamples into `n` samples evenly spaced in transmittance (`makeFixedSample`).
     /// An empty curve gives 0; a single sample or a constant curve gives a constant
     /// (PVR indexes `samples[-1]` for a constant curve: that bug is not copied); a
