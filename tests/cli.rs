@@ -179,20 +179,51 @@ fn killed_process_leaves_no_entry_that_reads_as_valid() {
     assert!(o.status.success(), "{}", stderr(&o));
 }
 
-#[test]
-fn ctrl_c_cancels_quickly_and_writes_nothing() {
-    let dir = smoke_dir();
-    let mut child =
-        Command::new(bin()).args(["eval", "smoke.json", "-q", "--no-cache"]).current_dir(dir.path()).spawn().unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(700));
+/// Starts the smoke graph (made slow enough that it is still computing) with JSON
+/// events, sends SIGINT once `node` has started, and returns the exit status and how
+/// long the process took to stop after the signal. Waiting for the event, not for a
+/// fixed time, keeps the test independent of how fast the machine is.
+fn interrupt_once_started(dir: &Path, node: &str) -> (std::process::ExitStatus, std::time::Duration) {
+    use std::io::BufRead;
+    let heavy = ["--set", "density.resolution=300", "--set", "camera.resolution=[1280,960]"];
+    let mut child = Command::new(bin())
+        .args(["eval", "smoke.json", "--no-cache", "--json-events"])
+        .args(heavy)
+        .current_dir(dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let (started_tx, started_rx) = std::sync::mpsc::channel();
+    let stdout = child.stdout.take().unwrap();
+    let needle = format!(r#""event":"started","node":"{node}""#);
+    // Drains stdout to the end so that the child never blocks on a full pipe.
+    let reader = std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+            if line.contains(&needle) {
+                let _ = started_tx.send(());
+            }
+        }
+    });
+    started_rx.recv_timeout(std::time::Duration::from_secs(60)).expect("the node starts");
     let sent = std::time::Instant::now();
     Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     let status = child.wait().unwrap();
     let took = sent.elapsed();
-    assert!(!status.success());
-    assert!(took.as_secs_f64() < 1.0, "cancelling took {took:?}");
-    assert!(!dir.path().join("out/smoke.png").exists());
-    assert!(!dir.path().join("out/smoke.exr").exists());
+    reader.join().unwrap();
+    (status, took)
+}
+
+#[test]
+fn ctrl_c_cancels_quickly_and_writes_nothing() {
+    for node in ["density", "beauty"] {
+        let dir = smoke_dir();
+        let (status, took) = interrupt_once_started(dir.path(), node);
+        assert!(!status.success(), "interrupted in {node}, the run still succeeded");
+        assert!(took.as_secs_f64() < 1.0, "cancelling in {node} took {took:?}");
+        assert!(!dir.path().join("out/smoke.png").exists(), "interrupted in {node}");
+        assert!(!dir.path().join("out/smoke.exr").exists(), "interrupted in {node}");
+    }
 }
 
 #[test]
