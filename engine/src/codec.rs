@@ -2,32 +2,52 @@
 //! values (by key) so that a cheap wrapper (a volume around a buffer) need not copy the
 //! data it wraps.
 
+use std::borrow::Cow;
+
 use crate::data::{value_addr, Value};
 use crate::key::Key;
 
 /// Bytes per independently compressed chunk of [`Encoder::compressed`].
 pub const CHUNK: usize = 1 << 20;
 
-/// A compressed block's chunks, borrowed from the payload ([`Decoder::compressed`]).
+/// A compressed block's chunks, borrowed from the payload ([`Decoder::compressed`]) or,
+/// after [`Compressed::into_owned`], held apart from it to decompress later.
 pub struct Compressed<'a> {
     len: usize,
-    chunks: Vec<&'a [u8]>,
+    chunks: Vec<Cow<'a, [u8]>>,
 }
 
 impl Compressed<'_> {
     /// Decompresses into `out`, which must be the block's size; chunks on all cores.
     pub fn decompress_into(&self, out: &mut [u8]) -> Result<(), String> {
         use rayon::prelude::*;
+        self.pieces(out)?.into_par_iter().try_for_each(|(o, i)| decompress_piece(o, i))
+    }
+
+    /// `out` split into one piece per chunk, each with its compressed bytes, for callers
+    /// that decompress them some other way (see [`decompress_piece`]).
+    pub fn pieces<'o>(&self, out: &'o mut [u8]) -> Result<Vec<Piece<'o, '_>>, String> {
         if self.len != out.len() {
             return Err(format!("compressed data holds {} bytes, {} expected", self.len, out.len()));
         }
-        out.par_chunks_mut(CHUNK).zip(&self.chunks).try_for_each(|(o, i)| {
-            match lz4_flex::block::decompress_into(i, o) {
-                Ok(m) if m == o.len() => Ok(()),
-                Ok(m) => Err(format!("a compressed chunk holds {m} bytes, {} expected", o.len())),
-                Err(e) => Err(format!("corrupt compressed chunk: {e}")),
-            }
-        })
+        Ok(out.chunks_mut(CHUNK).zip(self.chunks.iter().map(|c| &c[..])).collect())
+    }
+
+    /// The same chunks, copied out of the payload.
+    pub fn into_owned(self) -> Compressed<'static> {
+        Compressed { len: self.len, chunks: self.chunks.into_iter().map(|c| Cow::Owned(c.into_owned())).collect() }
+    }
+}
+
+/// A piece of the output and the compressed chunk that fills it.
+pub type Piece<'o, 'i> = (&'o mut [u8], &'i [u8]);
+
+/// Decompresses one chunk of [`Compressed::pieces`] into its piece of the output.
+pub fn decompress_piece(out: &mut [u8], input: &[u8]) -> Result<(), String> {
+    match lz4_flex::block::decompress_into(input, out) {
+        Ok(m) if m == out.len() => Ok(()),
+        Ok(m) => Err(format!("a compressed chunk holds {m} bytes, {} expected", out.len())),
+        Err(e) => Err(format!("corrupt compressed chunk: {e}")),
     }
 }
 
@@ -206,7 +226,7 @@ impl<'a> Decoder<'a> {
             return Err(format!("truncated payload: {n} compressed chunks at offset {}", self.pos));
         }
         let lens: Vec<usize> = (0..n).map(|_| self.u64().map(|l| l as usize)).collect::<Result<_, _>>()?;
-        let chunks = lens.iter().map(|&l| self.bytes(l)).collect::<Result<_, _>>()?;
+        let chunks = lens.iter().map(|&l| self.bytes(l).map(Cow::Borrowed)).collect::<Result<_, _>>()?;
         Ok(Compressed { len, chunks })
     }
     pub fn get_ref(&mut self) -> Result<Value, String> {

@@ -20,7 +20,7 @@ pub mod scheduler;
 pub mod sub_result;
 pub mod validate;
 
-pub use codec::{Compressed, Decoder, Encoder};
+pub use codec::{decompress_piece, Compressed, Decoder, Encoder};
 pub use data::{downcast, AsAny, Data, FileRecord, Value};
 pub use error::{Diagnostic, NodeError};
 pub use events::{Event, EventSink, Status, Tier};

@@ -7,10 +7,12 @@
 //! The buffer-file / disk-cache encoding is one bulk copy of the voxel data (no per-voxel
 //! serialisation).
 
+use std::sync::{Mutex, OnceLock};
+
 use pvr_engine::{Data, Decoder, Encoder};
-use rayon::prelude::*;
 
 use super::mapping::Mapping;
+use super::packed::{read_table, Packed, Shape};
 use crate::util::zeroed::zeroed;
 
 pub type V3f = [f32; 3];
@@ -25,7 +27,7 @@ pub struct Blocks {
 }
 
 impl Blocks {
-    fn new(res: [usize; 3], order: u32) -> Blocks {
+    pub(super) fn new(res: [usize; 3], order: u32) -> Blocks {
         let bs = 1usize << order;
         let bres = res.map(|r| r.div_ceil(bs));
         Blocks { order, bres, blocks: vec![None; bres.iter().product()] }
@@ -66,10 +68,14 @@ pub enum Storage {
     Sparse(Blocks),
 }
 
-#[derive(Clone, Debug, PartialEq)]
 pub struct VoxelBuffer {
     pub mapping: Mapping,
-    pub storage: Storage,
+    /// The voxels. A buffer read from the disk cache starts without them and unpacks
+    /// `packed` on first use ([`VoxelBuffer::decode_lazy`]).
+    storage: OnceLock<Storage>,
+    packed: Mutex<Option<Packed<'static>>>,
+    /// `packed`'s shape, for the buffer's size and summary before (and while) unpacking.
+    packed_shape: Option<Shape>,
 }
 
 /// A mutable view of the voxels in its `k_range` and `j_range`, disjoint from other
@@ -120,17 +126,48 @@ impl SlabMut<'_> {
 }
 
 impl VoxelBuffer {
+    pub fn from_storage(mapping: Mapping, storage: Storage) -> VoxelBuffer {
+        VoxelBuffer { mapping, storage: OnceLock::from(storage), packed: Mutex::new(None), packed_shape: None }
+    }
+
     /// A zeroed dense buffer.
     pub fn dense(mapping: Mapping) -> VoxelBuffer {
         let n = mapping.res.iter().product();
-        VoxelBuffer { mapping, storage: Storage::Dense(zeroed(n)) }
+        VoxelBuffer::from_storage(mapping, Storage::Dense(zeroed(n)))
     }
 
     /// An empty sparse buffer with blocks of `block_size`³ (8, 16 or 32).
     pub fn sparse(mapping: Mapping, block_size: usize) -> VoxelBuffer {
         let order = block_size.trailing_zeros();
         let blocks = Blocks::new(mapping.res, order);
-        VoxelBuffer { mapping, storage: Storage::Sparse(blocks) }
+        VoxelBuffer::from_storage(mapping, Storage::Sparse(blocks))
+    }
+
+    /// The voxels (unpacked first if the buffer was read from the cache packed).
+    pub fn storage(&self) -> &Storage {
+        self.storage.get_or_init(|| {
+            let packed = self.packed.lock().unwrap_or_else(|p| p.into_inner()).take();
+            // The entry passed its checksum when read, so its voxels decompress.
+            let unpacked = packed.map(|p| p.unpack(self.mapping.res.iter().product()));
+            match unpacked {
+                Some(Ok(storage)) => storage,
+                Some(Err(e)) => panic!("cached voxels failed to unpack: {e}"),
+                None => panic!("a buffer lost its packed voxels"),
+            }
+        })
+    }
+
+    pub fn storage_mut(&mut self) -> &mut Storage {
+        self.storage();
+        self.storage.get_mut().unwrap_or_else(|| unreachable!("storage() just set it"))
+    }
+
+    fn shape(&self) -> Shape {
+        match (self.storage.get(), self.packed_shape) {
+            (Some(s), _) => Shape::of(s),
+            (None, Some(shape)) => shape,
+            (None, None) => Shape::of(self.storage()),
+        }
     }
 
     /// Bytes of voxel data for a dense resolution (for memory checks before allocating).
@@ -145,7 +182,7 @@ impl VoxelBuffer {
 
     #[inline]
     pub fn value(&self, i: usize, j: usize, k: usize) -> V3f {
-        match &self.storage {
+        match self.storage() {
             Storage::Dense(d) => {
                 let r = self.mapping.res;
                 d[i + r[0] * (j + r[1] * k)]
@@ -157,7 +194,7 @@ impl VoxelBuffer {
     /// Sets a voxel (allocating its block).
     pub fn set(&mut self, i: usize, j: usize, k: usize, v: V3f) {
         let r = self.mapping.res;
-        match &mut self.storage {
+        match self.storage_mut() {
             Storage::Dense(d) => d[i + r[0] * (j + r[1] * k)] = v,
             Storage::Sparse(b) => {
                 let (bi, vi) = b.locate(i, j, k);
@@ -179,7 +216,7 @@ impl VoxelBuffer {
     /// `j_lo..=j_hi` × `k_lo..=k_hi` are returned: a small primitive gets a few.
     pub fn slabs_mut(&mut self, (j_lo, j_hi): (usize, usize), (k_lo, k_hi): (usize, usize)) -> Vec<SlabMut<'_>> {
         let res = self.mapping.res;
-        match &mut self.storage {
+        match self.storage_mut() {
             Storage::Dense(d) => {
                 let slice = res[0] * res[1];
                 d[k_lo * slice..(k_hi + 1) * slice]
@@ -218,23 +255,23 @@ impl VoxelBuffer {
 
     /// Allocated blocks as (block index (bi, bj, bk), voxels); dense storage is one block.
     pub fn blocks(&self) -> Option<&Blocks> {
-        match &self.storage {
+        match self.storage() {
             Storage::Sparse(b) => Some(b),
             Storage::Dense(_) => None,
         }
     }
 
     pub fn is_sparse(&self) -> bool {
-        matches!(self.storage, Storage::Sparse(_))
+        matches!(self.shape(), Shape::Sparse { .. })
     }
 
     /// Bytes actually held: voxel data plus, for sparse buffers, the block table.
     pub fn memory_bytes(&self) -> usize {
-        match &self.storage {
-            Storage::Dense(d) => d.len() * std::mem::size_of::<V3f>(),
-            Storage::Sparse(b) => {
-                let per_block = std::mem::size_of::<V3f>() << (3 * b.order);
-                b.allocated() * per_block + b.blocks.len() * std::mem::size_of::<Option<Box<[V3f]>>>()
+        match self.shape() {
+            Shape::Dense => self.mapping.res.iter().product::<usize>() * std::mem::size_of::<V3f>(),
+            Shape::Sparse { order, allocated, blocks } => {
+                let per_block = std::mem::size_of::<V3f>() << (3 * order);
+                allocated * per_block + blocks * std::mem::size_of::<Option<Box<[V3f]>>>()
             }
         }
     }
@@ -246,17 +283,11 @@ impl VoxelBuffer {
 
     pub fn structure_text(&self) -> String {
         let r = self.res();
-        match &self.storage {
-            Storage::Dense(_) => format!("dense {}x{}x{}", r[0], r[1], r[2]),
-            Storage::Sparse(b) => format!(
-                "sparse {}x{}x{} ({}³ blocks, {} of {} allocated)",
-                r[0],
-                r[1],
-                r[2],
-                b.block_size(),
-                b.allocated(),
-                b.blocks.len()
-            ),
+        match self.shape() {
+            Shape::Dense => format!("dense {}x{}x{}", r[0], r[1], r[2]),
+            Shape::Sparse { order, allocated, blocks } => {
+                format!("sparse {}x{}x{} ({}³ blocks, {allocated} of {blocks} allocated)", r[0], r[1], r[2], 1 << order)
+            }
         }
     }
 
@@ -265,7 +296,7 @@ impl VoxelBuffer {
     pub fn encode_into(&self, enc: &mut Encoder) {
         enc.u32(4); // layout version
         self.mapping.encode_into(enc);
-        match &self.storage {
+        match self.storage() {
             Storage::Dense(d) => {
                 enc.u8(0);
                 enc.compressed(bytemuck::cast_slice(d));
@@ -282,70 +313,99 @@ impl VoxelBuffer {
         }
     }
 
+    /// Reads a buffer, its voxels unpacked at once (a buffer file: damage is reported
+    /// here, against the file).
     pub fn decode_from(dec: &mut Decoder) -> Result<VoxelBuffer, String> {
+        let (mapping, voxels) = Self::read(dec)?;
+        let storage = match voxels {
+            Ok(storage) => storage,
+            Err(packed) => packed.unpack(mapping.res.iter().product())?,
+        };
+        Ok(VoxelBuffer::from_storage(mapping, storage))
+    }
+
+    /// Reads a buffer whose voxels stay packed until first read (a disk-cache entry,
+    /// whose checksum has passed; see [`super::packed`]).
+    pub fn decode_lazy(dec: &mut Decoder) -> Result<VoxelBuffer, String> {
+        let (mapping, voxels) = Self::read(dec)?;
+        Ok(match voxels {
+            Ok(storage) => VoxelBuffer::from_storage(mapping, storage),
+            Err(packed) => VoxelBuffer {
+                mapping,
+                storage: OnceLock::new(),
+                packed_shape: Some(packed.shape()),
+                packed: Mutex::new(Some(packed.into_owned())),
+            },
+        })
+    }
+
+    /// The mapping, then the voxels: read (layout 3, raw) or packed (layout 4).
+    fn read<'a>(dec: &mut Decoder<'a>) -> Result<(Mapping, Voxels<'a>), String> {
         let layout = dec.u32()?;
         if !(3..=4).contains(&layout) {
             return Err(format!("unknown buffer layout {layout}"));
         }
-        // Voxels into `out`: decompressed (layout 4) or copied (layout 3).
-        let fill = |dec: &mut Decoder, out: &mut [V3f]| -> Result<(), String> {
-            let out = bytemuck::cast_slice_mut::<V3f, u8>(out);
-            if layout == 4 {
-                return dec.compressed_into(out);
-            }
-            let bytes = dec.raw_aligned()?;
-            if bytes.len() != out.len() {
-                return Err(format!("voxel data is {} bytes, {} expected", bytes.len(), out.len()));
-            }
-            out.copy_from_slice(bytes);
-            Ok(())
-        };
         let mapping = Mapping::decode_from(dec)?;
         let res = mapping.res;
         let n = res.iter().try_fold(1usize, |a, &r| a.checked_mul(r)).ok_or("resolution overflows")?;
-        match dec.u8()? {
-            0 => {
-                let mut data = zeroed(n);
-                fill(dec, &mut data)?;
-                Ok(VoxelBuffer { mapping, storage: Storage::Dense(data) })
-            }
-            1 => {
-                let order = dec.u32()?;
-                if !(3..=5).contains(&order) {
-                    return Err(format!("bad block order {order}"));
-                }
-                let mut blocks = Blocks::new(res, order);
-                let present = dec.raw_aligned()?;
-                if present.len() != blocks.blocks.len() {
-                    return Err("block table does not match the resolution".into());
-                }
-                let per = 1usize << (3 * order);
-                if layout == 3 {
-                    // One run of every block's voxels, in block order.
-                    let count = present.iter().filter(|&&p| p == 1).count();
-                    let mut all = vec![[0.0f32; 3]; count * per];
-                    fill(dec, &mut all)?;
-                    let mut chunks = all.chunks_exact(per);
-                    for (slot, _) in blocks.blocks.iter_mut().zip(present).filter(|(_, &p)| p == 1) {
-                        *slot = chunks.next().map(Box::from);
-                    }
-                } else {
-                    // Blocks read in order, then decompressed on all cores.
-                    let mut parts = Vec::new();
-                    for (slot, _) in blocks.blocks.iter_mut().zip(present).filter(|(_, &p)| p == 1) {
-                        parts.push((slot, dec.compressed()?));
-                    }
-                    parts.into_par_iter().try_for_each(|(slot, c)| {
-                        let mut block = zeroed::<V3f>(per).into_boxed_slice();
-                        c.decompress_into(bytemuck::cast_slice_mut(&mut block))?;
-                        *slot = Some(block);
-                        Ok::<(), String>(())
-                    })?;
-                }
-                Ok(VoxelBuffer { mapping, storage: Storage::Sparse(blocks) })
-            }
-            s => Err(format!("unknown storage {s}")),
+        if layout == 4 {
+            return Ok((mapping, Err(Packed::read(dec, res)?)));
         }
+        let storage = read_raw(dec, res, n)?;
+        Ok((mapping, Ok(storage)))
+    }
+}
+
+/// A buffer's voxels as read: in place (layout 3), or still packed (layout 4).
+type Voxels<'a> = Result<Storage, Packed<'a>>;
+
+/// Layout 3's voxels: one raw copy of a dense buffer, or of every allocated block in
+/// block order.
+fn read_raw(dec: &mut Decoder, res: [usize; 3], n: usize) -> Result<Storage, String> {
+    let fill = |dec: &mut Decoder, out: &mut [V3f]| -> Result<(), String> {
+        let out = bytemuck::cast_slice_mut::<V3f, u8>(out);
+        let bytes = dec.raw_aligned()?;
+        if bytes.len() != out.len() {
+            return Err(format!("voxel data is {} bytes, {} expected", bytes.len(), out.len()));
+        }
+        out.copy_from_slice(bytes);
+        Ok(())
+    };
+    match dec.u8()? {
+        0 => {
+            let mut data = zeroed(n);
+            fill(dec, &mut data)?;
+            Ok(Storage::Dense(data))
+        }
+        1 => {
+            let (mut blocks, present) = read_table(dec, res)?;
+            let per = 1usize << (3 * blocks.order);
+            let mut all = vec![[0.0f32; 3]; present.iter().filter(|&&p| p == 1).count() * per];
+            fill(dec, &mut all)?;
+            for (slot, voxels) in blocks.blocks.iter_mut().flatten().zip(all.chunks_exact(per)) {
+                *slot = Box::from(voxels);
+            }
+            Ok(Storage::Sparse(blocks))
+        }
+        s => Err(format!("unknown storage {s}")),
+    }
+}
+
+impl Clone for VoxelBuffer {
+    fn clone(&self) -> VoxelBuffer {
+        VoxelBuffer::from_storage(self.mapping.clone(), self.storage().clone())
+    }
+}
+
+impl PartialEq for VoxelBuffer {
+    fn eq(&self, other: &VoxelBuffer) -> bool {
+        self.mapping == other.mapping && self.storage() == other.storage()
+    }
+}
+
+impl std::fmt::Debug for VoxelBuffer {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.debug_struct("VoxelBuffer").field("mapping", &self.mapping).field("storage", self.storage()).finish()
     }
 }
 
@@ -422,6 +482,48 @@ mod tests {
         }
     }
 
+    /// A buffer read lazily has the original's size and summary before any voxel is read
+    /// (nothing is unpacked for them), and the original's voxels once read, also when
+    /// many rayon tasks read it first at once (unpacking must not re-enter itself).
+    #[test]
+    fn lazily_read_buffers_unpack_on_first_read_to_the_same_voxels() {
+        use rayon::prelude::*;
+        for sparse in [None, Some(8), Some(16)] {
+            let m = mapping([57, 31, 40]);
+            let mut b = match sparse {
+                None => VoxelBuffer::dense(m),
+                Some(bs) => VoxelBuffer::sparse(m, bs),
+            };
+            random_writes(&mut b, 4);
+            let mut enc = Encoder::standalone();
+            b.encode_into(&mut enc);
+            let bytes = enc.into_bytes();
+            let lazy = VoxelBuffer::decode_lazy(&mut Decoder::new(&bytes, vec![])).unwrap();
+            assert_eq!(
+                (lazy.summary(), lazy.memory_bytes(), lazy.is_sparse()),
+                (b.summary(), b.memory_bytes(), b.is_sparse())
+            );
+            assert!(lazy.storage.get().is_none(), "unpacked for its summary");
+            let r = b.res();
+            let at = |n: usize| (n % r[0], n / r[0] % r[1], n / (r[0] * r[1]));
+            let read: Vec<V3f> = (0..r.iter().product())
+                .into_par_iter()
+                .map(|n| {
+                    let (i, j, k) = at(n);
+                    lazy.value(i, j, k)
+                })
+                .collect();
+            let want: Vec<V3f> = (0..r.iter().product())
+                .map(|n| {
+                    let (i, j, k) = at(n);
+                    b.value(i, j, k)
+                })
+                .collect();
+            assert_eq!(read, want, "{sparse:?}");
+            assert_eq!(lazy, b);
+        }
+    }
+
     /// Buffers written before compression (layout 3: raw voxels, a sparse buffer's blocks
     /// in one run) still read, in cache entries and buffer files alike.
     #[test]
@@ -436,7 +538,7 @@ mod tests {
             let mut enc = Encoder::standalone();
             enc.u32(3);
             b.mapping.encode_into(&mut enc);
-            match &b.storage {
+            match b.storage() {
                 Storage::Dense(d) => {
                     enc.u8(0);
                     enc.raw_aligned(bytemuck::cast_slice(d));

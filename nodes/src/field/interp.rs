@@ -88,7 +88,7 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
     let r = buf.res();
     let w = Trilinear::at(vs);
     let lo = w.c1;
-    match &buf.storage {
+    match buf.storage() {
         Storage::Dense(d) => {
             if !w.inner(r) {
                 return w.clamped(r, |i, j, k| d[i + r[0] * (j + r[1] * k)]);

@@ -37,7 +37,7 @@ impl Occupancy {
                 let tc = coords(t);
                 let lo = tc.map(|c| c * TILE);
                 let hi = [0, 1, 2].map(|a| (lo[a] + TILE).min(res[a]));
-                match &buf.storage {
+                match buf.storage() {
                     Storage::Dense(d) => (lo[2]..hi[2]).all(|k| {
                         (lo[1]..hi[1]).all(|j| {
                             let row = res[0] * (j + res[1] * k);

@@ -131,7 +131,7 @@ impl NodeType for VoxelOcclusionNode {
     }
 
     fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
-        Ok(Arc::new(VoxelBuffer::decode_from(dec)?) as Arc<dyn Data>)
+        Ok(Arc::new(VoxelBuffer::decode_lazy(dec)?) as Arc<dyn Data>)
     }
 }
 

@@ -212,7 +212,7 @@ pub fn grid_to_buffer(grid: &Grid, opts: &ReadOptions) -> Result<(VoxelBuffer, S
 /// The index of the 8³ block at index-space `origin`, when the buffer has 8³ blocks and
 /// an 8³ cube there lies wholly inside it on a block boundary.
 fn whole_block(buf: &VoxelBuffer, l: &Layout, origin: [i64; 3]) -> Option<usize> {
-    let Storage::Sparse(blocks) = &buf.storage else { return None };
+    let Storage::Sparse(blocks) = buf.storage() else { return None };
     let p: [i64; 3] = std::array::from_fn(|a| origin[a] - l.lo[a]);
     let inside = (0..3).all(|a| p[a] >= 0 && p[a] % 8 == 0 && p[a] as usize + 8 <= l.res[a]);
     let b = blocks.bres;
@@ -239,7 +239,7 @@ fn fill_whole_tiles<'g>(buf: &mut VoxelBuffer, grid: &'g Grid, l: &Layout, scale
         } else {
             None
         };
-        match (ids, &mut buf.storage) {
+        match (ids, buf.storage_mut()) {
             (Some(ids), Storage::Sparse(blocks)) => {
                 let v = t.value.map(|c| c * scale);
                 for b in ids {
@@ -277,7 +277,7 @@ fn copy_whole_leaves<'g>(buf: &mut VoxelBuffer, grid: &'g Grid, l: &Layout, scal
             (b.unwrap_or(0), block)
         })
         .collect();
-    if let Storage::Sparse(blocks) = &mut buf.storage {
+    if let Storage::Sparse(blocks) = buf.storage_mut() {
         for (b, block) in built {
             blocks.blocks[b] = Some(block);
         }
@@ -296,7 +296,7 @@ impl GridKind {
     /// Float when every voxel is grey (r = g = b), else Vec3.
     pub fn auto(buf: &VoxelBuffer) -> GridKind {
         let grey = |v: &V3f| v[0] == v[1] && v[1] == v[2];
-        let all_grey = match &buf.storage {
+        let all_grey = match buf.storage() {
             Storage::Dense(d) => d.iter().all(grey),
             Storage::Sparse(b) => b.blocks.iter().flatten().all(|blk| blk.iter().all(grey)),
         };

@@ -1,0 +1,139 @@
+//! A voxel buffer's voxels as the disk cache stores them (layout 4: LZ4-compressed, a
+//! dense buffer in chunks, a sparse one block by block), read but not yet unpacked.
+//!
+//! A buffer read from the cache keeps its voxels packed until something reads one
+//! ([`super::VoxelBuffer::decode_lazy`]): a light's intensity edit re-mixes cached light
+//! images and never reads its volume, so it never decompresses, or faults in the memory
+//! of, voxels it does not use.
+//!
+//! Unpacking runs on plain threads, not rayon's: it runs inside the buffer's `OnceLock`
+//! initialiser, and a rayon worker waiting there on a join could steal a task that reads
+//! the same buffer and re-enter the initialiser (a deadlock).
+
+use pvr_engine::{decompress_piece, Compressed, Decoder};
+
+use super::buffer::{Blocks, Storage, V3f};
+use crate::util::zeroed::zeroed;
+
+pub enum Packed<'a> {
+    Dense(Compressed<'a>),
+    /// The block table (every block unallocated) and each allocated block's voxels, in
+    /// block order.
+    Sparse {
+        table: Blocks,
+        blocks: Vec<Compressed<'a>>,
+    },
+}
+
+/// What a storage is, without its voxels: enough for a buffer's size and summary.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Shape {
+    Dense,
+    Sparse { order: u32, allocated: usize, blocks: usize },
+}
+
+impl Shape {
+    pub fn of(storage: &Storage) -> Shape {
+        match storage {
+            Storage::Dense(_) => Shape::Dense,
+            Storage::Sparse(b) => Shape::Sparse { order: b.order, allocated: b.allocated(), blocks: b.blocks.len() },
+        }
+    }
+}
+
+impl<'a> Packed<'a> {
+    /// Reads the storage `VoxelBuffer::encode_into` writes after the mapping (layout 4)
+    /// for a buffer of resolution `res`.
+    pub fn read(dec: &mut Decoder<'a>, res: [usize; 3]) -> Result<Packed<'a>, String> {
+        match dec.u8()? {
+            0 => Ok(Packed::Dense(dec.compressed()?)),
+            1 => {
+                let (table, present) = read_table(dec, res)?;
+                let blocks = present.iter().filter(|&&p| p == 1).map(|_| dec.compressed()).collect::<Result<_, _>>()?;
+                Ok(Packed::Sparse { table, blocks })
+            }
+            s => Err(format!("unknown storage {s}")),
+        }
+    }
+
+    pub fn shape(&self) -> Shape {
+        match self {
+            Packed::Dense(_) => Shape::Dense,
+            Packed::Sparse { table, blocks } => {
+                Shape::Sparse { order: table.order, allocated: blocks.len(), blocks: table.blocks.len() }
+            }
+        }
+    }
+
+    /// The same, with the compressed bytes copied out of the payload.
+    pub fn into_owned(self) -> Packed<'static> {
+        match self {
+            Packed::Dense(c) => Packed::Dense(c.into_owned()),
+            Packed::Sparse { table, blocks } => {
+                Packed::Sparse { table, blocks: blocks.into_iter().map(Compressed::into_owned).collect() }
+            }
+        }
+    }
+
+    /// Decompresses the voxels of a buffer of `n` voxels on every core.
+    pub fn unpack(self, n: usize) -> Result<Storage, String> {
+        match self {
+            Packed::Dense(c) => {
+                let mut data = zeroed::<V3f>(n);
+                on_threads(c.pieces(bytemuck::cast_slice_mut(&mut data))?, |(o, i)| decompress_piece(o, i))?;
+                Ok(Storage::Dense(data))
+            }
+            Packed::Sparse { mut table, blocks } => {
+                let per = 1usize << (3 * table.order);
+                let slots = table.blocks.iter_mut().filter(|b| b.is_some()).zip(&blocks).collect();
+                on_threads(slots, |(slot, c)| {
+                    let mut block = zeroed::<V3f>(per).into_boxed_slice();
+                    c.pieces(bytemuck::cast_slice_mut(&mut block))?
+                        .into_iter()
+                        .try_for_each(|(o, i)| decompress_piece(o, i))?;
+                    *slot = Some(block);
+                    Ok(())
+                })?;
+                Ok(Storage::Sparse(table))
+            }
+        }
+    }
+}
+
+/// A sparse storage's block order and table: the blocks marked present hold an empty
+/// placeholder until unpacked. Returns the table and the presence bytes.
+pub fn read_table<'a>(dec: &mut Decoder<'a>, res: [usize; 3]) -> Result<(Blocks, &'a [u8]), String> {
+    let order = dec.u32()?;
+    if !(3..=5).contains(&order) {
+        return Err(format!("bad block order {order}"));
+    }
+    let mut table = Blocks::new(res, order);
+    let present = dec.raw_aligned()?;
+    if present.len() != table.blocks.len() {
+        return Err("block table does not match the resolution".into());
+    }
+    for (slot, _) in table.blocks.iter_mut().zip(present).filter(|(_, &p)| p == 1) {
+        *slot = Some(Box::default());
+    }
+    Ok((table, present))
+}
+
+/// Runs `f` on each item, the items split in order between one plain thread per core
+/// of the current pool (see the module notes for why not rayon).
+fn on_threads<T: Send>(items: Vec<T>, f: impl Fn(T) -> Result<(), String> + Sync) -> Result<(), String> {
+    let threads = rayon::current_num_threads().clamp(1, items.len().max(1));
+    let per = items.len().div_ceil(threads);
+    let mut items = items.into_iter();
+    let groups: Vec<Vec<T>> = (0..threads).map(|_| items.by_ref().take(per).collect()).collect();
+    let f = &f;
+    std::thread::scope(|s| {
+        let mut groups = groups.into_iter();
+        let mine = groups.next();
+        let others: Vec<_> = groups.map(|g| s.spawn(move || g.into_iter().try_for_each(f))).collect();
+        let first = mine.map_or(Ok(()), |g| g.into_iter().try_for_each(f));
+        others
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Err("unpacking voxels panicked".into())))
+            .fold(first, Result::and)
+    })
+}
