@@ -16,12 +16,23 @@ pub enum ImageError {
 /// Encodes linear float RGBA (top row first) as a ZIP-compressed EXR. With `parallel`, the
 /// blocks are compressed on one thread per core (the bytes are the same either way).
 pub fn encode_exr(width: usize, height: usize, rgba: &[[f32; 4]], parallel: bool) -> Result<Vec<u8>, ImageError> {
-    use exr::prelude::*;
     if rgba.len() != width * height {
         return Err(ImageError::Exr("pixel count does not match the size".into()));
     }
+    encode_exr_with(width, height, |x, y| rgba[x + y * width], parallel)
+}
+
+/// [`encode_exr`] of the image whose pixel (x, y) (y = 0 the top row) is `pixel(x, y)`,
+/// for callers that would otherwise copy their pixels into that order first.
+pub fn encode_exr_with(
+    width: usize,
+    height: usize,
+    pixel: impl Fn(usize, usize) -> [f32; 4] + Sync,
+    parallel: bool,
+) -> Result<Vec<u8>, ImageError> {
+    use exr::prelude::*;
     let channels = SpecificChannels::rgba(|Vec2(x, y): Vec2<usize>| {
-        let p = rgba[x + y * width];
+        let p = pixel(x, y);
         (p[0], p[1], p[2], p[3])
     });
     let encoding =

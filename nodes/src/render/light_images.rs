@@ -15,11 +15,13 @@
 use std::sync::Arc;
 
 use pvr_engine::{downcast, ComputeCtx, Key, NodeError, Value};
+use rayon::prelude::*;
 
 use super::light::Light;
 use super::raymarcher::{PerLight, Raymarcher, Scratch, UniformRaymarcher};
 use super::render_node::{Image, Shot};
 use super::volume::{Attr, RayState};
+use crate::util::zeroed::zeroed;
 
 /// The render as a mix of light images, cached or marched; `None` when this render
 /// cannot be split (see the module notes).
@@ -34,9 +36,10 @@ pub(crate) fn render(ctx: &ComputeCtx, shot: &Shot, lights: &[Arc<Light>]) -> Re
     let Some(base_key) = ctx.sub_key("emission", &shared) else { return Ok(None) };
     let keys: Vec<Key> =
         light_keys.iter().filter_map(|k| ctx.sub_key("light", &[shared.as_slice(), &[*k]].concat())).collect();
+    // Read (and decompressed) side by side.
     let cached = |k: &Key| ctx.sub_result(k).and_then(|v| downcast::<Image>(&v));
-    let mut base = cached(&base_key);
-    let mut images: Vec<Option<Arc<Image>>> = keys.iter().map(cached).collect();
+    let (mut base, mut images): (Option<Arc<Image>>, Vec<Option<Arc<Image>>>) =
+        rayon::join(|| cached(&base_key), || keys.par_iter().map(cached).collect());
     let missing: Vec<usize> = (0..lights.len()).filter(|&j| images[j].is_none()).collect();
     ctx.detail(format!("Light images: {} of {} cached", lights.len() - missing.len(), lights.len()));
     if base.is_none() || !missing.is_empty() {
@@ -130,16 +133,20 @@ struct Row {
 
 /// L_emission + Σ_j I_j ⊙ L_j per pixel, in light order; alpha from the emission image.
 fn mix(base: &Image, images: &[Arc<Image>], lights: &[Arc<Light>]) -> Image {
-    let mut out = base.clone();
-    for (px, i) in out.rgba.iter_mut().zip(0..) {
-        for (image, light) in images.iter().zip(lights) {
-            let l = image.rgba[i];
-            for c in 0..3 {
-                px[c] += light.intensity[c] * l[c];
+    const PIXELS: usize = 4096;
+    let mut rgba = zeroed::<[f32; 4]>(base.rgba.len());
+    rgba.par_chunks_mut(PIXELS).zip(base.rgba.par_chunks(PIXELS)).enumerate().for_each(|(chunk, (out, base))| {
+        for (i, (px, b)) in (chunk * PIXELS..).zip(out.iter_mut().zip(base)) {
+            *px = *b;
+            for (image, light) in images.iter().zip(lights) {
+                let l = image.rgba[i];
+                for c in 0..3 {
+                    px[c] += light.intensity[c] * l[c];
+                }
             }
         }
-    }
-    out
+    });
+    Image { width: base.width, height: base.height, rgba, deep_t: base.deep_t.clone(), deep_l: base.deep_l.clone() }
 }
 
 #[cfg(test)]

@@ -10,29 +10,25 @@ use pvr_engine::{
     CheckCtx, ComputeCtx, Diagnostic, FileRecord, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params,
     PortSpec, Value,
 };
-use pvr_imageio::{encode_exr, encode_png, linear_to_srgb, quantize8};
+use pvr_imageio::{encode_exr_with, encode_png, linear_to_srgb, quantize8};
 
 use super::render_node::Image;
 
 pub struct WriteImageNode;
 
-/// Top-row-first copy of the image (PVR flips rows on write).
-fn flipped(img: &Image) -> Vec<[f32; 4]> {
-    (0..img.height).rev().flat_map(|y| img.rgba[y * img.width..(y + 1) * img.width].iter().copied()).collect()
-}
-
 pub fn encode(img: &Image, path: &Path) -> Result<Vec<u8>, String> {
-    let top_down = flipped(img);
+    // Raster row y is file row height - 1 - y (PVR flips rows on write); read in place.
+    let top_down = |x: usize, y: usize| img.rgba[x + (img.height - 1 - y) * img.width];
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_lowercase);
     match ext.as_deref() {
         // Compressed in parallel unless the evaluation was held to one thread (--threads 1).
-        Some("exr") => {
-            encode_exr(img.width, img.height, &top_down, rayon::current_num_threads() > 1).map_err(|e| e.to_string())
-        }
+        Some("exr") => encode_exr_with(img.width, img.height, top_down, rayon::current_num_threads() > 1)
+            .map_err(|e| e.to_string()),
         Some("png") => {
-            let bytes = top_down
-                .iter()
-                .flat_map(|p| {
+            let bytes = (0..img.height)
+                .flat_map(|y| (0..img.width).map(move |x| (x, y)))
+                .flat_map(|(x, y)| {
+                    let p = top_down(x, y);
                     [
                         quantize8(linear_to_srgb(p[0])),
                         quantize8(linear_to_srgb(p[1])),
