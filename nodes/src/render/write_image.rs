@@ -11,6 +11,7 @@ use pvr_engine::{
     PortSpec, Value,
 };
 use pvr_imageio::{encode_exr_with, encode_png, linear_to_srgb, quantize8};
+use rayon::prelude::*;
 
 use super::render_node::Image;
 
@@ -25,18 +26,19 @@ pub fn encode(img: &Image, path: &Path) -> Result<Vec<u8>, String> {
         Some("exr") => encode_exr_with(img.width, img.height, top_down, rayon::current_num_threads() > 1)
             .map_err(|e| e.to_string()),
         Some("png") => {
-            let bytes = (0..img.height)
-                .flat_map(|y| (0..img.width).map(move |x| (x, y)))
-                .flat_map(|(x, y)| {
+            // sRGB-encoded row by row on every core (a powf per channel).
+            let mut bytes = vec![0u8; img.width * img.height * 4];
+            bytes.par_chunks_mut(img.width * 4).enumerate().for_each(|(y, row)| {
+                for (x, px) in row.chunks_exact_mut(4).enumerate() {
                     let p = top_down(x, y);
-                    [
+                    px.copy_from_slice(&[
                         quantize8(linear_to_srgb(p[0])),
                         quantize8(linear_to_srgb(p[1])),
                         quantize8(linear_to_srgb(p[2])),
                         255,
-                    ]
-                })
-                .collect();
+                    ]);
+                }
+            });
             encode_png(img.width, img.height, bytes).map_err(|e| e.to_string())
         }
         _ => Err(format!("{}: the extension must be .exr or .png", path.display())),
