@@ -33,6 +33,22 @@ impl Compressed<'_> {
         Ok(out.chunks_mut(CHUNK).zip(self.chunks.iter().map(|c| &c[..])).collect())
     }
 
+    /// The decompressed size, checked: LZ4 expands at most 255-fold, so a larger size is
+    /// damage, not an allocation to try.
+    pub fn checked_len(&self) -> Result<usize, String> {
+        if self.len / 255 > self.chunks.iter().map(|x| x.len()).sum::<usize>() + 8 * self.chunks.len() {
+            return Err(format!("implausible compressed size {}", self.len));
+        }
+        Ok(self.len)
+    }
+
+    /// Decompresses a block of any size; chunks on all cores.
+    pub fn to_vec(&self) -> Result<Vec<u8>, String> {
+        let mut out = vec![0u8; self.checked_len()?];
+        self.decompress_into(&mut out)?;
+        Ok(out)
+    }
+
     /// The same chunks, copied out of the payload.
     pub fn into_owned(self) -> Compressed<'static> {
         Compressed { len: self.len, chunks: self.chunks.into_iter().map(|c| Cow::Owned(c.into_owned())).collect() }
@@ -206,14 +222,7 @@ impl<'a> Decoder<'a> {
 
     /// Reads a block written by [`Encoder::compressed`] of any size.
     pub fn compressed_vec(&mut self) -> Result<Vec<u8>, String> {
-        let c = self.compressed()?;
-        // LZ4 expands at most 255-fold: a larger size is damage, not an allocation to try.
-        if c.len / 255 > c.chunks.iter().map(|x| x.len()).sum::<usize>() + 8 * c.chunks.len() {
-            return Err(format!("implausible compressed size {}", c.len));
-        }
-        let mut out = vec![0u8; c.len];
-        c.decompress_into(&mut out)?;
-        Ok(out)
+        self.compressed()?.to_vec()
     }
 
     /// A block written by [`Encoder::compressed`], read but not yet decompressed (so that

@@ -7,12 +7,11 @@
 //! The buffer-file / disk-cache encoding is one bulk copy of the voxel data (no per-voxel
 //! serialisation).
 
-use std::sync::{Mutex, OnceLock};
-
 use pvr_engine::{Data, Decoder, Encoder};
 
 use super::mapping::Mapping;
 use super::packed::{read_table, Packed, Shape};
+use crate::util::unpack_once::UnpackOnce;
 use crate::util::zeroed::zeroed;
 
 pub type V3f = [f32; 3];
@@ -70,11 +69,11 @@ pub enum Storage {
 
 pub struct VoxelBuffer {
     pub mapping: Mapping,
-    /// The voxels. A buffer read from the disk cache starts without them and unpacks
-    /// `packed` on first use ([`VoxelBuffer::decode_lazy`]).
-    storage: OnceLock<Storage>,
-    packed: Mutex<Option<Packed<'static>>>,
-    /// `packed`'s shape, for the buffer's size and summary before (and while) unpacking.
+    /// The voxels; a buffer read from the disk cache unpacks them on first use
+    /// ([`VoxelBuffer::decode_lazy`]).
+    storage: UnpackOnce<Storage>,
+    /// The packed voxels' shape, for the buffer's size and summary before (and while)
+    /// unpacking.
     packed_shape: Option<Shape>,
 }
 
@@ -127,7 +126,7 @@ impl SlabMut<'_> {
 
 impl VoxelBuffer {
     pub fn from_storage(mapping: Mapping, storage: Storage) -> VoxelBuffer {
-        VoxelBuffer { mapping, storage: OnceLock::from(storage), packed: Mutex::new(None), packed_shape: None }
+        VoxelBuffer { mapping, storage: UnpackOnce::ready(storage), packed_shape: None }
     }
 
     /// A zeroed dense buffer.
@@ -145,25 +144,15 @@ impl VoxelBuffer {
 
     /// The voxels (unpacked first if the buffer was read from the cache packed).
     pub fn storage(&self) -> &Storage {
-        self.storage.get_or_init(|| {
-            let packed = self.packed.lock().unwrap_or_else(|p| p.into_inner()).take();
-            // The entry passed its checksum when read, so its voxels decompress.
-            let unpacked = packed.map(|p| p.unpack(self.mapping.res.iter().product()));
-            match unpacked {
-                Some(Ok(storage)) => storage,
-                Some(Err(e)) => panic!("cached voxels failed to unpack: {e}"),
-                None => panic!("a buffer lost its packed voxels"),
-            }
-        })
+        self.storage.get()
     }
 
     pub fn storage_mut(&mut self) -> &mut Storage {
-        self.storage();
-        self.storage.get_mut().unwrap_or_else(|| unreachable!("storage() just set it"))
+        self.storage.get_mut()
     }
 
     fn shape(&self) -> Shape {
-        match (self.storage.get(), self.packed_shape) {
+        match (self.storage.if_unpacked(), self.packed_shape) {
             (Some(s), _) => Shape::of(s),
             (None, Some(shape)) => shape,
             (None, None) => Shape::of(self.storage()),
@@ -330,12 +319,10 @@ impl VoxelBuffer {
         let (mapping, voxels) = Self::read(dec)?;
         Ok(match voxels {
             Ok(storage) => VoxelBuffer::from_storage(mapping, storage),
-            Err(packed) => VoxelBuffer {
-                mapping,
-                storage: OnceLock::new(),
-                packed_shape: Some(packed.shape()),
-                packed: Mutex::new(Some(packed.into_owned())),
-            },
+            Err(packed) => {
+                let (n, shape, packed) = (mapping.res.iter().product(), packed.shape(), packed.into_owned());
+                VoxelBuffer { mapping, storage: UnpackOnce::later(move || packed.unpack(n)), packed_shape: Some(shape) }
+            }
         })
     }
 
@@ -503,7 +490,7 @@ mod tests {
                 (lazy.summary(), lazy.memory_bytes(), lazy.is_sparse()),
                 (b.summary(), b.memory_bytes(), b.is_sparse())
             );
-            assert!(lazy.storage.get().is_none(), "unpacked for its summary");
+            assert!(lazy.storage.if_unpacked().is_none(), "unpacked for its summary");
             let r = b.res();
             let at = |n: usize| (n % r[0], n / r[0] % r[1], n / (r[0] * r[1]));
             let read: Vec<V3f> = (0..r.iter().product())

@@ -2,17 +2,13 @@
 //! dense buffer in chunks, a sparse one block by block), read but not yet unpacked.
 //!
 //! A buffer read from the cache keeps its voxels packed until something reads one
-//! ([`super::VoxelBuffer::decode_lazy`]): a light's intensity edit re-mixes cached light
-//! images and never reads its volume, so it never decompresses, or faults in the memory
-//! of, voxels it does not use.
-//!
-//! Unpacking runs on plain threads, not rayon's: it runs inside the buffer's `OnceLock`
-//! initialiser, and a rayon worker waiting there on a join could steal a task that reads
-//! the same buffer and re-enter the initialiser (a deadlock).
+//! ([`super::VoxelBuffer::decode_lazy`], [`crate::util::unpack_once`]): a light's
+//! intensity edit never decompresses, or faults in the memory of, voxels it does not use.
 
 use pvr_engine::{decompress_piece, Compressed, Decoder};
 
 use super::buffer::{Blocks, Storage, V3f};
+use crate::util::unpack_once::on_threads;
 use crate::util::zeroed::zeroed;
 
 pub enum Packed<'a> {
@@ -116,24 +112,4 @@ pub fn read_table<'a>(dec: &mut Decoder<'a>, res: [usize; 3]) -> Result<(Blocks,
         *slot = Some(Box::default());
     }
     Ok((table, present))
-}
-
-/// Runs `f` on each item, the items split in order between one plain thread per core
-/// of the current pool (see the module notes for why not rayon).
-fn on_threads<T: Send>(items: Vec<T>, f: impl Fn(T) -> Result<(), String> + Sync) -> Result<(), String> {
-    let threads = rayon::current_num_threads().clamp(1, items.len().max(1));
-    let per = items.len().div_ceil(threads);
-    let mut items = items.into_iter();
-    let groups: Vec<Vec<T>> = (0..threads).map(|_| items.by_ref().take(per).collect()).collect();
-    let f = &f;
-    std::thread::scope(|s| {
-        let mut groups = groups.into_iter();
-        let mine = groups.next();
-        let others: Vec<_> = groups.map(|g| s.spawn(move || g.into_iter().try_for_each(f))).collect();
-        let first = mine.map_or(Ok(()), |g| g.into_iter().try_for_each(f));
-        others
-            .into_iter()
-            .map(|h| h.join().unwrap_or_else(|_| Err("unpacking voxels panicked".into())))
-            .fold(first, Result::and)
-    })
 }

@@ -1,10 +1,12 @@
 //! Deep images (PVR 15.6, `DeepImage`): one fixed-sample transmittance curve per pixel.
 
-use pvr_engine::{Decoder, Encoder};
+use pvr_engine::{decompress_piece, Compressed, Decoder, Encoder};
 
 use crate::util::curve::ColorCurve;
 use crate::util::lookup_curve::LookupCurve;
 use crate::util::math::lerp32;
+use crate::util::unpack_once::{on_threads, UnpackOnce};
+use crate::util::zeroed::zeroed;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct DeepImage {
@@ -48,7 +50,8 @@ impl DeepImage {
     }
 
     pub fn decode_from(dec: &mut Decoder) -> Result<DeepImage, String> {
-        let ([width, height, num_samples], pixels) = decode_framed(dec, |dec| {
+        let ([width, height, num_samples], pixels) = read_frame(dec)?;
+        let pixels = parse_pixels([width, height], &pixels.to_vec()?, |dec| {
             let k = dec.u32()? as usize;
             let mut samples = Vec::with_capacity(k.min(1 << 16));
             for _ in 0..k {
@@ -109,7 +112,27 @@ impl LookupDeepImage {
     }
 
     pub fn decode_from(dec: &mut Decoder) -> Result<LookupDeepImage, String> {
-        let ([width, height, num_samples], pixels) = decode_framed(dec, |dec| {
+        let (size, pixels) = read_frame(dec)?;
+        LookupDeepImage::from_frame(size, &pixels.to_vec()?)
+    }
+
+    /// Reads an image whose pixels stay packed until first used (a disk-cache entry,
+    /// whose checksum has passed; see [`crate::util::unpack_once`]), and its width,
+    /// height and sample count.
+    pub fn decode_lazy(dec: &mut Decoder) -> Result<([usize; 3], UnpackOnce<LookupDeepImage>), String> {
+        let (size, pixels) = read_frame(dec)?;
+        let (len, pixels) = (pixels.checked_len()?, pixels.into_owned());
+        let map = UnpackOnce::later(move || {
+            let mut bytes = zeroed::<u8>(len);
+            on_threads(pixels.pieces(&mut bytes)?, |(o, i)| decompress_piece(o, i))?;
+            LookupDeepImage::from_frame(size, &bytes)
+        });
+        Ok((size, map))
+    }
+
+    /// The image of a frame's size and decompressed pixels.
+    fn from_frame([width, height, num_samples]: [usize; 3], bytes: &[u8]) -> Result<LookupDeepImage, String> {
+        let pixels = parse_pixels([width, height], bytes, |dec| {
             let head = dec.u32()?;
             let (n, grey) = ((head & !GREY) as usize, head & GREY != 0);
             // The encoding is the curve's own layout (positions, then values): read in
@@ -136,21 +159,26 @@ fn encode_framed(enc: &mut Encoder, size: [usize; 3], pixels: impl FnOnce(&mut E
     enc.compressed(&px.into_bytes());
 }
 
-/// Reads `encode_framed`'s size and its width × height pixels, each with `pixel`.
-fn decode_framed<P>(
-    dec: &mut Decoder,
-    mut pixel: impl FnMut(&mut Decoder) -> Result<P, String>,
-) -> Result<([usize; 3], Vec<P>), String> {
+/// `encode_framed`'s size, and its pixels still compressed.
+fn read_frame<'a>(dec: &mut Decoder<'a>) -> Result<([usize; 3], Compressed<'a>), String> {
     let size = [dec.u64()? as usize, dec.u64()? as usize, dec.u64()? as usize];
-    let count = size[0].checked_mul(size[1]).filter(|c| *c <= 1 << 28).ok_or("implausible deep image size")?;
-    let bytes = dec.compressed_vec()?;
-    let px = &mut Decoder::new(&bytes, vec![]);
-    let mut pixels = Vec::with_capacity(count);
-    for _ in 0..count {
+    size[0].checked_mul(size[1]).filter(|c| *c <= 1 << 28).ok_or("implausible deep image size")?;
+    Ok((size, dec.compressed()?))
+}
+
+/// The width × height pixels in a frame's decompressed `bytes`, each read with `pixel`.
+fn parse_pixels<P>(
+    [width, height]: [usize; 2],
+    bytes: &[u8],
+    mut pixel: impl FnMut(&mut Decoder) -> Result<P, String>,
+) -> Result<Vec<P>, String> {
+    let px = &mut Decoder::new(bytes, vec![]);
+    let mut pixels = Vec::with_capacity(width * height);
+    for _ in 0..width * height {
         pixels.push(pixel(px)?);
     }
     px.finish()?;
-    Ok((size, pixels))
+    Ok(pixels)
 }
 
 /// Set in an encoded `LookupDeepImage` pixel's sample count: one value per sample.
@@ -242,6 +270,10 @@ mod tests {
         assert_eq!(px.into_bytes().len(), 4 * 4 + 2 * 4 * 2 + 2 * 4 * 4);
         let back = LookupDeepImage::decode_from(&mut Decoder::new(&b, vec![])).unwrap();
         assert_eq!(back, l);
+        // Read lazily: the size at once, the same pixels on first use.
+        let (size, lazy) = LookupDeepImage::decode_lazy(&mut Decoder::new(&b, vec![])).unwrap();
+        assert_eq!((size, lazy.if_unpacked()), ([2, 2, 3], None));
+        assert_eq!(lazy.get(), &l);
         for (x, y, z) in [(0.0, 0.0, 1.5), (0.5, 0.5, 1.5), (1.0, 1.0, 0.5), (0.75, 1.0, 2.5), (0.2, 0.9, 1.0)] {
             assert_eq!(back.lerp(x, y, z), d.lerp(x, y, z));
         }

@@ -35,6 +35,7 @@ use super::voxel_volume::as_volume;
 use crate::util::curve::ColorCurve;
 use crate::util::lookup_curve::LookupCurve;
 use crate::util::rand::Rand48;
+use crate::util::unpack_once::UnpackOnce;
 
 fn map_params() -> Vec<ParamSpec> {
     vec![
@@ -207,25 +208,45 @@ fn default_camera(light: &Light, p: &Params) -> Camera {
 /// The `TransmittanceMap` output: the deep map and the camera it was rendered from.
 pub struct TransmittanceMapValue {
     pub camera: Camera,
-    pub map: LookupDeepImage,
+    /// Read from the cache, the pixels are unpacked on first lookup: an intensity edit
+    /// never looks one up.
+    map: UnpackOnce<LookupDeepImage>,
+    size: [usize; 2],
+    mean_samples: f64,
+    bytes: usize,
+}
+
+impl TransmittanceMapValue {
+    pub fn new(camera: Camera, map: LookupDeepImage) -> Self {
+        let (size, mean_samples, bytes) = ([map.width, map.height], map.mean_samples(), map.bytes());
+        TransmittanceMapValue { camera, map: UnpackOnce::ready(map), size, mean_samples, bytes }
+    }
+
+    pub fn map(&self) -> &LookupDeepImage {
+        self.map.get()
+    }
 }
 
 impl Data for TransmittanceMapValue {
     fn summary(&self) -> String {
         format!(
             "deep {}x{}, {:.1} samples/pixel, {:.1} MB",
-            self.map.width,
-            self.map.height,
-            self.map.mean_samples(),
-            self.map.bytes() as f64 / 1e6
+            self.size[0],
+            self.size[1],
+            self.mean_samples,
+            self.bytes as f64 / 1e6
         )
     }
     fn size_bytes(&self) -> usize {
-        self.map.bytes()
+        self.bytes
     }
+    /// The camera, the summary's numbers (so that a cached map needs no unpacking for
+    /// them), then the map.
     fn encode(&self, enc: &mut Encoder) -> bool {
         super::camera_nodes::encode_camera(&self.camera, enc);
-        self.map.encode_into(enc);
+        enc.f64(self.mean_samples);
+        enc.u64(self.bytes as u64);
+        self.map().encode_into(enc);
         true
     }
 }
@@ -237,8 +258,9 @@ impl NodeType for TransmittanceMapNode {
         NodeDecl {
             type_name: "TransmittanceMap",
             doc: "Renders a deep transmittance map from the light's shadow camera (PVR 15.7). Disk-cached.",
-            // 2: grey pixels encoded with one value per sample. 3: LZ4-compressed.
-            version: 3,
+            // 2: grey pixels encoded with one value per sample. 3: LZ4-compressed. 4: the
+            // summary's numbers ahead of the pixels.
+            version: 4,
             inputs: map_inputs(),
             output: "DeepImage",
             params: map_params(),
@@ -298,13 +320,15 @@ impl NodeType for TransmittanceMapNode {
         if warned > 0 {
             ctx.warn(format!("{warned} non-monotonic transmittance curves set to 0 (DeepImage::makeFixedSample)"));
         }
-        Ok(Arc::new(TransmittanceMapValue { camera: setup.camera, map }))
+        Ok(Arc::new(TransmittanceMapValue::new(setup.camera, map)))
     }
 
     fn decode(&self, dec: &mut Decoder) -> Result<Value, String> {
         let camera = super::camera_nodes::decode_camera(dec)?;
-        let map = LookupDeepImage::decode_from(dec)?;
-        Ok(Arc::new(TransmittanceMapValue { camera, map }))
+        let (mean_samples, bytes) = (dec.f64()?, dec.u64()? as usize);
+        let ([w, h, _], map) = LookupDeepImage::decode_lazy(dec)?;
+        let size = [w, h];
+        Ok(Arc::new(TransmittanceMapValue { camera, map, size, mean_samples, bytes }))
     }
 }
 
@@ -315,7 +339,7 @@ struct MapOccluder {
 
 impl MapOccluder {
     fn lookup(&self, at: MapPoint, ws_p: DVec3, ray: &RayState) -> [f32; 3] {
-        map_lookup(&self.map.camera, at, ws_p, ray, true, |rs_x, rs_y, depth| self.map.map.lerp(rs_x, rs_y, depth))
+        map_lookup(&self.map.camera, at, ws_p, ray, true, |rs_x, rs_y, depth| self.map.map().lerp(rs_x, rs_y, depth))
     }
 }
 
@@ -460,6 +484,35 @@ mod tests {
         }
     }
 
+    /// A map read from the cache has its summary at once and its pixels (the same) on
+    /// first lookup.
+    #[test]
+    fn a_cached_map_has_its_summary_at_once_and_its_pixels_on_first_use() {
+        let cam = Camera::new(
+            Projection::Spherical,
+            Curve::constant(DVec3::new(0.0, 0.0, 10.0)),
+            Curve::constant(DQuat::IDENTITY),
+            [4, 2],
+            2,
+        );
+        let curve = |v: f32| LookupCurve::from(&ColorCurve { samples: vec![(1.0, [1.0; 3]), (2.0, [v, v, 0.5])] });
+        let map = LookupDeepImage {
+            width: 4,
+            height: 2,
+            num_samples: 2,
+            pixels: (0..8).map(|i| curve(i as f32 / 8.0)).collect(),
+        };
+        let value = TransmittanceMapValue::new(cam, map.clone());
+        let mut enc = Encoder::standalone();
+        assert!(value.encode(&mut enc));
+        let bytes = enc.into_bytes();
+        let back = TransmittanceMapNode.decode(&mut Decoder::new(&bytes, vec![])).unwrap();
+        let back = pvr_engine::downcast::<TransmittanceMapValue>(&back).unwrap();
+        assert_eq!((back.summary(), back.size_bytes()), (value.summary(), value.size_bytes()));
+        assert!(back.map.if_unpacked().is_none(), "unpacked for its summary");
+        assert_eq!(back.map(), &map);
+    }
+
     #[test]
     fn otf_map_transmittance_follows_beer_lambert() {
         let cam = Camera::new(
@@ -504,7 +557,7 @@ mod equality_tests {
             .map(|i| LookupCurve::from(&s.pixel(i % 48, i / 48, std::iter::once(0.5), &mut scratch).0))
             .collect();
         let map = LookupDeepImage { width: 48, height: 32, num_samples: s.samples, pixels };
-        let eager = MapOccluder { map: Arc::new(TransmittanceMapValue { camera: cam.clone(), map }) };
+        let eager = MapOccluder { map: Arc::new(TransmittanceMapValue::new(cam.clone(), map)) };
         let otf = OtfMapOccluder::new(setup(), usize::MAX);
         // No room for even one tile in the shared table (threads keep a few at hand).
         let starved = OtfMapOccluder::new(setup(), 0);

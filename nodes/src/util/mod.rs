@@ -1,4 +1,5 @@
-//! Shared math: Imath-compatible helpers, random streams, curves, boxes; zeroed bulk memory.
+//! Shared math: Imath-compatible helpers, random streams, curves, boxes; zeroed bulk memory
+//! and cached data unpacked on first use.
 
 pub mod bbox;
 pub mod curve;
@@ -6,4 +7,5 @@ pub mod lookup_curve;
 pub mod math;
 pub mod rand;
 pub mod reference;
+pub mod unpack_once;
 pub mod zeroed;
