@@ -452,18 +452,23 @@ mod tests {
         }
     }
 
+    /// A buffer (dense, or sparse with `block`³ blocks) after random writes, and its
+    /// encoding.
+    fn encoded(res: [usize; 3], block: Option<usize>, seed: u64) -> (VoxelBuffer, Vec<u8>) {
+        let mut b = match block {
+            None => VoxelBuffer::dense(mapping(res)),
+            Some(bs) => VoxelBuffer::sparse(mapping(res), bs),
+        };
+        random_writes(&mut b, seed);
+        let mut enc = Encoder::standalone();
+        b.encode_into(&mut enc);
+        (b, enc.into_bytes())
+    }
+
     #[test]
     fn encoding_round_trips_exactly() {
         for sparse in [None, Some(8), Some(16)] {
-            let m = mapping([19, 24, 5]);
-            let mut b = match sparse {
-                None => VoxelBuffer::dense(m),
-                Some(bs) => VoxelBuffer::sparse(m, bs),
-            };
-            random_writes(&mut b, 1);
-            let mut enc = Encoder::standalone();
-            b.encode_into(&mut enc);
-            let bytes = enc.into_bytes();
+            let (b, bytes) = encoded([19, 24, 5], sparse, 1);
             assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap(), b);
             assert!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes[..bytes.len() - 4], vec![])).is_err());
         }
@@ -476,15 +481,7 @@ mod tests {
     fn lazily_read_buffers_unpack_on_first_read_to_the_same_voxels() {
         use rayon::prelude::*;
         for sparse in [None, Some(8), Some(16)] {
-            let m = mapping([57, 31, 40]);
-            let mut b = match sparse {
-                None => VoxelBuffer::dense(m),
-                Some(bs) => VoxelBuffer::sparse(m, bs),
-            };
-            random_writes(&mut b, 4);
-            let mut enc = Encoder::standalone();
-            b.encode_into(&mut enc);
-            let bytes = enc.into_bytes();
+            let (b, bytes) = encoded([57, 31, 40], sparse, 4);
             let lazy = VoxelBuffer::decode_lazy(&mut Decoder::new(&bytes, vec![])).unwrap();
             assert_eq!(
                 (lazy.summary(), lazy.memory_bytes(), lazy.is_sparse()),

@@ -488,13 +488,7 @@ mod tests {
     /// first lookup.
     #[test]
     fn a_cached_map_has_its_summary_at_once_and_its_pixels_on_first_use() {
-        let cam = Camera::new(
-            Projection::Spherical,
-            Curve::constant(DVec3::new(0.0, 0.0, 10.0)),
-            Curve::constant(DQuat::IDENTITY),
-            [4, 2],
-            2,
-        );
+        let cam = spherical_camera([4, 2]);
         let curve = |v: f32| LookupCurve::from(&ColorCurve { samples: vec![(1.0, [1.0; 3]), (2.0, [v, v, 0.5])] });
         let map = LookupDeepImage {
             width: 4,
@@ -513,16 +507,15 @@ mod tests {
         assert_eq!(back.map(), &map);
     }
 
+    /// A spherical shadow camera at (0, 0, 10).
+    fn spherical_camera(resolution: [usize; 2]) -> Camera {
+        let at = Curve::constant(DVec3::new(0.0, 0.0, 10.0));
+        Camera::new(Projection::Spherical, at, Curve::constant(DQuat::IDENTITY), resolution, 2)
+    }
+
     #[test]
     fn otf_map_transmittance_follows_beer_lambert() {
-        let cam = Camera::new(
-            Projection::Spherical,
-            Curve::constant(DVec3::new(0.0, 0.0, 10.0)),
-            Curve::constant(DQuat::IDENTITY),
-            [64, 32],
-            2,
-        );
-        let setup = slab_setup(cam);
+        let setup = slab_setup(spherical_camera([64, 32]));
         let occ = OtfMapOccluder::new(setup, usize::MAX);
         // Behind the slab: 8 one-voxel steps sampled at midpoints, of which the first
         // falls in the cut-off last half-voxel (reads 0), so T = exp(-σ · 7 · 0.25).
