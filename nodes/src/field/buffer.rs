@@ -4,8 +4,9 @@
 //! that decides empty-space runs). Unallocated blocks read as zero. Both storages return
 //! identical values for the same writes.
 //!
-//! The buffer-file / disk-cache encoding is one bulk copy of the voxel data (no per-voxel
-//! serialisation).
+//! The buffer-file / disk-cache encoding is the voxel data LZ4-compressed in bulk (no
+//! per-voxel serialisation); a buffer read from the cache keeps it packed until a voxel
+//! is read (`packed.rs`).
 
 use pvr_engine::{Data, Decoder, Encoder};
 

@@ -13,8 +13,8 @@ use crate::util::zeroed::zeroed;
 
 pub enum Packed<'a> {
     Dense(Compressed<'a>),
-    /// The block table (every block unallocated) and each allocated block's voxels, in
-    /// block order.
+    /// The block table (each allocated block an empty placeholder) and each allocated
+    /// block's voxels, in block order.
     Sparse {
         table: Blocks,
         blocks: Vec<Compressed<'a>>,
