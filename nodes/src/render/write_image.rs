@@ -28,7 +28,7 @@ pub fn encode(img: &Image, path: &Path) -> Result<Vec<u8>, String> {
         Some("png") => {
             // sRGB-encoded row by row on every core (a powf per channel).
             let mut bytes = vec![0u8; img.width * img.height * 4];
-            bytes.par_chunks_mut(img.width * 4).enumerate().for_each(|(y, row)| {
+            bytes.par_chunks_mut((img.width * 4).max(1)).enumerate().for_each(|(y, row)| {
                 for (x, px) in row.chunks_exact_mut(4).enumerate() {
                     let p = top_down(x, y);
                     px.copy_from_slice(&[
