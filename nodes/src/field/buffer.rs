@@ -453,14 +453,19 @@ mod tests {
         }
     }
 
-    /// A buffer (dense, or sparse with `block`³ blocks) after random writes, and its
-    /// encoding.
-    fn encoded(res: [usize; 3], block: Option<usize>, seed: u64) -> (VoxelBuffer, Vec<u8>) {
+    /// A buffer (dense, or sparse with `block`³ blocks) after random writes.
+    fn written(res: [usize; 3], block: Option<usize>, seed: u64) -> VoxelBuffer {
         let mut b = match block {
             None => VoxelBuffer::dense(mapping(res)),
             Some(bs) => VoxelBuffer::sparse(mapping(res), bs),
         };
         random_writes(&mut b, seed);
+        b
+    }
+
+    /// `written`'s buffer and its encoding.
+    fn encoded(res: [usize; 3], block: Option<usize>, seed: u64) -> (VoxelBuffer, Vec<u8>) {
+        let b = written(res, block, seed);
         let mut enc = Encoder::standalone();
         b.encode_into(&mut enc);
         (b, enc.into_bytes())
@@ -514,12 +519,7 @@ mod tests {
     #[test]
     fn raw_layout_3_still_decodes() {
         for sparse in [None, Some(8)] {
-            let m = mapping([19, 24, 5]);
-            let mut b = match sparse {
-                None => VoxelBuffer::dense(m),
-                Some(bs) => VoxelBuffer::sparse(m, bs),
-            };
-            random_writes(&mut b, 2);
+            let b = written([19, 24, 5], sparse, 2);
             let mut enc = Encoder::standalone();
             enc.u32(3);
             b.mapping.encode_into(&mut enc);
@@ -545,11 +545,7 @@ mod tests {
     /// size.
     #[test]
     fn empty_space_compresses() {
-        let mut b = VoxelBuffer::dense(mapping([64, 64, 64]));
-        random_writes(&mut b, 3);
-        let mut enc = Encoder::standalone();
-        b.encode_into(&mut enc);
-        let bytes = enc.into_bytes();
+        let (b, bytes) = encoded([64, 64, 64], None, 3);
         assert!(bytes.len() < 64 * 64 * 64 * 12 / 20, "{} bytes", bytes.len());
         assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap(), b);
     }

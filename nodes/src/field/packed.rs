@@ -5,10 +5,10 @@
 //! ([`super::VoxelBuffer::decode_lazy`], [`crate::util::unpack_once`]): a light's
 //! intensity edit never decompresses, or faults in the memory of, voxels it does not use.
 
-use pvr_engine::{decompress_piece, Compressed, Decoder};
+use pvr_engine::{Compressed, Decoder};
 
 use super::buffer::{Blocks, Storage, V3f};
-use crate::util::unpack_once::on_threads;
+use crate::util::unpack_once::{decompress_on_threads, on_threads};
 use crate::util::zeroed::zeroed;
 
 pub enum Packed<'a> {
@@ -76,7 +76,7 @@ impl<'a> Packed<'a> {
         match self {
             Packed::Dense(c) => {
                 let mut data = zeroed::<V3f>(n);
-                on_threads(c.pieces(bytemuck::cast_slice_mut(&mut data))?, |(o, i)| decompress_piece(o, i))?;
+                decompress_on_threads(&c, bytemuck::cast_slice_mut(&mut data))?;
                 Ok(Storage::Dense(data))
             }
             Packed::Sparse { mut table, blocks } => {
@@ -84,9 +84,8 @@ impl<'a> Packed<'a> {
                 let slots = table.blocks.iter_mut().filter(|b| b.is_some()).zip(&blocks).collect();
                 on_threads(slots, |(slot, c)| {
                     let mut block = zeroed::<V3f>(per).into_boxed_slice();
-                    c.pieces(bytemuck::cast_slice_mut(&mut block))?
-                        .into_iter()
-                        .try_for_each(|(o, i)| decompress_piece(o, i))?;
+                    // A block (at most 384 KB) is one chunk: decompressed on this thread.
+                    decompress_on_threads(c, bytemuck::cast_slice_mut(&mut block))?;
                     *slot = Some(block);
                     Ok(())
                 })?;

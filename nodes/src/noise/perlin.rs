@@ -63,10 +63,9 @@ pub(super) const HASH_INIT: u32 = 0xdead_beefu32.wrapping_add(3 << 2).wrapping_a
 /// OSL `inthash<3>`.
 #[inline]
 pub fn hash3(x: i32, y: i32, z: i32) -> u32 {
-    let init = HASH_INIT;
-    let c = init.wrapping_add(z as u32);
-    let b = init.wrapping_add(y as u32);
-    let a = init.wrapping_add(x as u32);
+    let c = HASH_INIT.wrapping_add(z as u32);
+    let b = HASH_INIT.wrapping_add(y as u32);
+    let a = HASH_INIT.wrapping_add(x as u32);
     bjfinal(a, b, c)
 }
 

@@ -1,11 +1,11 @@
 //! Deep images (PVR 15.6, `DeepImage`): one fixed-sample transmittance curve per pixel.
 
-use pvr_engine::{decompress_piece, Compressed, Decoder, Encoder};
+use pvr_engine::{Compressed, Decoder, Encoder};
 
 use crate::util::curve::ColorCurve;
 use crate::util::lookup_curve::LookupCurve;
 use crate::util::math::lerp32;
-use crate::util::unpack_once::{on_threads, UnpackOnce};
+use crate::util::unpack_once::{decompress_on_threads, UnpackOnce};
 use crate::util::zeroed::zeroed;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -124,7 +124,7 @@ impl LookupDeepImage {
         let (len, pixels) = (pixels.checked_len()?, pixels.into_owned());
         let map = UnpackOnce::later(move || {
             let mut bytes = zeroed::<u8>(len);
-            on_threads(pixels.pieces(&mut bytes)?, |(o, i)| decompress_piece(o, i))?;
+            decompress_on_threads(&pixels, &mut bytes)?;
             LookupDeepImage::from_frame(size, &bytes)
         });
         Ok((size, map))

@@ -98,9 +98,10 @@ impl DeepCurves {
         };
         // At most 4096 points (64 KB, from the heap, not a mapping of its own): a ray
         // ending early does not pay for the length it might have had.
-        let room = || ((steps() as usize).saturating_add(2)).min(1 << 12);
+        let room =
+            (ray.deep_transmittance || ray.deep_luminance).then(|| (steps() as usize).saturating_add(2).min(1 << 12));
         let curve = |v: [f32; 3]| {
-            let mut samples = Vec::with_capacity(room());
+            let mut samples = Vec::with_capacity(room.unwrap_or(1));
             samples.push((t0, v));
             ColorCurve { samples }
         };
@@ -565,7 +566,6 @@ impl UniformRaymarcher {
         self.integrate_into(ray, volume, lights, scratch, &mut Summed::default())
     }
 
-    /// `integrate` with the luminance going to `sink` (the result's luminance is its total).
     /// The step length through interval `iv`.
     #[inline]
     fn step_of(&self, iv: &Interval) -> f64 {
@@ -576,6 +576,7 @@ impl UniformRaymarcher {
         }
     }
 
+    /// `integrate` with the luminance going to `sink` (the result's luminance is its total).
     pub fn integrate_into<S: LumSink>(
         &self,
         ray: &RayState,

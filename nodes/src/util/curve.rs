@@ -114,7 +114,7 @@ impl ColorCurve {
     }
 
     /// Whether every sample has equal channels.
-    fn is_grey(&self) -> bool {
+    pub fn is_grey(&self) -> bool {
         self.samples.iter().all(|(_, v)| v[0] == v[1] && v[1] == v[2])
     }
 

@@ -32,7 +32,7 @@ impl From<&ColorCurve> for LookupCurve {
     fn from(c: &ColorCurve) -> Self {
         let s = &c.samples;
         let n = s.len();
-        let grey = s.iter().all(|(_, v)| v[0] == v[1] && v[1] == v[2]);
+        let grey = c.is_grey();
         let mut data = LookupCurve::data_for(n, grey);
         data.extend(s.iter().map(|x| x.0));
         if grey {

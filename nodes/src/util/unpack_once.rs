@@ -11,6 +11,8 @@
 
 use std::sync::{Mutex, OnceLock};
 
+use pvr_engine::{decompress_piece, Compressed};
+
 type Unpack<T> = Box<dyn FnOnce() -> Result<T, String> + Send>;
 
 pub struct UnpackOnce<T> {
@@ -30,6 +32,7 @@ impl<T> UnpackOnce<T> {
         UnpackOnce { value: OnceLock::new(), packed: Mutex::new(Some(Box::new(unpack))) }
     }
 
+    #[inline]
     pub fn get(&self) -> &T {
         self.value.get_or_init(|| {
             let unpack = self.packed.lock().unwrap_or_else(|p| p.into_inner()).take();
@@ -52,6 +55,11 @@ impl<T> UnpackOnce<T> {
     pub fn if_unpacked(&self) -> Option<&T> {
         self.value.get()
     }
+}
+
+/// Decompresses `c` into `out` (its size), its chunks split between plain threads.
+pub fn decompress_on_threads(c: &Compressed, out: &mut [u8]) -> Result<(), String> {
+    on_threads(c.pieces(out)?, |(o, i)| decompress_piece(o, i))
 }
 
 /// Runs `f` on each item, the items split in order between one plain thread per core of
