@@ -220,11 +220,6 @@ impl<'a> Decoder<'a> {
         self.compressed()?.decompress_into(out)
     }
 
-    /// Reads a block written by [`Encoder::compressed`] of any size.
-    pub fn compressed_vec(&mut self) -> Result<Vec<u8>, String> {
-        self.compressed()?.to_vec()
-    }
-
     /// A block written by [`Encoder::compressed`], read but not yet decompressed (so that
     /// several can be decompressed at once).
     pub fn compressed(&mut self) -> Result<Compressed<'a>, String> {
@@ -284,6 +279,6 @@ mod tests {
         huge.u64(3);
         let huge = huge.into_bytes();
         assert!(Decoder::new(&huge, vec![]).compressed().is_err());
-        assert!(Decoder::new(&huge, vec![]).compressed_vec().is_err());
+        assert!(Decoder::new(&huge, vec![]).compressed().and_then(|c| c.to_vec()).is_err());
     }
 }

@@ -13,18 +13,11 @@ pub enum ImageError {
     Png(String),
 }
 
-/// Encodes linear float RGBA (top row first) as a ZIP-compressed EXR. With `parallel`, the
-/// blocks are compressed on one thread per core (the bytes are the same either way).
-pub fn encode_exr(width: usize, height: usize, rgba: &[[f32; 4]], parallel: bool) -> Result<Vec<u8>, ImageError> {
-    if rgba.len() != width * height {
-        return Err(ImageError::Exr("pixel count does not match the size".into()));
-    }
-    encode_exr_with(width, height, |x, y| rgba[x + y * width], parallel)
-}
-
-/// [`encode_exr`] of the image whose pixel (x, y) (y = 0 the top row) is `pixel(x, y)`,
-/// for callers that would otherwise copy their pixels into that order first.
-pub fn encode_exr_with(
+/// Encodes linear float RGBA as a ZIP-compressed EXR, pixel (x, y) (y = 0 the top row)
+/// being `pixel(x, y)`, so that callers need not copy their pixels into that order. With
+/// `parallel`, the blocks are compressed on one thread per core (the bytes are the same
+/// either way).
+pub fn encode_exr(
     width: usize,
     height: usize,
     pixel: impl Fn(usize, usize) -> [f32; 4] + Sync,
@@ -105,7 +98,7 @@ mod tests {
     #[test]
     fn exr_round_trips() {
         let px: Vec<[f32; 4]> = (0..12).map(|i| [i as f32, 0.5, -1.0, 0.25]).collect();
-        let b = encode_exr(4, 3, &px, false).unwrap();
+        let b = encode_exr(4, 3, |x, y| px[x + 4 * y], false).unwrap();
         let (w, h, back) = decode_exr(&b).unwrap();
         assert_eq!((w, h), (4, 3));
         assert_eq!(back, px);
@@ -116,7 +109,8 @@ mod tests {
     fn parallel_exr_has_the_same_bytes() {
         let (w, h) = (64, 100);
         let px: Vec<[f32; 4]> = (0..w * h).map(|i| [(i % 97) as f32 * 0.1, (i / w) as f32, 0.5, 1.0]).collect();
-        assert_eq!(encode_exr(w, h, &px, true).unwrap(), encode_exr(w, h, &px, false).unwrap());
+        let at = |x: usize, y: usize| px[x + w * y];
+        assert_eq!(encode_exr(w, h, at, true).unwrap(), encode_exr(w, h, at, false).unwrap());
     }
 
     #[test]

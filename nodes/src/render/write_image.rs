@@ -10,7 +10,7 @@ use pvr_engine::{
     CheckCtx, ComputeCtx, Diagnostic, FileRecord, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params,
     PortSpec, Value,
 };
-use pvr_imageio::{encode_exr_with, encode_png, linear_to_srgb, quantize8};
+use pvr_imageio::{encode_exr, encode_png, linear_to_srgb, quantize8};
 use rayon::prelude::*;
 
 use super::render_node::Image;
@@ -23,8 +23,9 @@ pub fn encode(img: &Image, path: &Path) -> Result<Vec<u8>, String> {
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_lowercase);
     match ext.as_deref() {
         // Compressed in parallel unless the evaluation was held to one thread (--threads 1).
-        Some("exr") => encode_exr_with(img.width, img.height, top_down, rayon::current_num_threads() > 1)
-            .map_err(|e| e.to_string()),
+        Some("exr") => {
+            encode_exr(img.width, img.height, top_down, rayon::current_num_threads() > 1).map_err(|e| e.to_string())
+        }
         Some("png") => {
             // sRGB-encoded row by row on every core (a powf per channel).
             let mut bytes = vec![0u8; img.width * img.height * 4];
