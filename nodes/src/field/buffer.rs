@@ -126,7 +126,7 @@ impl SlabMut<'_> {
 }
 
 impl VoxelBuffer {
-    pub fn from_storage(mapping: Mapping, storage: Storage) -> VoxelBuffer {
+    fn from_storage(mapping: Mapping, storage: Storage) -> VoxelBuffer {
         VoxelBuffer { mapping, storage: UnpackOnce::ready(storage), packed_shape: None }
     }
 

@@ -5,7 +5,7 @@ pub mod buffer_file;
 pub mod interp;
 pub mod mapping;
 pub mod occupancy;
-pub mod packed;
+mod packed;
 pub mod vdb;
 
 pub use buffer::VoxelBuffer;
