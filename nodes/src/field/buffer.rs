@@ -315,7 +315,7 @@ impl VoxelBuffer {
     }
 
     /// Reads a buffer whose voxels stay packed until first read (a disk-cache entry,
-    /// whose checksum has passed; see [`super::packed`]).
+    /// whose checksum has passed; see `packed.rs` and [`crate::util::unpack_once`]).
     pub fn decode_lazy(dec: &mut Decoder) -> Result<VoxelBuffer, String> {
         let (mapping, voxels) = Self::read(dec)?;
         Ok(match voxels {
