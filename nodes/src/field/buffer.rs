@@ -9,6 +9,7 @@
 //! is read (`packed.rs`).
 
 use pvr_engine::{Data, Decoder, Encoder};
+use rayon::prelude::*;
 
 use super::mapping::Mapping;
 use super::packed::{read_table, Packed, Shape};
@@ -65,6 +66,10 @@ impl Blocks {
 pub enum Storage {
     /// x fastest, then y, then z.
     Dense(Vec<V3f>),
+    /// Dense voxels whose three channels are equal, one float each (a third of the
+    /// memory; made by [`VoxelBuffer::compact`]). They read as `[v; 3]`; writing to them
+    /// (`storage_mut`) first turns them back into `Dense`.
+    DenseGrey(Vec<f32>),
     Sparse(Blocks),
 }
 
@@ -148,8 +153,34 @@ impl VoxelBuffer {
         self.storage.get()
     }
 
+    /// The voxels for writing: grey voxels are first turned back into three channels.
     pub fn storage_mut(&mut self) -> &mut Storage {
-        self.storage.get_mut()
+        let storage = self.storage.get_mut();
+        if let Storage::DenseGrey(g) = &*storage {
+            let mut rgb = zeroed::<V3f>(g.len());
+            rgb.par_iter_mut().zip(g.par_iter()).with_min_len(1 << 14).for_each(|(c, &v)| *c = [v; 3]);
+            *storage = Storage::Dense(rgb);
+        }
+        storage
+    }
+
+    /// Stores dense voxels as one float each where every voxel's three channels are
+    /// bitwise equal (grey media, the usual case): a third of the memory and of the bytes
+    /// each lookup fetches, and the same values. Other storage is left as it is.
+    pub fn compact(&mut self) {
+        let Storage::Dense(d) = self.storage.get_mut() else { return };
+        let grey = |v: &V3f| v[0].to_bits() == v[1].to_bits() && v[1].to_bits() == v[2].to_bits();
+        if !d.par_iter().with_min_len(1 << 14).all(grey) {
+            return;
+        }
+        // Zeros are not written: pages left empty (empty space) take no memory.
+        let mut g = zeroed::<f32>(d.len());
+        g.par_iter_mut().zip(d.par_iter()).with_min_len(1 << 14).for_each(|(g, v)| {
+            if v[0].to_bits() != 0 {
+                *g = v[0];
+            }
+        });
+        *self.storage.get_mut() = Storage::DenseGrey(g);
     }
 
     fn shape(&self) -> Shape {
@@ -172,11 +203,10 @@ impl VoxelBuffer {
 
     #[inline]
     pub fn value(&self, i: usize, j: usize, k: usize) -> V3f {
+        let r = self.mapping.res;
         match self.storage() {
-            Storage::Dense(d) => {
-                let r = self.mapping.res;
-                d[i + r[0] * (j + r[1] * k)]
-            }
+            Storage::Dense(d) => d[i + r[0] * (j + r[1] * k)],
+            Storage::DenseGrey(g) => [g[i + r[0] * (j + r[1] * k)]; 3],
             Storage::Sparse(b) => b.value(i, j, k),
         }
     }
@@ -186,6 +216,7 @@ impl VoxelBuffer {
         let r = self.mapping.res;
         match self.storage_mut() {
             Storage::Dense(d) => d[i + r[0] * (j + r[1] * k)] = v,
+            Storage::DenseGrey(_) => unreachable!("storage_mut gives grey voxels three channels"),
             Storage::Sparse(b) => {
                 let (bi, vi) = b.locate(i, j, k);
                 let n = 1 << (3 * b.order);
@@ -215,6 +246,7 @@ impl VoxelBuffer {
                     .map(|(dk, data)| SlabMut::Dense { res, k0: k_lo + dk, data })
                     .collect()
             }
+            Storage::DenseGrey(_) => unreachable!("storage_mut gives grey voxels three channels"),
             Storage::Sparse(b) => {
                 let (o, bres) = (b.order, b.bres);
                 let layer = bres[0] * bres[1];
@@ -247,7 +279,7 @@ impl VoxelBuffer {
     pub fn blocks(&self) -> Option<&Blocks> {
         match self.storage() {
             Storage::Sparse(b) => Some(b),
-            Storage::Dense(_) => None,
+            Storage::Dense(_) | Storage::DenseGrey(_) => None,
         }
     }
 
@@ -259,6 +291,7 @@ impl VoxelBuffer {
     pub fn memory_bytes(&self) -> usize {
         match self.shape() {
             Shape::Dense => self.mapping.res.iter().product::<usize>() * std::mem::size_of::<V3f>(),
+            Shape::DenseGrey => self.mapping.res.iter().product::<usize>() * std::mem::size_of::<f32>(),
             Shape::Sparse { order, allocated, blocks } => {
                 let per_block = std::mem::size_of::<V3f>() << (3 * order);
                 allocated * per_block + blocks * std::mem::size_of::<Option<Box<[V3f]>>>()
@@ -275,6 +308,7 @@ impl VoxelBuffer {
         let r = self.res();
         match self.shape() {
             Shape::Dense => format!("dense {}x{}x{}", r[0], r[1], r[2]),
+            Shape::DenseGrey => format!("dense {}x{}x{} (grey)", r[0], r[1], r[2]),
             Shape::Sparse { order, allocated, blocks } => {
                 format!("sparse {}x{}x{} ({}³ blocks, {allocated} of {blocks} allocated)", r[0], r[1], r[2], 1 << order)
             }
@@ -282,14 +316,20 @@ impl VoxelBuffer {
     }
 
     /// Layout 4: the voxels LZ4-compressed (a dense buffer in chunks, a sparse one block
-    /// by block, each decompressed straight into its place). Layout 3 (raw) still reads.
+    /// by block, each decompressed straight into its place); layout 5 adds grey dense
+    /// voxels, so a reader that predates them says so. Layout 3 (raw) still reads.
     pub fn encode_into(&self, enc: &mut Encoder) {
-        enc.u32(4); // layout version
+        let storage = self.storage();
+        enc.u32(if matches!(storage, Storage::DenseGrey(_)) { 5 } else { 4 }); // layout version
         self.mapping.encode_into(enc);
-        match self.storage() {
+        match storage {
             Storage::Dense(d) => {
                 enc.u8(0);
                 enc.compressed(bytemuck::cast_slice(d));
+            }
+            Storage::DenseGrey(g) => {
+                enc.u8(2);
+                enc.compressed(bytemuck::cast_slice(g));
             }
             Storage::Sparse(b) => {
                 enc.u8(1);
@@ -330,13 +370,13 @@ impl VoxelBuffer {
     /// The mapping, then the voxels: read (layout 3, raw) or packed (layout 4).
     fn read<'a>(dec: &mut Decoder<'a>) -> Result<(Mapping, Voxels<'a>), String> {
         let layout = dec.u32()?;
-        if !(3..=4).contains(&layout) {
+        if !(3..=5).contains(&layout) {
             return Err(format!("unknown buffer layout {layout}"));
         }
         let mapping = Mapping::decode_from(dec)?;
         let res = mapping.res;
         let n = res.iter().try_fold(1usize, |a, &r| a.checked_mul(r)).ok_or("resolution overflows")?;
-        if layout == 4 {
+        if layout >= 4 {
             return Ok((mapping, Err(Packed::read(dec, res)?)));
         }
         let storage = read_raw(dec, res, n)?;
@@ -344,7 +384,7 @@ impl VoxelBuffer {
     }
 }
 
-/// A buffer's voxels as read: in place (layout 3), or still packed (layout 4).
+/// A buffer's voxels as read: in place (layout 3), or still packed (layouts 4 and 5).
 type Voxels<'a> = Result<Storage, Packed<'a>>;
 
 /// Layout 3's voxels: one raw copy of a dense buffer, or of every allocated block in
@@ -471,6 +511,74 @@ mod tests {
         (b, enc.into_bytes())
     }
 
+    /// A dense buffer of grey voxels after random writes (zeros and -0.0 among them).
+    fn grey_written(res: [usize; 3], seed: u64) -> VoxelBuffer {
+        let mut b = VoxelBuffer::dense(mapping(res));
+        let mut rng = Rand48::new(seed);
+        let r = b.res();
+        for n in 0..500 {
+            let (i, j, k) = (n * 7 % r[0], n * 3 % r[1], n % r[2]);
+            let v = if n % 50 == 0 { -0.0 } else { rng.nextf() as f32 - 0.25 };
+            b.set(i, j, k, [v; 3]);
+        }
+        b
+    }
+
+    fn bits(b: &VoxelBuffer) -> Vec<[u32; 3]> {
+        let mut out = Vec::new();
+        b.for_each(|_, _, _, v| out.push(v.map(f32::to_bits)));
+        out
+    }
+
+    #[test]
+    fn grey_dense_voxels_keep_one_channel_and_their_bits() {
+        let rgb = grey_written([19, 24, 5], 4);
+        let mut grey = rgb.clone();
+        grey.compact();
+        assert!(matches!(grey.storage(), Storage::DenseGrey(_)));
+        assert_eq!(bits(&grey), bits(&rgb));
+        assert_eq!(grey.memory_bytes() * 3, rgb.memory_bytes());
+        assert_eq!(grey.structure_text(), "dense 19x24x5 (grey)");
+        // Writing gives the voxels three channels again, and writes.
+        let mut written = grey.clone();
+        written.set(3, 4, 2, [1.0, 2.0, 3.0]);
+        assert!(matches!(written.storage(), Storage::Dense(_)));
+        assert_eq!(written.value(3, 4, 2), [1.0, 2.0, 3.0]);
+        assert_eq!(written.value(0, 0, 0), rgb.value(0, 0, 0));
+    }
+
+    #[test]
+    fn only_bitwise_grey_dense_voxels_are_compacted() {
+        let mut b = grey_written([9, 8, 7], 5);
+        // Equal as numbers, not as bits: kept as it is.
+        b.set(1, 2, 3, [0.0, -0.0, 0.0]);
+        let before = b.clone();
+        b.compact();
+        assert!(matches!(b.storage(), Storage::Dense(_)));
+        assert_eq!(b, before);
+        let mut sparse = written([9, 8, 7], Some(8), 6);
+        let before = sparse.clone();
+        sparse.compact();
+        assert_eq!(sparse, before);
+    }
+
+    #[test]
+    fn grey_encoding_round_trips_in_layout_5() {
+        let mut b = grey_written([19, 24, 5], 7);
+        b.compact();
+        let mut enc = Encoder::standalone();
+        b.encode_into(&mut enc);
+        let bytes = enc.into_bytes();
+        assert_eq!(u32::from_le_bytes(bytes[..4].try_into().unwrap()), 5);
+        assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap(), b);
+        let lazy = VoxelBuffer::decode_lazy(&mut Decoder::new(&bytes, vec![])).unwrap();
+        assert_eq!(lazy.summary(), b.summary());
+        assert_eq!(lazy, b);
+        // Three-channel buffers still write layout 4.
+        let (_, rgb) = encoded([4, 4, 4], None, 1);
+        assert_eq!(u32::from_le_bytes(rgb[..4].try_into().unwrap()), 4);
+    }
+
     #[test]
     fn encoding_round_trips_exactly() {
         for sparse in [None, Some(8), Some(16)] {
@@ -528,6 +636,7 @@ mod tests {
                     enc.u8(0);
                     enc.raw_aligned(bytemuck::cast_slice(d));
                 }
+                Storage::DenseGrey(_) => unreachable!("written buffers keep three channels"),
                 Storage::Sparse(s) => {
                     enc.u8(1);
                     enc.u32(s.order);

@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 
-use super::buffer::{Storage, V3f, VoxelBuffer};
+use super::buffer::{Blocks, Storage, V3f, VoxelBuffer};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Interpolation {
@@ -85,37 +85,56 @@ fn clamp_idx(v: i64, n: usize) -> usize {
 #[inline]
 pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
     // One storage dispatch per lookup, not per corner.
-    let r = buf.res();
+    match buf.storage() {
+        Storage::Dense(d) => linear_dense(d, buf.res(), vs),
+        Storage::DenseGrey(g) => [linear_dense_grey(g, buf.res(), vs); 3],
+        Storage::Sparse(b) => linear_sparse(b, buf.res(), vs),
+    }
+}
+
+/// `linear` over dense voxels `d` of resolution `r` (a caller that looks up many points
+/// in one buffer resolves its storage once).
+#[inline(always)]
+pub fn linear_dense(d: &[V3f], r: [usize; 3], vs: DVec3) -> V3f {
     let w = Trilinear::at(vs);
     let lo = w.c1;
-    match buf.storage() {
-        Storage::Dense(d) => {
-            if !w.inner(r) {
-                return w.clamped(r, |i, j, k| d[i + r[0] * (j + r[1] * k)]);
-            }
-            // All eight corners inside: no clamping, one base index and fixed strides.
-            let (sy, sz) = (r[0], r[0] * r[1]);
-            w.strided(d, lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize, sy, sz)
-        }
-        Storage::Sparse(b) => {
-            // Most lookups have all eight corners in one block: find it once.
-            let (o, m) = (b.order, (1i64 << b.order) - 1);
-            if !(w.inner(r) && (0..3).all(|a| lo[a] & m != m)) {
-                return w.clamped(r, |i, j, k| b.value(i, j, k));
-            }
-            let bi = (lo[0] >> o) as usize + b.bres[0] * ((lo[1] >> o) as usize + b.bres[1] * (lo[2] >> o) as usize);
-            match &b.blocks[bi] {
-                None => [0.0; 3],
-                Some(block) => {
-                    let (sy, sz) = (1usize << o, 1usize << (2 * o));
-                    w.strided(
-                        block,
-                        (lo[0] & m) as usize + sy * (lo[1] & m) as usize + sz * (lo[2] & m) as usize,
-                        sy,
-                        sz,
-                    )
-                }
-            }
+    if !w.inner(r) {
+        return w.clamped(r, |i, j, k| d[i + r[0] * (j + r[1] * k)]);
+    }
+    // All eight corners inside: no clamping, one base index and fixed strides.
+    let (sy, sz) = (r[0], r[0] * r[1]);
+    w.strided(d, lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize, sy, sz)
+}
+
+/// `linear` over grey dense voxels `g` (each standing for three equal channels): the
+/// value of every channel.
+#[inline(always)]
+pub fn linear_dense_grey(g: &[f32], r: [usize; 3], vs: DVec3) -> f32 {
+    let w = Trilinear::at(vs);
+    let lo = w.c1;
+    if !w.inner(r) {
+        return w.clamped(r, |i, j, k| [g[i + r[0] * (j + r[1] * k)]; 3])[0];
+    }
+    let (sy, sz) = (r[0], r[0] * r[1]);
+    w.strided_grey(g, lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize, sy, sz)
+}
+
+/// `linear` over sparse blocks `b` of resolution `r`.
+#[inline(always)]
+pub fn linear_sparse(b: &Blocks, r: [usize; 3], vs: DVec3) -> V3f {
+    let w = Trilinear::at(vs);
+    let lo = w.c1;
+    // Most lookups have all eight corners in one block: find it once.
+    let (o, m) = (b.order, (1i64 << b.order) - 1);
+    if !(w.inner(r) && (0..3).all(|a| lo[a] & m != m)) {
+        return w.clamped(r, |i, j, k| b.value(i, j, k));
+    }
+    let bi = (lo[0] >> o) as usize + b.bres[0] * ((lo[1] >> o) as usize + b.bres[1] * (lo[2] >> o) as usize);
+    match &b.blocks[bi] {
+        None => [0.0; 3],
+        Some(block) => {
+            let (sy, sz) = (1usize << o, 1usize << (2 * o));
+            w.strided(block, (lo[0] & m) as usize + sy * (lo[1] & m) as usize + sz * (lo[2] & m) as usize, sy, sz)
         }
     }
 }
@@ -175,6 +194,17 @@ impl Trilinear {
     fn strided(&self, data: &[V3f], base: usize, sy: usize, sz: usize) -> V3f {
         let v = |o: usize| data[base + o];
         self.blend([v(0), v(sz), v(sy), v(sy + sz), v(1), v(1 + sz), v(1 + sy), v(1 + sy + sz)])
+    }
+
+    /// `strided` over grey voxels, one channel: the same blend of each channel, so the
+    /// value of all three.
+    #[inline(always)]
+    fn strided_grey(&self, data: &[f32], base: usize, sy: usize, sz: usize) -> f32 {
+        let v = |o: usize| data[base + o];
+        let [a, b, c, d, e, f, g, h] = [v(0), v(sz), v(sy), v(sy + sz), v(1), v(1 + sz), v(1 + sy), v(1 + sy + sz)];
+        let (f1, f2) = (self.f1, self.f2);
+        f1[0] * (f1[1] * (f1[2] * a + f2[2] * b) + f2[1] * (f1[2] * c + f2[2] * d))
+            + f2[0] * (f1[1] * (f1[2] * e + f2[2] * f) + f2[1] * (f1[2] * g + f2[2] * h))
     }
 
     /// The corners in order (x, y, z from low to high, z fastest): x1y1z1, x1y1z2,
@@ -451,6 +481,32 @@ mod storage_tests {
                 let p =
                     DVec3::new(rng.nextf_range(-1.0, 38.0), rng.nextf_range(-1.0, 22.0), rng.nextf_range(-1.0, 19.0));
                 assert_eq!(interp.sample(&dense, p), interp.sample(&sparse, p), "{name} at {p}");
+            }
+        }
+    }
+
+    /// Grey voxels kept one channel each give every scheme the same bits as the same
+    /// voxels in three channels, inside the buffer and clamped outside it.
+    #[test]
+    fn grey_voxels_interpolate_exactly_as_three_channels() {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, [23, 17, 12]);
+        let mut rgb = VoxelBuffer::dense(m);
+        let mut rng = Rand48::new(5);
+        for _ in 0..2000 {
+            let (i, j, k) =
+                ((rng.nextf() * 23.0) as usize, (rng.nextf() * 17.0) as usize, (rng.nextf() * 12.0) as usize);
+            rgb.add(i, j, k, [rng.nextf() as f32 - 0.2; 3]);
+        }
+        let mut grey = rgb.clone();
+        grey.compact();
+        assert!(matches!(grey.storage(), Storage::DenseGrey(_)));
+        for name in Interpolation::NAMES {
+            let interp = Interpolation::from_name(name);
+            for _ in 0..2000 {
+                let p =
+                    DVec3::new(rng.nextf_range(-2.0, 25.0), rng.nextf_range(-2.0, 19.0), rng.nextf_range(-2.0, 14.0));
+                let (a, b) = (interp.sample(&rgb, p), interp.sample(&grey, p));
+                assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "{name} at {p}");
             }
         }
     }

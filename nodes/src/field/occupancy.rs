@@ -44,6 +44,12 @@ impl Occupancy {
                             d[row + lo[0]..row + hi[0]].iter().all(|v| *v == [0.0; 3])
                         })
                     }),
+                    Storage::DenseGrey(g) => (lo[2]..hi[2]).all(|k| {
+                        (lo[1]..hi[1]).all(|j| {
+                            let row = res[0] * (j + res[1] * k);
+                            g[row + lo[0]..row + hi[0]].iter().all(|v| *v == 0.0)
+                        })
+                    }),
                     // A tile lies inside one block when blocks (powers of two) are ≥ 4.
                     Storage::Sparse(b) if b.block_size() >= TILE => {
                         let (o, m) = (b.order, b.block_size() - 1);
@@ -125,5 +131,12 @@ mod tests {
         let o = Occupancy::of(&dense);
         assert!(!o.is_clear(9, 4, 5) && !o.is_clear(8, 3, 4) && o.is_clear(7, 3, 4));
         assert_eq!(o.clear_tiles(), 300 - 8);
+        // The same voxel, grey, kept one channel each.
+        let mut grey = VoxelBuffer::dense(dense.mapping.clone());
+        grey.set(39, 19, 21, [1e-30; 3]);
+        grey.compact();
+        assert!(matches!(grey.storage(), Storage::DenseGrey(_)));
+        let g = Occupancy::of(&grey);
+        assert_eq!(g.clear, o.clear);
     }
 }

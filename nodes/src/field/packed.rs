@@ -1,5 +1,5 @@
-//! A voxel buffer's voxels as the disk cache stores them (layout 4: LZ4-compressed, a
-//! dense buffer in chunks, a sparse one block by block), read but not yet unpacked.
+//! A voxel buffer's voxels as the disk cache stores them (layouts 4 and 5: LZ4-compressed,
+//! a dense buffer in chunks, a sparse one block by block), read but not yet unpacked.
 //!
 //! A buffer read from the cache keeps its voxels packed until something reads one
 //! ([`super::VoxelBuffer::decode_lazy`], [`crate::util::unpack_once`]): a light's
@@ -13,6 +13,7 @@ use crate::util::zeroed::zeroed;
 
 pub enum Packed<'a> {
     Dense(Compressed<'a>),
+    DenseGrey(Compressed<'a>),
     /// The block table (each allocated block an empty placeholder) and each allocated
     /// block's voxels, in block order.
     Sparse {
@@ -25,6 +26,7 @@ pub enum Packed<'a> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
     Dense,
+    DenseGrey,
     Sparse { order: u32, allocated: usize, blocks: usize },
 }
 
@@ -32,17 +34,19 @@ impl Shape {
     pub fn of(storage: &Storage) -> Shape {
         match storage {
             Storage::Dense(_) => Shape::Dense,
+            Storage::DenseGrey(_) => Shape::DenseGrey,
             Storage::Sparse(b) => Shape::Sparse { order: b.order, allocated: b.allocated(), blocks: b.blocks.len() },
         }
     }
 }
 
 impl<'a> Packed<'a> {
-    /// Reads the storage `VoxelBuffer::encode_into` writes after the mapping (layout 4)
-    /// for a buffer of resolution `res`.
+    /// Reads the storage `VoxelBuffer::encode_into` writes after the mapping (layouts 4
+    /// and 5) for a buffer of resolution `res`.
     pub fn read(dec: &mut Decoder<'a>, res: [usize; 3]) -> Result<Packed<'a>, String> {
         match dec.u8()? {
             0 => Ok(Packed::Dense(dec.compressed()?)),
+            2 => Ok(Packed::DenseGrey(dec.compressed()?)),
             1 => {
                 let (table, present) = read_table(dec, res)?;
                 let blocks = present.iter().filter(|&&p| p == 1).map(|_| dec.compressed()).collect::<Result<_, _>>()?;
@@ -55,6 +59,7 @@ impl<'a> Packed<'a> {
     pub fn shape(&self) -> Shape {
         match self {
             Packed::Dense(_) => Shape::Dense,
+            Packed::DenseGrey(_) => Shape::DenseGrey,
             Packed::Sparse { table, blocks } => {
                 Shape::Sparse { order: table.order, allocated: blocks.len(), blocks: table.blocks.len() }
             }
@@ -65,6 +70,7 @@ impl<'a> Packed<'a> {
     pub fn into_owned(self) -> Packed<'static> {
         match self {
             Packed::Dense(c) => Packed::Dense(c.into_owned()),
+            Packed::DenseGrey(c) => Packed::DenseGrey(c.into_owned()),
             Packed::Sparse { table, blocks } => {
                 Packed::Sparse { table, blocks: blocks.into_iter().map(Compressed::into_owned).collect() }
             }
@@ -78,6 +84,11 @@ impl<'a> Packed<'a> {
                 let mut data = zeroed::<V3f>(n);
                 decompress_on_threads(&c, bytemuck::cast_slice_mut(&mut data))?;
                 Ok(Storage::Dense(data))
+            }
+            Packed::DenseGrey(c) => {
+                let mut data = zeroed::<f32>(n);
+                decompress_on_threads(&c, bytemuck::cast_slice_mut(&mut data))?;
+                Ok(Storage::DenseGrey(data))
             }
             Packed::Sparse { mut table, blocks } => {
                 let per = 1usize << (3 * table.order);

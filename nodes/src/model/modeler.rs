@@ -22,6 +22,7 @@ use pvr_engine::{
 use serde_json::{json, Value as J};
 
 use super::primitive::{Kind, Primitive, Rasterizer};
+use crate::field::buffer::Storage;
 use crate::field::{Mapping, VoxelBuffer};
 use crate::render::camera_nodes::CameraValue;
 use crate::util::bbox::BBox;
@@ -53,7 +54,8 @@ impl NodeType for ModelerNode {
         NodeDecl {
             type_name: "Modeler",
             doc: "Rasterizes primitives into a voxel buffer fitted to their bounds (PVR 6).",
-            version: 1,
+            // 2: grey dense voxels kept one channel each (`VoxelBuffer::compact`).
+            version: 2,
             inputs: vec![
                 PortSpec::list("primitives", "Primitive", "primitives, rasterized in order"),
                 PortSpec::optional("camera", "Camera", "perspective camera (required for frustum mapping)"),
@@ -170,6 +172,10 @@ impl NodeType for ModelerNode {
             }
         }
         ctx.detail(format!("Voxel buffer memory use: {}MB", buf.memory_mb()));
+        buf.compact();
+        if matches!(buf.storage(), Storage::DenseGrey(_)) {
+            ctx.detail(format!("Grey voxels kept one channel each: {}MB", buf.memory_mb()));
+        }
         Ok(Arc::new(buf) as Arc<dyn Data>)
     }
 

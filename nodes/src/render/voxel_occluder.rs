@@ -88,7 +88,8 @@ impl NodeType for VoxelOcclusionNode {
         NodeDecl {
             type_name: "VoxelOcclusion",
             doc: "Precomputes transmittance toward a light on a voxel grid over the volume (PVR 15.3). Disk-cached.",
-            version: 1,
+            // 2: grey voxels kept one channel each (`VoxelBuffer::compact`).
+            version: 2,
             inputs: occlusion_inputs(),
             output: "VoxelBuffer",
             params: occlusion_params(),
@@ -127,6 +128,7 @@ impl NodeType for VoxelOcclusionNode {
             ctx.progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, n);
         });
         ctx.check_cancel()?;
+        buf.compact();
         Ok(Arc::new(buf) as Arc<dyn Data>)
     }
 

@@ -298,6 +298,7 @@ impl GridKind {
         let grey = |v: &V3f| v[0] == v[1] && v[1] == v[2];
         let all_grey = match buf.storage() {
             Storage::Dense(d) => d.iter().all(grey),
+            Storage::DenseGrey(_) => true,
             Storage::Sparse(b) => b.blocks.iter().flatten().all(|blk| blk.iter().all(grey)),
         };
         if all_grey {
