@@ -18,6 +18,7 @@ pub mod transform;
 pub mod transmittance_map;
 pub mod volume;
 pub mod voxel_intersect;
+pub mod voxel_march;
 pub mod voxel_occluder;
 pub mod voxel_ray;
 pub mod voxel_volume;

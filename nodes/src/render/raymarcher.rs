@@ -163,6 +163,12 @@ fn mul(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[0] * b[0], a[1] * b[1], a[2] * b[2]]
 }
 
+/// `t` attenuated over `dt` by extinction `se` (one step of Beer-Lambert, PVR 9.6).
+#[inline(always)]
+pub(super) fn attenuate(t: [f32; 3], se: [f32; 3], dt: f64) -> [f32; 3] {
+    mul(t, exp_neg(se, dt))
+}
+
 #[inline]
 fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
     let d = dt as f32;
@@ -611,10 +617,92 @@ impl UniformRaymarcher {
         let bound = RayBinding { volume: sampler.bind_ray(ray, volume), lights: light_rays };
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
+        if let Some(RaySampler::Voxels(vr)) = &bound.volume {
+            if ray.transmittance_only && !primary && !use_holdout && !vr.emits() {
+                let lum = sink.total();
+                if let Some(t_e) = self.march_voxels(ray, (intervals, empty), vr, &mut deep, lum) {
+                    return deep.finish(lum, t_e);
+                }
+                deep = DeepCurves::start(ray, intervals, |iv| self.step_of(iv));
+            }
+        }
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
+        self.walk(ray, intervals, empty, |step| {
+            let (t_mid, dt, t1) = match step {
+                // Exactly zero here (Volume::empty_ranges): the sample would change
+                // nothing but add a point to the deep curve.
+                Step::Empty { t1 } => {
+                    deep.push_with(t1, t_e, || sink.total());
+                    return false;
+                }
+                Step::Sample { t_mid, dt, t1 } => (t_mid, dt, t1),
+            };
+            let hold = if use_holdout { volume.sample(Attr::Holdout, ray.at(t_mid), ray.time) } else { [0.0; 3] };
+            let mut se = sampler.sample_at(&bound, ray, t_mid, volume, lights, sink);
+            // PVR updateTransmittance.
+            let mut e_h = [1.0f32; 3];
+            if !primary {
+                for c in 0..3 {
+                    se[c] += hold[c];
+                }
+            } else if max3(hold) > 0.0 {
+                e_h = exp_neg(hold, dt);
+                t_h = mul(t_h, e_h);
+            }
+            let mut e_e = [1.0f32; 3];
+            if max3(se) > 0.0 {
+                e_e = exp_neg(se, dt);
+                t_e = mul(t_e, e_e);
+            }
+            if primary {
+                // PVR 10.8: T_m and T_alpha tend toward each other. Both are updated from
+                // the previous step's values (PVR's code updates T_m first and feeds the
+                // new value to T_alpha, which biases overlapping holdout passes so they
+                // no longer add up); without holdouts e_h = 1 and both agree.
+                let (m, a) = (lerp3(t_alpha, t_m, e_h), lerp3(t_m, t_alpha, e_e));
+                t_m = m;
+                t_alpha = a;
+            }
+            sink.accumulate(mul(t_e, t_h), dt as f32);
+            let terminate = self.terminates(t_e);
+            if terminate {
+                // T_alpha tends toward T_m as T_e goes to 0 (PVR 10.8). PVR sets it to 0,
+                // which makes held-out regions fully opaque in alpha; without holdouts
+                // T_m is 0 and the two agree.
+                t_e = [0.0; 3];
+                t_alpha = t_m;
+            }
+            deep.push_with(t1, t_e, || sink.total());
+            terminate
+        });
+        deep.finish(sink.total(), if primary { t_alpha } else { t_e })
+    }
+}
+
+/// One step of a march (`UniformRaymarcher::walk`).
+#[derive(Clone, Copy)]
+pub(super) enum Step {
+    /// A step whose midpoint lies in an empty range (`Volume::empty_ranges`), ending at t1.
+    Empty { t1: f64 },
+    /// A step to sample at `t_mid`, `dt` long, ending at t1.
+    Sample { t_mid: f64, dt: f64, t1: f64 },
+}
+
+impl UniformRaymarcher {
+    /// Walks the steps through `intervals` in order (each interval in equal steps, the
+    /// last shortened to end at tEnd), telling `visit` which lie in the `empty` ranges,
+    /// until `visit` asks to stop (returns true).
+    #[inline(always)]
+    pub(super) fn walk(
+        &self,
+        ray: &RayState,
+        intervals: &[Interval],
+        empty: &[(f64, f64)],
+        mut visit: impl FnMut(Step) -> bool,
+    ) {
         // The first empty range not yet behind the samples.
         let mut next_empty = 0;
-        'intervals: for iv in intervals {
+        for iv in intervals {
             let t_start = iv.t0.max(ray.t_min);
             let t_end = iv.t1.min(ray.t_max);
             let step = self.step_of(iv);
@@ -628,59 +716,24 @@ impl UniformRaymarcher {
                 while next_empty < empty.len() && empty[next_empty].1 <= t_mid {
                     next_empty += 1;
                 }
-                if next_empty < empty.len() && empty[next_empty].0 <= t_mid {
-                    // Exactly zero here (Volume::empty_ranges): the sample would change
-                    // nothing but add a point to the deep curve.
-                    deep.push_with(t1, t_e, || sink.total());
-                    t0 = t1;
-                    t1 = t_end.min(t1 + base);
-                    continue;
-                }
-                let dt = t1 - t0;
-                let hold = if use_holdout { volume.sample(Attr::Holdout, ray.at(t_mid), ray.time) } else { [0.0; 3] };
-                let mut se = sampler.sample_at(&bound, ray, t_mid, volume, lights, sink);
-                // PVR updateTransmittance.
-                let mut e_h = [1.0f32; 3];
-                if !primary {
-                    for c in 0..3 {
-                        se[c] += hold[c];
-                    }
-                } else if max3(hold) > 0.0 {
-                    e_h = exp_neg(hold, dt);
-                    t_h = mul(t_h, e_h);
-                }
-                let mut e_e = [1.0f32; 3];
-                if max3(se) > 0.0 {
-                    e_e = exp_neg(se, dt);
-                    t_e = mul(t_e, e_e);
-                }
-                if primary {
-                    // PVR 10.8: T_m and T_alpha tend toward each other. Both are updated from
-                    // the previous step's values (PVR's code updates T_m first and feeds the
-                    // new value to T_alpha, which biases overlapping holdout passes so they
-                    // no longer add up); without holdouts e_h = 1 and both agree.
-                    let (m, a) = (lerp3(t_alpha, t_m, e_h), lerp3(t_m, t_alpha, e_e));
-                    t_m = m;
-                    t_alpha = a;
-                }
-                sink.accumulate(mul(t_e, t_h), dt as f32);
-                let terminate = self.early_termination && max3(t_e) < self.threshold;
-                if terminate {
-                    // T_alpha tends toward T_m as T_e goes to 0 (PVR 10.8). PVR sets it to 0,
-                    // which makes held-out regions fully opaque in alpha; without holdouts
-                    // T_m is 0 and the two agree.
-                    t_e = [0.0; 3];
-                    t_alpha = t_m;
-                }
-                deep.push_with(t1, t_e, || sink.total());
-                if terminate {
-                    break 'intervals;
+                let step = if next_empty < empty.len() && empty[next_empty].0 <= t_mid {
+                    Step::Empty { t1 }
+                } else {
+                    Step::Sample { t_mid, dt: t1 - t0, t1 }
+                };
+                if visit(step) {
+                    return;
                 }
                 t0 = t1;
                 t1 = t_end.min(t1 + base);
             }
         }
-        deep.finish(sink.total(), if primary { t_alpha } else { t_e })
+    }
+
+    /// Whether a ray with transmittance `t_e` stops here (early termination).
+    #[inline(always)]
+    pub(super) fn terminates(&self, t_e: [f32; 3]) -> bool {
+        self.early_termination && max3(t_e) < self.threshold
     }
 }
 

@@ -12,8 +12,20 @@
 use glam::{DMat4, DVec3, DVec4};
 
 use super::volume::{wanted_attrs, RayState};
+use crate::field::buffer::{Blocks, Storage, V3f};
 use crate::field::interp::{in_bounds_res, Interpolation};
 use crate::field::VoxelBuffer;
+
+/// How a ray reads its buffer's voxels, resolved once per ray: trilinear over dense
+/// (RGB or grey) or sparse storage (the usual cases: shadow rays march those in loops
+/// of their own, `voxel_march.rs`), or any other scheme.
+#[derive(Clone, Copy)]
+pub enum Lookup<'a> {
+    LinearDense(&'a [V3f]),
+    LinearDenseGrey(&'a [f32]),
+    LinearSparse(&'a Blocks),
+    Other,
+}
 
 pub struct VoxelRay<'a> {
     buffer: &'a VoxelBuffer,
@@ -69,6 +81,34 @@ impl<'a> VoxelRay<'a> {
     pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
         physical_at(self.buffer, self.interp, self.vs_at(t), &self.scales, self.wanted)
     }
+
+    /// The buffer's storage and scheme, for `extinction_with`.
+    pub fn lookup(&self) -> Lookup<'a> {
+        match (self.interp, self.buffer.storage()) {
+            (Interpolation::Linear, Storage::Dense(d)) => Lookup::LinearDense(d),
+            (Interpolation::Linear, Storage::DenseGrey(g)) => Lookup::LinearDenseGrey(g),
+            (Interpolation::Linear, Storage::Sparse(b)) => Lookup::LinearSparse(b),
+            _ => Lookup::Other,
+        }
+    }
+
+    /// Extinction (scattering + absorption) at ray distance `t`, with the voxels
+    /// interpolated by `interp` (what `lookup` resolved: the same trilinear code, so the
+    /// same values `sample` gives, summed as the raymarcher sums them).
+    #[inline(always)]
+    pub fn extinction_with(&self, t: f64, interp: impl FnOnce(DVec3) -> V3f) -> [f32; 3] {
+        let [sa, _, ss] = physical_by(self.res(), self.vs_at(t), &self.scales, self.wanted, interp);
+        [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
+    }
+
+    /// Whether samples read emission.
+    pub fn emits(&self) -> bool {
+        self.wanted[1]
+    }
+
+    pub fn res(&self) -> [usize; 3] {
+        self.buffer.res()
+    }
 }
 
 /// The buffer's value at voxel-space `vs` scaled for each wanted attribute (absorption,
@@ -82,11 +122,23 @@ pub fn physical_at(
     scales: &[[f32; 3]; 3],
     wanted: [bool; 3],
 ) -> [[f32; 3]; 3] {
+    physical_by(buffer.res(), vs, scales, wanted, |vs| interp.sample(buffer, vs))
+}
+
+/// `physical_at` with the voxels interpolated by `interp` (a buffer of resolution `r`).
+#[inline(always)]
+fn physical_by(
+    r: [usize; 3],
+    vs: DVec3,
+    scales: &[[f32; 3]; 3],
+    wanted: [bool; 3],
+    interp: impl FnOnce(DVec3) -> V3f,
+) -> [[f32; 3]; 3] {
     let mut out = [[0.0f32; 3]; 3];
-    if !in_bounds_res(buffer.res(), vs) {
+    if !in_bounds_res(r, vs) {
         return out;
     }
-    let v = interp.sample(buffer, vs);
+    let v = interp(vs);
     for a in 0..3 {
         if wanted[a] {
             let s = scales[a];
