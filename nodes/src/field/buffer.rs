@@ -168,19 +168,27 @@ impl VoxelBuffer {
     /// bitwise equal (grey media, the usual case): a third of the memory and of the bytes
     /// each lookup fetches, and the same values. Other storage is left as it is.
     pub fn compact(&mut self) {
-        let Storage::Dense(d) = self.storage.get_mut() else { return };
+        let storage = self.storage.get_mut();
+        let Storage::Dense(d) = storage else { return };
         let grey = |v: &V3f| v[0].to_bits() == v[1].to_bits() && v[1].to_bits() == v[2].to_bits();
         if !d.par_iter().with_min_len(1 << 14).all(grey) {
             return;
         }
-        // Zeros are not written: pages left empty (empty space) take no memory.
-        let mut g = zeroed::<f32>(d.len());
-        g.par_iter_mut().zip(d.par_iter()).with_min_len(1 << 14).for_each(|(g, v)| {
-            if v[0].to_bits() != 0 {
-                *g = v[0];
+        // In place, so that memory never holds both: voxel i's value moves from word 3i
+        // to word i, front to back (no word is written before it is read). A word that
+        // already holds its value is not written, so pages never touched (empty space)
+        // stay unallocated; the freed tail goes back to the system.
+        let mut words: Vec<f32> = bytemuck::allocation::cast_vec(std::mem::take(d));
+        let n = words.len() / 3;
+        for i in 0..n {
+            let v = words[3 * i];
+            if words[i].to_bits() != v.to_bits() {
+                words[i] = v;
             }
-        });
-        *self.storage.get_mut() = Storage::DenseGrey(g);
+        }
+        words.truncate(n);
+        words.shrink_to_fit();
+        *storage = Storage::DenseGrey(words);
     }
 
     fn shape(&self) -> Shape {
