@@ -295,6 +295,11 @@ impl VoxelBuffer {
         matches!(self.shape(), Shape::Sparse { .. })
     }
 
+    /// Whether the voxels are kept one channel each (`compact`).
+    pub fn is_grey(&self) -> bool {
+        self.shape() == Shape::DenseGrey
+    }
+
     /// Bytes actually held: voxel data plus, for sparse buffers, the block table.
     pub fn memory_bytes(&self) -> usize {
         match self.shape() {

@@ -22,7 +22,6 @@ use pvr_engine::{
 use serde_json::{json, Value as J};
 
 use super::primitive::{Kind, Primitive, Rasterizer};
-use crate::field::buffer::Storage;
 use crate::field::{Mapping, VoxelBuffer};
 use crate::render::camera_nodes::CameraValue;
 use crate::util::bbox::BBox;
@@ -173,7 +172,7 @@ impl NodeType for ModelerNode {
         }
         ctx.detail(format!("Voxel buffer memory use: {}MB", buf.memory_mb()));
         buf.compact();
-        if matches!(buf.storage(), Storage::DenseGrey(_)) {
+        if buf.is_grey() {
             ctx.detail(format!("Grey voxels kept one channel each: {}MB", buf.memory_mb()));
         }
         Ok(Arc::new(buf) as Arc<dyn Data>)

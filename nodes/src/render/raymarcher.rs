@@ -318,6 +318,12 @@ fn physical_into<S: LumSink>(
     if max3(ss) > 0.0 && !at.ray.transmittance_only {
         in_scatter(sink, ss, at, volume, lights);
     }
+    extinction(sa, ss)
+}
+
+/// Extinction: scattering plus absorption.
+#[inline(always)]
+pub(super) fn extinction(sa: [f32; 3], ss: [f32; 3]) -> [f32; 3] {
     [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
 }
 

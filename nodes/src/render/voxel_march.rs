@@ -8,7 +8,7 @@
 //! 0 · T · dt at every step), while T stays finite. A ray whose T does not (negative or
 //! NaN voxels) is marched again by the generic loop, where 0 · ∞ makes its luminance NaN.
 
-use super::raymarcher::{DeepCurves, Step, UniformRaymarcher};
+use super::raymarcher::{attenuate, extinction, DeepCurves, Step, UniformRaymarcher};
 use super::volume::{Interval, RayState};
 use super::voxel_ray::{Lookup, VoxelRay};
 use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse};
@@ -29,23 +29,24 @@ impl UniformRaymarcher {
         let r = vr.res();
         match vr.lookup() {
             Lookup::LinearDense(d) => {
-                let extinction = |t| vr.extinction_with(t, |vs| linear_dense(d, r, vs));
-                self.march_extinction(ray, (intervals, empty), deep, lum, extinction)
+                let physical = |t| vr.sample_with(t, |vs| linear_dense(d, r, vs));
+                self.march_extinction(ray, (intervals, empty), deep, lum, physical)
             }
             Lookup::LinearDenseGrey(g) => {
-                let extinction = |t| vr.extinction_with(t, |vs| [linear_dense_grey(g, r, vs); 3]);
-                self.march_extinction(ray, (intervals, empty), deep, lum, extinction)
+                let physical = |t| vr.sample_with(t, |vs| [linear_dense_grey(g, r, vs); 3]);
+                self.march_extinction(ray, (intervals, empty), deep, lum, physical)
             }
             Lookup::LinearSparse(b) => {
-                let extinction = |t| vr.extinction_with(t, |vs| linear_sparse(b, r, vs));
-                self.march_extinction(ray, (intervals, empty), deep, lum, extinction)
+                let physical = |t| vr.sample_with(t, |vs| linear_sparse(b, r, vs));
+                self.march_extinction(ray, (intervals, empty), deep, lum, physical)
             }
             Lookup::Other => None,
         }
     }
 
     /// The generic loop's transmittance updates (PVR updateTransmittance), for a secondary
-    /// ray with no holdout, from the extinction alone.
+    /// ray with no holdout, from the extinction alone (`physical(t)` gives a sample's
+    /// absorption, emission and scattering).
     #[inline(always)]
     fn march_extinction(
         &self,
@@ -53,7 +54,7 @@ impl UniformRaymarcher {
         (intervals, empty): (&[Interval], &[(f64, f64)]),
         deep: &mut DeepCurves,
         lum: [f32; 3],
-        extinction: impl Fn(f64) -> [f32; 3],
+        physical: impl Fn(f64) -> [[f32; 3]; 3],
     ) -> Option<[f32; 3]> {
         let mut t_e = [1.0f32; 3];
         let mut finite = true;
@@ -65,9 +66,10 @@ impl UniformRaymarcher {
                 }
                 Step::Sample { t_mid, dt, t1 } => (t_mid, dt, t1),
             };
-            let se = extinction(t_mid);
+            let [sa, _, ss] = physical(t_mid);
+            let se = extinction(sa, ss);
             if max3(se) > 0.0 {
-                t_e = super::raymarcher::attenuate(t_e, se, dt);
+                t_e = attenuate(t_e, se, dt);
                 // A sum of finite values ≤ 3 · f32::MAX may overflow; that only sends the
                 // ray to the generic loop, which gives the same T.
                 if !(t_e[0] + t_e[1] + t_e[2]).is_finite() {

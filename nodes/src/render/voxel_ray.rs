@@ -82,7 +82,7 @@ impl<'a> VoxelRay<'a> {
         physical_at(self.buffer, self.interp, self.vs_at(t), &self.scales, self.wanted)
     }
 
-    /// The buffer's storage and scheme, for `extinction_with`.
+    /// The buffer's storage and scheme, for `sample_with`.
     pub fn lookup(&self) -> Lookup<'a> {
         match (self.interp, self.buffer.storage()) {
             (Interpolation::Linear, Storage::Dense(d)) => Lookup::LinearDense(d),
@@ -92,13 +92,11 @@ impl<'a> VoxelRay<'a> {
         }
     }
 
-    /// Extinction (scattering + absorption) at ray distance `t`, with the voxels
-    /// interpolated by `interp` (what `lookup` resolved: the same trilinear code, so the
-    /// same values `sample` gives, summed as the raymarcher sums them).
+    /// `sample` with the voxels interpolated by `interp` (what `lookup` resolved: the same
+    /// trilinear code, so the same values).
     #[inline(always)]
-    pub fn extinction_with(&self, t: f64, interp: impl FnOnce(DVec3) -> V3f) -> [f32; 3] {
-        let [sa, _, ss] = physical_by(self.res(), self.vs_at(t), &self.scales, self.wanted, interp);
-        [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
+    pub fn sample_with(&self, t: f64, interp: impl FnOnce(DVec3) -> V3f) -> [[f32; 3]; 3] {
+        physical_by(self.res(), self.vs_at(t), &self.scales, self.wanted, interp)
     }
 
     /// Whether samples read emission.
