@@ -7,11 +7,13 @@
 //! loop's values bit for bit: its luminance is zero throughout (the generic loop adds
 //! 0 · T · dt at every step), while T stays finite. A ray whose T does not (negative or
 //! NaN voxels) is marched again by the generic loop, where 0 · ∞ makes its luminance NaN.
+//! Grey voxels under grey scales (the usual density buffer) march one transmittance, not
+//! three: every channel's sum is the same number.
 
 use super::raymarcher::{attenuate, extinction, DeepCurves, Step, UniformRaymarcher};
 use super::volume::{Interval, RayState};
-use super::voxel_ray::{Lookup, VoxelRay};
-use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse};
+use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
+use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse, DenseGrey};
 use crate::util::math::max3;
 
 impl UniformRaymarcher {
@@ -26,6 +28,9 @@ impl UniformRaymarcher {
         deep: &mut DeepCurves,
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
+        if let Some(line) = vr.grey_line() {
+            return self.march_grey(ray, (intervals, empty), &line, deep, lum);
+        }
         let r = vr.res();
         match vr.lookup() {
             Lookup::LinearDense(d) => {
@@ -42,6 +47,71 @@ impl UniformRaymarcher {
             }
             Lookup::Other => None,
         }
+    }
+
+    /// `march_extinction` along a `GreyLine`, whose three channels are one number: one
+    /// transmittance, one `exp` per step. The extinction's sum is the generic one's,
+    /// scattering plus absorption, each 0 where it is not wanted.
+    fn march_grey(
+        &self,
+        ray: &RayState,
+        steps: (&[Interval], &[(f64, f64)]),
+        line: &GreyLine,
+        deep: &mut DeepCurves,
+        lum: [f32; 3],
+    ) -> Option<[f32; 3]> {
+        match (line.scattering, line.absorption) {
+            (Some(s), Some(a)) => self.march_grey_with(ray, steps, line, deep, lum, |v| s * v + a * v),
+            (Some(s), None) => self.march_grey_with(ray, steps, line, deep, lum, |v| s * v + 0.0),
+            (None, Some(a)) => self.march_grey_with(ray, steps, line, deep, lum, |v| 0.0 + a * v),
+            (None, None) => self.march_grey_with(ray, steps, line, deep, lum, |_| 0.0),
+        }
+    }
+
+    /// Out of line, one copy per sum: inlined beside the other loops, its registers
+    /// spill (302 against 424 instructions a sample on the dense kernel).
+    #[inline(never)]
+    fn march_grey_with(
+        &self,
+        ray: &RayState,
+        (intervals, empty): (&[Interval], &[(f64, f64)]),
+        line: &GreyLine,
+        deep: &mut DeepCurves,
+        lum: [f32; 3],
+        extinction: impl Fn(f32) -> f32,
+    ) -> Option<[f32; 3]> {
+        let voxels = DenseGrey::new(line.voxels, line.res);
+        // PVR Math::isInBounds: within [0, res - 1].
+        let hi = line.res.map(|n| (n - 1) as f64);
+        let mut t_e = 1.0f32;
+        let mut finite = true;
+        self.walk(ray, intervals, empty, |step| {
+            let (t_mid, dt, t1) = match step {
+                Step::Empty { t1 } => {
+                    deep.push(t1, [t_e; 3], lum);
+                    return false;
+                }
+                Step::Sample { t_mid, dt, t1 } => (t_mid, dt, t1),
+            };
+            let vs = line.vs_o + line.vs_d * t_mid;
+            let inside = vs.x >= 0.0 && vs.y >= 0.0 && vs.z >= 0.0 && vs.x <= hi[0] && vs.y <= hi[1] && vs.z <= hi[2];
+            let se = if inside { extinction(voxels.at(vs)) } else { 0.0 };
+            if se > 0.0 {
+                // Beer-Lambert over the step, PVR 9.6.
+                t_e *= (-se * dt as f32).exp();
+                if !(t_e + t_e + t_e).is_finite() {
+                    finite = false;
+                    return true;
+                }
+            }
+            let terminate = self.early_termination && t_e < self.threshold;
+            if terminate {
+                t_e = 0.0;
+            }
+            deep.push(t1, [t_e; 3], lum);
+            terminate
+        });
+        finite.then_some([t_e; 3])
     }
 
     /// The generic loop's transmittance updates (PVR updateTransmittance), for a secondary
@@ -126,8 +196,12 @@ mod tests {
     }
 
     fn volume(b: VoxelBuffer) -> Arc<dyn Volume> {
+        volume_with(b, json!({"scattering": [1.0, 0.5, 2.0], "absorption": 0.25}))
+    }
+
+    fn volume_with(b: VoxelBuffer, attributes: serde_json::Value) -> Arc<dyn Volume> {
         let mut p = Map::new();
-        p.insert("attributes".into(), json!({"scattering": [1.0, 0.5, 2.0], "absorption": 0.25}));
+        p.insert("attributes".into(), attributes);
         Arc::new(VoxelVolume::new(Arc::new(b), &Params::new(p, ".".into())))
     }
 
@@ -138,7 +212,11 @@ mod tests {
         let grey = buffer(false, |d| [d; 3]);
         assert!(matches!(grey.storage(), Storage::DenseGrey(_)));
         let volumes = [
-            volume(grey),
+            volume(grey.clone()),
+            // Grey voxels and grey scales: one transmittance for all channels.
+            volume_with(grey.clone(), json!({"scattering": 1.5, "absorption": 0.25})),
+            volume_with(grey.clone(), json!({"scattering": 0.75})),
+            volume_with(buffer(false, |d| [d - 200.0; 3]), json!({"scattering": 1.5})),
             volume(buffer(false, |d| [d, d * 0.5, 0.1])),
             volume(buffer(true, |d| [d; 3])),
             // Strongly negative in red: T goes to infinity there, and the generic loop
@@ -167,7 +245,7 @@ mod tests {
                 }
             }
         }
-        // Not vacuous: shadows fall, and the negative volume's rays went to the generic loop.
-        assert!(shadowed > 500 && nan > 50, "{shadowed} shadowed, {nan} NaN");
+        // Not vacuous: shadows fall, and the negative volumes' rays went to the generic loop.
+        assert!(shadowed > 1000 && nan > 100, "{shadowed} shadowed, {nan} NaN");
     }
 }

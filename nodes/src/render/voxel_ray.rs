@@ -107,6 +107,39 @@ impl<'a> VoxelRay<'a> {
     pub fn res(&self) -> [usize; 3] {
         self.buffer.res()
     }
+
+    /// Grey voxels read trilinearly along an affine ray, with grey absorption and
+    /// scattering scales: the voxels, the voxel-space line, and the two scales (None
+    /// where not wanted). Every channel of such a ray's extinction is the same number.
+    pub fn grey_line(&self) -> Option<GreyLine<'a>> {
+        let (Lookup::LinearDenseGrey(voxels), false) = (self.lookup(), self.projective) else {
+            return None;
+        };
+        let grey = |a: usize| {
+            let s = self.scales[a];
+            (s[0].to_bits() == s[1].to_bits() && s[1].to_bits() == s[2].to_bits()).then_some(s[0])
+        };
+        let (sa, ss) = (grey(0)?, grey(2)?);
+        Some(GreyLine {
+            voxels,
+            res: self.res(),
+            vs_o: self.vs_o.truncate(),
+            vs_d: self.vs_d.truncate(),
+            absorption: self.wanted[0].then_some(sa),
+            scattering: self.wanted[2].then_some(ss),
+        })
+    }
+}
+
+/// A ray through grey dense voxels with grey scales (`VoxelRay::grey_line`).
+pub struct GreyLine<'a> {
+    pub voxels: &'a [f32],
+    pub res: [usize; 3],
+    /// Voxel-space origin and direction (the homogeneous ones' xyz: w is 1 and 0).
+    pub vs_o: DVec3,
+    pub vs_d: DVec3,
+    pub absorption: Option<f32>,
+    pub scattering: Option<f32>,
 }
 
 /// The buffer's value at voxel-space `vs` scaled for each wanted attribute (absorption,
@@ -210,5 +243,30 @@ mod tests {
         let b = ramp(m);
         let ray = RayState::primary(DVec3::new(0.02, -0.01, -0.12), DVec3::new(0.05, 0.02, -1.0).normalize(), 0.0);
         agrees_point_by_point(&b, &ray, 0.002);
+    }
+
+    /// A grey line needs grey voxels, grey wanted scales and an affine ray.
+    #[test]
+    fn grey_lines_are_grey_voxels_and_grey_scales_along_affine_rays() {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::splat(-1.0), max: DVec3::ONE }, [4, 4, 4]);
+        let mut grey = VoxelBuffer::dense(m.clone());
+        grey.set(1, 2, 3, [0.5; 3]);
+        let rgb = grey.clone();
+        grey.compact();
+        let ray = RayState::primary(DVec3::new(0.0, 0.0, 3.0), -DVec3::Z, 0.0);
+        let line = |b: &VoxelBuffer, physical: [Option<[f32; 3]>; 3], absorption: bool| {
+            VoxelRay::new(b, Interpolation::Linear, &physical, &ray, absorption, false)
+                .grey_line()
+                .map(|l| (l.absorption, l.scattering))
+        };
+        let s = Some([2.0; 3]);
+        assert_eq!(line(&grey, [Some([0.5; 3]), None, s], true), Some((Some(0.5), Some(2.0))));
+        assert_eq!(line(&grey, [Some([0.5; 3]), None, s], false), Some((None, Some(2.0))), "absorption not asked");
+        assert_eq!(line(&grey, [None, None, Some([2.0, 2.0, 1.0])], true), None, "coloured scattering");
+        assert_eq!(line(&rgb, [None, None, s], true), None, "three-channel voxels");
+        let ss_to_ws = DMat4::perspective_rh(0.7, 1.0, 0.1, 5.0).inverse();
+        let mut frustum = VoxelBuffer::dense(Mapping::frustum(&[ss_to_ws], &[DMat4::IDENTITY], 0.1, 5.0, [4, 4, 4]));
+        frustum.compact();
+        assert_eq!(line(&frustum, [None, None, s], true), None, "projective ray");
     }
 }
