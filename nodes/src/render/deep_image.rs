@@ -194,6 +194,21 @@ pub fn bilinear(
     rs_y: f32,
     mut value: impl FnMut(usize, usize) -> [f32; 3],
 ) -> [f32; 3] {
+    bilinear_quad(width, height, rs_x, rs_y, |[x0, x1], [y0, y1]| {
+        [value(x0, y0), value(x1, y0), value(x0, y1), value(x1, y1)]
+    })
+}
+
+/// `bilinear`, with the four corners' values found together: `values([x0, x1], [y0, y1])`
+/// gives (x0, y0), (x1, y0), (x0, y1) and (x1, y1), in that order.
+#[inline]
+pub fn bilinear_quad(
+    width: usize,
+    height: usize,
+    rs_x: f32,
+    rs_y: f32,
+    values: impl FnOnce([usize; 2], [usize; 2]) -> [[f32; 3]; 4],
+) -> [f32; 3] {
     // clamp(floor(v)) and clamp(ceil(v)) without libm: for v >= 0 the cast is the floor,
     // and negative (or NaN) values clamp to 0 either way.
     let lo = |v: f32, n: usize| (v.max(0.0) as usize).min(n - 1);
@@ -205,7 +220,7 @@ pub fn bilinear(
     let (x0, x1) = (lo(rs_x, width), hi(rs_x, width));
     let (y0, y1) = (lo(rs_y, height), hi(rs_y, height));
     let (fx, fy) = (rs_x - x0 as f32, rs_y - y0 as f32);
-    let (a, b, c, d) = (value(x0, y0), value(x1, y0), value(x0, y1), value(x1, y1));
+    let [a, b, c, d] = values([x0, x1], [y0, y1]);
     let mut out = [0.0f32; 3];
     for k in 0..3 {
         out[k] = lerp32(lerp32(a[k], b[k], fx), lerp32(c[k], d[k], fx), fy);

@@ -169,6 +169,43 @@ impl Lookups<'_> {
     }
 }
 
+impl Lookups<'_> {
+    /// `value` of the four pixels of a bilinear lookup, (x0, y0), (x1, y0), (x0, y1)
+    /// and (x1, y1) in that order, as `with_pixel` gives each. Mostly all four lie in one
+    /// tile: it is then found in this thread's table once, not four times.
+    #[inline]
+    pub fn quad<R>(
+        &mut self,
+        [x0, x1]: [usize; 2],
+        [y0, y1]: [usize; 2],
+        trace: impl Fn(usize, usize) -> LookupCurve,
+        value: impl Fn(&LookupCurve, &mut u16) -> R,
+    ) -> [R; 4] {
+        let c = self.cache;
+        let one_tile = x0 / TILE == x1 / TILE && y0 / TILE == y1 / TILE;
+        let Some(recent) = self.recent.as_deref_mut().filter(|_| one_tile) else {
+            let mut at = |x, y| self.with_pixel(x, y, || trace(x, y), &value);
+            return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
+        };
+        let t = x0 / TILE + (y0 / TILE) * c.tiles_x;
+        let entry = (c.id as usize).wrapping_mul(31).wrapping_add(t) % RECENT;
+        match &recent[entry] {
+            (id, tile, Some(_), _) if *id == c.id && *tile == t => {
+                if !c.used[t].load(Ordering::Relaxed) {
+                    c.used[t].store(true, Ordering::Relaxed);
+                }
+            }
+            _ => recent[entry] = (c.id, t, Some(c.shared(t)), [0; TILE * TILE]),
+        }
+        let (_, _, Some(tile), hints) = &mut recent[entry] else { unreachable!("the entry was just filled") };
+        let mut at = |x: usize, y: usize| {
+            let p = x % TILE + (y % TILE) * TILE;
+            value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[p])
+        };
+        [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)]
+    }
+}
+
 impl TileCache {
     fn pixel_in<'t>(&self, tile: &'t Tile, p: usize, trace: impl FnOnce() -> LookupCurve) -> &'t LookupCurve {
         tile.pixels[p].get_or_init(|| {
@@ -275,11 +312,42 @@ mod tests {
                 }
             }
         }
+        // Quads, whose tiles come and go the same way.
+        for y in (0..256).step_by(2) {
+            for x in (0..256).step_by(2) {
+                let got =
+                    cache.lookups(|l| l.quad([x, x + 1], [y, y + 1], curve, |c, h| c.interpolate_hinted(2.0, h)[0]));
+                assert_eq!(got[3], (x + 1 + 1000 * (y + 1)) as f32);
+            }
+        }
         let s = cache.stats();
         assert!(s.evicted > 1000, "{s:?}");
-        assert!(s.traced > 2 * 256 * 256 - 1000, "evicted tiles are traced again: {s:?}");
+        assert!(s.traced > 3 * 256 * 256 - 1000, "evicted tiles are traced again: {s:?}");
         // The budget, plus at most one pixel's worth before eviction runs.
         assert!(s.peak_bytes <= budget + TILE_BYTES + curve(0, 0).bytes(), "{s:?} over {budget}");
+    }
+
+    /// A quad reads what four `with_pixel` reads do, in one tile or across tiles, and
+    /// traces each pixel once.
+    #[test]
+    fn quads_read_the_four_pixels() {
+        let cache = TileCache::new(40, 30, usize::MAX);
+        let mut n = 0;
+        for y0 in 0..29 {
+            for x0 in 0..39 {
+                let (xs, ys) = ([x0, x0 + (x0 % 3 != 0) as usize], [y0, y0 + (y0 % 4 != 3) as usize]);
+                let got = cache.lookups(|l| l.quad(xs, ys, curve, |c, hint| c.interpolate_hinted(2.0, hint)[0]));
+                let want = [(xs[0], ys[0]), (xs[1], ys[0]), (xs[0], ys[1]), (xs[1], ys[1])];
+                assert_eq!(got, want.map(|(x, y)| (x + 1000 * y) as f32), "at {xs:?} {ys:?}");
+                n += 1;
+            }
+        }
+        assert!(n > 1000);
+        assert_eq!(cache.stats().traced, 40 * 30);
+        // Nested (the thread's table taken): the same values through the shared table.
+        let got =
+            cache.lookups(|_| cache.lookups(|l| l.quad([7, 8], [3, 4], curve, |c, h| c.interpolate_hinted(2.0, h)[0])));
+        assert_eq!(got, [3007.0, 3008.0, 4007.0, 4008.0]);
     }
 
     #[test]
