@@ -412,12 +412,10 @@ pub fn in_bounds(buf: &VoxelBuffer, vs: DVec3) -> bool {
 
 #[inline]
 pub fn in_bounds_res(r: [usize; 3], vs: DVec3) -> bool {
-    vs.x >= 0.0
-        && vs.y >= 0.0
-        && vs.z >= 0.0
-        && vs.x <= (r[0] - 1) as f64
-        && vs.y <= (r[1] - 1) as f64
-        && vs.z <= (r[2] - 1) as f64
+    // Through i64: the same value (sizes are far below 2^63), in one instruction, where
+    // usize → f64 takes several.
+    let hi = |n: usize| (n - 1) as i64 as f64;
+    vs.x >= 0.0 && vs.y >= 0.0 && vs.z >= 0.0 && vs.x <= hi(r[0]) && vs.y <= hi(r[1]) && vs.z <= hi(r[2])
 }
 
 #[cfg(test)]

@@ -116,8 +116,11 @@ impl Mapping {
         matches!(self.kind, Kind::Frustum { .. })
     }
 
+    /// The resolution as floats (through i64: the same values, sizes being far below
+    /// 2^63, in one instruction each where usize → f64 takes several).
+    #[inline]
     pub fn res_f(&self) -> DVec3 {
-        DVec3::new(self.res[0] as f64, self.res[1] as f64, self.res[2] as f64)
+        DVec3::new(self.res[0] as i64 as f64, self.res[1] as i64 as f64, self.res[2] as i64 as f64)
     }
 
     #[inline]

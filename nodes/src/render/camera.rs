@@ -86,6 +86,8 @@ pub struct Camera {
     /// Every world→camera matrix has the last row (0, 0, 0, 1) exactly: projecting by it
     /// divides by exactly 1, so an affine transform gives the same bits without dividing.
     w2c_affine: bool,
+    /// The resolution as floats, for lookups that test raster bounds.
+    raster_size: [f64; 2],
 }
 
 impl Camera {
@@ -111,6 +113,7 @@ impl Camera {
             raster_to_screen: DMat4::IDENTITY,
             still: true,
             w2c_affine: false,
+            raster_size: [0.0; 2],
         };
         c.recompute();
         c
@@ -126,6 +129,7 @@ impl Camera {
 
     fn recompute(&mut self) {
         let (w, h) = (self.resolution[0] as f64, self.resolution[1] as f64);
+        self.raster_size = [w, h];
         // screenToNdc = translate(1, 1, 0) · scale(0.5, 0.5, 1); ndcToRaster = scale(w, h, 1).
         let screen_to_ndc =
             DMat4::from_scale(DVec3::new(0.5, 0.5, 1.0)) * DMat4::from_translation(DVec3::new(1.0, 1.0, 0.0));
@@ -274,6 +278,12 @@ impl Camera {
 
     pub fn camera_to_world_matrices(&self) -> &[DMat4] {
         &self.camera_to_world
+    }
+
+    /// The raster's width and height (`resolution`, as floats).
+    #[inline]
+    pub fn raster_size(&self) -> [f64; 2] {
+        self.raster_size
     }
 
     /// Perspective cameras cannot see behind themselves (PVR `canTransformNegativeCamZ`).

@@ -210,16 +210,18 @@ pub fn bilinear_quad(
     values: impl FnOnce([usize; 2], [usize; 2]) -> [[f32; 3]; 4],
 ) -> [f32; 3] {
     // clamp(floor(v)) and clamp(ceil(v)) without libm: for v >= 0 the cast is the floor,
-    // and negative (or NaN) values clamp to 0 either way.
-    let lo = |v: f32, n: usize| (v.max(0.0) as usize).min(n - 1);
+    // and negative (or NaN) values clamp to 0 either way. Through i64, whose conversions
+    // are single instructions; values past i64 clamp to n - 1 all the same.
+    let lo = |v: f32, n: usize| (v.max(0.0) as i64 as usize).min(n - 1);
     let hi = |v: f32, n: usize| {
         let t = v.max(0.0);
-        let i = t as usize;
-        (if (i as f32) < t { i + 1 } else { i }).min(n - 1)
+        let i = t as i64;
+        (if (i as f32) < t { i.saturating_add(1) } else { i } as usize).min(n - 1)
     };
     let (x0, x1) = (lo(rs_x, width), hi(rs_x, width));
     let (y0, y1) = (lo(rs_y, height), hi(rs_y, height));
-    let (fx, fy) = (rs_x - x0 as f32, rs_y - y0 as f32);
+    // Through i64 as above: the same value, so the same rounding, in one instruction.
+    let (fx, fy) = (rs_x - x0 as i64 as f32, rs_y - y0 as i64 as f32);
     let [a, b, c, d] = values([x0, x1], [y0, y1]);
     let mut out = [0.0f32; 3];
     for k in 0..3 {
@@ -236,7 +238,7 @@ mod tests {
     fn bilinear_corners_are_the_floor_and_ceil_of_the_position() {
         let old = |v: f32, n: usize| [v.floor(), v.ceil()].map(|x| (x.max(0.0) as usize).min(n - 1));
         let mut rng = crate::util::rand::Rand48::new(3);
-        for v in [0.0f32, 0.5, 1.0, 7.0, 7.5, 9.99, -0.5, -3.0, 1e9, f32::NAN]
+        for v in [0.0f32, 0.5, 1.0, 7.0, 7.5, 9.99, -0.5, -3.0, 1e9, 3e19, f32::INFINITY, f32::NAN]
             .into_iter()
             .chain((0..10_000).map(|_| rng.nextf_range(-2.0, 12.0) as f32))
         {

@@ -155,7 +155,7 @@ fn map_lookup(
     inclusive: bool,
     value: impl FnOnce(f32, f32, f32) -> [f32; 3],
 ) -> [f32; 3] {
-    let (w, h) = (camera.resolution[0] as f64, camera.resolution[1] as f64);
+    let [w, h] = camera.raster_size();
     let cs_z = || match at {
         MapPoint::On(line, t) => line.cs_at(t).z,
         MapPoint::Free => camera.world_to_camera(ws_p, ray.time).z,
