@@ -95,7 +95,9 @@ impl Cone {
     /// The cone term at camera-space point `cs`.
     #[inline]
     fn term_cs(&self, cs: DVec3) -> f32 {
-        let c = cs.normalize_or_zero().z as f32;
+        // normalize_or_zero's z alone: the same reciprocal, the same product.
+        let rcp = cs.length_recip();
+        let c = if rcp.is_finite() && rcp > 0.0 { (cs.z * rcp) as f32 } else { 0.0 };
         if c < self.cos_width {
             0.0
         } else if c > self.cos_start {

@@ -167,12 +167,13 @@ fn map_lookup(
         MapPoint::On(line, t) => line.raster_at(camera, t),
         MapPoint::Free => camera.world_to_raster(ws_p, ray.time),
     };
-    let outside = if inclusive {
-        rs.x < 0.0 || rs.x > w || rs.y < 0.0 || rs.y > h
+    // Written as "inside", NaN falls outside with the comparisons (as do ±∞).
+    let inside = if inclusive {
+        rs.x >= 0.0 && rs.x <= w && rs.y >= 0.0 && rs.y <= h
     } else {
-        rs.x < 0.0 || rs.x >= w || rs.y < 0.0 || rs.y >= h
+        rs.x >= 0.0 && rs.x < w && rs.y >= 0.0 && rs.y < h
     };
-    if outside || !rs.x.is_finite() || !rs.y.is_finite() {
+    if !inside {
         return [1.0; 3];
     }
     let camera_p = match at {

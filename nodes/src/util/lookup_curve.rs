@@ -179,8 +179,10 @@ impl LookupCurve {
             return [0.0; 3];
         }
         if let (true, Some(h)) = (self.guided, (*hint as usize).checked_sub(1)) {
+            // The positions as a slice of their own: the tests below need no bounds checks.
+            let ts = &self.data[..self.n as usize];
             for i in [h, h + 1, h.wrapping_sub(1)] {
-                if self.first_after_is(i, t) {
+                if first_after_is(ts, i, t) {
                     *hint = (i + 1) as u16;
                     return self.value_before(i, t);
                 }
@@ -191,31 +193,37 @@ impl LookupCurve {
         self.value_before(i, t)
     }
 
-    /// Whether i is `first_after(t)` in sorted positions (guided curves have them):
-    /// t lies in [t_{i-1}, t_i), with t_{-1} = -∞ and t_n = +∞. NaN never does.
-    #[inline(always)]
-    fn first_after_is(&self, i: usize, t: f32) -> bool {
-        let n = self.n as usize;
-        i <= n && (i == 0 || self.data[i - 1] <= t) && (i == n || t < self.data[i])
-    }
-
     /// The value at t, given `i`, the first sample past t.
     #[inline(always)]
     fn value_before(&self, i: usize, t: f32) -> Color {
         let n = self.n as usize;
-        if i == n {
-            return self.value(n - 1);
-        }
-        if i == 0 {
-            return self.value(0);
-        }
-        let (a, b) = (self.value(i - 1), self.value(i));
-        let f = lerpfactor32(t, self.data[i - 1], self.data[i]);
+        let (ts, rest) = self.data.split_at(n);
         if self.grey {
-            return [lerp32(a[0], b[0], f); 3];
+            let vs = &rest[..n];
+            return match i {
+                0 => [vs[0]; 3],
+                _ if i >= n => [vs[n - 1]; 3],
+                _ => [lerp32(vs[i - 1], vs[i], lerpfactor32(t, ts[i - 1], ts[i])); 3],
+            };
         }
-        [lerp32(a[0], b[0], f), lerp32(a[1], b[1], f), lerp32(a[2], b[2], f)]
+        let vs: &[[f32; 3]] = bytemuck::cast_slice(&rest[..3 * n]);
+        match i {
+            0 => vs[0],
+            _ if i >= n => vs[n - 1],
+            _ => {
+                let (a, b, f) = (vs[i - 1], vs[i], lerpfactor32(t, ts[i - 1], ts[i]));
+                [lerp32(a[0], b[0], f), lerp32(a[1], b[1], f), lerp32(a[2], b[2], f)]
+            }
+        }
     }
+}
+
+/// Whether i is `first_after(t)` in sorted positions `ts` (guided curves have them): t
+/// lies in [t_{i-1}, t_i), with t_{-1} = -∞ and t_n = +∞. NaN never does.
+#[inline(always)]
+fn first_after_is(ts: &[f32], i: usize, t: f32) -> bool {
+    let n = ts.len();
+    i <= n && (i == 0 || ts[i - 1] <= t) && (i == n || t < ts[i])
 }
 
 #[cfg(test)]
