@@ -133,7 +133,7 @@ pub struct DenseGrey<'a> {
 
 impl<'a> DenseGrey<'a> {
     pub fn new(data: &'a [f32], res: [usize; 3]) -> Self {
-        DenseGrey { data, res, sy: res[0], sz: res[0] * res[1], inner_hi: res.map(|n| n as f64 - 1.0) }
+        DenseGrey { data, res, sy: res[0], sz: res[0] * res[1], inner_hi: res.map(|n| n as i64 as f64 - 1.0) }
     }
 
     #[inline(always)]

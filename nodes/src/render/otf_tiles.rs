@@ -146,30 +146,16 @@ impl Lookups<'_> {
         f: impl FnOnce(&LookupCurve, &mut u16) -> R,
     ) -> R {
         let c = self.cache;
-        let t = x / TILE + (y / TILE) * c.tiles_x;
-        let p = x % TILE + (y % TILE) * TILE;
-        let entry = (c.id as usize).wrapping_mul(31).wrapping_add(t) % RECENT;
-        if let Some(recent) = self.recent.as_deref_mut() {
-            if let (id, tile, Some(arc), hints) = &mut recent[entry] {
-                if *id == c.id && *tile == t {
-                    // Marked used for the clock (a load first: no write while marked).
-                    if !c.used[t].load(Ordering::Relaxed) {
-                        c.used[t].store(true, Ordering::Relaxed);
-                    }
-                    return f(c.pixel_in(arc, p, trace), &mut hints[p]);
-                }
+        let (t, p) = (c.tile_of(x, y), pixel_of(x, y));
+        match self.recent.as_deref_mut() {
+            Some(recent) => {
+                let (tile, hints) = c.at_hand(recent, t);
+                f(c.pixel_in(tile, p, trace), &mut hints[p])
             }
-            let arc = c.shared(t);
-            let mut hints = [0; TILE * TILE];
-            let out = f(c.pixel_in(&arc, p, trace), &mut hints[p]);
-            recent[entry] = (c.id, t, Some(arc), hints);
-            return out;
+            None => f(c.pixel_in(&c.shared(t), p, trace), &mut 0),
         }
-        f(c.pixel_in(&c.shared(t), p, trace), &mut 0)
     }
-}
 
-impl Lookups<'_> {
     /// `value` of the four pixels of a bilinear lookup, (x0, y0), (x1, y0), (x0, y1)
     /// and (x1, y1) in that order, as `with_pixel` gives each. Mostly all four lie in one
     /// tile: it is then found in this thread's table once, not four times.
@@ -182,31 +168,50 @@ impl Lookups<'_> {
         value: impl Fn(&LookupCurve, &mut u16) -> R,
     ) -> [R; 4] {
         let c = self.cache;
-        let one_tile = x0 / TILE == x1 / TILE && y0 / TILE == y1 / TILE;
-        let Some(recent) = self.recent.as_deref_mut().filter(|_| one_tile) else {
+        let (t, t1) = (c.tile_of(x0, y0), c.tile_of(x1, y1));
+        let Some(recent) = self.recent.as_deref_mut().filter(|_| t == t1) else {
             let mut at = |x, y| self.with_pixel(x, y, || trace(x, y), &value);
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         };
-        let t = x0 / TILE + (y0 / TILE) * c.tiles_x;
-        let entry = (c.id as usize).wrapping_mul(31).wrapping_add(t) % RECENT;
-        match &recent[entry] {
-            (id, tile, Some(_), _) if *id == c.id && *tile == t => {
-                if !c.used[t].load(Ordering::Relaxed) {
-                    c.used[t].store(true, Ordering::Relaxed);
-                }
-            }
-            _ => recent[entry] = (c.id, t, Some(c.shared(t)), [0; TILE * TILE]),
-        }
-        let (_, _, Some(tile), hints) = &mut recent[entry] else { unreachable!("the entry was just filled") };
+        let (tile, hints) = c.at_hand(recent, t);
         let mut at = |x: usize, y: usize| {
-            let p = x % TILE + (y % TILE) * TILE;
+            let p = pixel_of(x, y);
             value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[p])
         };
         [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)]
     }
 }
 
+/// Pixel (x, y)'s index within its tile.
+#[inline(always)]
+fn pixel_of(x: usize, y: usize) -> usize {
+    x % TILE + (y % TILE) * TILE
+}
+
 impl TileCache {
+    #[inline(always)]
+    fn tile_of(&self, x: usize, y: usize) -> usize {
+        x / TILE + (y / TILE) * self.tiles_x
+    }
+
+    /// Tile t and this thread's hints for its pixels, from the thread's table, where the
+    /// tile is put (from the shared table) if it is not there.
+    #[inline(always)]
+    fn at_hand<'r>(&self, recent: &'r mut Recent, t: usize) -> (&'r Tile, &'r mut [u16; TILE * TILE]) {
+        let entry = (self.id as usize).wrapping_mul(31).wrapping_add(t) % RECENT;
+        match &recent[entry] {
+            (id, tile, Some(_), _) if *id == self.id && *tile == t => {
+                // Marked used for the clock (a load first: no write while marked).
+                if !self.used[t].load(Ordering::Relaxed) {
+                    self.used[t].store(true, Ordering::Relaxed);
+                }
+            }
+            _ => recent[entry] = (self.id, t, Some(self.shared(t)), [0; TILE * TILE]),
+        }
+        let (_, _, Some(tile), hints) = &mut recent[entry] else { unreachable!("the entry was just filled") };
+        (tile, hints)
+    }
+
     fn pixel_in<'t>(&self, tile: &'t Tile, p: usize, trace: impl FnOnce() -> LookupCurve) -> &'t LookupCurve {
         tile.pixels[p].get_or_init(|| {
             let curve = trace();

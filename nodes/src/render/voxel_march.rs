@@ -13,7 +13,7 @@
 use super::raymarcher::{attenuate, extinction, DeepCurves, Step, UniformRaymarcher};
 use super::volume::{Interval, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
-use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse, DenseGrey};
+use crate::field::interp::{in_bounds_res, linear_dense, linear_dense_grey, linear_sparse, DenseGrey};
 use crate::util::math::max3;
 
 impl UniformRaymarcher {
@@ -81,8 +81,6 @@ impl UniformRaymarcher {
         extinction: impl Fn(f32) -> f32,
     ) -> Option<[f32; 3]> {
         let voxels = DenseGrey::new(line.voxels, line.res);
-        // PVR Math::isInBounds: within [0, res - 1].
-        let hi = line.res.map(|n| (n - 1) as f64);
         let mut t_e = 1.0f32;
         let mut finite = true;
         self.walk(ray, intervals, empty, |step| {
@@ -94,8 +92,7 @@ impl UniformRaymarcher {
                 Step::Sample { t_mid, dt, t1 } => (t_mid, dt, t1),
             };
             let vs = line.vs_o + line.vs_d * t_mid;
-            let inside = vs.x >= 0.0 && vs.y >= 0.0 && vs.z >= 0.0 && vs.x <= hi[0] && vs.y <= hi[1] && vs.z <= hi[2];
-            let se = if inside { extinction(voxels.at(vs)) } else { 0.0 };
+            let se = if in_bounds_res(line.res, vs) { extinction(voxels.at(vs)) } else { 0.0 };
             if se > 0.0 {
                 // Beer-Lambert over the step, PVR 9.6.
                 t_e *= (-se * dt as f32).exp();
