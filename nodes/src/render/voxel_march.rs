@@ -68,8 +68,8 @@ impl UniformRaymarcher {
         }
     }
 
-    /// Out of line, one copy per sum: inlined beside the other loops, its registers
-    /// spill (302 against 424 instructions a sample on the dense kernel).
+    /// Out of line, one copy per sum: inlined into `march_voxels` beside the other
+    /// storages' loops, its step reloaded spilled registers from the stack.
     #[inline(never)]
     fn march_grey_with(
         &self,
