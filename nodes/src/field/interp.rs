@@ -119,50 +119,6 @@ pub fn linear_dense_grey(g: &[f32], r: [usize; 3], vs: DVec3) -> f32 {
     w.strided_grey(g, lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize, sy, sz)
 }
 
-/// Grey dense voxels prepared for many trilinear lookups (a ray's march): strides and
-/// bounds found once. `at` gives `linear_dense_grey`'s bits.
-pub struct DenseGrey<'a> {
-    data: &'a [f32],
-    res: [usize; 3],
-    sy: usize,
-    sz: usize,
-    /// res − 1 per axis: a lookup point p = vs − ½ with 0 ≤ p < res − 1 has all eight
-    /// corners inside.
-    inner_hi: [f64; 3],
-}
-
-impl<'a> DenseGrey<'a> {
-    pub fn new(data: &'a [f32], res: [usize; 3]) -> Self {
-        DenseGrey { data, res, sy: res[0], sz: res[0] * res[1], inner_hi: res.map(|n| n as i64 as f64 - 1.0) }
-    }
-
-    #[inline(always)]
-    pub fn at(&self, vs: DVec3) -> f32 {
-        self.inner_at(vs).unwrap_or_else(|| linear_dense_grey(self.data, self.res, vs))
-    }
-
-    /// `at`, where all eight corners lie inside the buffer (vs within [½, res − ½)
-    /// per axis; note that PVR's in-bounds range ends at res − 1); None elsewhere.
-    #[inline(always)]
-    pub fn inner_at(&self, vs: DVec3) -> Option<f32> {
-        let p = vs - DVec3::splat(0.5);
-        let h = self.inner_hi;
-        if !(p.x >= 0.0 && p.y >= 0.0 && p.z >= 0.0 && p.x < h[0] && p.y < h[1] && p.z < h[2]) {
-            return None;
-        }
-        // 0 ≤ p < res − 1: the truncation is the floor, and fits.
-        let c1 = [p.x as i64, p.y as i64, p.z as i64];
-        let f1 = [(c1[0] + 1) as f64 - p.x, (c1[1] + 1) as f64 - p.y, (c1[2] + 1) as f64 - p.z];
-        let f1 = [f1[0] as f32, f1[1] as f32, f1[2] as f32];
-        let w = Trilinear { c1, f1, f2: [1.0 - f1[0], 1.0 - f1[1], 1.0 - f1[2]] };
-        let (sy, sz) = (self.sy, self.sz);
-        let base = c1[0] as usize + sy * c1[1] as usize + sz * c1[2] as usize;
-        // One bounds check for the eight corners.
-        let cell = &self.data[base..base + sz + sy + 2];
-        Some(w.strided_grey(cell, 0, sy, sz))
-    }
-}
-
 /// `linear` over sparse blocks `b` of resolution `r`.
 #[inline(always)]
 pub fn linear_sparse(b: &Blocks, r: [usize; 3], vs: DVec3) -> V3f {
@@ -190,11 +146,11 @@ pub fn linear_by(r: [usize; 3], vs: DVec3, v: impl Fn(usize, usize, usize) -> V3
 }
 
 /// A trilinear lookup's lower corner and its weights (Field3D `LinearFieldInterp`).
-struct Trilinear {
-    c1: [i64; 3],
+pub(super) struct Trilinear {
+    pub(super) c1: [i64; 3],
     /// Fractions toward the lower corner (f1) and the upper corner (f2), as Field3D has them.
-    f1: [f32; 3],
-    f2: [f32; 3],
+    pub(super) f1: [f32; 3],
+    pub(super) f2: [f32; 3],
 }
 
 impl Trilinear {
@@ -243,7 +199,7 @@ impl Trilinear {
     /// `strided` over grey voxels, one channel: the same blend of each channel, so the
     /// value of all three.
     #[inline(always)]
-    fn strided_grey(&self, data: &[f32], base: usize, sy: usize, sz: usize) -> f32 {
+    pub(super) fn strided_grey(&self, data: &[f32], base: usize, sy: usize, sz: usize) -> f32 {
         let v = |o: usize| data[base + o];
         let [a, b, c, d, e, f, g, h] = [v(0), v(sz), v(sy), v(sy + sz), v(1), v(1 + sz), v(1 + sy), v(1 + sy + sz)];
         let (f1, f2) = (self.f1, self.f2);
@@ -551,49 +507,5 @@ mod storage_tests {
                 assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "{name} at {p}");
             }
         }
-    }
-
-    /// `DenseGrey` (a march's prepared lookups) gives `linear_dense_grey`'s bits
-    /// everywhere: inside, on the half-voxel edges where `inner_at` hands over, outside,
-    /// and at NaN; and `inner_at` answers exactly where all eight corners are inside.
-    #[test]
-    fn prepared_grey_lookups_give_linear_dense_grey_bits() {
-        let res = [19, 11, 7];
-        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, res);
-        let mut b = VoxelBuffer::dense(m);
-        let mut rng = Rand48::new(9);
-        for _ in 0..800 {
-            let (i, j, k) =
-                ((rng.nextf() * 19.0) as usize, (rng.nextf() * 11.0) as usize, (rng.nextf() * 7.0) as usize);
-            b.add(i, j, k, [rng.nextf() as f32 * 3.0 - 1.0; 3]);
-        }
-        b.compact();
-        let Storage::DenseGrey(g) = b.storage() else { panic!("grey voxels") };
-        let prepared = DenseGrey::new(g, res);
-        let edges = [-0.5, 0.0, 0.5, 0.5 + 1e-12, 1.0, 6.5 - 1e-12, 6.5, 7.0];
-        let mut points: Vec<DVec3> = (0..5000)
-            .map(|_| DVec3::new(rng.nextf_range(-1.0, 20.0), rng.nextf_range(-1.0, 12.0), rng.nextf_range(-1.0, 8.0)))
-            .collect();
-        points.extend(edges.iter().flat_map(|&z| edges.iter().map(move |&y| DVec3::new(y * 2.0, y, z))));
-        points.push(DVec3::new(f64::NAN, 3.0, 3.0));
-        let (mut inner, mut outer) = (0, 0);
-        for p in points {
-            let want = linear_dense_grey(g, res, p);
-            assert_eq!(prepared.at(p).to_bits(), want.to_bits(), "at {p}");
-            let q = p - DVec3::splat(0.5);
-            let all_inside = (0..3).all(|a| q[a] >= 0.0 && q[a].floor() + 1.0 < res[a] as f64);
-            match prepared.inner_at(p) {
-                Some(v) => {
-                    assert!(all_inside, "at {p}");
-                    assert_eq!(v.to_bits(), want.to_bits(), "at {p}");
-                    inner += 1;
-                }
-                None => {
-                    assert!(!all_inside, "at {p}");
-                    outer += 1;
-                }
-            }
-        }
-        assert!(inner > 1000 && outer > 1000, "{inner} inner, {outer} not");
     }
 }

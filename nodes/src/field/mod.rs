@@ -2,6 +2,9 @@
 
 pub mod buffer;
 pub mod buffer_file;
+pub mod dense_grey;
+#[cfg(target_arch = "x86_64")]
+mod dense_grey_avx2;
 pub mod interp;
 pub mod mapping;
 pub mod occupancy;

@@ -110,6 +110,11 @@ impl DeepCurves {
             l: ray.deep_luminance.then(|| curve([0.0; 3])),
         }
     }
+    /// Whether any curve is recorded (else `push` does nothing).
+    #[inline]
+    pub fn records(&self) -> bool {
+        self.t.is_some() || self.l.is_some()
+    }
     #[inline]
     pub fn push(&mut self, t: f64, transmittance: [f32; 3], luminance: [f32; 3]) {
         self.push_with(t, transmittance, || luminance);
@@ -706,8 +711,11 @@ impl UniformRaymarcher {
         empty: &[(f64, f64)],
         mut visit: impl FnMut(Step) -> bool,
     ) {
-        // The first empty range not yet behind the samples.
+        // The first empty range not yet behind the samples, and its ends: NaN past the
+        // last, so that both tests fail there, as running off the list does.
         let mut next_empty = 0;
+        let range = |i: usize| empty.get(i).copied().unwrap_or((f64::NAN, f64::NAN));
+        let (mut e0, mut e1) = range(0);
         for iv in intervals {
             let t_start = iv.t0.max(ray.t_min);
             let t_end = iv.t1.min(ray.t_max);
@@ -719,19 +727,19 @@ impl UniformRaymarcher {
             }
             while t0 < t_end {
                 let t_mid = (t0 + t1) * 0.5;
-                while next_empty < empty.len() && empty[next_empty].1 <= t_mid {
+                while e1 <= t_mid {
                     next_empty += 1;
+                    (e0, e1) = range(next_empty);
                 }
-                let step = if next_empty < empty.len() && empty[next_empty].0 <= t_mid {
-                    Step::Empty { t1 }
-                } else {
-                    Step::Sample { t_mid, dt: t1 - t0, t1 }
-                };
+                let step = if e0 <= t_mid { Step::Empty { t1 } } else { Step::Sample { t_mid, dt: t1 - t0, t1 } };
                 if visit(step) {
                     return;
                 }
                 t0 = t1;
-                t1 = t_end.min(t1 + base);
+                // t_end.min(t1 + base), in one instruction: t_end is not NaN here (t0 <
+                // t_end held), and a NaN sum gives t_end, as min does.
+                let next = t1 + base;
+                t1 = if next < t_end { next } else { t_end };
             }
         }
     }

@@ -13,7 +13,8 @@
 use super::raymarcher::{attenuate, extinction, DeepCurves, Step, UniformRaymarcher};
 use super::volume::{Interval, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
-use crate::field::interp::{in_bounds_res, linear_dense, linear_dense_grey, linear_sparse, DenseGrey};
+use crate::field::dense_grey::{DenseGrey, GreyExtinction, GreySteps};
+use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse};
 use crate::util::math::max3;
 
 impl UniformRaymarcher {
@@ -51,7 +52,9 @@ impl UniformRaymarcher {
 
     /// `march_extinction` along a `GreyLine`, whose three channels are one number: one
     /// transmittance, one `exp` per step. The extinction's sum is the generic one's,
-    /// scattering plus absorption, each 0 where it is not wanted.
+    /// scattering plus absorption, each 0 where it is not wanted. Samples wait in fours
+    /// for their steps (`DenseGrey::steps_x4`), then update T in order; an empty step
+    /// first empties the batch. Past an early termination, up to three lookups go unused.
     fn march_grey(
         &self,
         ray: &RayState,
@@ -60,55 +63,102 @@ impl UniformRaymarcher {
         deep: &mut DeepCurves,
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
-        match (line.scattering, line.absorption) {
-            (Some(s), Some(a)) => self.march_grey_with(ray, steps, line, deep, lum, |v| s * v + a * v),
-            (Some(s), None) => self.march_grey_with(ray, steps, line, deep, lum, |v| s * v + 0.0),
-            (None, Some(a)) => self.march_grey_with(ray, steps, line, deep, lum, |v| 0.0 + a * v),
-            (None, None) => self.march_grey_with(ray, steps, line, deep, lum, |_| 0.0),
+        if deep.records() {
+            self.march_grey_in::<true>(ray, steps, line, deep, lum)
+        } else {
+            self.march_grey_in::<false>(ray, steps, line, deep, lum)
         }
     }
 
-    /// Out of line, one copy per sum: inlined into `march_voxels` beside the other
-    /// storages' loops, its step reloaded spilled registers from the stack.
+    /// `march_grey`, recording the deep curves or not: a ray that records none needs no
+    /// push per step, and its empty steps change nothing. Out of line: inlined into
+    /// `march_voxels` beside the other storages' loops, its step reloaded spilled
+    /// registers from the stack.
     #[inline(never)]
-    fn march_grey_with(
+    fn march_grey_in<const RECORD: bool>(
         &self,
         ray: &RayState,
         (intervals, empty): (&[Interval], &[(f64, f64)]),
         line: &GreyLine,
         deep: &mut DeepCurves,
         lum: [f32; 3],
-        extinction: impl Fn(f32) -> f32,
     ) -> Option<[f32; 3]> {
         let voxels = DenseGrey::new(line.voxels, line.res);
-        let mut t_e = 1.0f32;
-        let mut finite = true;
-        self.walk(ray, intervals, empty, |step| {
-            let (t_mid, dt, t1) = match step {
-                Step::Empty { t1 } => {
-                    deep.push(t1, [t_e; 3], lum);
-                    return false;
+        let ext = GreyExtinction { scattering: line.scattering, absorption: line.absorption };
+        let mut m = GreyMarch { t_mid: [0.0; 4], dt: [0.0; 4], t1: [0.0; 4], n: 0, t_e: 1.0, finite: true };
+        let mut stopped = false;
+        let batch =
+            |m: &mut GreyMarch, deep: &mut DeepCurves| self.grey_batch::<RECORD>(m, &voxels, line, ext, deep, lum);
+        self.walk(ray, intervals, empty, |step| match step {
+            Step::Empty { .. } if !RECORD => false,
+            Step::Empty { t1 } => {
+                stopped = batch(&mut m, deep);
+                if !stopped {
+                    deep.push(t1, [m.t_e; 3], lum);
                 }
-                Step::Sample { t_mid, dt, t1 } => (t_mid, dt, t1),
-            };
-            let vs = line.vs_o + line.vs_d * t_mid;
-            let se = if in_bounds_res(line.res, vs) { extinction(voxels.at(vs)) } else { 0.0 };
+                stopped
+            }
+            Step::Sample { t_mid, dt, t1 } => {
+                let k = m.n & 3; // m.n < 4: no bounds checks
+                (m.t_mid[k], m.dt[k], m.t1[k]) = (t_mid, dt, t1);
+                m.n += 1;
+                stopped = m.n == 4 && batch(&mut m, deep);
+                stopped
+            }
+        });
+        if !stopped {
+            batch(&mut m, deep);
+        }
+        m.finite.then_some([m.t_e; 3])
+    }
+
+    /// The waiting samples' steps, then their updates of T in order: whether the ray
+    /// stops there (early termination, or T left the finite numbers).
+    #[inline(always)]
+    fn grey_batch<const RECORD: bool>(
+        &self,
+        m: &mut GreyMarch,
+        voxels: &DenseGrey,
+        line: &GreyLine,
+        ext: GreyExtinction,
+        deep: &mut DeepCurves,
+        lum: [f32; 3],
+    ) -> bool {
+        let n = std::mem::take(&mut m.n);
+        if n == 0 {
+            return false;
+        }
+        // Lanes past n repeat the first sample, and go unused.
+        let pad = |v: &[f64; 4]| -> [f64; 4] {
+            [v[0], v[(n > 1) as usize], v[2 * (n > 2) as usize], v[3 * (n > 3) as usize]]
+        };
+        let dt = pad(&m.dt);
+        let mut steps = voxels.steps_x4((line.vs_o, line.vs_d), ext, &pad(&m.t_mid), &dt);
+        if steps.exact != 0b1111 {
+            exps_one_by_one(&mut steps, &dt);
+        }
+        for k in 0..n {
+            let se = steps.se[k];
             if se > 0.0 {
                 // Beer-Lambert over the step, PVR 9.6.
-                t_e *= (-se * dt as f32).exp();
-                if !(t_e + t_e + t_e).is_finite() {
-                    finite = false;
+                m.t_e *= steps.e[k];
+                if !(m.t_e + m.t_e + m.t_e).is_finite() {
+                    m.finite = false;
                     return true;
                 }
             }
-            let terminate = self.early_termination && t_e < self.threshold;
+            let terminate = self.early_termination && m.t_e < self.threshold;
             if terminate {
-                t_e = 0.0;
+                m.t_e = 0.0;
             }
-            deep.push(t1, [t_e; 3], lum);
-            terminate
-        });
-        finite.then_some([t_e; 3])
+            if RECORD {
+                deep.push(m.t1[k], [m.t_e; 3], lum);
+            }
+            if terminate {
+                return true;
+            }
+        }
+        false
     }
 
     /// The generic loop's transmittance updates (PVR updateTransmittance), for a secondary
@@ -153,6 +203,27 @@ impl UniformRaymarcher {
         });
         finite.then_some(t_e)
     }
+}
+
+/// The exponentials `steps_x4` left out, by `f32::exp`: out of line, so that the
+/// march's loop makes no call and keeps its registers.
+#[cold]
+#[inline(never)]
+fn exps_one_by_one(steps: &mut GreySteps, dt: &[f64; 4]) {
+    for k in (0..4).filter(|k| steps.exact >> k & 1 == 0) {
+        steps.e[k] = (-steps.se[k] * dt[k] as f32).exp();
+    }
+    steps.exact = 0b1111;
+}
+
+/// A grey march's transmittance, and the samples (up to four) waiting for lookups.
+struct GreyMarch {
+    t_mid: [f64; 4],
+    dt: [f64; 4],
+    t1: [f64; 4],
+    n: usize,
+    t_e: f32,
+    finite: bool,
 }
 
 #[cfg(test)]

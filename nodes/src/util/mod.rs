@@ -3,6 +3,7 @@
 
 pub mod bbox;
 pub mod curve;
+pub mod expf;
 pub mod lookup_curve;
 pub mod math;
 pub mod rand;

@@ -1,0 +1,282 @@
+//! Grey dense voxels prepared for a ray's trilinear lookups (`Storage::DenseGrey`, the
+//! usual density buffer): strides and bounds found once per ray, and a shadow ray's
+//! steps taken four at a time in AVX2 lanes (`dense_grey_avx2`): the lookups, the
+//! extinctions and their exponentials, with the same bits as one at a time.
+
+use glam::DVec3;
+
+use super::interp::{in_bounds_res, linear_dense_grey, Trilinear};
+use crate::util::expf::expf_fma;
+
+/// Whether this processor has AVX2 and FMA (detected once, then cached loads): what the
+/// lanes need, and where glibc's `expf` is the FMA build that `expf_fma` follows.
+#[cfg(target_arch = "x86_64")]
+fn has_avx2_fma() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn has_avx2_fma() -> bool {
+    false
+}
+
+/// A grey line's extinction from a voxel value v: scattering · v + absorption · v, each
+/// term 0 where that attribute is not wanted (the generic loop's sum).
+#[derive(Clone, Copy, Debug)]
+pub struct GreyExtinction {
+    pub scattering: Option<f32>,
+    pub absorption: Option<f32>,
+}
+
+impl GreyExtinction {
+    #[inline(always)]
+    pub fn of(&self, v: f32) -> f32 {
+        self.scattering.map_or(0.0, |s| s * v) + self.absorption.map_or(0.0, |a| a * v)
+    }
+}
+
+/// Four steps of a shadow ray: extinctions, and Beer-Lambert's exp(−σ · dt) (PVR 9.6)
+/// in the lanes of `exact` (bit k for lane k); the caller takes `f32::exp` in the others.
+#[derive(Clone, Copy, Debug)]
+pub struct GreySteps {
+    pub se: [f32; 4],
+    pub e: [f32; 4],
+    pub exact: u32,
+}
+
+/// Grey dense voxels prepared for many trilinear lookups (a ray's march): strides and
+/// bounds found once. `at` gives `linear_dense_grey`'s bits.
+pub struct DenseGrey<'a> {
+    pub(super) data: &'a [f32],
+    pub(super) res: [usize; 3],
+    pub(super) sy: usize,
+    pub(super) sz: usize,
+    /// res − 1 per axis: a lookup point p = vs − ½ with 0 ≤ p < res − 1 has all eight
+    /// corners inside. Also `in_bounds_res`'s upper bound.
+    pub(super) inner_hi: [f64; 3],
+    /// Whether `steps_x4` takes the AVX2 kernel: the processor has AVX2 and FMA, every
+    /// axis has two voxels or more, and every index fits in 32 bits.
+    lanes: bool,
+}
+
+impl<'a> DenseGrey<'a> {
+    pub fn new(data: &'a [f32], res: [usize; 3]) -> Self {
+        let fits = res.iter().all(|&n| n >= 2) && data.len() <= i32::MAX as usize;
+        DenseGrey {
+            data,
+            res,
+            sy: res[0],
+            sz: res[0] * res[1],
+            inner_hi: res.map(|n| n as i64 as f64 - 1.0),
+            lanes: fits && has_avx2_fma(),
+        }
+    }
+
+    #[inline(always)]
+    pub fn at(&self, vs: DVec3) -> f32 {
+        self.inner_at(vs).unwrap_or_else(|| linear_dense_grey(self.data, self.res, vs))
+    }
+
+    /// `at`, where all eight corners lie inside the buffer (vs within [½, res − ½)
+    /// per axis; note that PVR's in-bounds range ends at res − 1); None elsewhere.
+    #[inline(always)]
+    pub fn inner_at(&self, vs: DVec3) -> Option<f32> {
+        let p = vs - DVec3::splat(0.5);
+        let h = self.inner_hi;
+        if !(p.x >= 0.0 && p.y >= 0.0 && p.z >= 0.0 && p.x < h[0] && p.y < h[1] && p.z < h[2]) {
+            return None;
+        }
+        // 0 ≤ p < res − 1: the truncation is the floor, and fits.
+        let c1 = [p.x as i64, p.y as i64, p.z as i64];
+        let f1 = [(c1[0] + 1) as f64 - p.x, (c1[1] + 1) as f64 - p.y, (c1[2] + 1) as f64 - p.z];
+        let f1 = [f1[0] as f32, f1[1] as f32, f1[2] as f32];
+        let w = Trilinear { c1, f1, f2: [1.0 - f1[0], 1.0 - f1[1], 1.0 - f1[2]] };
+        let (sy, sz) = (self.sy, self.sz);
+        let base = c1[0] as usize + sy * c1[1] as usize + sz * c1[2] as usize;
+        // One bounds check for the eight corners.
+        let cell = &self.data[base..base + sz + sy + 2];
+        Some(w.strided_grey(cell, 0, sy, sz))
+    }
+    /// Four steps along the line `vs_o + vs_d · t` (a ray in voxel space), at `t_mid`
+    /// and `dt` lane by lane: `steps_x4_scalar`'s extinctions, and its exponentials in the
+    /// lanes it has them (in AVX2 lanes where the processor has them), or none.
+    #[inline(always)]
+    pub fn steps_x4(
+        &self,
+        (vs_o, vs_d): (DVec3, DVec3),
+        ext: GreyExtinction,
+        t_mid: &[f64; 4],
+        dt: &[f64; 4],
+    ) -> GreySteps {
+        #[cfg(target_arch = "x86_64")]
+        if self.lanes {
+            // SAFETY: `lanes` holds only where the processor has AVX2 and FMA and every
+            // corner index fits (`new`), which is what the kernel needs.
+            let (mut steps, edge) = unsafe { super::dense_grey_avx2::steps_x4(self, (vs_o, vs_d), ext, t_mid, dt) };
+            if edge != 0 {
+                self.edge_steps(&mut steps, edge, (vs_o, vs_d), ext, t_mid, dt);
+            }
+            return steps;
+        }
+        let se = std::array::from_fn(|k| self.extinction(vs_o + vs_d * t_mid[k], ext));
+        GreySteps { se, e: [0.0; 4], exact: 0 }
+    }
+
+    /// The extinction at `vs`: `ext.of(at(vs))` where `in_bounds_res` holds, 0 elsewhere.
+    #[inline(always)]
+    fn extinction(&self, vs: DVec3, ext: GreyExtinction) -> f32 {
+        if in_bounds_res(self.res, vs) {
+            ext.of(self.at(vs))
+        } else {
+            0.0
+        }
+    }
+
+    /// The lanes of `edge`, inside the data window but not all eight corners (the half
+    /// voxel below the first centres): clamped corners, one at a time.
+    #[cold]
+    #[inline(never)]
+    fn edge_steps(
+        &self,
+        steps: &mut GreySteps,
+        edge: u32,
+        line: (DVec3, DVec3),
+        ext: GreyExtinction,
+        t_mid: &[f64; 4],
+        dt: &[f64; 4],
+    ) {
+        let one = self.steps_x4_scalar(line, ext, t_mid, dt);
+        for k in (0..4).filter(|k| edge >> k & 1 != 0) {
+            (steps.se[k], steps.e[k]) = (one.se[k], one.e[k]);
+            steps.exact = steps.exact & !(1 << k) | one.exact & 1 << k;
+        }
+    }
+
+    /// `steps_x4` one step at a time, its definition: exponentials from `expf_fma`.
+    pub fn steps_x4_scalar(
+        &self,
+        (vs_o, vs_d): (DVec3, DVec3),
+        ext: GreyExtinction,
+        t_mid: &[f64; 4],
+        dt: &[f64; 4],
+    ) -> GreySteps {
+        let mut steps = GreySteps { se: [0.0; 4], e: [0.0; 4], exact: 0 };
+        for k in 0..4 {
+            let se = self.extinction(vs_o + vs_d * t_mid[k], ext);
+            steps.se[k] = se;
+            if let Some(e) = expf_fma(-se * dt[k] as f32) {
+                (steps.e[k], steps.exact) = (e, steps.exact | 1 << k);
+            }
+        }
+        steps
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::DVec3;
+
+    use super::*;
+    use crate::field::buffer::Storage;
+    use crate::field::{Mapping, VoxelBuffer};
+    use crate::util::bbox::BBox;
+    use crate::util::rand::Rand48;
+
+    /// `DenseGrey` (a march's prepared lookups) gives `linear_dense_grey`'s bits
+    /// everywhere: inside, on the half-voxel edges where `inner_at` hands over, outside,
+    /// and at NaN; and `inner_at` answers exactly where all eight corners are inside.
+    #[test]
+    fn prepared_grey_lookups_give_linear_dense_grey_bits() {
+        let res = [19, 11, 7];
+        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, res);
+        let mut b = VoxelBuffer::dense(m);
+        let mut rng = Rand48::new(9);
+        for _ in 0..800 {
+            let (i, j, k) =
+                ((rng.nextf() * 19.0) as usize, (rng.nextf() * 11.0) as usize, (rng.nextf() * 7.0) as usize);
+            b.add(i, j, k, [rng.nextf() as f32 * 3.0 - 1.0; 3]);
+        }
+        b.compact();
+        let Storage::DenseGrey(g) = b.storage() else { panic!("grey voxels") };
+        let prepared = DenseGrey::new(g, res);
+        let edges = [-0.5, 0.0, 0.5, 0.5 + 1e-12, 1.0, 6.5 - 1e-12, 6.5, 7.0];
+        let mut points: Vec<DVec3> = (0..5000)
+            .map(|_| DVec3::new(rng.nextf_range(-1.0, 20.0), rng.nextf_range(-1.0, 12.0), rng.nextf_range(-1.0, 8.0)))
+            .collect();
+        points.extend(edges.iter().flat_map(|&z| edges.iter().map(move |&y| DVec3::new(y * 2.0, y, z))));
+        points.push(DVec3::new(f64::NAN, 3.0, 3.0));
+        let (mut inner, mut outer) = (0, 0);
+        for p in points {
+            let want = linear_dense_grey(g, res, p);
+            assert_eq!(prepared.at(p).to_bits(), want.to_bits(), "at {p}");
+            let q = p - DVec3::splat(0.5);
+            let all_inside = (0..3).all(|a| q[a] >= 0.0 && q[a].floor() + 1.0 < res[a] as f64);
+            match prepared.inner_at(p) {
+                Some(v) => {
+                    assert!(all_inside, "at {p}");
+                    assert_eq!(v.to_bits(), want.to_bits(), "at {p}");
+                    inner += 1;
+                }
+                None => {
+                    assert!(!all_inside, "at {p}");
+                    outer += 1;
+                }
+            }
+        }
+        assert!(inner > 1000 && outer > 1000, "{inner} inner, {outer} not");
+    }
+
+    /// `steps_x4` (in AVX2 lanes where the processor has them) gives four scalar steps'
+    /// bits: lines through the buffer, along its faces and the half voxel under its first
+    /// centres, from outside it, through NaN, with huge extinctions; every mix of wanted
+    /// scales; and buffers whose axes have one voxel.
+    #[test]
+    fn four_steps_along_a_line_give_the_scalar_bits() {
+        let mut rng = Rand48::new(11);
+        let exts = [(Some(2.5), Some(0.75)), (Some(1.5), None), (None, Some(3.0)), (None, None), (Some(1e30), None)]
+            .map(|(scattering, absorption)| GreyExtinction { scattering, absorption });
+        for res in [[19, 11, 7], [2, 2, 2], [1, 5, 4], [33, 1, 2]] {
+            let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, res);
+            let mut b = VoxelBuffer::dense(m);
+            for _ in 0..800 {
+                let ijk = res.map(|n| (rng.nextf() * n as f64) as usize);
+                b.add(ijk[0], ijk[1], ijk[2], [rng.nextf() as f32 * 3.0 - 1.0; 3]);
+            }
+            b.compact();
+            let Storage::DenseGrey(g) = b.storage() else { panic!("grey voxels") };
+            let voxels = DenseGrey::new(g, res);
+            assert_eq!(voxels.lanes, has_avx2_fma() && !res.contains(&1), "{res:?}");
+            let hi = res.map(|n| n as f64);
+            let point = |rng: &mut Rand48| {
+                DVec3::from(std::array::from_fn::<f64, 3, _>(|a| rng.nextf_range(-0.5, hi[a] - 0.5)))
+            };
+            let (mut counted, mut lit) = (0, 0);
+            for i in 0..3000 {
+                let (mut vs_o, mut vs_d) = (point(&mut rng), point(&mut rng) - point(&mut rng));
+                if i % 7 == 0 {
+                    vs_d[i % 3] = 0.0;
+                }
+                if i % 5 == 0 {
+                    vs_o[i % 3] = [0.0, 0.5, 0.25][i % 3];
+                }
+                let t = [0.0, 0.25, 0.5, 1.0].map(|t: f64| t + rng.nextf());
+                let t = if i == 0 { [f64::NAN, 0.0, f64::INFINITY, -0.0] } else { t };
+                let dt = [0.1, 0.2, 0.05, 0.3].map(|d: f64| d * rng.nextf());
+                let ext = exts[i % exts.len()];
+                let got = voxels.steps_x4((vs_o, vs_d), ext, &t, &dt);
+                let want = voxels.steps_x4_scalar((vs_o, vs_d), ext, &t, &dt);
+                let at = || format!("{res:?} {vs_o} {vs_d} {t:?} {ext:?}");
+                assert_eq!(got.se.map(f32::to_bits), want.se.map(f32::to_bits), "{}", at());
+                if voxels.lanes {
+                    assert_eq!(got.exact, want.exact, "{}", at());
+                    for k in (0..4).filter(|k| want.exact >> k & 1 != 0) {
+                        assert_eq!(got.e[k].to_bits(), want.e[k].to_bits(), "{}", at());
+                    }
+                }
+                counted += 4;
+                lit += want.se.iter().filter(|&&s| s > 0.0).count();
+            }
+            assert!(lit > counted / 20 || res.contains(&1), "{res:?}: {lit} of {counted} lit");
+        }
+    }
+}

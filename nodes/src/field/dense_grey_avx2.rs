@@ -1,0 +1,121 @@
+//! Four steps of a shadow ray through grey dense voxels in AVX2 lanes:
+//! `DenseGrey::steps_x4`'s kernel, for processors that have AVX2 and FMA (chosen per
+//! ray, in `DenseGrey::new`).
+//!
+//! Lane k takes the point `vs_o + vs_d · t_mid[k]`. Positions, bounds and weights are
+//! the scalar lookup's f64 operations in four f64 lanes; each lookup's eight corners come
+//! from four 64-bit gathers, since corners x and x + 1 lie side by side; the blend is the
+//! scalar's f32 operations in the same order, the x1 half in the low 128 bits and the x2
+//! half in the high. The extinction and its exponential (`expf_fma_x4`) follow, lane by
+//! lane. So every lane has `DenseGrey::steps_x4_scalar`'s bits (`dense_grey::tests`
+//! checks it).
+//!
+//! Every function here needs AVX2 and FMA: callers must have checked that the processor
+//! has them.
+
+use std::arch::x86_64::*;
+
+use glam::DVec3;
+
+use super::dense_grey::{DenseGrey, GreyExtinction, GreySteps};
+use crate::util::expf::expf_fma_x4;
+
+/// The four steps, and the lanes (bit k for lane k) that are inside the data window
+/// (`in_bounds_res`) without all eight corners inside it (`DenseGrey::inner_at`): their
+/// steps are not the lookup's, and the caller takes them one at a time.
+///
+/// # Safety
+/// The processor must have AVX2 and FMA, every axis of `g` two voxels or more, and every
+/// index into `g.data` must fit in an i32 (what `DenseGrey::new` checks).
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn steps_x4(
+    g: &DenseGrey,
+    (vs_o, vs_d): (DVec3, DVec3),
+    ext: GreyExtinction,
+    t_mid: &[f64; 4],
+    dt: &[f64; 4],
+) -> (GreySteps, u32) {
+    // SAFETY: the contract is this function's.
+    let (v, inside, inner) = unsafe { lookups(g, (vs_o, vs_d), t_mid) };
+    // ext.of(v): each term a product, or +0 where not wanted; +0 outside the window.
+    let term = |scale: Option<f32>| {
+        let on = _mm_castsi128_ps(_mm_set1_epi32(-(scale.is_some() as i32)));
+        _mm_and_ps(_mm_mul_ps(_mm_set1_ps(scale.unwrap_or(0.0)), v), on)
+    };
+    let se = _mm_and_ps(_mm_add_ps(term(ext.scattering), term(ext.absorption)), inside);
+    // exp(−se · dt), dt in f32.
+    // SAFETY: `dt` holds four f64.
+    let dt = _mm256_cvtpd_ps(unsafe { _mm256_loadu_pd(dt.as_ptr()) });
+    let (e, exact) = expf_fma_x4(_mm_mul_ps(_mm_xor_ps(se, _mm_set1_ps(-0.0)), dt));
+    let mut steps = GreySteps { se: [0.0; 4], e: [0.0; 4], exact: exact as u32 };
+    // SAFETY: each array holds four f32.
+    unsafe { (_mm_storeu_ps(steps.se.as_mut_ptr(), se), _mm_storeu_ps(steps.e.as_mut_ptr(), e)) };
+    let (inside, inner) = (_mm_movemask_ps(inside) as u32, _mm_movemask_ps(inner) as u32);
+    (steps, inside & !inner)
+}
+
+/// The four lookups' values, the lanes inside the data window and the lanes whose eight
+/// corners all lie inside it, as 32-bit lane masks. A value is the lookup's only in a
+/// lane that is both.
+///
+/// # Safety
+/// As `steps_x4`.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: &[f64; 4]) -> (__m128, __m128, __m128) {
+    // SAFETY: `t` holds four f64.
+    let t = unsafe { _mm256_loadu_pd(t.as_ptr()) };
+    // o + d · t, as DVec3's mul then add.
+    let along = |o: f64, d: f64| _mm256_add_pd(_mm256_set1_pd(o), _mm256_mul_pd(_mm256_set1_pd(d), t));
+    let vs = [along(vs_o.x, vs_d.x), along(vs_o.y, vs_d.y), along(vs_o.z, vs_d.z)];
+    let zero = _mm256_setzero_pd();
+    let half = _mm256_set1_pd(0.5);
+    let (mut inside, mut inner) =
+        (_mm256_castsi256_pd(_mm256_set1_epi64x(-1)), _mm256_castsi256_pd(_mm256_set1_epi64x(-1)));
+    let mut p = [zero; 3];
+    for a in 0..3 {
+        let hi = _mm256_set1_pd(g.inner_hi[a]);
+        // in_bounds_res: 0 ≤ vs ≤ res − 1 (ordered: NaN is outside).
+        let ok = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(vs[a], zero), _mm256_cmp_pd::<_CMP_LE_OQ>(vs[a], hi));
+        inside = _mm256_and_pd(inside, ok);
+        // inner_at: 0 ≤ p < res − 1, p = vs − ½.
+        p[a] = _mm256_sub_pd(vs[a], half);
+        let ok = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(p[a], zero), _mm256_cmp_pd::<_CMP_LT_OQ>(p[a], hi));
+        inner = _mm256_and_pd(inner, ok);
+    }
+    // Lanes not inner look up voxel 0's cell: every read stays in the data.
+    let p = p.map(|p| _mm256_and_pd(p, inner));
+    // 0 ≤ p < 2^31: truncation is the floor, as the scalar's `as i64`.
+    let c = p.map(|p| _mm256_cvttpd_epi32(p));
+    // Weights toward the lower corner, (c + 1) − p in f64, then f32; and 1 − f1.
+    let f1 = std::array::from_fn::<_, 3, _>(|a| {
+        let c1 = _mm256_cvtepi32_pd(_mm_add_epi32(c[a], _mm_set1_epi32(1)));
+        _mm256_cvtpd_ps(_mm256_sub_pd(c1, p[a]))
+    });
+    let f2 = f1.map(|f| _mm_sub_ps(_mm_set1_ps(1.0), f));
+    let (sy, sz) = (g.sy as i32, g.sz as i32);
+    let base = _mm_add_epi32(
+        c[0],
+        _mm_add_epi32(_mm_mullo_epi32(c[1], _mm_set1_epi32(sy)), _mm_mullo_epi32(c[2], _mm_set1_epi32(sz))),
+    );
+    // Corners (x, x + 1) at base + o: [x1 lanes | x2 lanes].
+    let data = g.data.as_ptr().cast::<i64>();
+    let deinterleave = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
+    let pair = |o: i32| {
+        // SAFETY: base + o + 1 < data.len() in every lane (see the function's contract).
+        let v = unsafe { _mm256_i32gather_epi64::<4>(data, _mm_add_epi32(base, _mm_set1_epi32(o))) };
+        _mm256_permutevar8x32_ps(_mm256_castsi256_ps(v), deinterleave)
+    };
+    let (a, b, c, d) = (pair(0), pair(sz), pair(sy), pair(sy + sz));
+    let both = |f: __m128| _mm256_set_m128(f, f);
+    let (f1z, f2z, f1y, f2y) = (both(f1[2]), both(f2[2]), both(f1[1]), both(f2[1]));
+    // f1z·a + f2z·b, f1z·c + f2z·d, then f1y·(…) + f2y·(…): strided_grey's order.
+    let y1 = _mm256_add_ps(_mm256_mul_ps(f1z, a), _mm256_mul_ps(f2z, b));
+    let y2 = _mm256_add_ps(_mm256_mul_ps(f1z, c), _mm256_mul_ps(f2z, d));
+    let x = _mm256_add_ps(_mm256_mul_ps(f1y, y1), _mm256_mul_ps(f2y, y2));
+    let (x1, x2) = (_mm256_castps256_ps128(x), _mm256_extractf128_ps::<1>(x));
+    let v = _mm_add_ps(_mm_mul_ps(f1[0], x1), _mm_mul_ps(f2[0], x2));
+    // 64-bit lane masks to 32-bit ones.
+    let narrow = |m: __m256d| _mm256_castps256_ps128(_mm256_permutevar8x32_ps(_mm256_castpd_ps(m), deinterleave));
+    (v, narrow(inside), narrow(inner))
+}
