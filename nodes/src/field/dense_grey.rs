@@ -20,6 +20,20 @@ fn has_avx2_fma() -> bool {
     false
 }
 
+#[cfg(test)]
+thread_local! {
+    /// Set by tests to take the one-at-a-time path on a processor with lanes.
+    pub(crate) static NO_LANES: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Whether a test turned the lanes off on this thread.
+fn lanes_off() -> bool {
+    #[cfg(test)]
+    return NO_LANES.with(std::cell::Cell::get);
+    #[cfg(not(test))]
+    false
+}
+
 /// A grey line's extinction from a voxel value v: scattering · v + absorption · v, each
 /// term 0 where that attribute is not wanted (the generic loop's sum).
 #[derive(Clone, Copy, Debug)]
@@ -54,8 +68,7 @@ pub struct DenseGrey<'a> {
     /// res − 1 per axis: a lookup point p = vs − ½ with 0 ≤ p < res − 1 has all eight
     /// corners inside. Also `in_bounds_res`'s upper bound.
     pub(super) inner_hi: [f64; 3],
-    /// Whether `steps_x4` takes the AVX2 kernel: the processor has AVX2 and FMA, every
-    /// axis has two voxels or more, and every index fits in 32 bits.
+    /// Whether the AVX2 kernel may be used (`lanes`).
     lanes: bool,
 }
 
@@ -68,7 +81,7 @@ impl<'a> DenseGrey<'a> {
             sy: res[0],
             sz: res[0] * res[1],
             inner_hi: res.map(|n| n as i64 as f64 - 1.0),
-            lanes: fits && has_avx2_fma(),
+            lanes: fits && has_avx2_fma() && !lanes_off(),
         }
     }
 
@@ -97,27 +110,41 @@ impl<'a> DenseGrey<'a> {
         let cell = &self.data[base..base + sz + sy + 2];
         Some(w.strided_grey(cell, 0, sy, sz))
     }
-    /// Four steps along the line `vs_o + vs_d · t` (a ray in voxel space), at `t_mid`
-    /// and `dt` lane by lane: `steps_x4_scalar`'s extinctions, and its exponentials in the
-    /// lanes it has them (in AVX2 lanes where the processor has them), or none.
+    /// Whether `steps_x4_lanes` may be called: the processor has AVX2 and FMA, every
+    /// axis has two voxels or more, and every index fits in 32 bits.
     #[inline(always)]
-    pub fn steps_x4(
+    pub fn lanes(&self) -> bool {
+        self.lanes
+    }
+
+    /// Four steps along the line `vs_o + vs_d · t` (a ray in voxel space), at `t_mid`
+    /// and `dt` lane by lane, in AVX2 lanes: `steps_x4_scalar`'s bits.
+    ///
+    /// # Safety
+    /// Only where `lanes()` holds. Called from a function compiled for AVX2 and FMA, the
+    /// kernel inlines.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub unsafe fn steps_x4_lanes(
         &self,
-        (vs_o, vs_d): (DVec3, DVec3),
+        line: (DVec3, DVec3),
         ext: GreyExtinction,
         t_mid: &[f64; 4],
         dt: &[f64; 4],
     ) -> GreySteps {
-        #[cfg(target_arch = "x86_64")]
-        if self.lanes {
-            // SAFETY: `lanes` holds only where the processor has AVX2 and FMA and every
-            // corner index fits (`new`), which is what the kernel needs.
-            let (mut steps, edge) = unsafe { super::dense_grey_avx2::steps_x4(self, (vs_o, vs_d), ext, t_mid, dt) };
-            if edge != 0 {
-                self.edge_steps(&mut steps, edge, (vs_o, vs_d), ext, t_mid, dt);
-            }
-            return steps;
+        // SAFETY: `lanes` holds (the caller's promise): the processor has AVX2 and FMA and
+        // every corner index fits (`new`), which is what the kernel needs.
+        let (mut steps, edge) = unsafe { super::dense_grey_avx2::steps_x4(self, line, ext, t_mid, dt) };
+        if edge != 0 {
+            self.edge_steps(&mut steps, edge, line, ext, t_mid, dt);
         }
+        steps
+    }
+
+    /// The extinctions of four steps, one at a time, and no exponentials (where there
+    /// are no lanes).
+    #[inline(always)]
+    pub fn steps_x4_plain(&self, (vs_o, vs_d): (DVec3, DVec3), ext: GreyExtinction, t_mid: &[f64; 4]) -> GreySteps {
         let se = std::array::from_fn(|k| self.extinction(vs_o + vs_d * t_mid[k], ext));
         GreySteps { se, e: [0.0; 4], exact: 0 }
     }
@@ -152,7 +179,7 @@ impl<'a> DenseGrey<'a> {
         }
     }
 
-    /// `steps_x4` one step at a time, its definition: exponentials from `expf_fma`.
+    /// Four steps one at a time, the lanes' definition: exponentials from `expf_fma`.
     pub fn steps_x4_scalar(
         &self,
         (vs_o, vs_d): (DVec3, DVec3),
@@ -226,7 +253,7 @@ mod tests {
         assert!(inner > 1000 && outer > 1000, "{inner} inner, {outer} not");
     }
 
-    /// `steps_x4` (in AVX2 lanes where the processor has them) gives four scalar steps'
+    /// `steps_x4_lanes` (or `_plain` where the processor has no lanes) gives four scalar steps'
     /// bits: lines through the buffer, along its faces and the half voxel under its first
     /// centres, from outside it, through NaN, with huge extinctions; every mix of wanted
     /// scales; and buffers whose axes have one voxel.
@@ -263,7 +290,12 @@ mod tests {
                 let t = if i == 0 { [f64::NAN, 0.0, f64::INFINITY, -0.0] } else { t };
                 let dt = [0.1, 0.2, 0.05, 0.3].map(|d: f64| d * rng.nextf());
                 let ext = exts[i % exts.len()];
-                let got = voxels.steps_x4((vs_o, vs_d), ext, &t, &dt);
+                let got = if voxels.lanes() {
+                    // SAFETY: lanes() holds.
+                    unsafe { voxels.steps_x4_lanes((vs_o, vs_d), ext, &t, &dt) }
+                } else {
+                    voxels.steps_x4_plain((vs_o, vs_d), ext, &t)
+                };
                 let want = voxels.steps_x4_scalar((vs_o, vs_d), ext, &t, &dt);
                 let at = || format!("{res:?} {vs_o} {vs_d} {t:?} {ext:?}");
                 assert_eq!(got.se.map(f32::to_bits), want.se.map(f32::to_bits), "{}", at());

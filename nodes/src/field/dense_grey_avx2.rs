@@ -1,5 +1,5 @@
 //! Four steps of a shadow ray through grey dense voxels in AVX2 lanes:
-//! `DenseGrey::steps_x4`'s kernel, for processors that have AVX2 and FMA (chosen per
+//! `DenseGrey::steps_x4_lanes`'s kernel, for processors that have AVX2 and FMA (chosen per
 //! ray, in `DenseGrey::new`).
 //!
 //! Lane k takes the point `vs_o + vs_d · t_mid[k]`. Positions, bounds and weights are
@@ -28,6 +28,7 @@ use crate::util::expf::expf_fma_x4;
 /// The processor must have AVX2 and FMA, every axis of `g` two voxels or more, and every
 /// index into `g.data` must fit in an i32 (what `DenseGrey::new` checks).
 #[target_feature(enable = "avx2,fma")]
+#[inline]
 pub(super) unsafe fn steps_x4(
     g: &DenseGrey,
     (vs_o, vs_d): (DVec3, DVec3),

@@ -53,7 +53,7 @@ impl UniformRaymarcher {
     /// `march_extinction` along a `GreyLine`, whose three channels are one number: one
     /// transmittance, one `exp` per step. The extinction's sum is the generic one's,
     /// scattering plus absorption, each 0 where it is not wanted. Samples wait in fours
-    /// for their steps (`DenseGrey::steps_x4`), then update T in order; an empty step
+    /// for their steps (`DenseGrey::steps_x4_lanes`, or `_plain`), then update T in order; an empty step
     /// first empties the batch. Past an early termination, up to three lookups go unused.
     fn march_grey(
         &self,
@@ -63,32 +63,73 @@ impl UniformRaymarcher {
         deep: &mut DeepCurves,
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
-        if deep.records() {
-            self.march_grey_in::<true>(ray, steps, line, deep, lum)
-        } else {
-            self.march_grey_in::<false>(ray, steps, line, deep, lum)
+        let voxels = DenseGrey::new(line.voxels, line.res);
+        #[cfg(target_arch = "x86_64")]
+        if voxels.lanes() {
+            // SAFETY: lanes() holds: the processor has AVX2 and FMA.
+            return unsafe {
+                if deep.records() {
+                    self.march_grey_lanes::<true>(ray, steps, line, &voxels, deep, lum)
+                } else {
+                    self.march_grey_lanes::<false>(ray, steps, line, &voxels, deep, lum)
+                }
+            };
         }
+        self.march_grey_plain(ray, steps, line, &voxels, deep, lum)
     }
 
-    /// `march_grey`, recording the deep curves or not: a ray that records none needs no
-    /// push per step, and its empty steps change nothing. Out of line: inlined into
-    /// `march_voxels` beside the other storages' loops, its step reloaded spilled
-    /// registers from the stack.
+    /// `march_grey_in` in AVX2 lanes, compiled for them so that the kernel inlines.
+    ///
+    /// # Safety
+    /// Only where `voxels.lanes()` holds.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn march_grey_lanes<const RECORD: bool>(
+        &self,
+        ray: &RayState,
+        steps: (&[Interval], &[(f64, f64)]),
+        line: &GreyLine,
+        voxels: &DenseGrey,
+        deep: &mut DeepCurves,
+        lum: [f32; 3],
+    ) -> Option<[f32; 3]> {
+        self.march_grey_in::<RECORD, true>(ray, steps, line, voxels, deep, lum)
+    }
+
+    /// `march_grey_in` one lookup at a time, where there are no lanes.
     #[inline(never)]
-    fn march_grey_in<const RECORD: bool>(
+    fn march_grey_plain(
+        &self,
+        ray: &RayState,
+        steps: (&[Interval], &[(f64, f64)]),
+        line: &GreyLine,
+        voxels: &DenseGrey,
+        deep: &mut DeepCurves,
+        lum: [f32; 3],
+    ) -> Option<[f32; 3]> {
+        self.march_grey_in::<true, false>(ray, steps, line, voxels, deep, lum)
+    }
+
+    /// `march_grey`, recording the deep curves or not (a ray that records none needs no
+    /// push per step, and its empty steps change nothing), in lanes or not. Each copy is
+    /// out of line: inlined into `march_voxels` beside the other storages' loops, its
+    /// step reloaded spilled registers from the stack.
+    #[inline(always)]
+    fn march_grey_in<const RECORD: bool, const LANES: bool>(
         &self,
         ray: &RayState,
         (intervals, empty): (&[Interval], &[(f64, f64)]),
         line: &GreyLine,
+        voxels: &DenseGrey,
         deep: &mut DeepCurves,
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
-        let voxels = DenseGrey::new(line.voxels, line.res);
         let ext = GreyExtinction { scattering: line.scattering, absorption: line.absorption };
         let mut m = GreyMarch { t_mid: [0.0; 4], dt: [0.0; 4], t1: [0.0; 4], n: 0, t_e: 1.0, finite: true };
         let mut stopped = false;
-        let batch =
-            |m: &mut GreyMarch, deep: &mut DeepCurves| self.grey_batch::<RECORD>(m, &voxels, line, ext, deep, lum);
+        let batch = |m: &mut GreyMarch, deep: &mut DeepCurves| {
+            self.grey_batch::<RECORD, LANES>(m, voxels, line, ext, deep, lum)
+        };
         self.walk(ray, intervals, empty, |step| match step {
             Step::Empty { .. } if !RECORD => false,
             Step::Empty { t1 } => {
@@ -115,7 +156,7 @@ impl UniformRaymarcher {
     /// The waiting samples' steps, then their updates of T in order: whether the ray
     /// stops there (early termination, or T left the finite numbers).
     #[inline(always)]
-    fn grey_batch<const RECORD: bool>(
+    fn grey_batch<const RECORD: bool, const LANES: bool>(
         &self,
         m: &mut GreyMarch,
         voxels: &DenseGrey,
@@ -133,7 +174,16 @@ impl UniformRaymarcher {
             [v[0], v[(n > 1) as usize], v[2 * (n > 2) as usize], v[3 * (n > 3) as usize]]
         };
         let dt = pad(&m.dt);
-        let mut steps = voxels.steps_x4((line.vs_o, line.vs_d), ext, &pad(&m.t_mid), &dt);
+        let (line_vs, t_mid) = ((line.vs_o, line.vs_d), pad(&m.t_mid));
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: LANES only in march_grey_lanes, where voxels.lanes() holds.
+        let mut steps = if LANES {
+            unsafe { voxels.steps_x4_lanes(line_vs, ext, &t_mid, &dt) }
+        } else {
+            voxels.steps_x4_plain(line_vs, ext, &t_mid)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let mut steps = voxels.steps_x4_plain(line_vs, ext, &t_mid);
         if steps.exact != 0b1111 {
             exps_one_by_one(&mut steps, &dt);
         }
@@ -205,7 +255,7 @@ impl UniformRaymarcher {
     }
 }
 
-/// The exponentials `steps_x4` left out, by `f32::exp`: out of line, so that the
+/// The exponentials the steps left out, by `f32::exp`: out of line, so that the
 /// march's loop makes no call and keeps its registers.
 #[cold]
 #[inline(never)]
@@ -235,6 +285,7 @@ mod tests {
     use serde_json::{json, Map};
 
     use crate::field::buffer::Storage;
+    use crate::field::dense_grey::NO_LANES;
     use crate::field::{Mapping, VoxelBuffer};
     use crate::render::raymarcher::{Scratch, UniformRaymarcher};
     use crate::render::volume::{RayState, Volume};
@@ -294,7 +345,9 @@ mod tests {
         let mut rng = Rand48::new(3);
         let mut scratch = Scratch::default();
         let (mut shadowed, mut nan) = (0, 0);
-        for v in &volumes {
+        // Grey lines in AVX2 lanes (where the processor has them), then one at a time.
+        for (no_lanes, v) in [false, true].into_iter().flat_map(|n| volumes.iter().map(move |v| (n, v))) {
+            NO_LANES.with(|c| c.set(no_lanes));
             let plain = Plain(v.clone());
             for early_termination in [true, false] {
                 let rm = UniformRaymarcher { early_termination, ..Default::default() };
@@ -313,7 +366,8 @@ mod tests {
                 }
             }
         }
+        NO_LANES.with(|c| c.set(false));
         // Not vacuous: shadows fall, and the negative volumes' rays went to the generic loop.
-        assert!(shadowed > 1000 && nan > 100, "{shadowed} shadowed, {nan} NaN");
+        assert!(shadowed > 2000 && nan > 200, "{shadowed} shadowed, {nan} NaN");
     }
 }

@@ -88,6 +88,7 @@ pub fn expf_fma(x: f32) -> Option<f32> {
 /// The processor must have AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
+#[inline]
 pub(crate) unsafe fn expf_fma_x4(x: std::arch::x86_64::__m128) -> (std::arch::x86_64::__m128, i32) {
     use std::arch::x86_64::*;
     let top = _mm_and_si128(_mm_srli_epi32::<20>(_mm_castps_si128(x)), _mm_set1_epi32(0x7ff));
