@@ -6,19 +6,7 @@
 use glam::DVec3;
 
 use super::interp::{in_bounds_res, linear_dense_grey, Trilinear};
-use crate::util::expf::expf_fma;
-
-/// Whether this processor has AVX2 and FMA (detected once, then cached loads): what the
-/// lanes need, and where glibc's `expf` is the FMA build that `expf_fma` follows.
-#[cfg(target_arch = "x86_64")]
-fn has_avx2_fma() -> bool {
-    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-fn has_avx2_fma() -> bool {
-    false
-}
+use crate::util::expf::{expf_fma, has_avx2_fma};
 
 #[cfg(test)]
 thread_local! {

@@ -22,6 +22,7 @@ use super::adaptive_raymarcher::AdaptiveRaymarcher;
 use super::light::{Light, LightRay};
 use super::volume::{Attr, Interval, RaySampler, RayState, Volume};
 use crate::util::curve::ColorCurve;
+use crate::util::expf::exp3;
 use crate::util::math::max3;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -181,7 +182,7 @@ fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
         // Grey media (the common case): one exp, the same value three times.
         return [(-s[0] * d).exp(); 3];
     }
-    [(-s[0] * d).exp(), (-s[1] * d).exp(), (-s[2] * d).exp()]
+    exp3([-s[0] * d, -s[1] * d, -s[2] * d])
 }
 
 #[inline]

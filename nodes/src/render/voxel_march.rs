@@ -53,8 +53,9 @@ impl UniformRaymarcher {
     /// `march_extinction` along a `GreyLine`, whose three channels are one number: one
     /// transmittance, one `exp` per step. The extinction's sum is the generic one's,
     /// scattering plus absorption, each 0 where it is not wanted. Samples wait in fours
-    /// for their steps (`DenseGrey::steps_x4_lanes`, or `_plain`), then update T in order; an empty step
-    /// first empties the batch. Past an early termination, up to three lookups go unused.
+    /// for their steps (`DenseGrey::steps_x4_lanes`, or `_plain`), then update T in
+    /// order; an empty step first empties the batch. Past an early termination, up to
+    /// three lookups go unused.
     fn march_grey(
         &self,
         ray: &RayState,

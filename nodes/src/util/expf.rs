@@ -81,6 +81,46 @@ pub fn expf_fma(x: f32) -> Option<f32> {
     Some((y * s) as f32)
 }
 
+/// Whether this processor has AVX2 and FMA (detected once, then cached loads): what the
+/// lanes need, and where glibc's `expf` is the FMA build that `expf_fma` follows.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub(crate) fn has_avx2_fma() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+pub(crate) fn has_avx2_fma() -> bool {
+    false
+}
+
+/// `x.map(f32::exp)`, in one call of `expf_fma_x4` where the processor has AVX2 and FMA
+/// (there glibc's `expf` is `expf_fma`): the same bits for a third of the calls.
+#[inline]
+pub fn exp3(x: [f32; 3]) -> [f32; 3] {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2_fma() {
+        // SAFETY: the processor has AVX2 and FMA.
+        return unsafe { exp3_lanes(x) };
+    }
+    x.map(f32::exp)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn exp3_lanes(x: [f32; 3]) -> [f32; 3] {
+    use std::arch::x86_64::*;
+    // SAFETY: the caller's target features are this function's.
+    let (e, exact) = unsafe { expf_fma_x4(_mm_setr_ps(x[0], x[1], x[2], 0.0)) };
+    let mut out = [0.0f32; 4];
+    // SAFETY: `out` holds four f32.
+    unsafe { _mm_storeu_ps(out.as_mut_ptr(), e) };
+    if exact & 0b111 != 0b111 {
+        return x.map(f32::exp);
+    }
+    [out[0], out[1], out[2]]
+}
+
 /// `expf_fma` in four lanes: the values, and the lanes (bit k for lane k) where it
 /// answers; the others hold no value.
 ///
@@ -115,13 +155,9 @@ mod tests {
     use super::*;
     use crate::util::rand::Rand48;
 
-    /// Whether glibc's `expf` here is its FMA build (the processor has AVX2 and FMA),
-    /// the one `expf_fma` follows.
+    /// Whether glibc's `expf` here is its FMA build, the one `expf_fma` follows.
     fn glibc_takes_fma() -> bool {
-        #[cfg(target_arch = "x86_64")]
-        return std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
-        #[cfg(not(target_arch = "x86_64"))]
-        false
+        has_avx2_fma()
     }
 
     /// The inputs: every float in [-1, -0] whose low 8 bits are 0, random ones over
@@ -157,6 +193,15 @@ mod tests {
             }
         }
         assert!(answered > 250_000, "{answered}");
+    }
+
+    #[test]
+    fn three_at_once_are_three_calls() {
+        let xs = inputs();
+        for x in xs.chunks_exact(3) {
+            let x = [x[0], x[1], x[2]];
+            assert_eq!(exp3(x).map(f32::to_bits), x.map(|v| v.exp().to_bits()), "{x:?}");
+        }
     }
 
     #[cfg(target_arch = "x86_64")]
