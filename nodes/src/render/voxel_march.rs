@@ -10,6 +10,8 @@
 //! Grey voxels under grey scales (the usual density buffer) march one transmittance, not
 //! three: every channel's sum is the same number.
 
+use glam::DVec3;
+
 use super::raymarcher::{attenuate, extinction, DeepCurves, Step, UniformRaymarcher};
 use super::volume::{Interval, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
@@ -65,50 +67,36 @@ impl UniformRaymarcher {
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
         let voxels = DenseGrey::new(line.voxels, line.res);
+        let ext = GreyExtinction { scattering: line.scattering, absorption: line.absorption };
+        let g = GreyRay { ray, intervals: steps.0, empty: steps.1, line_vs: (line.vs_o, line.vs_d), voxels, ext, lum };
         #[cfg(target_arch = "x86_64")]
-        if voxels.lanes() {
+        if g.voxels.lanes() {
             // SAFETY: lanes() holds: the processor has AVX2 and FMA.
             return unsafe {
                 if deep.records() {
-                    self.march_grey_lanes::<true>(ray, steps, line, &voxels, deep, lum)
+                    self.march_grey_lanes::<true>(&g, deep)
                 } else {
-                    self.march_grey_lanes::<false>(ray, steps, line, &voxels, deep, lum)
+                    self.march_grey_lanes::<false>(&g, deep)
                 }
             };
         }
-        self.march_grey_plain(ray, steps, line, &voxels, deep, lum)
+        self.march_grey_plain(&g, deep)
     }
 
     /// `march_grey_in` in AVX2 lanes, compiled for them so that the kernel inlines.
     ///
     /// # Safety
-    /// Only where `voxels.lanes()` holds.
+    /// Only where `g.voxels.lanes()` holds.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn march_grey_lanes<const RECORD: bool>(
-        &self,
-        ray: &RayState,
-        steps: (&[Interval], &[(f64, f64)]),
-        line: &GreyLine,
-        voxels: &DenseGrey,
-        deep: &mut DeepCurves,
-        lum: [f32; 3],
-    ) -> Option<[f32; 3]> {
-        self.march_grey_in::<RECORD, true>(ray, steps, line, voxels, deep, lum)
+    unsafe fn march_grey_lanes<const RECORD: bool>(&self, g: &GreyRay, deep: &mut DeepCurves) -> Option<[f32; 3]> {
+        self.march_grey_in::<RECORD, true>(g, deep)
     }
 
     /// `march_grey_in` one lookup at a time, where there are no lanes.
     #[inline(never)]
-    fn march_grey_plain(
-        &self,
-        ray: &RayState,
-        steps: (&[Interval], &[(f64, f64)]),
-        line: &GreyLine,
-        voxels: &DenseGrey,
-        deep: &mut DeepCurves,
-        lum: [f32; 3],
-    ) -> Option<[f32; 3]> {
-        self.march_grey_in::<true, false>(ray, steps, line, voxels, deep, lum)
+    fn march_grey_plain(&self, g: &GreyRay, deep: &mut DeepCurves) -> Option<[f32; 3]> {
+        self.march_grey_in::<true, false>(g, deep)
     }
 
     /// `march_grey`, recording the deep curves or not (a ray that records none needs no
@@ -118,25 +106,18 @@ impl UniformRaymarcher {
     #[inline(always)]
     fn march_grey_in<const RECORD: bool, const LANES: bool>(
         &self,
-        ray: &RayState,
-        (intervals, empty): (&[Interval], &[(f64, f64)]),
-        line: &GreyLine,
-        voxels: &DenseGrey,
+        g: &GreyRay,
         deep: &mut DeepCurves,
-        lum: [f32; 3],
     ) -> Option<[f32; 3]> {
-        let ext = GreyExtinction { scattering: line.scattering, absorption: line.absorption };
         let mut m = GreyMarch { t_mid: [0.0; 4], dt: [0.0; 4], t1: [0.0; 4], n: 0, t_e: 1.0, finite: true };
         let mut stopped = false;
-        let batch = |m: &mut GreyMarch, deep: &mut DeepCurves| {
-            self.grey_batch::<RECORD, LANES>(m, voxels, line, ext, deep, lum)
-        };
-        self.walk(ray, intervals, empty, |step| match step {
+        let batch = |m: &mut GreyMarch, deep: &mut DeepCurves| self.grey_batch::<RECORD, LANES>(g, m, deep);
+        self.walk(g.ray, g.intervals, g.empty, |step| match step {
             Step::Empty { .. } if !RECORD => false,
             Step::Empty { t1 } => {
                 stopped = batch(&mut m, deep);
                 if !stopped {
-                    deep.push(t1, [m.t_e; 3], lum);
+                    deep.push(t1, [m.t_e; 3], g.lum);
                 }
                 stopped
             }
@@ -159,12 +140,9 @@ impl UniformRaymarcher {
     #[inline(always)]
     fn grey_batch<const RECORD: bool, const LANES: bool>(
         &self,
+        g: &GreyRay,
         m: &mut GreyMarch,
-        voxels: &DenseGrey,
-        line: &GreyLine,
-        ext: GreyExtinction,
         deep: &mut DeepCurves,
-        lum: [f32; 3],
     ) -> bool {
         let n = std::mem::take(&mut m.n);
         if n == 0 {
@@ -175,16 +153,16 @@ impl UniformRaymarcher {
             [v[0], v[(n > 1) as usize], v[2 * (n > 2) as usize], v[3 * (n > 3) as usize]]
         };
         let dt = pad(&m.dt);
-        let (line_vs, t_mid) = ((line.vs_o, line.vs_d), pad(&m.t_mid));
+        let t_mid = pad(&m.t_mid);
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: LANES only in march_grey_lanes, where voxels.lanes() holds.
+        // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
         let mut steps = if LANES {
-            unsafe { voxels.steps_x4_lanes(line_vs, ext, &t_mid, &dt) }
+            unsafe { g.voxels.steps_x4_lanes(g.line_vs, g.ext, &t_mid, &dt) }
         } else {
-            voxels.steps_x4_plain(line_vs, ext, &t_mid)
+            g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid)
         };
         #[cfg(not(target_arch = "x86_64"))]
-        let mut steps = voxels.steps_x4_plain(line_vs, ext, &t_mid);
+        let mut steps = g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid);
         if steps.exact != 0b1111 {
             exps_one_by_one(&mut steps, &dt);
         }
@@ -203,7 +181,7 @@ impl UniformRaymarcher {
                 m.t_e = 0.0;
             }
             if RECORD {
-                deep.push(m.t1[k], [m.t_e; 3], lum);
+                deep.push(m.t1[k], [m.t_e; 3], g.lum);
             }
             if terminate {
                 return true;
@@ -265,6 +243,18 @@ fn exps_one_by_one(steps: &mut GreySteps, dt: &[f64; 4]) {
         steps.e[k] = (-steps.se[k] * dt[k] as f32).exp();
     }
     steps.exact = 0b1111;
+}
+
+/// What a grey march reads: the ray, its intervals and empty ranges, its line through the
+/// voxels, the voxels, the extinction's scales, and the luminance its deep curve holds.
+struct GreyRay<'a> {
+    ray: &'a RayState,
+    intervals: &'a [Interval],
+    empty: &'a [(f64, f64)],
+    line_vs: (DVec3, DVec3),
+    voxels: DenseGrey<'a>,
+    ext: GreyExtinction,
+    lum: [f32; 3],
 }
 
 /// A grey march's transmittance, and the samples (up to four) waiting for lookups.
