@@ -313,7 +313,8 @@ impl TileWalk {
             } else {
                 2
             };
-            let end = next[a].min(1.0);
+            // next[a].min(1.0) as one compare (a NaN gives 1.0 either way).
+            let end = if next[a] < 1.0 { next[a] } else { 1.0 };
             if end > u && occ.is_clear(self.idx[0] as usize, self.idx[1] as usize, self.idx[2] as usize) {
                 run = match run {
                     Some((r0, r1)) if r1 == u => Some((r0, end)),
@@ -327,7 +328,8 @@ impl TileWalk {
             if next[a] >= 1.0 || next[a].is_nan() {
                 break;
             }
-            u = next[a].max(u);
+            // next[a].max(u), not NaN here: one compare.
+            u = if next[a] > u { next[a] } else { u };
             self.idx[a] += self.sgn[a];
             if self.idx[a] < 0 || self.idx[a] >= self.tres[a] as i64 {
                 break;
