@@ -91,6 +91,12 @@ impl Occupancy {
         self.clear[x + self.tres[0] * (y + self.tres[1] * z)]
     }
 
+    /// Whether the tile at flat index x + tres[0] · (y + tres[1] · z) is clear.
+    #[inline]
+    pub fn is_clear_at(&self, i: usize) -> bool {
+        self.clear[i]
+    }
+
     /// The number of clear tiles.
     #[cfg(test)]
     pub fn clear_tiles(&self) -> usize {

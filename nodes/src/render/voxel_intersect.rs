@@ -276,46 +276,80 @@ pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64,
 }
 
 /// Amanatides–Woo over the tiles of the segment p0 + u·d, u ∈ [0, 1], in tile space.
+/// Each axis is its own set of scalars (`TileAxis`) and the tile's flat index is kept
+/// as it moves, so the walk's state stays in registers and a tile costs no multiply.
 struct TileWalk {
-    p0: [f64; 3],
-    sgn: [i64; 3],
-    inv_d: [f64; 3],
-    idx: [i64; 3],
-    tres: [usize; 3],
+    axes: [TileAxis; 3],
+}
+
+/// One axis of a `TileWalk`: where the segment leaves the current tile (`next`), the
+/// tile, the step's sign, and the flat index's stride.
+#[derive(Clone, Copy)]
+struct TileAxis {
+    next: f64,
+    idx: i64,
+    sgn: i64,
+    p0: f64,
+    inv_d: f64,
+    res: i64,
+    stride: i64,
+}
+
+impl TileAxis {
+    /// The u where the segment leaves the current tile.
+    #[inline(always)]
+    fn face_u(&self) -> f64 {
+        if self.sgn == 0 {
+            return f64::INFINITY;
+        }
+        ((self.idx + (self.sgn > 0) as i64) as f64 - self.p0) * self.inv_d
+    }
+
+    /// Steps into the next tile (moving the flat index `lin` with it), or false where
+    /// that leaves the grid.
+    #[inline(always)]
+    fn advance(&mut self, lin: &mut i64) -> bool {
+        self.idx += self.sgn;
+        if self.idx < 0 || self.idx >= self.res {
+            return false;
+        }
+        *lin += self.sgn * self.stride;
+        self.next = self.face_u();
+        true
+    }
 }
 
 impl TileWalk {
     fn new(p0: [f64; 3], d: [f64; 3], tres: [usize; 3]) -> Self {
-        let idx = [0, 1, 2].map(|a| (p0[a].floor().max(0.0) as i64).min(tres[a] as i64 - 1));
-        let sgn = d.map(|x| (x > 0.0) as i64 - (x < 0.0) as i64);
-        TileWalk { p0, sgn, inv_d: d.map(|x| 1.0 / x), idx, tres }
-    }
-
-    /// The u where the segment leaves tile `i` on axis `a`.
-    #[inline]
-    fn face_u(&self, a: usize, i: i64) -> f64 {
-        if self.sgn[a] == 0 {
-            return f64::INFINITY;
-        }
-        ((i + (self.sgn[a] > 0) as i64) as f64 - self.p0[a]) * self.inv_d[a]
+        let strides = [1, tres[0], tres[0] * tres[1]];
+        let axes = [0, 1, 2].map(|a| {
+            let idx = (p0[a].floor().max(0.0) as i64).min(tres[a] as i64 - 1);
+            let sgn = (d[a] > 0.0) as i64 - (d[a] < 0.0) as i64;
+            let (res, stride) = (tres[a] as i64, strides[a] as i64);
+            let mut axis = TileAxis { next: 0.0, idx, sgn, p0: p0[a], inv_d: 1.0 / d[a], res, stride };
+            axis.next = axis.face_u();
+            axis
+        });
+        TileWalk { axes }
     }
 
     /// `f(u0, u1)` for each run of clear tiles, merged, in order.
-    fn clear_runs(mut self, occ: &Occupancy, mut f: impl FnMut(f64, f64)) {
-        let mut next = [0, 1, 2].map(|a| self.face_u(a, self.idx[a]));
+    fn clear_runs(self, occ: &Occupancy, mut f: impl FnMut(f64, f64)) {
+        let [mut x, mut y, mut z] = self.axes;
+        let mut lin = x.idx + x.res * (y.idx + y.res * z.idx);
         let (mut u, mut run): (f64, Option<(f64, f64)>) = (0.0, None);
-        let limit = self.tres.iter().sum::<usize>() + 3;
+        let limit = x.res + y.res + z.res + 3;
         for _ in 0..limit {
-            let a = if next[0] < next[1] && next[0] < next[2] {
-                0
-            } else if next[1] < next[2] {
-                1
+            let (next, a) = if x.next < y.next && x.next < z.next {
+                (x.next, 0)
+            } else if y.next < z.next {
+                (y.next, 1)
             } else {
-                2
+                (z.next, 2)
             };
-            // next[a].min(1.0) as one compare (a NaN gives 1.0 either way).
-            let end = if next[a] < 1.0 { next[a] } else { 1.0 };
-            if end > u && occ.is_clear(self.idx[0] as usize, self.idx[1] as usize, self.idx[2] as usize) {
+            // next.min(1.0) as one compare (a NaN gives 1.0 either way).
+            let end = if next < 1.0 { next } else { 1.0 };
+            if end > u && occ.is_clear_at(lin as usize) {
                 run = match run {
                     Some((r0, r1)) if r1 == u => Some((r0, end)),
                     Some(r) => {
@@ -325,16 +359,19 @@ impl TileWalk {
                     None => Some((u, end)),
                 };
             }
-            if next[a] >= 1.0 || next[a].is_nan() {
+            if next >= 1.0 || next.is_nan() {
                 break;
             }
-            // next[a].max(u), not NaN here: one compare.
-            u = if next[a] > u { next[a] } else { u };
-            self.idx[a] += self.sgn[a];
-            if self.idx[a] < 0 || self.idx[a] >= self.tres[a] as i64 {
+            // next.max(u), not NaN here: one compare.
+            u = if next > u { next } else { u };
+            let inside = match a {
+                0 => x.advance(&mut lin),
+                1 => y.advance(&mut lin),
+                _ => z.advance(&mut lin),
+            };
+            if !inside {
                 break;
             }
-            next[a] = self.face_u(a, self.idx[a]);
         }
         if let Some((r0, r1)) = run {
             f(r0, r1);
