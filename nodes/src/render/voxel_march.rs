@@ -93,16 +93,18 @@ impl UniformRaymarcher {
         self.march_grey_in::<RECORD, true>(g, deep)
     }
 
-    /// `march_grey_in` one lookup at a time, where there are no lanes.
+    /// `march_grey_in` one lookup at a time, where there are no lanes. One copy serves
+    /// rays with and without deep curves: `push` does nothing where none is recorded.
     #[inline(never)]
     fn march_grey_plain(&self, g: &GreyRay, deep: &mut DeepCurves) -> Option<[f32; 3]> {
         self.march_grey_in::<true, false>(g, deep)
     }
 
     /// `march_grey`, recording the deep curves or not (a ray that records none needs no
-    /// push per step, and its empty steps change nothing), in lanes or not. Each copy is
-    /// out of line: inlined into `march_voxels` beside the other storages' loops, its
-    /// step reloaded spilled registers from the stack.
+    /// push per step, and its empty steps change nothing), in lanes or not. Its copies
+    /// (`march_grey_lanes`, `march_grey_plain`) are out of line: inlined into
+    /// `march_voxels` beside the other storages' loops, the step reloaded spilled
+    /// registers from the stack.
     #[inline(always)]
     fn march_grey_in<const RECORD: bool, const LANES: bool>(
         &self,
