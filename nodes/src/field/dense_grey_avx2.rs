@@ -60,7 +60,7 @@ pub(super) unsafe fn steps_x4(
 /// lane that is both.
 ///
 /// # Safety
-/// As `steps_x4`.
+/// As `steps_x4`, this module's entry point.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: &[f64; 4]) -> (__m128, __m128, __m128) {
