@@ -98,6 +98,7 @@ impl<'a> DenseGrey<'a> {
         let cell = &self.data[base..base + sz + sy + 2];
         Some(w.strided_grey(cell, 0, sy, sz))
     }
+
     /// Whether `steps_x4_lanes` may be called: the processor has AVX2 and FMA, every
     /// axis has two voxels or more, and every index fits in 32 bits.
     #[inline(always)]
@@ -133,8 +134,11 @@ impl<'a> DenseGrey<'a> {
     /// are no lanes).
     #[inline(always)]
     pub fn steps_x4_plain(&self, (vs_o, vs_d): (DVec3, DVec3), ext: GreyExtinction, t_mid: &[f64; 4]) -> GreySteps {
-        let se = std::array::from_fn(|k| self.extinction(vs_o + vs_d * t_mid[k], ext));
-        GreySteps { se, e: [0.0; 4], exact: 0 }
+        let mut steps = GreySteps { se: [0.0; 4], e: [0.0; 4], exact: 0 };
+        for (se, &t) in steps.se.iter_mut().zip(t_mid) {
+            *se = self.extinction(vs_o + vs_d * t, ext);
+        }
+        steps
     }
 
     /// The extinction at `vs`: `ext.of(at(vs))` where `in_bounds_res` holds, 0 elsewhere.
@@ -175,11 +179,9 @@ impl<'a> DenseGrey<'a> {
         t_mid: &[f64; 4],
         dt: &[f64; 4],
     ) -> GreySteps {
-        let mut steps = GreySteps { se: [0.0; 4], e: [0.0; 4], exact: 0 };
+        let mut steps = self.steps_x4_plain((vs_o, vs_d), ext, t_mid);
         for k in 0..4 {
-            let se = self.extinction(vs_o + vs_d * t_mid[k], ext);
-            steps.se[k] = se;
-            if let Some(e) = expf_fma(-se * dt[k] as f32) {
+            if let Some(e) = expf_fma(-steps.se[k] * dt[k] as f32) {
                 (steps.e[k], steps.exact) = (e, steps.exact | 1 << k);
             }
         }

@@ -71,8 +71,8 @@ unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: &[f64; 4]) -> 
     let vs = [along(vs_o.x, vs_d.x), along(vs_o.y, vs_d.y), along(vs_o.z, vs_d.z)];
     let zero = _mm256_setzero_pd();
     let half = _mm256_set1_pd(0.5);
-    let (mut inside, mut inner) =
-        (_mm256_castsi256_pd(_mm256_set1_epi64x(-1)), _mm256_castsi256_pd(_mm256_set1_epi64x(-1)));
+    let all = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+    let (mut inside, mut inner) = (all, all);
     let mut p = [zero; 3];
     for a in 0..3 {
         let hi = _mm256_set1_pd(g.inner_hi[a]);

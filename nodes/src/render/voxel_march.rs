@@ -67,8 +67,15 @@ impl UniformRaymarcher {
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
         let voxels = DenseGrey::new(line.voxels, line.res);
-        let ext = GreyExtinction { scattering: line.scattering, absorption: line.absorption };
-        let g = GreyRay { ray, intervals: steps.0, empty: steps.1, line_vs: (line.vs_o, line.vs_d), voxels, ext, lum };
+        let g = GreyRay {
+            ray,
+            intervals: steps.0,
+            empty: steps.1,
+            line_vs: (line.vs_o, line.vs_d),
+            voxels,
+            ext: line.ext,
+            lum,
+        };
         #[cfg(target_arch = "x86_64")]
         if g.voxels.lanes() {
             // SAFETY: lanes() holds: the processor has AVX2 and FMA.

@@ -13,6 +13,7 @@ use glam::{DMat4, DVec3, DVec4};
 
 use super::volume::{wanted_attrs, RayState};
 use crate::field::buffer::{Blocks, Storage, V3f};
+use crate::field::dense_grey::GreyExtinction;
 use crate::field::interp::{in_bounds_res, Interpolation};
 use crate::field::VoxelBuffer;
 
@@ -125,8 +126,7 @@ impl<'a> VoxelRay<'a> {
             res: self.res(),
             vs_o: self.vs_o.truncate(),
             vs_d: self.vs_d.truncate(),
-            absorption: self.wanted[0].then_some(sa),
-            scattering: self.wanted[2].then_some(ss),
+            ext: GreyExtinction { scattering: self.wanted[2].then_some(ss), absorption: self.wanted[0].then_some(sa) },
         })
     }
 }
@@ -138,8 +138,8 @@ pub struct GreyLine<'a> {
     /// Voxel-space origin and direction (the homogeneous ones' xyz: w is 1 and 0).
     pub vs_o: DVec3,
     pub vs_d: DVec3,
-    pub absorption: Option<f32>,
-    pub scattering: Option<f32>,
+    /// The two scales, None where not wanted.
+    pub ext: GreyExtinction,
 }
 
 /// The buffer's value at voxel-space `vs` scaled for each wanted attribute (absorption,
@@ -257,7 +257,7 @@ mod tests {
         let line = |b: &VoxelBuffer, physical: [Option<[f32; 3]>; 3], absorption: bool| {
             VoxelRay::new(b, Interpolation::Linear, &physical, &ray, absorption, false)
                 .grey_line()
-                .map(|l| (l.absorption, l.scattering))
+                .map(|l| (l.ext.absorption, l.ext.scattering))
         };
         let s = Some([2.0; 3]);
         assert_eq!(line(&grey, [Some([0.5; 3]), None, s], true), Some((Some(0.5), Some(2.0))));
