@@ -19,6 +19,7 @@ use super::raymarcher::{
     BoundSampler, DeepCurves, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch,
 };
 use super::volume::{RayState, Volume};
+use crate::util::expf::exp3;
 use crate::util::math::max3;
 
 /// A step is retried at most this many times (the suggested length converges quickly).
@@ -73,10 +74,11 @@ impl AdaptiveRaymarcher {
     fn advance(&self, m: &mut March, (sl, se): ([f32; 3], [f32; 3]), dt: f64) {
         let d = dt as f32;
         let (pl, ps) = m.prev;
+        let sigma: [f32; 3] = std::array::from_fn(|c| if self.trapezoid { 0.5 * (ps[c] + se[c]) } else { se[c] });
+        let e = exp3(sigma.map(|s| -s * d));
         let mut t1 = [0.0f32; 3];
         for c in 0..3 {
-            let sigma = if self.trapezoid { 0.5 * (ps[c] + se[c]) } else { se[c] };
-            t1[c] = m.t[c] * (-sigma * d).exp();
+            t1[c] = m.t[c] * e[c];
             m.l[c] += if self.trapezoid { 0.5 * (pl[c] * m.t[c] + sl[c] * t1[c]) * d } else { sl[c] * t1[c] * d };
         }
         m.t = t1;
