@@ -302,20 +302,55 @@ fn side_by_side(a: &Path, b: &Path, out: &Path) -> Result<(), String> {
     std::fs::write(out, png).map_err(|e| e.to_string())
 }
 
+const USAGE: &str = "usage: pvr-bench [--runs N] [--peer] [--write BENCHMARKS.md] [SCENE...]";
+
+/// The command line: runs per measurement, the file to write, whether to run the peer
+/// benchmark, and the scenes to run (all where none is named).
+struct Options {
+    runs: usize,
+    write: Option<String>,
+    peer: bool,
+    filter: Vec<String>,
+}
+
+/// `Options` from the arguments; Err(message) for `--help` (the usage) and for unknown
+/// flags or bad values.
+fn parse_args(args: &[String]) -> Result<Options, String> {
+    let mut o = Options { runs: 3, write: None, peer: false, filter: Vec::new() };
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--runs" => {
+                let v = it.next().ok_or("--runs needs a number")?;
+                o.runs = v.parse().ok().filter(|&n| n > 0).ok_or(format!("--runs: not a positive number: {v}"))?;
+            }
+            "--write" => o.write = Some(it.next().ok_or("--write needs a file")?.clone()),
+            "--peer" => o.peer = true,
+            "--help" | "-h" => return Err(USAGE.to_string()),
+            f if f.starts_with('-') => return Err(format!("unknown option {f}\n{USAGE}")),
+            scene => o.filter.push(scene.to_string()),
+        }
+    }
+    Ok(o)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).cloned();
-    let runs: usize = value("--runs").and_then(|r| r.parse().ok()).unwrap_or(3);
-    let write = value("--write");
-    let filter: Vec<String> = args
-        .iter()
-        .enumerate()
-        .filter(|(i, a)| !a.starts_with("--") && (*i == 0 || !["--write", "--runs"].contains(&args[i - 1].as_str())))
-        .map(|(_, a)| a.clone())
-        .collect();
+    let Options { runs, write, peer: with_peer, filter } = match parse_args(&args) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("{e}");
+            std::process::exit(if args.iter().any(|a| a == "--help" || a == "-h") { 0 } else { 2 });
+        }
+    };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut rows = Vec::new();
-    for (scene, graph) in graphs(&filter) {
+    let scenes = graphs(&filter);
+    if scenes.is_empty() {
+        eprintln!("no scene under graphs/pvr matches {filter:?}\n{USAGE}");
+        std::process::exit(2);
+    }
+    for (scene, graph) in scenes {
         match bench_scene(&scene, &graph, runs) {
             Ok(r) => {
                 eprintln!("{scene}: cold {:.3} s, warm {:.3} s, RSS {:.0} MB", r.cold, r.warm, r.rss);
@@ -329,10 +364,10 @@ fn main() {
          each number is the median of {runs} whole-process runs of `pvr-graph eval` (cold: a fresh, empty cache; \
          warm: nothing changed; light edit: a new intensity for the scene's first light). PVR's times are the \
          original single-threaded renderer's on a machine of the same kind. RSS bound: 1.2 × voxel data + 100 MB.\n\n",
-        if value("--peer").is_some() || args.iter().any(|a| a == "--peer") { " --peer" } else { "" }
+        if with_peer { " --peer" } else { "" }
     );
     md += &scene_table(&rows);
-    if args.iter().any(|a| a == "--peer") {
+    if with_peer {
         match peer(runs.max(3)) {
             Ok(t) => {
                 md += "\n## Peer: OpenVDB's vdb_render\n\n\
@@ -351,6 +386,35 @@ fn main() {
         if let Err(e) = std::fs::write(&path, &md) {
             eprintln!("cannot write {path}: {e}");
             std::process::exit(1);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> Result<Options, String> {
+        parse_args(&args.iter().map(|a| a.to_string()).collect::<Vec<_>>())
+    }
+
+    #[test]
+    fn arguments_are_parsed_or_refused_with_the_usage() {
+        let o = parse(&["--runs", "5", "rendering/trivial", "--peer", "--write", "B.md", "holdout"]).unwrap();
+        assert_eq!((o.runs, o.write.as_deref(), o.peer), (5, Some("B.md"), true));
+        assert_eq!(o.filter, ["rendering/trivial", "holdout"]);
+        let o = parse(&[]).unwrap();
+        assert_eq!((o.runs, o.write, o.peer, o.filter.len()), (3, None, false, 0));
+        assert_eq!(parse(&["--help"]).err().as_deref(), Some(USAGE));
+        for (bad, says) in [
+            (&["--runs"][..], "--runs needs a number"),
+            (&["--runs", "0"], "not a positive number: 0"),
+            (&["--runs", "x"], "not a positive number: x"),
+            (&["--write"], "--write needs a file"),
+            (&["--fast"], "unknown option --fast"),
+        ] {
+            let e = parse(bad).err().unwrap_or_default();
+            assert!(e.contains(says), "{bad:?}: {e}");
         }
     }
 }

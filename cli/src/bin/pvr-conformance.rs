@@ -118,15 +118,38 @@ fn table(rows: &[Row]) -> String {
     s
 }
 
+const USAGE: &str = "usage: pvr-conformance [--write CONFORMANCE.md] [SCENE...]";
+
+/// The file to write and the scenes to run (all where none is named); Err(message) for
+/// `--help` (the usage) and for unknown flags.
+fn parse_args(args: &[String]) -> Result<(Option<String>, Vec<String>), String> {
+    let (mut write, mut filter) = (None, Vec::new());
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--write" => write = Some(it.next().ok_or("--write needs a file")?.clone()),
+            "--help" | "-h" => return Err(USAGE.to_string()),
+            f if f.starts_with('-') => return Err(format!("unknown option {f}\n{USAGE}")),
+            scene => filter.push(scene.to_string()),
+        }
+    }
+    Ok((write, filter))
+}
+
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let write = args.iter().position(|a| a == "--write").and_then(|i| args.get(i + 1)).cloned();
-    let filter: Vec<String> = args
-        .iter()
-        .enumerate()
-        .filter(|(i, a)| !a.starts_with("--") && (*i == 0 || args[i - 1] != "--write"))
-        .map(|(_, a)| a.clone())
-        .collect();
+    let (write, filter) = match parse_args(&args) {
+        Ok(parsed) => parsed,
+        Err(e) => {
+            eprintln!("{e}");
+            let help = args.iter().any(|a| a == "--help" || a == "-h");
+            return std::process::ExitCode::from(if help { 0 } else { 2 });
+        }
+    };
+    if !filter.is_empty() && graphs(&filter).is_empty() {
+        eprintln!("no scene under graphs/pvr matches {filter:?}\n{USAGE}");
+        return std::process::ExitCode::from(2);
+    }
     let Some(refdir) = reference_dir() else {
         eprintln!("SKIP conformance: ../shared/reference not found (set PVR_REFERENCE_DIR)");
         return std::process::ExitCode::SUCCESS;
@@ -196,5 +219,20 @@ fn main() -> std::process::ExitCode {
         std::process::ExitCode::SUCCESS
     } else {
         std::process::ExitCode::from(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arguments_are_parsed_or_refused_with_the_usage() {
+        let parse = |a: &[&str]| parse_args(&a.iter().map(|s| s.to_string()).collect::<Vec<_>>());
+        assert_eq!(parse(&["--write", "C.md", "holdout"]), Ok((Some("C.md".into()), vec!["holdout".into()])));
+        assert_eq!(parse(&[]), Ok((None, vec![])));
+        assert_eq!(parse(&["-h"]), Err(USAGE.to_string()));
+        assert!(parse(&["--write"]).is_err_and(|e| e.contains("--write needs a file")));
+        assert!(parse(&["--all"]).is_err_and(|e| e.contains("unknown option --all")));
     }
 }
