@@ -81,6 +81,9 @@ impl Volume for Plain {
     fn phase(&self) -> &Phase {
         self.0.phase()
     }
+    fn phase_ignores_angle(&self) -> bool {
+        self.0.phase_ignores_angle()
+    }
     fn phase_at(&self, ws_p: DVec3, time: f64, cos_theta: f32) -> f32 {
         self.0.phase_at(ws_p, time, cos_theta)
     }

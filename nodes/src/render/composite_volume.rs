@@ -30,6 +30,9 @@ pub struct CompositeVolume {
     /// Per child: the box outside which it is 0 (`Volume::zero_outside`). A point outside
     /// is not asked for (it would add exact zeros), which saves a call per child.
     bounds: Vec<Option<BBox>>,
+    /// Every child's phase ignores the angle (`Volume::phase_ignores_angle`), and so
+    /// does the weighted sum of them.
+    ignores_angle: bool,
 }
 
 /// The most angles `CompositeVolume::weighted_phases` weighs at once.
@@ -78,7 +81,8 @@ impl CompositeVolume {
         let has =
             children.iter().map(|c| [Attr::Absorption, Attr::Emission, Attr::Scattering].map(|a| c.has(a))).collect();
         let bounds = children.iter().map(|c| c.zero_outside()).collect();
-        CompositeVolume { children, has, bounds }
+        let ignores_angle = children.iter().all(|c| c.phase_ignores_angle());
+        CompositeVolume { children, has, bounds, ignores_angle }
     }
 
     /// The children that may be nonzero at `ws_p`, with their attribute flags.
@@ -222,6 +226,10 @@ impl Volume for CompositeVolume {
 
     fn phase(&self) -> &Phase {
         &Phase::Isotropic
+    }
+
+    fn phase_ignores_angle(&self) -> bool {
+        self.ignores_angle
     }
 
     /// PVR `Phase::Composite`: Σ pᵢ·wᵢ / Σ wᵢ with wᵢ the child's scattering here.
@@ -510,6 +518,30 @@ mod tests {
         mixed.push(Arc::new(Plain(mixed[0].clone())));
         let ray = RayState::primary(DVec3::new(0.0, 0.0, 3.0), DVec3::NEG_Z, 0.0);
         assert!(CompositeVolume::new(mixed).bind_ray(&ray, true, false).is_none());
+    }
+
+    /// A composite's phase ignores the angle exactly when every child's does: then its
+    /// weighted sum reads the same at every angle, else it does not.
+    #[test]
+    fn a_composite_ignores_the_angle_when_every_child_does() {
+        let iso = [cube(0.0, json!({"scattering": 1.0})), cube(0.5, json!({"scattering": [3.0, 1.0, 2.0]}))];
+        let hg: Arc<dyn Volume> = Arc::new(ConstantVolume::new(&params(
+            &ConstantVolumeNode.decl(),
+            json!({"attributes": {"scattering": 2.0}, "phase": {"type": "HenyeyGreenstein", "g": 0.6}}),
+        )));
+        assert!(iso.iter().all(|c| c.phase_ignores_angle()) && !hg.phase_ignores_angle());
+        let phases = |v: &CompositeVolume| {
+            let mut out = [0.0f32; 3];
+            v.phase_at_each(DVec3::new(0.0, 0.0, 0.3), 0.0, &[-0.9, 0.1, 0.8], &mut out);
+            out
+        };
+        let all_iso = CompositeVolume::new(iso.to_vec());
+        let p = phases(&all_iso);
+        assert!(all_iso.phase_ignores_angle() && p[0] == p[1] && p[1] == p[2], "{p:?}");
+        let mixed = CompositeVolume::new(vec![iso[0].clone(), hg]);
+        let p = phases(&mixed);
+        assert!(!mixed.phase_ignores_angle() && p[0] != p[2], "{p:?}");
+        assert!(!CompositeVolume::new(vec![Arc::new(Plain(mixed.children[1].clone()))]).phase_ignores_angle());
     }
 
     /// PVR 10.8's example: A in front of B, disjoint. Rendering A with B held out plus B

@@ -308,6 +308,8 @@ struct At<'a> {
 pub struct RayBinding<'a> {
     pub volume: Option<RaySampler<'a>>,
     pub lights: &'a [LightRay],
+    /// `Volume::phase_ignores_angle`, asked once per ray.
+    pub phase_ignores_angle: bool,
 }
 
 /// Starts a sample in `sink` from its absorption, emission and scattering; returns the
@@ -456,13 +458,17 @@ fn in_scatter_by<const ROOM: usize, S: LumSink>(
     let wo = -ray.dir;
     let light_rays = bound.map_or(&[][..], |b| b.lights);
     let sampler = bound.and_then(|b| b.volume.as_ref());
+    // An isotropic phase needs no angle: no direction to normalise per light.
+    let angles = !bound.map_or_else(|| volume.phase_ignores_angle(), |b| b.phase_ignores_angle);
     for (b, batch) in lights.chunks(LIGHT_BATCH).enumerate() {
         debug_assert!(batch.len() <= ROOM);
         let (mut seen, mut cos, mut phase) = ([([0.0f32; 3], [0.0f32; 3]); ROOM], [0.0f32; ROOM], [0.0f32; ROOM]);
         for (j, light) in batch.iter().enumerate() {
             let light_p = light.position_for(ws_p);
             seen[j] = light.sample_and_occlusion(light_rays.get(b * LIGHT_BATCH + j), t, ws_p, light_p, ray);
-            cos[j] = (ws_p - light_p).normalize_or_zero().dot(wo) as f32;
+            if angles {
+                cos[j] = (ws_p - light_p).normalize_or_zero().dot(wo) as f32;
+            }
         }
         let n = batch.len();
         match sampler {
@@ -626,7 +632,11 @@ impl UniformRaymarcher {
                 light_rays.clear();
             }
         }
-        let bound = RayBinding { volume: sampler.bind_ray(ray, volume), lights: light_rays };
+        let bound = RayBinding {
+            volume: sampler.bind_ray(ray, volume),
+            lights: light_rays,
+            phase_ignores_angle: volume.phase_ignores_angle(),
+        };
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
         if let Some(RaySampler::Voxels(vr)) = &bound.volume {
@@ -871,11 +881,22 @@ mod tests {
     }
 
     /// In-scattering from any number of lights (one, a batch of four, one batch of
-    /// sixteen and more than one) is each light's σs·p·L·T added in light order.
+    /// sixteen and more than one) is each light's σs·p·L·T added in light order, with
+    /// an isotropic phase (which skips the angles) and a Henyey-Greenstein one.
     #[test]
     fn in_scatter_adds_every_light_in_order() {
+        let hg = crate::render::constant_volume::ConstantVolume::new(&crate::testing::params(
+            &crate::render::constant_volume::ConstantVolumeNode.decl(),
+            json!({"transform": {"scale": 10.0}, "phase": {"type": "HenyeyGreenstein", "g": 0.7}}),
+        ));
+        let slab = Slab { sigma: 0.5, emission: 0.0, step: 0.1 };
+        assert!(slab.phase_ignores_angle() && !hg.phase_ignores_angle());
+        in_scatter_adds_every_light_in_order_in(&slab);
+        in_scatter_adds_every_light_in_order_in(&hg);
+    }
+
+    fn in_scatter_adds_every_light_in_order_in(v: &dyn Volume) {
         use crate::render::light::NullOccluder;
-        let v = Slab { sigma: 0.5, emission: 0.0, step: 0.1 };
         let ray = RayState::primary(DVec3::new(0.1, -0.2, -5.0), DVec3::new(0.05, 0.02, 1.0).normalize(), 0.0);
         let (t, ss) = (5.3, [0.7, 0.5, 0.25]);
         let ws_p = ray.at(t);
@@ -895,7 +916,7 @@ mod tests {
                 .collect();
             let mut sink = Summed::default();
             sink.begin([0.0; 3]);
-            in_scatter(&mut sink, ss, At { ray: &ray, t, ws_p, bound: None }, &v, &lights);
+            in_scatter(&mut sink, ss, At { ray: &ray, t, ws_p, bound: None }, v, &lights);
             let mut want = [0.0f32; 3];
             for l in &lights {
                 let light_p = l.position_for(ws_p);

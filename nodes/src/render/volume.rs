@@ -141,6 +141,12 @@ pub trait Volume: Send + Sync {
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>);
     fn ws_bounds(&self) -> BBox;
     fn phase(&self) -> &Phase;
+    /// Whether `phase_at` ignores its angle everywhere (isotropic scattering): the
+    /// raymarcher then finds no direction to its lights. Volumes that override
+    /// `phase_at` must override this too.
+    fn phase_ignores_angle(&self) -> bool {
+        matches!(self.phase(), Phase::Isotropic)
+    }
     /// The phase function at a point (composites weight their children's).
     fn phase_at(&self, _ws_p: DVec3, _time: f64, cos_theta: f32) -> f32 {
         self.phase().eval(cos_theta)
