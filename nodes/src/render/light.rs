@@ -95,6 +95,12 @@ impl Cone {
     /// The cone term at camera-space point `cs`.
     #[inline]
     fn term_cs(&self, cs: DVec3) -> f32 {
+        self.term_certain(cs).unwrap_or_else(|| self.term_exact(cs))
+    }
+
+    /// `term_cs` from the cosine itself (PVR's computation).
+    #[inline]
+    fn term_exact(&self, cs: DVec3) -> f32 {
         // normalize_or_zero's z alone: the same reciprocal, the same product.
         let rcp = cs.length_recip();
         let c = if rcp.is_finite() && rcp > 0.0 { (cs.z * rcp) as f32 } else { 0.0 };
@@ -104,6 +110,26 @@ impl Cone {
             1.0
         } else {
             ((c - self.cos_width) / (self.cos_start - self.cos_width)).powi(4)
+        }
+    }
+
+    /// `term_cs` where the point lies certainly outside the cone (0) or inside its start
+    /// angle (1), found from squares without the square root and division: the cosine
+    /// z/|cs| is compared with the cone's cosines moved out by 1e-6 of themselves, far
+    /// beyond the few ulps either computation rounds by, so no answer differs. `None`
+    /// near the edges, for negative cosines (cones wider than 90°), for a start wider
+    /// than the width (whose test for 0 comes first), and for NaN or overflowing points.
+    #[inline(always)]
+    fn term_certain(&self, cs: DVec3) -> Option<f32> {
+        let (z, l2) = (cs.z, cs.length_squared());
+        let (w, s) = (self.cos_width as f64, self.cos_start as f64);
+        let (w_lo, s_hi) = (w * (1.0 - 1e-6), s * (1.0 + 1e-6));
+        if w > 0.0 && (z <= 0.0 || z * z < l2 * (w_lo * w_lo)) {
+            Some(0.0)
+        } else if s >= w && s > 0.0 && z > 0.0 && z * z > l2 * (s_hi * s_hi) {
+            Some(1.0)
+        } else {
+            None
         }
     }
 }
@@ -480,6 +506,53 @@ mod tests {
         assert!(lit > 5 && dark > 5, "{lit} lit, {dark} dark");
         // Asked only where the light shines (twice: bound and unbound).
         assert_eq!(half.0.load(std::sync::atomic::Ordering::Relaxed), 2 * lit);
+    }
+
+    /// The cone's shortcut from squares answers as the cosine does, bit for bit, on
+    /// points at every angle and scale, at the edges' angles and an ulp off them, and at
+    /// zero, NaN and infinite points; and it answers most points.
+    #[test]
+    fn the_cone_term_from_squares_is_the_cosines() {
+        let mut rng = crate::util::rand::Rand48::new(21);
+        let (mut asked, mut certain) = (0, 0);
+        for (width, start) in [(40.0, 20.0), (90.0, 90.0), (10.0, 5.0), (120.0, 60.0), (30.0, 50.0), (89.9, 0.0)] {
+            let cone =
+                Cone { camera: spot().cone.unwrap().camera, cos_width: cos_f32(width), cos_start: cos_f32(start) };
+            let edges = [width, start].map(|d: f64| d.to_radians());
+            let check = |cs: DVec3| {
+                let (got, want) = (cone.term_cs(cs), cone.term_exact(cs));
+                assert_eq!(got.to_bits(), want.to_bits(), "cone {width}/{start} at {cs}");
+                cone.term_certain(cs).is_some() as usize
+            };
+            for i in 0..20_000 {
+                let a = match i % 4 {
+                    0 | 1 => rng.nextf() * std::f64::consts::PI,
+                    // At an edge, within a few ulps of its cosine.
+                    _ => edges[i % 2] * (1.0 + (rng.nextf() - 0.5) * 1e-6),
+                };
+                let r = 10f64.powf(rng.nextf_range(-300.0, 300.0));
+                let phi = rng.nextf() * std::f64::consts::TAU;
+                let cs = DVec3::new(a.sin() * phi.cos(), a.sin() * phi.sin(), a.cos()) * r;
+                let answered = check(cs);
+                if i % 4 < 2 {
+                    asked += 1;
+                    certain += answered;
+                }
+                // The cosine's own edge: z/|cs| rounded to exactly the cone's cosine.
+                let c = [cone.cos_width, cone.cos_start][i % 2] as f64;
+                check(DVec3::new((1.0 - c * c).sqrt(), 0.0, c) * r);
+            }
+            for cs in [DVec3::ZERO, DVec3::NAN, DVec3::new(0.0, 0.0, f64::INFINITY), DVec3::new(1.0, f64::NAN, -1.0)] {
+                check(cs);
+            }
+        }
+        // Of the points at random angles, all but those in a penumbra or past a cone
+        // wider than 90° (60% here; all but the edges in the reference scenes' 90° cones).
+        assert!(certain * 10 > asked * 5, "{certain} of {asked} answered from squares");
+    }
+
+    fn cos_f32(deg: f64) -> f32 {
+        deg.to_radians().cos() as f32
     }
 
     #[test]
