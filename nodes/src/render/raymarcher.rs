@@ -185,6 +185,30 @@ fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
     exp3([-s[0] * d, -s[1] * d, -s[2] * d])
 }
 
+/// A ray's last `exp_neg`: its inputs' bits and its value. A constant medium gives the
+/// same extinction at every equal step of an interval, and `exp_neg` is a pure function,
+/// so a repeat costs one compare instead of the exps, with the same bits.
+#[derive(Default)]
+struct ExpMemo {
+    last: Option<([u32; 4], [f32; 3])>,
+}
+
+impl ExpMemo {
+    #[inline(always)]
+    fn exp_neg(&mut self, s: [f32; 3], dt: f64) -> [f32; 3] {
+        // `exp_neg` reads dt as this f32 only.
+        let key = [s[0].to_bits(), s[1].to_bits(), s[2].to_bits(), (dt as f32).to_bits()];
+        match self.last {
+            Some((k, v)) if k == key => v,
+            _ => {
+                let v = exp_neg(s, dt);
+                self.last = Some((key, v));
+                v
+            }
+        }
+    }
+}
+
 #[inline]
 fn lerp3(a: [f32; 3], b: [f32; 3], t: [f32; 3]) -> [f32; 3] {
     [a[0] * (1.0 - t[0]) + b[0] * t[0], a[1] * (1.0 - t[1]) + b[1] * t[1], a[2] * (1.0 - t[2]) + b[2] * t[2]]
@@ -649,6 +673,7 @@ impl UniformRaymarcher {
             }
         }
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
+        let (mut holdout_exp, mut extinction_exp) = (ExpMemo::default(), ExpMemo::default());
         self.walk(ray, intervals, empty, |step| {
             let (t_mid, dt, t1) = match step {
                 // Exactly zero here (Volume::empty_ranges): the sample would change
@@ -668,12 +693,12 @@ impl UniformRaymarcher {
                     se[c] += hold[c];
                 }
             } else if max3(hold) > 0.0 {
-                e_h = exp_neg(hold, dt);
+                e_h = holdout_exp.exp_neg(hold, dt);
                 t_h = mul(t_h, e_h);
             }
             let mut e_e = [1.0f32; 3];
             if max3(se) > 0.0 {
-                e_e = exp_neg(se, dt);
+                e_e = extinction_exp.exp_neg(se, dt);
                 t_e = mul(t_e, e_e);
             }
             if primary {
@@ -878,6 +903,32 @@ mod tests {
         fn info(&self) -> Vec<String> {
             vec![]
         }
+    }
+
+    /// The memo gives `exp_neg`'s bits for runs of equal inputs and for any change of
+    /// one channel or of the step (as the f32 it is read as), NaN and -0 included.
+    #[test]
+    fn the_exp_memo_gives_exp_negs_bits() {
+        let mut rng = crate::util::rand::Rand48::new(31);
+        let mut memo = ExpMemo::default();
+        let (mut s, mut dt) = ([0.5f32, 0.5, 0.5], 0.1f64);
+        let (mut repeats, mut n) = (0, 0);
+        for i in 0..20_000 {
+            match i % 10 {
+                0 => s[(rng.nextf() * 3.0) as usize] = rng.nextf_range(0.0, 20.0) as f32,
+                1 => dt = rng.nextf_range(0.001, 0.5),
+                // A step that rounds to the same f32, and one an f32 ulp away.
+                2 => dt *= 1.0 + 1e-12,
+                3 => dt = f32::from_bits((dt as f32).to_bits() + 1) as f64,
+                4 if i % 1000 == 4 => s = [f32::NAN, -0.0, 3.0],
+                5 if i % 1000 == 5 => s = [1.0; 3],
+                _ => repeats += 1,
+            }
+            let want = exp_neg(s, dt).map(f32::to_bits);
+            assert_eq!(memo.exp_neg(s, dt).map(f32::to_bits), want, "{s:?} over {dt}");
+            n += 1;
+        }
+        assert!(repeats * 2 > n, "{repeats} repeats of {n}");
     }
 
     /// In-scattering from any number of lights (one, a batch of four, one batch of
