@@ -133,22 +133,45 @@ impl ColorCurve {
                 Some(&(next, _)) => u + ts[u..].iter().position(|&t| next <= t).unwrap_or(ts.len() - u),
                 None => ts.len(),
             };
-            for (a, &k) in acc.iter_mut().zip(&chans) {
-                let run = &mut a[u..end];
-                match cursor {
-                    // An empty curve reads 0, added like any value (so −0 sums become +0).
-                    _ if s.is_empty() => run.iter_mut().for_each(|x| *x += 0.0),
-                    i if i == s.len() => run.iter_mut().for_each(|x| *x += s[i - 1].1[k]),
-                    0 => run.iter_mut().for_each(|x| *x += s[0].1[k]),
-                    i => {
-                        let ((t0, v0), (t1, v1)) = (s[i - 1], s[i]);
-                        for (x, &t) in run.iter_mut().zip(&ts[u..end]) {
-                            *x += lerp32(v0[k], v1[k], lerpfactor32(t, t0, t1));
-                        }
+            match cursor {
+                i if i == 0 || i == s.len() => {
+                    // Constant beyond the ends; an empty curve reads 0, added like any value
+                    // (so −0 sums become +0).
+                    let v = s.get(i.saturating_sub(1)).map_or([0.0; 3], |x| x.1);
+                    for (a, &k) in acc.iter_mut().zip(&chans) {
+                        a[u..end].iter_mut().for_each(|x| *x += v[k]);
                     }
                 }
+                i => Self::add_lerps(s[i - 1], s[i], &ts[u..end], chans, acc, u),
             }
             u = end;
+        }
+    }
+
+    /// Adds the lerp between samples `a` and `b` at each of `ts` to `acc[..][at..]`, the
+    /// factor found once per t for every channel, in chunks on the stack.
+    #[inline]
+    fn add_lerps<const C: usize>(
+        (t0, v0): (f32, Color),
+        (t1, v1): (f32, Color),
+        ts: &[f32],
+        chans: [usize; C],
+        acc: &mut [Vec<f32>; C],
+        at: usize,
+    ) {
+        const CHUNK: usize = 64;
+        let mut fs = [0.0f32; CHUNK];
+        for (c, tc) in ts.chunks(CHUNK).enumerate() {
+            let fs = &mut fs[..tc.len()];
+            for (f, &t) in fs.iter_mut().zip(tc) {
+                *f = lerpfactor32(t, t0, t1);
+            }
+            let start = at + c * CHUNK;
+            for (a, &k) in acc.iter_mut().zip(&chans) {
+                for (x, &f) in a[start..start + tc.len()].iter_mut().zip(fs.iter()) {
+                    *x += lerp32(v0[k], v1[k], f);
+                }
+            }
         }
     }
 
