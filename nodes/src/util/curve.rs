@@ -148,8 +148,9 @@ impl ColorCurve {
         }
     }
 
-    /// Adds the lerp between samples `a` and `b` at each of `ts` to `acc[..][at..]`, the
-    /// factor found once per t for every channel, in chunks on the stack.
+    /// Adds the lerp between samples (t0, v0) and (t1, v1) at each of `ts` to each
+    /// `acc[..][at..]`: the factor is found once per t for all channels, in chunks on the
+    /// stack.
     #[inline]
     fn add_lerps<const C: usize>(
         (t0, v0): (f32, Color),
