@@ -16,10 +16,9 @@ use serde_json::json;
 
 use super::light::Light;
 use super::raymarcher::{
-    BoundSampler, DeepCurves, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch,
+    exp_neg, BoundSampler, DeepCurves, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch,
 };
 use super::volume::{RayState, Volume};
-use crate::util::expf::exp3;
 use crate::util::math::max3;
 
 /// A step is retried at most this many times (the suggested length converges quickly).
@@ -75,7 +74,7 @@ impl AdaptiveRaymarcher {
         let d = dt as f32;
         let (pl, ps) = m.prev;
         let sigma: [f32; 3] = std::array::from_fn(|c| if self.trapezoid { 0.5 * (ps[c] + se[c]) } else { se[c] });
-        let e = exp3(sigma.map(|s| -s * d));
+        let e = exp_neg(sigma, dt);
         let mut t1 = [0.0f32; 3];
         for c in 0..3 {
             t1[c] = m.t[c] * e[c];

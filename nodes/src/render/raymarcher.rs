@@ -175,8 +175,9 @@ pub(super) fn attenuate(t: [f32; 3], se: [f32; 3], dt: f64) -> [f32; 3] {
     mul(t, exp_neg(se, dt))
 }
 
+/// Beer-Lambert's exp(−σ·dt) per channel (PVR 9.6), dt read as f32.
 #[inline]
-fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
+pub(super) fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
     let d = dt as f32;
     if s[0] == s[1] && s[1] == s[2] {
         // Grey media (the common case): one exp, the same value three times.
