@@ -85,10 +85,10 @@ impl Occupancy {
         Occupancy { tres, clear }
     }
 
-    /// Whether tile (x, y, z) is clear.
-    #[inline]
+    /// Whether tile (x, y, z) is clear (the walk keeps the flat index: `is_clear_at`).
+    #[cfg(test)]
     pub fn is_clear(&self, x: usize, y: usize, z: usize) -> bool {
-        self.clear[x + self.tres[0] * (y + self.tres[1] * z)]
+        self.is_clear_at(x + self.tres[0] * (y + self.tres[1] * z))
     }
 
     /// Whether the tile at flat index x + tres[0] · (y + tres[1] · z) is clear.
