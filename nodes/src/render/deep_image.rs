@@ -209,25 +209,68 @@ pub fn bilinear_quad(
     rs_y: f32,
     values: impl FnOnce([usize; 2], [usize; 2]) -> [[f32; 3]; 4],
 ) -> [f32; 3] {
-    // clamp(floor(v)) and clamp(ceil(v)) without libm: for v >= 0 the cast is the floor,
-    // and negative (or NaN) values clamp to 0 either way. Through i64, whose conversions
-    // are single instructions; values past i64 clamp to n - 1 all the same.
-    let lo = |v: f32, n: usize| (v.max(0.0) as i64 as usize).min(n - 1);
-    let hi = |v: f32, n: usize| {
-        let t = v.max(0.0);
-        let i = t as i64;
-        (if (i as f32) < t { i.saturating_add(1) } else { i } as usize).min(n - 1)
-    };
-    let (x0, x1) = (lo(rs_x, width), hi(rs_x, width));
-    let (y0, y1) = (lo(rs_y, height), hi(rs_y, height));
-    // Through i64 as above: the same value, so the same rounding, in one instruction.
-    let (fx, fy) = (rs_x - x0 as i64 as f32, rs_y - y0 as i64 as f32);
-    let [a, b, c, d] = values([x0, x1], [y0, y1]);
-    let mut out = [0.0f32; 3];
-    for k in 0..3 {
-        out[k] = lerp32(lerp32(a[k], b[k], fx), lerp32(c[k], d[k], fx), fy);
+    let q = Quad::of(width, height, rs_x, rs_y);
+    q.blend(values(q.xs, q.ys))
+}
+
+/// The four pixels a bilinear lookup reads, (xs[0], ys[0]) the floor of the raster
+/// position and (xs[1], ys[1]) its ceiling, clamped to the image, and the weights
+/// toward the second.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Quad {
+    pub xs: [usize; 2],
+    pub ys: [usize; 2],
+    fx: f32,
+    fy: f32,
+}
+
+impl Quad {
+    /// The quad of any raster position: negative or NaN coordinates clamp to 0, large
+    /// ones to the last pixel.
+    #[inline]
+    pub fn of(width: usize, height: usize, rs_x: f32, rs_y: f32) -> Self {
+        // clamp(floor(v)) and clamp(ceil(v)) without libm: for v >= 0 the cast is the
+        // floor, and negative (or NaN) values clamp to 0 either way. Through i64, whose
+        // conversions are single instructions; values past i64 clamp to n - 1 all the same.
+        let lo = |v: f32, n: usize| (v.max(0.0) as i64 as usize).min(n - 1);
+        let hi = |v: f32, n: usize| {
+            let t = v.max(0.0);
+            let i = t as i64;
+            (if (i as f32) < t { i.saturating_add(1) } else { i } as usize).min(n - 1)
+        };
+        let (x0, x1) = (lo(rs_x, width), hi(rs_x, width));
+        let (y0, y1) = (lo(rs_y, height), hi(rs_y, height));
+        // Through i64 as above: the same value, so the same rounding, in one instruction.
+        let (fx, fy) = (rs_x - x0 as i64 as f32, rs_y - y0 as i64 as f32);
+        Quad { xs: [x0, x1], ys: [y0, y1], fx, fy }
     }
-    out
+
+    /// `of` for a position inside the image, 0 ≤ rs ≤ size on both axes (what the map
+    /// lookups test first, so NaN is not there): the same quad, without the clamps below
+    /// zero and the saturating conversions that other positions need.
+    #[inline(always)]
+    pub fn inside(width: usize, height: usize, rs_x: f32, rs_y: f32) -> Self {
+        debug_assert!((0.0..=width as f32).contains(&rs_x) && (0.0..=height as f32).contains(&rs_y));
+        // For v ≥ 0 the truncation is the floor, and the ceiling one more where that is
+        // below v. Conversions through i64, single instructions (as `of`'s).
+        let axis = |v: f32, n: usize| {
+            let i = v as i64;
+            let lo = (i as usize).min(n - 1);
+            let hi = (i as usize).wrapping_add(((i as f32) < v) as usize).min(n - 1);
+            (lo, hi, v - lo as i64 as f32)
+        };
+        let (x0, x1, fx) = axis(rs_x, width);
+        let (y0, y1, fy) = axis(rs_y, height);
+        Quad { xs: [x0, x1], ys: [y0, y1], fx, fy }
+    }
+
+    /// PVR `DeepImage::lerp`'s blend of the corners' values, (x0, y0), (x1, y0),
+    /// (x0, y1) and (x1, y1) in that order.
+    #[inline(always)]
+    pub fn blend(&self, [a, b, c, d]: [[f32; 3]; 4]) -> [f32; 3] {
+        let (fx, fy) = (self.fx, self.fy);
+        std::array::from_fn(|k| lerp32(lerp32(a[k], b[k], fx), lerp32(c[k], d[k], fx), fy))
+    }
 }
 
 #[cfg(test)]
@@ -248,6 +291,28 @@ mod tests {
             let fx = v - lo as f32;
             let want = lerp32(lerp32(lo as f32, hi as f32, fx), lerp32(lo as f32, hi as f32, fx), 0.0);
             assert_eq!(got.to_bits(), want.to_bits(), "at {v}");
+        }
+    }
+
+    /// Inside the image, `Quad::inside` is `Quad::of`, at the edges, on the integers
+    /// and between them.
+    #[test]
+    fn quads_inside_are_the_general_quads() {
+        let mut rng = crate::util::rand::Rand48::new(5);
+        for (w, h) in [(1, 1), (2, 3), (256, 128), (1 << 20, 7)] {
+            let edges = |n: usize| {
+                let n = n as f32;
+                [0.0, f32::MIN_POSITIVE, 0.5, 1.0, n - 1.0, n.next_down(), n, (n - 1.0).next_up()]
+            };
+            let xs: Vec<f32> =
+                edges(w).into_iter().chain((0..2_000).map(|_| rng.nextf_range(0.0, w as f64) as f32)).collect();
+            let ys: Vec<f32> =
+                edges(h).into_iter().chain((0..50).map(|_| rng.nextf_range(0.0, h as f64) as f32)).collect();
+            for &x in xs.iter().filter(|x| (0.0..=w as f32).contains(*x)) {
+                for &y in ys.iter().filter(|y| (0.0..=h as f32).contains(*y)) {
+                    assert_eq!(Quad::inside(w, h, x, y), Quad::of(w, h, x, y), "{w}x{h} at ({x}, {y})");
+                }
+            }
         }
     }
 

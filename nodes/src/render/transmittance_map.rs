@@ -26,7 +26,7 @@ use serde_json::json;
 
 use super::camera::{Camera, CameraLine, Curve, Projection};
 use super::camera_nodes::CameraValue;
-use super::deep_image::{bilinear_quad, LookupDeepImage};
+use super::deep_image::{LookupDeepImage, Quad};
 use super::light::{input_light, light_port, light_value, Light, Occluder};
 use super::otf_tiles::TileCache;
 use super::raymarcher::{input_raymarcher, Raymarcher, Scratch};
@@ -426,10 +426,9 @@ impl OtfMapOccluder {
         let [w, h] = self.setup.camera.resolution;
         map_lookup(&self.setup.camera, at, ws_p, ray, false, |rs_x, rs_y, depth| {
             // updateCoordinate: make sure the 2x2 neighbourhood is traced, then blend.
+            let q = Quad::inside(w, h, rs_x, rs_y);
             self.tiles.lookups(|l| {
-                bilinear_quad(w, h, rs_x, rs_y, |xs, ys| {
-                    l.quad(xs, ys, |x, y| self.trace(x, y), |c, hint| c.interpolate_hinted(depth, hint))
-                })
+                q.blend(l.quad(q.xs, q.ys, |x, y| self.trace(x, y), |c, hint| c.interpolate_hinted(depth, hint)))
             })
         })
     }
