@@ -175,18 +175,28 @@ impl LookupCurve {
     /// lookup to the next, so the search is seldom made.
     #[inline]
     pub fn interpolate_hinted(&self, t: f32, hint: &mut u16) -> Color {
-        if self.n == 0 {
-            return [0.0; 3];
-        }
+        // Guided curves have n ≥ 2 and sorted positions, which the tests below need.
         if let (true, Some(h)) = (self.guided, (*hint as usize).checked_sub(1)) {
-            // The positions as a slice of their own: the tests below need no bounds checks.
+            // The positions as a slice of their own: the tests need no bounds checks.
             let ts = &self.data[..self.n as usize];
-            for i in [h, h + 1, h.wrapping_sub(1)] {
+            if first_after_is(ts, h, t) {
+                return self.value_in_segment(h, t);
+            }
+            for i in [h + 1, h.wrapping_sub(1)] {
                 if first_after_is(ts, i, t) {
                     *hint = (i + 1) as u16;
-                    return self.value_before(i, t);
+                    return self.value_in_segment(i, t);
                 }
             }
+        }
+        self.interpolate_searched(t, hint)
+    }
+
+    /// `interpolate_hinted` where the hint is not there or its segments do not hold t.
+    #[inline(never)]
+    fn interpolate_searched(&self, t: f32, hint: &mut u16) -> Color {
+        if self.n == 0 {
+            return [0.0; 3];
         }
         let i = self.first_after(t);
         *hint = u16::try_from(i + 1).unwrap_or(0);
@@ -196,6 +206,22 @@ impl LookupCurve {
     /// The value at t, given `i`, the first sample past t.
     #[inline(always)]
     fn value_before(&self, i: usize, t: f32) -> Color {
+        self.value_with(i, |a, b| lerpfactor32(t, a, b))
+    }
+
+    /// `value_before` for a guided curve, where t lies in [t_{i-1}, t_i): there
+    /// `lerpfactor32`'s guard always passes (0 ≤ t − t_{i-1} ≤ t_i − t_{i-1}, which is
+    /// positive), so the factor is the division alone.
+    #[inline(always)]
+    fn value_in_segment(&self, i: usize, t: f32) -> Color {
+        debug_assert!(self.guided && first_after_is(&self.data[..self.n as usize], i, t));
+        self.value_with(i, |a, b| (t - a) / (b - a))
+    }
+
+    /// Sample i - 1's value lerped toward sample i's by `factor(t_{i-1}, t_i)`, or the end
+    /// sample's value for i = 0 or n.
+    #[inline(always)]
+    fn value_with(&self, i: usize, factor: impl FnOnce(f32, f32) -> f32) -> Color {
         let n = self.n as usize;
         let (ts, rest) = self.data.split_at(n);
         if self.grey {
@@ -203,7 +229,7 @@ impl LookupCurve {
             return match i {
                 0 => [vs[0]; 3],
                 _ if i >= n => [vs[n - 1]; 3],
-                _ => [lerp32(vs[i - 1], vs[i], lerpfactor32(t, ts[i - 1], ts[i])); 3],
+                _ => [lerp32(vs[i - 1], vs[i], factor(ts[i - 1], ts[i])); 3],
             };
         }
         let vs: &[[f32; 3]] = bytemuck::cast_slice(&rest[..3 * n]);
@@ -211,7 +237,7 @@ impl LookupCurve {
             0 => vs[0],
             _ if i >= n => vs[n - 1],
             _ => {
-                let (a, b, f) = (vs[i - 1], vs[i], lerpfactor32(t, ts[i - 1], ts[i]));
+                let (a, b, f) = (vs[i - 1], vs[i], factor(ts[i - 1], ts[i]));
                 [lerp32(a[0], b[0], f), lerp32(a[1], b[1], f), lerp32(a[2], b[2], f)]
             }
         }
