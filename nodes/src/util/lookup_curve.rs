@@ -61,10 +61,12 @@ impl LookupCurve {
     }
 }
 
-/// The bucket of position `x` (the one formula both building and lookups use).
+/// The bucket of position `x` (the one formula both building and lookups use):
+/// ⌊(x − t₀)·scale⌋ clamped to [0, G − 1], NaN 0. Through i64, whose conversion is one
+/// instruction (the unsigned one takes a dozen), with the same value.
 #[inline(always)]
 fn bucket(x: f32, t0: f32, scale: f32, buckets: usize) -> usize {
-    (((x - t0) * scale) as usize).min(buckets - 1)
+    (((x - t0) * scale) as i64).clamp(0, buckets as i64 - 1) as usize
 }
 
 /// Appends `scale` and the guide of `data[..n]` when the positions allow one: sorted,
@@ -277,6 +279,23 @@ mod tests {
         for &x in &sorted {
             let want = c.interpolate(x).map(f32::to_bits);
             assert_eq!(l.interpolate_hinted(x, &mut hint).map(f32::to_bits), want, "swept at {x} of {c:?}");
+        }
+    }
+
+    /// `bucket` through i64 is the unsigned saturating formula it replaced, for every
+    /// kind of input: inside, at and past both ends, NaN and the infinities.
+    #[test]
+    fn buckets_are_the_saturating_floor() {
+        let unsigned = |x: f32, t0: f32, scale: f32, g: usize| (((x - t0) * scale) as usize).min(g - 1);
+        let mut rng = Rand48::new(9);
+        let specials = [0.0, -0.0, 1e-40, 0.5, 31.999, 32.0, 1e20, -1e20, f32::NAN, f32::INFINITY, f32::NEG_INFINITY];
+        for g in [2, 32, 255] {
+            for (t0, scale) in [(0.0f32, 1.0f32), (-3.5, 7.25), (100.0, 1e-3), (1e-3, 3e38)] {
+                let xs = specials.into_iter().chain((0..5000).map(|_| rng.nextf_range(-50.0, 400.0) as f32));
+                for x in xs {
+                    assert_eq!(bucket(x, t0, scale, g), unsigned(x, t0, scale, g), "x {x} t0 {t0} scale {scale} g {g}");
+                }
+            }
         }
     }
 
