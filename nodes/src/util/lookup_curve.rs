@@ -18,6 +18,12 @@ use super::math::{lerp32, lerpfactor32};
 /// Largest sample count with a guide (its entries are bytes, up to n).
 const MAX_GUIDED: usize = 255;
 
+/// Segments a hinted lookup walks from its hint before it searches. The hints are a
+/// thread's, so the next ray through a pixel mostly starts a few segments away from
+/// where the last one left it: in the reference scenes about half of these jumps are of
+/// one or two segments, and four in five of four or fewer.
+const WALK: usize = 4;
+
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LookupCurve {
     /// n positions, the values (n grey or 3n RGB), then, when guided, `scale` and the
@@ -170,8 +176,8 @@ impl LookupCurve {
         self.value_before(self.first_after(t), t)
     }
 
-    /// `interpolate`, trying first the segment the last lookup found and its two
-    /// neighbours, and keeping the one found. `hint` is 1 + the index of the first
+    /// `interpolate`, trying first the segment the last lookup found, then up to `WALK`
+    /// segments from it toward t, and keeping the one found. `hint` is 1 + the index of the first
     /// sample past the last lookup's t (0 for none); indices 0 and n stand for before
     /// the first and past the last sample. Along a ray the depth moves little from one
     /// lookup to the next, so the search is seldom made.
@@ -184,7 +190,11 @@ impl LookupCurve {
             if first_after_is(ts, h, t) {
                 return self.value_in_segment(h, t);
             }
-            for i in [h + 1, h.wrapping_sub(1)] {
+            // Toward t, a segment at a time: forward where t is at or past sample h (no
+            // segment below h holds it then), else back.
+            let forward = h < ts.len() && ts[h] <= t;
+            for k in 1..=WALK {
+                let i = if forward { h + k } else { h.wrapping_sub(k) };
                 if first_after_is(ts, i, t) {
                     *hint = (i + 1) as u16;
                     return self.value_in_segment(i, t);
@@ -322,6 +332,32 @@ mod tests {
         assert_eq!(hint, 5);
         assert_eq!(l.interpolate_hinted(f32::NAN, &mut hint), [1.0; 3]);
         assert_eq!(hint, 1);
+    }
+
+    /// From a hint at every segment to every other, near (walked) and far (searched), and
+    /// to both ends: the curve's value and the new segment as the hint.
+    #[test]
+    fn hints_walk_toward_the_depth_or_search() {
+        let mut c = ColorCurve::default();
+        for i in 0..32 {
+            c.add(1.0 + i as f32 * 0.25 + (i * i) as f32 * 0.01, [1.0 - i as f32 / 40.0, 0.5, 0.25]);
+        }
+        let l = LookupCurve::from(&c);
+        let n = l.len();
+        for from in 0..=n {
+            for to in 0..=n {
+                // A depth inside segment `to` (before the first sample for 0, past the last for n).
+                let t = match to {
+                    0 => 0.5,
+                    _ if to == n => 99.0,
+                    _ => (l.sample(to - 1).0 + l.sample(to).0) / 2.0,
+                };
+                let mut hint = (from + 1) as u16;
+                let got = l.interpolate_hinted(t, &mut hint);
+                assert_eq!(got.map(f32::to_bits), c.interpolate(t).map(f32::to_bits), "from {from} to {to}");
+                assert_eq!(hint as usize, to + 1, "from {from} to {to}");
+            }
+        }
     }
 
     fn random_curve(rng: &mut Rand48, n: usize, grey: bool, clustered: bool) -> ColorCurve {
