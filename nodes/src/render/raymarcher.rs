@@ -23,7 +23,7 @@ use super::light::{Light, LightRay};
 use super::volume::{Attr, Interval, RaySampler, RayState, Volume};
 use crate::util::curve::ColorCurve;
 use crate::util::expf::exp3;
-use crate::util::math::max3;
+use crate::util::math::{any_positive, max3};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SamplerKind {
@@ -348,7 +348,7 @@ fn physical_into<S: LumSink>(
     sink: &mut S,
 ) -> [f32; 3] {
     sink.begin(l);
-    if max3(ss) > 0.0 && !at.ray.transmittance_only {
+    if any_positive(ss) && !at.ray.transmittance_only {
         in_scatter(sink, ss, at, volume, lights);
     }
     extinction(sa, ss)
@@ -693,12 +693,12 @@ impl UniformRaymarcher {
                 for c in 0..3 {
                     se[c] += hold[c];
                 }
-            } else if max3(hold) > 0.0 {
+            } else if any_positive(hold) {
                 e_h = holdout_exp.exp_neg(hold, dt);
                 t_h = mul(t_h, e_h);
             }
             let mut e_e = [1.0f32; 3];
-            if max3(se) > 0.0 {
+            if any_positive(se) {
                 e_e = extinction_exp.exp_neg(se, dt);
                 t_e = mul(t_e, e_e);
             }

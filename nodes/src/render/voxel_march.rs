@@ -17,7 +17,7 @@ use super::volume::{Interval, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
 use crate::field::dense_grey::{DenseGrey, GreyExtinction, GreySteps};
 use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse};
-use crate::util::math::max3;
+use crate::util::math::any_positive;
 
 impl UniformRaymarcher {
     /// The transmittance of a shadow ray through `vr` (recording `deep`, whose luminance
@@ -223,7 +223,7 @@ impl UniformRaymarcher {
             };
             let [sa, _, ss] = physical(t_mid);
             let se = extinction(sa, ss);
-            if max3(se) > 0.0 {
+            if any_positive(se) {
                 t_e = attenuate(t_e, se, dt);
                 // A sum of finite values ≤ 3 · f32::MAX may overflow; that only sends the
                 // ray to the generic loop, which gives the same T.

@@ -73,6 +73,13 @@ pub fn max3(v: [f32; 3]) -> f32 {
     v[0].max(v[1]).max(v[2])
 }
 
+/// `max3(v) > 0.0`, the test of a sample that changes something, as three compares
+/// without `max`'s NaN handling: `max` passes over a NaN component, and a NaN is not > 0.
+#[inline(always)]
+pub fn any_positive(v: [f32; 3]) -> bool {
+    (v[0] > 0.0) | (v[1] > 0.0) | (v[2] > 0.0)
+}
+
 /// Average component (PVR `Math::avg`).
 #[inline]
 pub fn avg3(v: [f32; 3]) -> f32 {
@@ -82,6 +89,20 @@ pub fn avg3(v: [f32; 3]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every triple of ±0, ±1, ±∞, NaN and the smallest subnormal: `any_positive` is
+    /// `max3 > 0`.
+    #[test]
+    fn any_positive_is_max3_above_zero() {
+        let vals = [0.0f32, -0.0, 1.0, -1.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 1e-45, -1e-45];
+        for a in vals {
+            for b in vals {
+                for c in vals {
+                    assert_eq!(any_positive([a, b, c]), max3([a, b, c]) > 0.0, "{a} {b} {c}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn lerpfactor_is_unclamped_like_imath() {
