@@ -191,15 +191,16 @@ pub(super) fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
 /// so a repeat costs one compare instead of the exps, with the same bits.
 #[derive(Default)]
 struct ExpMemo {
-    last: Option<(u128, [f32; 3])>,
+    last: Option<([u64; 2], [f32; 3])>,
 }
 
 impl ExpMemo {
     #[inline(always)]
     fn exp_neg(&mut self, s: [f32; 3], dt: f64) -> [f32; 3] {
-        // `exp_neg` reads dt as this f32 only. The four words as one number: two
+        // `exp_neg` reads dt as this f32 only. The four words packed in two: two
         // compares, not an array's four.
-        let key: u128 = bytemuck::cast([s[0].to_bits(), s[1].to_bits(), s[2].to_bits(), (dt as f32).to_bits()]);
+        let pair = |a: f32, b: f32| u64::from(a.to_bits()) | u64::from(b.to_bits()) << 32;
+        let key = [pair(s[0], s[1]), pair(s[2], dt as f32)];
         match self.last {
             Some((k, v)) if k == key => v,
             _ => {
