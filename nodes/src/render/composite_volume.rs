@@ -139,6 +139,23 @@ impl CompositeRay<'_> {
         out
     }
 
+    /// The children's holdouts summed at ray distance `t`, in child order (the sum
+    /// `sample(Attr::Holdout, ..)` makes; a child without one adds 0).
+    #[inline]
+    pub fn holdout(&self, t: f64) -> [f32; 3] {
+        let mut out = [0.0f32; 3];
+        for (_, c, t0, t1) in &self.children {
+            if t < *t0 || t > *t1 {
+                continue;
+            }
+            let v = c.holdout(t);
+            for k in 0..3 {
+                out[k] += v[k];
+            }
+        }
+        out
+    }
+
     /// `phase_at_each` at ray distance `t` (`ws_p` = `ray.at(t)`): the children's phase
     /// functions weighted by their scattering there.
     pub fn phase_at_each(&self, t: f64, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
@@ -518,6 +535,33 @@ mod tests {
         mixed.push(Arc::new(Plain(mixed[0].clone())));
         let ray = RayState::primary(DVec3::new(0.0, 0.0, 3.0), DVec3::NEG_Z, 0.0);
         assert!(CompositeVolume::new(mixed).bind_ray(&ray, true, false).is_none());
+    }
+
+    /// A ray's bound holdout, of a composite or of one cube, is the point path's
+    /// `sample(Attr::Holdout, ..)`; children without a holdout add nothing.
+    #[test]
+    fn a_bound_ray_holds_out_what_the_point_path_does() {
+        let mut rng = crate::util::rand::Rand48::new(11);
+        let mut children = random_cubes(&mut rng, 8, "holdout");
+        children.extend(random_cubes(&mut rng, 4, "absorption"));
+        let single = children[3].clone();
+        let v = CompositeVolume::new(children);
+        let mut held = 0;
+        for _ in 0..200 {
+            let o = DVec3::new(rng.nextf_range(-2.0, 2.0), rng.nextf_range(-2.0, 2.0), 3.0);
+            let target = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5);
+            let ray = RayState::primary(o, (target - o).normalize(), 0.0);
+            for vol in [&v as &dyn Volume, single.as_ref()] {
+                let bound = vol.bind_ray(&ray, true, false).expect("constant cubes bind");
+                for i in 0..300 {
+                    let t = i as f64 * 0.02;
+                    let want = vol.sample(Attr::Holdout, ray.at(t), 0.0);
+                    assert_eq!(bound.holdout(t).map(|h| h.map(f32::to_bits)), Some(want.map(f32::to_bits)), "t {t}");
+                    held += (want != [0.0; 3]) as usize;
+                }
+            }
+        }
+        assert!(held > 1000, "{held} samples held out");
     }
 
     /// A composite's phase ignores the angle exactly when every child's does: then its

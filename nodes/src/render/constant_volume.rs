@@ -123,6 +123,8 @@ pub struct ConstantRay {
     ls_o: DVec3,
     ls_d: DVec3,
     values: [[f32; 3]; 3],
+    /// The holdout value, 0 where the cube has none.
+    holdout: [f32; 3],
 }
 
 impl ConstantRay {
@@ -141,6 +143,16 @@ impl ConstantRay {
             self.values
         } else {
             [[0.0; 3]; 3]
+        }
+    }
+
+    /// The holdout at ray distance `t` (`sample(Attr::Holdout, ..)`).
+    #[inline]
+    pub fn holdout(&self, t: f64) -> [f32; 3] {
+        if in_unit_cube(self.ls_o + self.ls_d * t) {
+            self.holdout
+        } else {
+            [0.0; 3]
         }
     }
 }
@@ -182,7 +194,8 @@ impl Volume for ConstantVolume {
         let m = self.world_to_local(ray.time);
         let values = wanted_attrs(&self.physical, absorption, emission).map(|v| v.unwrap_or([0.0; 3]));
         let (ls_o, ls_d) = (m.transform_point3(ray.origin), m.transform_vector3(ray.dir));
-        Some(RaySampler::Constant(ConstantRay { ls_o, ls_d, values }))
+        let holdout = self.attrs.iter().find(|(a, _)| *a == Attr::Holdout).map_or([0.0; 3], |(_, v)| *v);
+        Some(RaySampler::Constant(ConstantRay { ls_o, ls_d, values, holdout }))
     }
 
     fn has(&self, attr: Attr) -> bool {

@@ -687,7 +687,14 @@ impl UniformRaymarcher {
                 }
                 Step::Sample { t_mid, dt, t1 } => (t_mid, dt, t1),
             };
-            let hold = if use_holdout { volume.sample(Attr::Holdout, ray.at(t_mid), ray.time) } else { [0.0; 3] };
+            // Through the ray's bound sampler where it has holdouts (no transform per
+            // sample), else point by point.
+            let hold = if use_holdout {
+                let bound_hold = bound.volume.as_ref().and_then(|s| s.holdout(t_mid));
+                bound_hold.unwrap_or_else(|| volume.sample(Attr::Holdout, ray.at(t_mid), ray.time))
+            } else {
+                [0.0; 3]
+            };
             let mut se = sampler.sample_at(&bound, ray, t_mid, volume, lights, sink);
             // PVR updateTransmittance.
             let mut e_h = [1.0f32; 3];

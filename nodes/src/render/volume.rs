@@ -181,6 +181,17 @@ impl RaySampler<'_> {
         }
     }
 
+    /// The holdout at ray distance `t`, where the bound sampler has it (constant cubes and
+    /// their composites): None for voxels, which are sampled point by point.
+    #[inline]
+    pub fn holdout(&self, t: f64) -> Option<[f32; 3]> {
+        match self {
+            RaySampler::Voxels(_) => None,
+            RaySampler::Constant(c) => Some(c.holdout(t)),
+            RaySampler::Composite(c) => Some(c.holdout(t)),
+        }
+    }
+
     /// `volume.phase_at_each` at ray distance `t` (`ws_p` = `ray.at(t)`), `volume` being
     /// the one bound.
     #[inline]
