@@ -20,7 +20,7 @@ use super::volume::{Attr, Interval, RaySampler, RayState, Volume, VolumeValue};
 use super::voxel_volume::as_volume;
 use crate::noise::fbm::Bounded;
 use crate::noise::{Fbm, NoiseKind};
-use crate::util::bbox::{intersect_box, BBox};
+use crate::util::bbox::{intersect_box, BBox, Slabs};
 use crate::util::math::max3;
 
 pub struct CompositeVolume {
@@ -227,9 +227,15 @@ impl Volume for CompositeVolume {
         self.children.iter().any(|c| c.has(attr))
     }
 
+    /// Each child's intervals, in child order. A child whose `zero_outside` box the ray
+    /// misses has none, so it is not asked: the boxes are tested with the ray's inverse
+    /// direction found once, where each child would transform the ray first.
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
-        for c in &self.children {
-            c.intersect(ray, out);
+        let slabs = Slabs::new(ray.origin, ray.dir);
+        for (c, b) in self.children.iter().zip(&self.bounds) {
+            if b.is_none_or(|b| slabs.intersect(&b).is_some()) {
+                c.intersect(ray, out);
+            }
         }
     }
 
@@ -500,6 +506,21 @@ mod tests {
             slow.phase_at_each(p, 0.0, &cos, &mut b);
             assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "at {p}");
         }
+        // Rays that miss a child's box get no interval from it: skipping it changes none.
+        let (mut skipped, mut kept) = (0, 0);
+        for _ in 0..5_000 {
+            let o = DVec3::new(rng.nextf_range(-2.0, 2.0), rng.nextf_range(-2.0, 2.0), rng.nextf_range(-2.0, 2.0));
+            let target = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5) * 1.2;
+            let ray = RayState::primary(o, (target - o).normalize(), 0.0);
+            let (mut a, mut b) = (vec![], vec![]);
+            fast.intersect(&ray, &mut a);
+            slow.intersect(&ray, &mut b);
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "{ray:?}");
+            let slabs = Slabs::new(ray.origin, ray.dir);
+            let missed = fast.bounds.iter().flatten().filter(|b| slabs.intersect(b).is_none()).count();
+            (skipped, kept) = (skipped + missed, kept + a.len());
+        }
+        assert!(skipped > 10_000 && kept > 5_000, "{skipped} children skipped, {kept} intervals");
     }
 
     #[test]

@@ -130,8 +130,9 @@ pub trait Volume: Send + Sync {
     fn bind_ray(&self, _ray: &RayState, _absorption: bool, _emission: bool) -> Option<RaySampler<'_>> {
         None
     }
-    /// A world box outside which every attribute is exactly 0 at every time (`None`:
-    /// unknown). Composites test it before asking a child.
+    /// A world box outside which every attribute is exactly 0 at every time, and which a
+    /// ray must meet to have an `intersect` interval (`None`: unknown). Composites test it
+    /// before asking a child.
     fn zero_outside(&self) -> Option<BBox> {
         None
     }

@@ -53,28 +53,48 @@ impl BBox {
 /// Slab ray–box intersection (PVR `Math::intersect`): `(t0, t1)` with t0 < 0 when the
 /// origin is inside. The direction need not be normalised; t is in its units.
 pub fn intersect_box(origin: DVec3, dir: DVec3, b: &BBox) -> Option<(f64, f64)> {
-    let mut t0 = f64::MIN;
-    let mut t1 = f64::MAX;
-    for a in 0..3 {
-        let (o, d) = (origin[a], dir[a]);
-        if d == 0.0 {
-            if o < b.min[a] || o > b.max[a] {
+    Slabs::new(origin, dir).intersect(b)
+}
+
+/// One ray against many boxes: `intersect_box` with the inverse direction found once.
+#[derive(Clone, Copy)]
+pub struct Slabs {
+    origin: DVec3,
+    dir: DVec3,
+    inv: DVec3,
+}
+
+impl Slabs {
+    pub fn new(origin: DVec3, dir: DVec3) -> Self {
+        Slabs { origin, dir, inv: DVec3::ONE / dir }
+    }
+
+    /// `intersect_box(origin, dir, b)`, the same operations.
+    #[inline]
+    pub fn intersect(&self, b: &BBox) -> Option<(f64, f64)> {
+        let mut t0 = f64::MIN;
+        let mut t1 = f64::MAX;
+        for a in 0..3 {
+            let (o, d) = (self.origin[a], self.dir[a]);
+            if d == 0.0 {
+                if o < b.min[a] || o > b.max[a] {
+                    return None;
+                }
+                continue;
+            }
+            let inv = self.inv[a];
+            let (mut near, mut far) = ((b.min[a] - o) * inv, (b.max[a] - o) * inv);
+            if near > far {
+                std::mem::swap(&mut near, &mut far);
+            }
+            t0 = t0.max(near);
+            t1 = t1.min(far);
+            if t0 > t1 {
                 return None;
             }
-            continue;
         }
-        let inv = 1.0 / d;
-        let (mut near, mut far) = ((b.min[a] - o) * inv, (b.max[a] - o) * inv);
-        if near > far {
-            std::mem::swap(&mut near, &mut far);
-        }
-        t0 = t0.max(near);
-        t1 = t1.min(far);
-        if t0 > t1 {
-            return None;
-        }
+        Some((t0, t1))
     }
-    Some((t0, t1))
 }
 
 #[cfg(test)]
