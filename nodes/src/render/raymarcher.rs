@@ -165,14 +165,8 @@ pub fn split_intervals(input: &[Interval], out: &mut Vec<Interval>) {
 }
 
 #[inline]
-fn mul(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+pub(super) fn mul(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[0] * b[0], a[1] * b[1], a[2] * b[2]]
-}
-
-/// `t` attenuated over `dt` by extinction `se` (one step of Beer-Lambert, PVR 9.6).
-#[inline(always)]
-pub(super) fn attenuate(t: [f32; 3], se: [f32; 3], dt: f64) -> [f32; 3] {
-    mul(t, exp_neg(se, dt))
 }
 
 /// Beer-Lambert's exp(−σ·dt) per channel (PVR 9.6), dt read as f32.
@@ -190,13 +184,13 @@ pub(super) fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
 /// same extinction at every equal step of an interval, and `exp_neg` is a pure function,
 /// so a repeat costs one compare instead of the exps, with the same bits.
 #[derive(Default)]
-struct ExpMemo {
+pub(super) struct ExpMemo {
     last: Option<([u64; 2], [f32; 3])>,
 }
 
 impl ExpMemo {
     #[inline(always)]
-    fn exp_neg(&mut self, s: [f32; 3], dt: f64) -> [f32; 3] {
+    pub(super) fn exp_neg(&mut self, s: [f32; 3], dt: f64) -> [f32; 3] {
         // `exp_neg` reads dt as this f32 only. The four words packed in two: two
         // compares, not an array's four.
         let pair = |a: f32, b: f32| u64::from(a.to_bits()) | u64::from(b.to_bits()) << 32;
@@ -666,13 +660,25 @@ impl UniformRaymarcher {
         };
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
-        if let Some(RaySampler::Voxels(vr)) = &bound.volume {
-            if ray.transmittance_only && !primary && !use_holdout && !vr.emits() {
-                let lum = sink.total();
-                if let Some(t_e) = self.march_voxels(ray, (intervals, empty), vr, &mut deep, lum) {
-                    return deep.finish(lum, t_e);
+        // Shadow rays without holdouts or emission: the extinction alone, in loops of
+        // their own (`voxel_march`); the generic loop below where T leaves the finite
+        // numbers.
+        if ray.transmittance_only && !primary && !use_holdout {
+            let lum = sink.total();
+            let marched = match &bound.volume {
+                Some(RaySampler::Voxels(vr)) if !vr.emits() => {
+                    Some(self.march_voxels(ray, (intervals, empty), vr, &mut deep, lum))
                 }
-                deep = DeepCurves::start(ray, intervals, |iv| self.step_of(iv));
+                Some(s @ (RaySampler::Constant(_) | RaySampler::Composite(_))) if !sampler.emission => {
+                    Some(self.march_constant(ray, (intervals, empty), s, &mut deep, lum))
+                }
+                _ => None,
+            };
+            match marched {
+                Some(Some(t_e)) => return deep.finish(lum, t_e),
+                // T left the finite numbers: the generic loop marches it again.
+                Some(None) => deep = DeepCurves::start(ray, intervals, |iv| self.step_of(iv)),
+                None => {}
             }
         }
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);

@@ -1,9 +1,10 @@
-//! Shadow rays through one voxel buffer, in a loop of their own.
+//! Shadow rays through one voxel buffer, or through constant cubes, in loops of their own.
 //!
 //! A transmittance-only secondary ray (a raymarched shadow, a transmittance-map pixel)
 //! through a voxel volume without emission or holdouts needs only its extinction at each
 //! step: no lights, no luminance, no holdout passes. This loop does just that, with the
-//! buffer's storage and trilinear scheme resolved once per ray, and gives the generic
+//! buffer's storage and trilinear scheme resolved once per ray (constant cubes: their
+//! bound sampler, and the ray's last `exp` kept), and gives the generic
 //! loop's values bit for bit: its luminance is zero throughout (the generic loop adds
 //! 0 · T · dt at every step), while T stays finite. A ray whose T does not (negative or
 //! NaN voxels) is marched again by the generic loop, where 0 · ∞ makes its luminance NaN.
@@ -12,8 +13,8 @@
 
 use glam::DVec3;
 
-use super::raymarcher::{attenuate, extinction, DeepCurves, Step, UniformRaymarcher};
-use super::volume::{Interval, RayState};
+use super::raymarcher::{exp_neg, extinction, mul, DeepCurves, ExpMemo, Step, UniformRaymarcher};
+use super::volume::{Interval, RaySampler, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
 use crate::field::dense_grey::{DenseGrey, GreyExtinction, GreySteps};
 use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse};
@@ -38,15 +39,15 @@ impl UniformRaymarcher {
         match vr.lookup() {
             Lookup::LinearDense(d) => {
                 let physical = |t| vr.sample_with(t, |vs| linear_dense(d, r, vs));
-                self.march_extinction(ray, (intervals, empty), deep, lum, physical)
+                self.march_extinction(ray, (intervals, empty), deep, lum, physical, exp_neg)
             }
             Lookup::LinearDenseGrey(g) => {
                 let physical = |t| vr.sample_with(t, |vs| [linear_dense_grey(g, r, vs); 3]);
-                self.march_extinction(ray, (intervals, empty), deep, lum, physical)
+                self.march_extinction(ray, (intervals, empty), deep, lum, physical, exp_neg)
             }
             Lookup::LinearSparse(b) => {
                 let physical = |t| vr.sample_with(t, |vs| linear_sparse(b, r, vs));
-                self.march_extinction(ray, (intervals, empty), deep, lum, physical)
+                self.march_extinction(ray, (intervals, empty), deep, lum, physical, exp_neg)
             }
             Lookup::Other => None,
         }
@@ -199,9 +200,25 @@ impl UniformRaymarcher {
         false
     }
 
+    /// The transmittance of a shadow ray through constant cubes (a bound `Constant` or
+    /// `Composite` sampler) without emission, as `march_voxels` gives a voxel ray's: the
+    /// generic loop's values, or None where T left the finite numbers. A cube's
+    /// extinction is the same at every step inside it, so a ray's last `exp` is kept.
+    pub(super) fn march_constant(
+        &self,
+        ray: &RayState,
+        steps: (&[Interval], &[(f64, f64)]),
+        sampler: &RaySampler,
+        deep: &mut DeepCurves,
+        lum: [f32; 3],
+    ) -> Option<[f32; 3]> {
+        let mut memo = ExpMemo::default();
+        self.march_extinction(ray, steps, deep, lum, |t| sampler.sample(t), |s, dt| memo.exp_neg(s, dt))
+    }
+
     /// The generic loop's transmittance updates (PVR updateTransmittance), for a secondary
     /// ray with no holdout, from the extinction alone (`physical(t)` gives a sample's
-    /// absorption, emission and scattering).
+    /// absorption, emission and scattering; `exp` is `exp_neg`, or a memo of it).
     #[inline(always)]
     fn march_extinction(
         &self,
@@ -210,6 +227,7 @@ impl UniformRaymarcher {
         deep: &mut DeepCurves,
         lum: [f32; 3],
         physical: impl Fn(f64) -> [[f32; 3]; 3],
+        mut exp: impl FnMut([f32; 3], f64) -> [f32; 3],
     ) -> Option<[f32; 3]> {
         let mut t_e = [1.0f32; 3];
         let mut finite = true;
@@ -224,7 +242,7 @@ impl UniformRaymarcher {
             let [sa, _, ss] = physical(t_mid);
             let se = extinction(sa, ss);
             if any_positive(se) {
-                t_e = attenuate(t_e, se, dt);
+                t_e = mul(t_e, exp(se, dt));
                 // A sum of finite values ≤ 3 · f32::MAX may overflow; that only sends the
                 // ray to the generic loop, which gives the same T.
                 if !(t_e[0] + t_e[1] + t_e[2]).is_finite() {
@@ -281,12 +299,14 @@ mod tests {
     use std::sync::Arc;
 
     use glam::DVec3;
-    use pvr_engine::Params;
+    use pvr_engine::{NodeType, Params};
     use serde_json::{json, Map};
 
     use crate::field::buffer::Storage;
     use crate::field::dense_grey::NO_LANES;
     use crate::field::{Mapping, VoxelBuffer};
+    use crate::render::composite_volume::CompositeVolume;
+    use crate::render::constant_volume::{ConstantVolume, ConstantVolumeNode};
     use crate::render::raymarcher::{Scratch, UniformRaymarcher};
     use crate::render::volume::{RayState, Volume};
     use crate::render::voxel_volume::VoxelVolume;
@@ -369,5 +389,54 @@ mod tests {
         NO_LANES.with(|c| c.set(false));
         // Not vacuous: shadows fall, and the negative volumes' rays went to the generic loop.
         assert!(shadowed > 2000 && nan > 200, "{shadowed} shadowed, {nan} NaN");
+    }
+
+    /// A constant cube turned, moved and scaled at random, with `attributes`.
+    fn cube(rng: &mut Rand48, attributes: serde_json::Value) -> Arc<dyn Volume> {
+        let p = crate::testing::params(
+            &ConstantVolumeNode.decl(),
+            json!({"transform": {"translate": [rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5],
+                                 "rotate_radians": [rng.nextf() * 6.0, rng.nextf() * 6.0, rng.nextf() * 6.0],
+                                 "scale": 0.3 + rng.nextf() * 0.6},
+                   "attributes": attributes}),
+        );
+        Arc::new(ConstantVolume::new(&p))
+    }
+
+    /// Shadow rays through constant cubes, alone and in composites: this loop and the
+    /// generic one (through `Plain`) give the same bits, deep curves included; with
+    /// emission, or where T overflows (negative scattering), the generic loop marches.
+    #[test]
+    fn shadow_rays_through_constant_cubes_match_the_generic_loop_bit_for_bit() {
+        let mut rng = Rand48::new(21);
+        let attrs = [json!({"scattering": [3.0, 1.0, 0.5]}), json!({"scattering": 2.0, "absorption": 0.5})];
+        let mut cubes: Vec<Arc<dyn Volume>> = (0..6).map(|i| cube(&mut rng, attrs[i % 2].clone())).collect();
+        let composite: Arc<dyn Volume> = Arc::new(CompositeVolume::new(cubes.clone()));
+        let emits = cube(&mut rng, json!({"scattering": 1.0, "emission": [0.5, 0.2, 0.1]}));
+        let overflows = cube(&mut rng, json!({"scattering": [-2000.0, 1.0, 1.0]}));
+        cubes.extend([composite, emits.clone(), overflows.clone()]);
+        let mut scratch = Scratch::default();
+        let (mut shadowed, mut infinite, mut lit) = (0, 0, 0);
+        for v in &cubes {
+            let plain = Plain(v.clone());
+            for early_termination in [true, false] {
+                let rm = UniformRaymarcher { early_termination, ..Default::default() };
+                for i in 0..400 {
+                    let dir = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5).normalize();
+                    let target = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5) * 0.8;
+                    let mut ray = RayState::primary(target - dir * 3.0, dir, 0.0);
+                    (ray.depth, ray.transmittance_only, ray.deep_transmittance) = (1, true, i % 2 == 0);
+                    let a = rm.integrate(&ray, v.as_ref(), &[], &mut scratch);
+                    let b = rm.integrate(&ray, &plain, &[], &mut scratch);
+                    assert_eq!(a.transmittance.map(f32::to_bits), b.transmittance.map(f32::to_bits), "ray {i}");
+                    assert_eq!(a.luminance.map(f32::to_bits), b.luminance.map(f32::to_bits), "ray {i}");
+                    assert_eq!(format!("{:?}", a.deep_t), format!("{:?}", b.deep_t), "ray {i}");
+                    shadowed += (a.transmittance[2] < 0.5) as usize;
+                    infinite += (Arc::ptr_eq(v, &overflows) && !a.transmittance[0].is_finite()) as usize;
+                    lit += (Arc::ptr_eq(v, &emits) && a.luminance[0] > 0.0) as usize;
+                }
+            }
+        }
+        assert!(shadowed > 2000 && infinite > 50 && lit > 50, "{shadowed} shadowed, {infinite} infinite, {lit} lit");
     }
 }
