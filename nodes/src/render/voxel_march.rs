@@ -307,7 +307,7 @@ mod tests {
     use crate::field::{Mapping, VoxelBuffer};
     use crate::render::composite_volume::CompositeVolume;
     use crate::render::constant_volume::{ConstantVolume, ConstantVolumeNode};
-    use crate::render::raymarcher::{Scratch, UniformRaymarcher};
+    use crate::render::raymarcher::{IntegrationResult, Scratch, UniformRaymarcher};
     use crate::render::volume::{RayState, Volume};
     use crate::render::voxel_volume::VoxelVolume;
     use crate::testing::Plain;
@@ -344,6 +344,33 @@ mod tests {
         Arc::new(VoxelVolume::new(Arc::new(b), &Params::new(p, ".".into())))
     }
 
+    /// A shadow ray from 3 units out, in a random direction, through a random point of
+    /// the cube of side `spread` at the origin; even rays record their deep curves.
+    fn shadow_ray(rng: &mut Rand48, i: usize, spread: f64) -> RayState {
+        let dir = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5).normalize();
+        let target = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5) * spread;
+        let mut ray = RayState::primary(target - dir * 3.0, dir, 0.0);
+        (ray.depth, ray.transmittance_only, ray.deep_transmittance) = (1, true, i % 2 == 0);
+        ray
+    }
+
+    /// `ray` marched through `v` and through `plain` (the generic loop): the same bits,
+    /// deep curves included. `v`'s result.
+    fn march_both(
+        rm: &UniformRaymarcher,
+        ray: &RayState,
+        v: &dyn Volume,
+        plain: &Plain,
+        scratch: &mut Scratch,
+    ) -> IntegrationResult {
+        let a = rm.integrate(ray, v, &[], scratch);
+        let b = rm.integrate(ray, plain, &[], scratch);
+        assert_eq!(a.transmittance.map(f32::to_bits), b.transmittance.map(f32::to_bits), "{ray:?}");
+        assert_eq!(a.luminance.map(f32::to_bits), b.luminance.map(f32::to_bits), "{ray:?}");
+        assert_eq!(format!("{:?}", a.deep_t), format!("{:?}", b.deep_t), "{ray:?}");
+        a
+    }
+
     /// Shadow rays through each volume: this loop (the volume's own) and the generic one
     /// (through `Plain`, which binds nothing) give the same bits, deep curves included.
     #[test]
@@ -372,15 +399,8 @@ mod tests {
             for early_termination in [true, false] {
                 let rm = UniformRaymarcher { early_termination, ..Default::default() };
                 for i in 0..300 {
-                    let dir = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5).normalize();
-                    let target = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5);
-                    let mut ray = RayState::primary(target - dir * 3.0, dir, 0.0);
-                    (ray.depth, ray.transmittance_only, ray.deep_transmittance) = (1, true, i % 2 == 0);
-                    let a = rm.integrate(&ray, v.as_ref(), &[], &mut scratch);
-                    let b = rm.integrate(&ray, &plain, &[], &mut scratch);
-                    assert_eq!(a.transmittance.map(f32::to_bits), b.transmittance.map(f32::to_bits), "ray {i}");
-                    assert_eq!(a.luminance.map(f32::to_bits), b.luminance.map(f32::to_bits), "ray {i}");
-                    assert_eq!(format!("{:?}", a.deep_t), format!("{:?}", b.deep_t), "ray {i}");
+                    let ray = shadow_ray(&mut rng, i, 1.0);
+                    let a = march_both(&rm, &ray, v.as_ref(), &plain, &mut scratch);
                     shadowed += (a.transmittance[2] < 0.5) as usize;
                     nan += a.luminance[0].is_nan() as usize;
                 }
@@ -422,15 +442,8 @@ mod tests {
             for early_termination in [true, false] {
                 let rm = UniformRaymarcher { early_termination, ..Default::default() };
                 for i in 0..400 {
-                    let dir = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5).normalize();
-                    let target = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5) * 0.8;
-                    let mut ray = RayState::primary(target - dir * 3.0, dir, 0.0);
-                    (ray.depth, ray.transmittance_only, ray.deep_transmittance) = (1, true, i % 2 == 0);
-                    let a = rm.integrate(&ray, v.as_ref(), &[], &mut scratch);
-                    let b = rm.integrate(&ray, &plain, &[], &mut scratch);
-                    assert_eq!(a.transmittance.map(f32::to_bits), b.transmittance.map(f32::to_bits), "ray {i}");
-                    assert_eq!(a.luminance.map(f32::to_bits), b.luminance.map(f32::to_bits), "ray {i}");
-                    assert_eq!(format!("{:?}", a.deep_t), format!("{:?}", b.deep_t), "ray {i}");
+                    let ray = shadow_ray(&mut rng, i, 0.8);
+                    let a = march_both(&rm, &ray, v.as_ref(), &plain, &mut scratch);
                     shadowed += (a.transmittance[2] < 0.5) as usize;
                     infinite += (Arc::ptr_eq(v, &overflows) && !a.transmittance[0].is_finite()) as usize;
                     lit += (Arc::ptr_eq(v, &emits) && a.luminance[0] > 0.0) as usize;
