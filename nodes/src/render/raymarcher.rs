@@ -660,17 +660,17 @@ impl UniformRaymarcher {
         };
         let primary = ray.depth == 0;
         let use_holdout = volume.has(Attr::Holdout);
-        // Shadow rays without holdouts or emission: the extinction alone, in loops of
-        // their own (`voxel_march`); the generic loop below where T leaves the finite
-        // numbers.
-        if ray.transmittance_only && !primary && !use_holdout {
+        // Shadow rays without emission (voxel ones without holdouts): the extinction
+        // alone, in loops of their own (`voxel_march`); the generic loop below where T
+        // leaves the finite numbers.
+        if ray.transmittance_only && !primary {
             let lum = sink.total();
             let marched = match &bound.volume {
-                Some(RaySampler::Voxels(vr)) if !vr.emits() => {
+                Some(RaySampler::Voxels(vr)) if !vr.emits() && !use_holdout => {
                     Some(self.march_voxels(ray, (intervals, empty), vr, &mut deep, lum))
                 }
                 Some(s @ (RaySampler::Constant(_) | RaySampler::Composite(_))) if !sampler.emission => {
-                    Some(self.march_constant(ray, (intervals, empty), s, &mut deep, lum))
+                    Some(self.march_constant(ray, (intervals, empty), (s, use_holdout), &mut deep, lum))
                 }
                 _ => None,
             };

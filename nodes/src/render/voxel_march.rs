@@ -39,15 +39,15 @@ impl UniformRaymarcher {
         match vr.lookup() {
             Lookup::LinearDense(d) => {
                 let physical = |t| vr.sample_with(t, |vs| linear_dense(d, r, vs));
-                self.march_extinction(ray, (intervals, empty), deep, lum, physical, exp_neg)
+                self.march_extinction(ray, (intervals, empty), deep, lum, extinction_of(physical), exp_neg)
             }
             Lookup::LinearDenseGrey(g) => {
                 let physical = |t| vr.sample_with(t, |vs| [linear_dense_grey(g, r, vs); 3]);
-                self.march_extinction(ray, (intervals, empty), deep, lum, physical, exp_neg)
+                self.march_extinction(ray, (intervals, empty), deep, lum, extinction_of(physical), exp_neg)
             }
             Lookup::LinearSparse(b) => {
                 let physical = |t| vr.sample_with(t, |vs| linear_sparse(b, r, vs));
-                self.march_extinction(ray, (intervals, empty), deep, lum, physical, exp_neg)
+                self.march_extinction(ray, (intervals, empty), deep, lum, extinction_of(physical), exp_neg)
             }
             Lookup::Other => None,
         }
@@ -202,23 +202,33 @@ impl UniformRaymarcher {
 
     /// The transmittance of a shadow ray through constant cubes (a bound `Constant` or
     /// `Composite` sampler) without emission, as `march_voxels` gives a voxel ray's: the
-    /// generic loop's values, or None where T left the finite numbers. A cube's
-    /// extinction is the same at every step inside it, so a ray's last `exp` is kept.
+    /// generic loop's values, or None where T left the finite numbers. Its holdouts, where
+    /// the volume has them, add to the extinction as there. A cube's extinction is the
+    /// same at every step inside it, so a ray's last `exp` is kept.
     pub(super) fn march_constant(
         &self,
         ray: &RayState,
         steps: (&[Interval], &[(f64, f64)]),
-        sampler: &RaySampler,
+        (sampler, holdout): (&RaySampler, bool),
         deep: &mut DeepCurves,
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
         let mut memo = ExpMemo::default();
-        self.march_extinction(ray, steps, deep, lum, |t| sampler.sample(t), |s, dt| memo.exp_neg(s, dt))
+        let extinction_at = |t| {
+            let [sa, _, ss] = sampler.sample(t);
+            let se = extinction(sa, ss);
+            // A shadow ray's holdout is extinction too (PVR updateTransmittance).
+            match holdout.then(|| sampler.holdout(t)).flatten() {
+                Some(h) => [se[0] + h[0], se[1] + h[1], se[2] + h[2]],
+                None => se,
+            }
+        };
+        self.march_extinction(ray, steps, deep, lum, extinction_at, |s, dt| memo.exp_neg(s, dt))
     }
 
     /// The generic loop's transmittance updates (PVR updateTransmittance), for a secondary
-    /// ray with no holdout, from the extinction alone (`physical(t)` gives a sample's
-    /// absorption, emission and scattering; `exp` is `exp_neg`, or a memo of it).
+    /// ray, from the extinction alone (`extinction_at(t)`, with the generic loop's sums;
+    /// `exp` is `exp_neg`, or a memo of it).
     #[inline(always)]
     fn march_extinction(
         &self,
@@ -226,7 +236,7 @@ impl UniformRaymarcher {
         (intervals, empty): (&[Interval], &[(f64, f64)]),
         deep: &mut DeepCurves,
         lum: [f32; 3],
-        physical: impl Fn(f64) -> [[f32; 3]; 3],
+        extinction_at: impl Fn(f64) -> [f32; 3],
         mut exp: impl FnMut([f32; 3], f64) -> [f32; 3],
     ) -> Option<[f32; 3]> {
         let mut t_e = [1.0f32; 3];
@@ -239,8 +249,7 @@ impl UniformRaymarcher {
                 }
                 Step::Sample { t_mid, dt, t1 } => (t_mid, dt, t1),
             };
-            let [sa, _, ss] = physical(t_mid);
-            let se = extinction(sa, ss);
+            let se = extinction_at(t_mid);
             if any_positive(se) {
                 t_e = mul(t_e, exp(se, dt));
                 // A sum of finite values ≤ 3 · f32::MAX may overflow; that only sends the
@@ -258,6 +267,15 @@ impl UniformRaymarcher {
             terminate
         });
         finite.then_some(t_e)
+    }
+}
+
+/// A sample's extinction from its absorption, emission and scattering.
+#[inline(always)]
+fn extinction_of(physical: impl Fn(f64) -> [[f32; 3]; 3]) -> impl Fn(f64) -> [f32; 3] {
+    move |t| {
+        let [sa, _, ss] = physical(t);
+        extinction(sa, ss)
     }
 }
 
@@ -423,9 +441,10 @@ mod tests {
         Arc::new(ConstantVolume::new(&p))
     }
 
-    /// Shadow rays through constant cubes, alone and in composites: this loop and the
-    /// generic one (through `Plain`) give the same bits, deep curves included; with
-    /// emission, or where T overflows (negative scattering), the generic loop marches.
+    /// Shadow rays through constant cubes, alone and in composites, with and without
+    /// holdouts: this loop and the generic one (through `Plain`) give the same bits, deep
+    /// curves included; with emission, or where T overflows (negative scattering), the
+    /// generic loop marches.
     #[test]
     fn shadow_rays_through_constant_cubes_match_the_generic_loop_bit_for_bit() {
         let mut rng = Rand48::new(21);
@@ -434,7 +453,10 @@ mod tests {
         let composite: Arc<dyn Volume> = Arc::new(CompositeVolume::new(cubes.clone()));
         let emits = cube(&mut rng, json!({"scattering": 1.0, "emission": [0.5, 0.2, 0.1]}));
         let overflows = cube(&mut rng, json!({"scattering": [-2000.0, 1.0, 1.0]}));
-        cubes.extend([composite, emits.clone(), overflows.clone()]);
+        // Holdouts are a shadow ray's extinction too: alone, and beside scattering.
+        let holds = cube(&mut rng, json!({"holdout": [2.0, 1.0, 4.0]}));
+        let held: Arc<dyn Volume> = Arc::new(CompositeVolume::new(vec![cubes[0].clone(), holds.clone()]));
+        cubes.extend([composite, emits.clone(), overflows.clone(), holds, held]);
         let mut scratch = Scratch::default();
         let (mut shadowed, mut infinite, mut lit) = (0, 0, 0);
         for v in &cubes {
