@@ -368,7 +368,7 @@ mod tests {
         let dir = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5).normalize();
         let target = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, rng.nextf() - 0.5) * spread;
         let mut ray = RayState::primary(target - dir * 3.0, dir, 0.0);
-        (ray.depth, ray.transmittance_only, ray.deep_transmittance) = (1, true, i % 2 == 0);
+        (ray.depth, ray.transmittance_only, ray.deep_transmittance) = (1, true, i.is_multiple_of(2));
         ray
     }
 
