@@ -20,6 +20,7 @@ use serde_json::json;
 
 use super::adaptive_raymarcher::AdaptiveRaymarcher;
 use super::light::{Light, LightRay};
+use super::phase::Phase;
 use super::volume::{Attr, Interval, RaySampler, RayState, Volume};
 use crate::util::curve::ColorCurve;
 use crate::util::expf::exp3;
@@ -331,6 +332,19 @@ pub struct RayBinding<'a> {
     pub lights: &'a [LightRay],
     /// `Volume::phase_ignores_angle`, asked once per ray.
     pub phase_ignores_angle: bool,
+    /// The phase function's one value, where it has one along the whole ray: an
+    /// isotropic cube or voxel volume, whose `phase_at` is its phase's, at any point.
+    pub constant_phase: Option<f32>,
+}
+
+impl RayBinding<'_> {
+    /// `constant_phase` for a ray bound to `sampler` in `volume`. A composite weighs its
+    /// children's phases by their scattering, whose rounding depends on the point: it has
+    /// no one value.
+    fn constant_phase(sampler: Option<&RaySampler>, volume: &dyn Volume) -> Option<f32> {
+        let single = matches!(sampler, Some(RaySampler::Constant(_) | RaySampler::Voxels(_)));
+        (single && matches!(volume.phase(), Phase::Isotropic)).then(|| Phase::Isotropic.eval(0.0))
+    }
 }
 
 /// Starts a sample in `sink` from its absorption, emission and scattering; returns the
@@ -492,11 +506,14 @@ fn in_scatter_by<const ROOM: usize, S: LumSink>(
             }
         }
         let n = batch.len();
-        match sampler {
-            Some(s) => s.phase_at_each(volume, (t, ws_p, ray.time), &cos[..n], &mut phase[..n]),
-            None => volume.phase_at_each(ws_p, ray.time, &cos[..n], &mut phase[..n]),
+        let constant = bound.and_then(|b| b.constant_phase);
+        match (constant, sampler) {
+            (Some(_), _) => {}
+            (None, Some(s)) => s.phase_at_each(volume, (t, ws_p, ray.time), &cos[..n], &mut phase[..n]),
+            (None, None) => volume.phase_at_each(ws_p, ray.time, &cos[..n], &mut phase[..n]),
         }
         for (j, ((ls, tr), p)) in seen[..n].iter().zip(&phase[..n]).enumerate() {
+            let p = constant.unwrap_or(*p);
             sink.light(b * LIGHT_BATCH + j, [0, 1, 2].map(|c| ss[c] * p * ls[c] * tr[c]));
         }
     }
@@ -653,8 +670,10 @@ impl UniformRaymarcher {
                 light_rays.clear();
             }
         }
+        let bound_volume = sampler.bind_ray(ray, volume);
         let bound = RayBinding {
-            volume: sampler.bind_ray(ray, volume),
+            constant_phase: RayBinding::constant_phase(bound_volume.as_ref(), volume),
+            volume: bound_volume,
             lights: light_rays,
             phase_ignores_angle: volume.phase_ignores_angle(),
         };
@@ -960,6 +979,51 @@ mod tests {
         assert!(slab.phase_ignores_angle() && !hg.phase_ignores_angle());
         in_scatter_adds_every_light_in_order_in(&slab);
         in_scatter_adds_every_light_in_order_in(&hg);
+    }
+
+    /// An isotropic cube or voxel volume has one phase value along a ray, its
+    /// `phase_at` anywhere; a Henyey-Greenstein cube, a composite and an unbound ray
+    /// have none. Rays lit through it read what the point-by-point path reads.
+    #[test]
+    fn isotropic_single_volumes_have_a_constant_phase() {
+        use crate::render::composite_volume::CompositeVolume;
+        use crate::render::constant_volume::{ConstantVolume, ConstantVolumeNode};
+        use crate::render::light::NullOccluder;
+        use crate::testing::{params, Plain};
+        let cube = |phase: serde_json::Value| -> Arc<dyn Volume> {
+            let mut p = json!({"transform": {"scale": 2.0}, "attributes": {"scattering": [2.0, 1.0, 0.5]}});
+            if !phase.is_null() {
+                p["phase"] = phase;
+            }
+            Arc::new(ConstantVolume::new(&params(&ConstantVolumeNode.decl(), p)))
+        };
+        let (iso, hg) = (cube(serde_json::Value::Null), cube(json!({"type": "HenyeyGreenstein", "g": 0.4})));
+        let composite: Arc<dyn Volume> = Arc::new(CompositeVolume::new(vec![iso.clone(), iso.clone()]));
+        let ray = RayState::primary(DVec3::new(0.3, 0.2, -5.0), DVec3::Z, 0.0);
+        let phase_of = |v: &dyn Volume| RayBinding::constant_phase(v.bind_ray(&ray, false, false).as_ref(), v);
+        assert_eq!(phase_of(iso.as_ref()), Some(iso.phase_at(DVec3::new(0.3, 0.2, 0.5), 0.0, -0.3)));
+        assert_eq!((phase_of(hg.as_ref()), phase_of(composite.as_ref())), (None, None));
+        assert_eq!(RayBinding::constant_phase(None, iso.as_ref()), None);
+        let light = |i: usize| {
+            Arc::new(Light {
+                kind: "PointLight",
+                position: DVec3::new(3.0 - i as f64, 2.0, -1.0 + i as f64),
+                cone: None,
+                intensity: [1.0, 0.5 + i as f32, 0.25],
+                falloff: true,
+                direction: None,
+                occluder: Arc::new(NullOccluder),
+            })
+        };
+        let lights: Vec<Arc<Light>> = (0..3).map(light).collect();
+        let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
+        let plain = Plain(iso.clone());
+        let (a, b) = (
+            rm.integrate(&ray, iso.as_ref(), &lights, &mut Scratch::default()),
+            rm.integrate(&ray, &plain, &lights, &mut Scratch::default()),
+        );
+        assert!(a.luminance[0] > 0.0);
+        assert_eq!(a.luminance.map(f32::to_bits), b.luminance.map(f32::to_bits));
     }
 
     fn in_scatter_adds_every_light_in_order_in(v: &dyn Volume) {
