@@ -101,14 +101,11 @@ impl CandidateGrid {
     #[inline]
     fn cell_of(&self, ws_p: DVec3) -> [usize; 3] {
         let c = (ws_p - self.min) * self.scale;
-        [0, 1, 2].map(|a| {
-            let v = c[a].floor();
-            if v >= 0.0 {
-                (v as usize).min(self.dims[a] - 1)
-            } else {
-                0
-            }
-        })
+        // ⌊v⌋ clamped to the grid, without libm's floor: for v ≥ 0 (−0 included) the
+        // truncation is the floor; below 0 (where ⌊v⌋ < 0) and NaN give cell 0. Written
+        // per axis: an array `map` here was not always inlined.
+        let axis = |v: f64, n: usize| if v >= 0.0 { (v as usize).min(n - 1) } else { 0 };
+        [axis(c.x, self.dims[0]), axis(c.y, self.dims[1]), axis(c.z, self.dims[2])]
     }
 
     #[inline]
@@ -374,6 +371,59 @@ mod tests {
     use crate::geo::inline::polygons_from;
     use pvr_engine::events::NullSink;
     use pvr_engine::Globals;
+
+    /// `cell_of` is ⌊(p − min)·scale⌋ clamped to the grid, as with libm's floor, for
+    /// points inside, on the edges, just outside, far outside, at ±0 and NaN.
+    #[test]
+    fn cells_are_the_clamped_floor() {
+        let g = CandidateGrid {
+            min: DVec3::new(-1.0, 0.0, 2.0),
+            scale: DVec3::new(4.0, 0.5, 16.0),
+            dims: [8, 3, 32],
+            offsets: vec![],
+            segments: vec![],
+        };
+        let old = |p: DVec3| {
+            let c = (p - g.min) * g.scale;
+            [0, 1, 2].map(|a| {
+                let v = c[a].floor();
+                if v >= 0.0 {
+                    (v as usize).min(g.dims[a] - 1)
+                } else {
+                    0
+                }
+            })
+        };
+        let mut rng = crate::util::rand::Rand48::new(6);
+        let specials = [
+            -1.0,
+            -1.0f64.next_down(),
+            -0.99,
+            0.0,
+            -0.0,
+            1.0,
+            2.0,
+            3.999,
+            4.0,
+            1e300,
+            -1e300,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for x in specials {
+            for y in specials {
+                for z in specials {
+                    let p = DVec3::new(x, y, z);
+                    assert_eq!(g.cell_of(p), old(p), "{p}");
+                }
+            }
+        }
+        for _ in 0..20_000 {
+            let p = DVec3::new(rng.nextf_range(-2.0, 2.0), rng.nextf_range(-1.0, 8.0), rng.nextf_range(1.0, 5.0));
+            assert_eq!(g.cell_of(p), old(p), "{p}");
+        }
+    }
 
     #[test]
     fn constant_radius_line_has_the_expected_density_at_a_known_distance() {
