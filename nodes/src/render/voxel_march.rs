@@ -213,12 +213,28 @@ impl UniformRaymarcher {
         deep: &mut DeepCurves,
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
+        // A copy each: the loop without holdouts tests for none at each step.
+        if holdout {
+            self.march_constant_in::<true>(ray, steps, sampler, deep, lum)
+        } else {
+            self.march_constant_in::<false>(ray, steps, sampler, deep, lum)
+        }
+    }
+
+    fn march_constant_in<const HOLDOUT: bool>(
+        &self,
+        ray: &RayState,
+        steps: (&[Interval], &[(f64, f64)]),
+        sampler: &RaySampler,
+        deep: &mut DeepCurves,
+        lum: [f32; 3],
+    ) -> Option<[f32; 3]> {
         let mut memo = ExpMemo::default();
         let extinction_at = |t| {
             let [sa, _, ss] = sampler.sample(t);
             let se = extinction(sa, ss);
             // A shadow ray's holdout is extinction too (PVR updateTransmittance).
-            match holdout.then(|| sampler.holdout(t)).flatten() {
+            match HOLDOUT.then(|| sampler.holdout(t)).flatten() {
                 Some(h) => [se[0] + h[0], se[1] + h[1], se[2] + h[2]],
                 None => se,
             }
