@@ -121,20 +121,19 @@ impl Drop for CompositeRay<'_> {
 }
 
 impl CompositeRay<'_> {
+    /// The children whose (padded) span holds ray distance `t`, in child order, with
+    /// their indices: the others are 0 there.
+    #[inline]
+    fn children_at(&self, t: f64) -> impl Iterator<Item = (usize, &ConstantRay)> {
+        self.children.iter().filter(move |(_, _, t0, t1)| t >= *t0 && t <= *t1).map(|(i, c, _, _)| (*i, c))
+    }
+
     /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
     #[inline]
     pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
         let mut out = [[0.0f32; 3]; 3];
-        for (_, c, t0, t1) in &self.children {
-            if t < *t0 || t > *t1 {
-                continue;
-            }
-            let v = c.sample(t);
-            for a in 0..3 {
-                for k in 0..3 {
-                    out[a][k] += v[a][k];
-                }
-            }
+        for (_, c) in self.children_at(t) {
+            add_physical(&mut out, &c.sample(t));
         }
         out
     }
@@ -143,17 +142,21 @@ impl CompositeRay<'_> {
     /// `sample(Attr::Holdout, ..)` makes; a child without one adds 0).
     #[inline]
     pub fn holdout(&self, t: f64) -> [f32; 3] {
-        let mut out = [0.0f32; 3];
-        for (_, c, t0, t1) in &self.children {
-            if t < *t0 || t > *t1 {
-                continue;
-            }
-            let v = c.holdout(t);
+        self.sample_with_holdout(t).1
+    }
+
+    /// `sample` and `holdout` at `t`, the same sums, with one test of each child's cube.
+    #[inline]
+    pub fn sample_with_holdout(&self, t: f64) -> ([[f32; 3]; 3], [f32; 3]) {
+        let (mut physical, mut holdout) = ([[0.0f32; 3]; 3], [0.0f32; 3]);
+        for (_, c) in self.children_at(t) {
+            let (v, h) = c.sample_with_holdout(t);
+            add_physical(&mut physical, &v);
             for k in 0..3 {
-                out[k] += v[k];
+                holdout[k] += h[k];
             }
         }
-        out
+        (physical, holdout)
     }
 
     /// `phase_at_each` at ray distance `t` (`ws_p` = `ray.at(t)`): the children's phase
@@ -161,12 +164,19 @@ impl CompositeRay<'_> {
     pub fn phase_at_each(&self, t: f64, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
         let v = self.composite;
         let weights = || {
-            self.children
-                .iter()
-                .filter(move |(i, _, t0, t1)| t >= *t0 && t <= *t1 && v.has[*i][2])
-                .map(move |(i, c, _, _)| (&v.children[*i], max3(c.sample(t)[2])))
+            self.children_at(t).filter(|(i, _)| v.has[*i][2]).map(move |(i, c)| (&v.children[i], max3(c.sample(t)[2])))
         };
         v.weighted_phases(weights, ws_p, time, cos_theta, out);
+    }
+}
+
+/// Adds a child's values to the sums, attribute by attribute and channel by channel.
+#[inline(always)]
+fn add_physical(out: &mut [[f32; 3]], v: &[[f32; 3]]) {
+    for (o, v) in out.iter_mut().zip(v) {
+        for k in 0..3 {
+            o[k] += v[k];
+        }
     }
 }
 

@@ -29,6 +29,8 @@ pub struct ConstantVolume {
     ls_to_ws: Vec<DMat4>,
     attrs: Vec<(Attr, [f32; 3])>,
     physical: [Option<[f32; 3]>; 3],
+    /// The holdout value (0 without one), found once for every ray's binding.
+    holdout: [f32; 3],
     max_attr: f32,
     phase: Phase,
     /// A still volume's world bounds, padded past rounding: points outside are outside
@@ -91,6 +93,7 @@ impl ConstantVolume {
             cull: (ls_to_ws.len() == 1).then(|| padded_bounds(&ls_to_ws[0])).flatten(),
             ls_to_ws,
             physical: physical_attrs(&attrs),
+            holdout: attrs.iter().find(|(a, _)| *a == Attr::Holdout).map_or([0.0; 3], |(_, v)| *v),
             attrs,
             max_attr,
             phase: p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic),
@@ -149,10 +152,16 @@ impl ConstantRay {
     /// The holdout at ray distance `t` (`sample(Attr::Holdout, ..)`).
     #[inline]
     pub fn holdout(&self, t: f64) -> [f32; 3] {
+        self.sample_with_holdout(t).1
+    }
+
+    /// `sample` and `holdout` at `t`, from one test of the cube.
+    #[inline]
+    pub fn sample_with_holdout(&self, t: f64) -> ([[f32; 3]; 3], [f32; 3]) {
         if in_unit_cube(self.ls_o + self.ls_d * t) {
-            self.holdout
+            (self.values, self.holdout)
         } else {
-            [0.0; 3]
+            ([[0.0; 3]; 3], [0.0; 3])
         }
     }
 }
@@ -194,8 +203,7 @@ impl Volume for ConstantVolume {
         let m = self.world_to_local(ray.time);
         let values = wanted_attrs(&self.physical, absorption, emission).map(|v| v.unwrap_or([0.0; 3]));
         let (ls_o, ls_d) = (m.transform_point3(ray.origin), m.transform_vector3(ray.dir));
-        let holdout = self.attrs.iter().find(|(a, _)| *a == Attr::Holdout).map_or([0.0; 3], |(_, v)| *v);
-        Some(RaySampler::Constant(ConstantRay { ls_o, ls_d, values, holdout }))
+        Some(RaySampler::Constant(ConstantRay { ls_o, ls_d, values, holdout: self.holdout }))
     }
 
     fn has(&self, attr: Attr) -> bool {

@@ -193,6 +193,17 @@ impl RaySampler<'_> {
         }
     }
 
+    /// `sample` and `holdout` at `t` together (one test of each cube), where the bound
+    /// sampler has holdouts.
+    #[inline]
+    pub fn sample_with_holdout(&self, t: f64) -> Option<([[f32; 3]; 3], [f32; 3])> {
+        match self {
+            RaySampler::Voxels(_) => None,
+            RaySampler::Constant(c) => Some(c.sample_with_holdout(t)),
+            RaySampler::Composite(c) => Some(c.sample_with_holdout(t)),
+        }
+    }
+
     /// `volume.phase_at_each` at ray distance `t` (`ws_p` = `ray.at(t)`), `volume` being
     /// the one bound.
     #[inline]

@@ -231,12 +231,16 @@ impl UniformRaymarcher {
     ) -> Option<[f32; 3]> {
         let mut memo = ExpMemo::default();
         let extinction_at = |t| {
-            let [sa, _, ss] = sampler.sample(t);
-            let se = extinction(sa, ss);
             // A shadow ray's holdout is extinction too (PVR updateTransmittance).
-            match HOLDOUT.then(|| sampler.holdout(t)).flatten() {
-                Some(h) => [se[0] + h[0], se[1] + h[1], se[2] + h[2]],
-                None => se,
+            match HOLDOUT.then(|| sampler.sample_with_holdout(t)).flatten() {
+                Some(([sa, _, ss], h)) => {
+                    let se = extinction(sa, ss);
+                    [se[0] + h[0], se[1] + h[1], se[2] + h[2]]
+                }
+                None => {
+                    let [sa, _, ss] = sampler.sample(t);
+                    extinction(sa, ss)
+                }
             }
         };
         self.march_extinction(ray, steps, deep, lum, extinction_at, |s, dt| memo.exp_neg(s, dt))
