@@ -138,14 +138,9 @@ impl CompositeRay<'_> {
         out
     }
 
-    /// The children's holdouts summed at ray distance `t`, in child order (the sum
-    /// `sample(Attr::Holdout, ..)` makes; a child without one adds 0).
-    #[inline]
-    pub fn holdout(&self, t: f64) -> [f32; 3] {
-        self.sample_with_holdout(t).1
-    }
-
-    /// `sample` and `holdout` at `t`, the same sums, with one test of each child's cube.
+    /// `sample` and the children's holdouts at ray distance `t`, summed in child order
+    /// (the sums `sample` and `sample(Attr::Holdout, ..)` make; a child without a holdout
+    /// adds 0), with one test of each child's cube.
     #[inline]
     pub fn sample_with_holdout(&self, t: f64) -> ([[f32; 3]; 3], [f32; 3]) {
         let (mut physical, mut holdout) = ([[0.0f32; 3]; 3], [0.0f32; 3]);
@@ -587,7 +582,11 @@ mod tests {
                 for i in 0..300 {
                     let t = i as f64 * 0.02;
                     let want = vol.sample(Attr::Holdout, ray.at(t), 0.0);
-                    assert_eq!(bound.holdout(t).map(|h| h.map(f32::to_bits)), Some(want.map(f32::to_bits)), "t {t}");
+                    let got = bound.sample_with_holdout(t).map(|(physical, h)| {
+                        assert_eq!(physical, bound.sample(t), "t {t}");
+                        h.map(f32::to_bits)
+                    });
+                    assert_eq!(got, Some(want.map(f32::to_bits)), "t {t}");
                     held += (want != [0.0; 3]) as usize;
                 }
             }

@@ -149,13 +149,8 @@ impl ConstantRay {
         }
     }
 
-    /// The holdout at ray distance `t` (`sample(Attr::Holdout, ..)`).
-    #[inline]
-    pub fn holdout(&self, t: f64) -> [f32; 3] {
-        self.sample_with_holdout(t).1
-    }
-
-    /// `sample` and `holdout` at `t`, from one test of the cube.
+    /// `sample` and the holdout (`sample(Attr::Holdout, ..)`) at `t`, from one test of
+    /// the cube.
     #[inline]
     pub fn sample_with_holdout(&self, t: f64) -> ([[f32; 3]; 3], [f32; 3]) {
         if in_unit_cube(self.ls_o + self.ls_d * t) {

@@ -296,8 +296,9 @@ impl BoundSampler {
         }
     }
 
-    /// `sample_into` at ray distance `t`, through what was bound to the ray.
-    #[inline]
+    /// `sample_into` at ray distance `t`, through what was bound to the ray. Inlined
+    /// into each step of the march (out of line, the call costs a step 50 instructions).
+    #[inline(always)]
     pub fn sample_at<S: LumSink>(
         &self,
         bound: &RayBinding,
@@ -311,6 +312,30 @@ impl BoundSampler {
         match &bound.volume {
             Some(vr) => physical_into(vr.sample(t), at, volume, lights, sink),
             None => self.point_sample(at, volume, lights, sink),
+        }
+    }
+
+    /// `sample_at`, and the holdout there: from the same test of each cube where the
+    /// bound sampler has holdouts, else point by point.
+    #[inline]
+    pub fn sample_held_at<S: LumSink>(
+        &self,
+        bound: &RayBinding,
+        ray: &RayState,
+        t: f64,
+        volume: &dyn Volume,
+        lights: &[Arc<Light>],
+        sink: &mut S,
+    ) -> ([f32; 3], [f32; 3]) {
+        match bound.volume.as_ref().and_then(|vr| vr.sample_with_holdout(t)) {
+            Some((physical, hold)) => {
+                let at = At { ray, t, ws_p: ray.at(t), bound: Some(bound) };
+                (physical_into(physical, at, volume, lights, sink), hold)
+            }
+            None => {
+                let hold = volume.sample(Attr::Holdout, ray.at(t), ray.time);
+                (self.sample_at(bound, ray, t, volume, lights, sink), hold)
+            }
         }
     }
 }
@@ -712,15 +737,11 @@ impl UniformRaymarcher {
                 }
                 Step::Sample { t_mid, dt, t1 } => (t_mid, dt, t1),
             };
-            // Through the ray's bound sampler where it has holdouts (no transform per
-            // sample), else point by point.
-            let hold = if use_holdout {
-                let bound_hold = bound.volume.as_ref().and_then(|s| s.holdout(t_mid));
-                bound_hold.unwrap_or_else(|| volume.sample(Attr::Holdout, ray.at(t_mid), ray.time))
+            let (mut se, hold) = if use_holdout {
+                sampler.sample_held_at(&bound, ray, t_mid, volume, lights, sink)
             } else {
-                [0.0; 3]
+                (sampler.sample_at(&bound, ray, t_mid, volume, lights, sink), [0.0; 3])
             };
-            let mut se = sampler.sample_at(&bound, ray, t_mid, volume, lights, sink);
             // PVR updateTransmittance.
             let mut e_h = [1.0f32; 3];
             if !primary {

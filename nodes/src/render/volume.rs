@@ -182,19 +182,9 @@ impl RaySampler<'_> {
         }
     }
 
-    /// The holdout at ray distance `t`, where the bound sampler has it (constant cubes and
-    /// their composites): None for voxels, which are sampled point by point.
-    #[inline]
-    pub fn holdout(&self, t: f64) -> Option<[f32; 3]> {
-        match self {
-            RaySampler::Voxels(_) => None,
-            RaySampler::Constant(c) => Some(c.holdout(t)),
-            RaySampler::Composite(c) => Some(c.holdout(t)),
-        }
-    }
-
-    /// `sample` and `holdout` at `t` together (one test of each cube), where the bound
-    /// sampler has holdouts.
+    /// `sample` and the holdout at ray distance `t` together (one test of each cube),
+    /// where the bound sampler has holdouts (constant cubes and their composites): None
+    /// for voxels, whose holdouts are sampled point by point.
     #[inline]
     pub fn sample_with_holdout(&self, t: f64) -> Option<([[f32; 3]; 3], [f32; 3])> {
         match self {
