@@ -2,6 +2,8 @@
 //! linear interpolation with constant extrapolation, and the fixed-sample resampling of
 //! `DeepImage::makeFixedSample` (PVR 15.6).
 
+use glam::Vec4;
+
 use super::math::{avg3, lerp32, lerpfactor32};
 
 pub type Color = [f32; 3];
@@ -14,6 +16,40 @@ pub struct ColorCurve {
 #[inline]
 fn lerp_color(a: Color, b: Color, t: f32) -> Color {
     [lerp32(a[0], b[0], t), lerp32(a[1], b[1], t), lerp32(a[2], b[2], t)]
+}
+
+/// The lerp from sample i − 1 to sample i of a curve (`ColorCurve::add_to`), a sample
+/// being one vector (t, r, g, b), with what `lerpfactor32` finds per segment found once.
+struct Segment {
+    t0: f32,
+    d: f32,
+    /// `lerpfactor32`'s guard: |d| > 1, or |t − t0| below this.
+    always: bool,
+    limit: f32,
+    v0: Vec4,
+    v1: Vec4,
+}
+
+/// A sample as one vector (t, r, g, b).
+#[inline(always)]
+fn vec4((t, [r, g, b]): (f32, Color)) -> Vec4 {
+    Vec4::new(t, r, g, b)
+}
+
+impl Segment {
+    #[inline]
+    fn new(a: (f32, Color), b: (f32, Color)) -> Segment {
+        let d = b.0 - a.0;
+        Segment { t0: a.0, d, always: d.abs() > 1.0, limit: f32::MAX * d.abs(), v0: vec4(a), v1: vec4(b) }
+    }
+
+    /// `lerp32` per lane at `lerpfactor32(t, t0, t1)`, the same operations.
+    #[inline(always)]
+    fn value(&self, t: f32) -> Vec4 {
+        let n = t - self.t0;
+        let f = if self.always || n.abs() < self.limit { n / self.d } else { 0.0 };
+        self.v0 * (1.0 - f) + self.v1 * f
+    }
 }
 
 impl ColorCurve {
@@ -82,35 +118,24 @@ impl ColorCurve {
             0 => ColorCurve::default(),
             1 => curves[0].clone(),
             n => {
-                let mut ts: Vec<f32> = curves.iter().flat_map(|c| c.samples.iter().map(|s| s.0)).collect();
-                ts.sort_by(f32::total_cmp);
-                ts.dedup();
+                let ts = union_of_positions(curves);
                 // Curve by curve, each adding its value at every t to that t's sum: per t
                 // the same additions in the same order (curve 0 first) as summing across
-                // the curves, and a curve's values between two of its samples are one
-                // loop the compiler vectorises. Grey curves (the usual white scattering)
-                // sum one channel, the same operations as each of three.
+                // the curves. Grey curves (the usual white scattering) take channel 0's
+                // sum for all three, as summing one channel would.
+                let mut acc = vec![Vec4::ZERO; ts.len()];
+                for c in curves {
+                    c.add_to(&ts, &mut acc);
+                }
                 let nf = n as f32;
-                let samples: Vec<(f32, Color)> = if curves.iter().all(ColorCurve::is_grey) {
-                    let [acc] = Self::sum_over(curves, &ts, [0]);
-                    ts.iter().zip(acc).map(|(&t, a)| (t, [a / nf; 3])).collect()
+                let mean: fn(Vec4, f32) -> Color = if curves.iter().all(ColorCurve::is_grey) {
+                    |a, nf| [a.y / nf; 3]
                 } else {
-                    let [r, g, b] = Self::sum_over(curves, &ts, [0, 1, 2]);
-                    let rgb = r.into_iter().zip(g).zip(b);
-                    ts.iter().zip(rgb).map(|(&t, ((r, g), b))| (t, [r / nf, g / nf, b / nf])).collect()
+                    |a, nf| [a.y / nf, a.z / nf, a.w / nf]
                 };
-                ColorCurve { samples }
+                ColorCurve { samples: ts.iter().zip(acc).map(|(&t, a)| (t, mean(a, nf))).collect() }
             }
         }
-    }
-
-    /// The sums over `curves` (in order) of their channels `chans` at each position of `ts`.
-    fn sum_over<const C: usize>(curves: &[ColorCurve], ts: &[f32], chans: [usize; C]) -> [Vec<f32>; C] {
-        let mut acc = [(); C].map(|_| vec![0.0f32; ts.len()]);
-        for c in curves {
-            c.add_to(ts, chans, &mut acc);
-        }
-        acc
     }
 
     /// Whether every sample has equal channels.
@@ -118,61 +143,39 @@ impl ColorCurve {
         self.samples.iter().all(|(_, v)| v[0] == v[1] && v[1] == v[2])
     }
 
-    /// Adds `interpolate(t)`'s channels `chans` at each of the sorted positions `ts` to
-    /// `acc`. One forward sweep: a cursor (the first sample past t) only moves on, and
-    /// each stretch of t it stays on is interpolated in one loop.
-    fn add_to<const C: usize>(&self, ts: &[f32], chans: [usize; C], acc: &mut [Vec<f32>; C]) {
+    /// Adds `interpolate(t)` at each of the sorted positions `ts` to `acc` (lanes y, z,
+    /// w; x is scratch). One forward sweep: a cursor (the first sample past t) only
+    /// moves on, and each stretch of t it stays on is one loop, a lerp being one vector
+    /// operation per t.
+    fn add_to(&self, ts: &[f32], acc: &mut [Vec4]) {
         let s = &self.samples;
         let (mut cursor, mut u) = (0, 0);
         while u < ts.len() {
             while cursor < s.len() && s[cursor].0 <= ts[u] {
                 cursor += 1;
             }
-            // The t's that would not move the cursor on.
-            let end = match s.get(cursor) {
-                Some(&(next, _)) => u + ts[u..].iter().position(|&t| next <= t).unwrap_or(ts.len() - u),
-                None => ts.len(),
-            };
-            match cursor {
-                i if i == 0 || i == s.len() => {
-                    // Constant beyond the ends; an empty curve reads 0, added like any value
-                    // (so −0 sums become +0).
-                    let v = s.get(i.saturating_sub(1)).map_or([0.0; 3], |x| x.1);
-                    for (a, &k) in acc.iter_mut().zip(&chans) {
-                        a[u..end].iter_mut().for_each(|x| *x += v[k]);
-                    }
-                }
-                i => Self::add_lerps(s[i - 1], s[i], &ts[u..end], chans, acc, u),
+            // The t's that would not move the cursor on: to the end past the last sample.
+            let next = s.get(cursor).map_or(f32::NAN, |x| x.0);
+            // `!(next <= t)`: NaN compares unordered, so a NaN sample stops the cursor.
+            let stays = |t: f32| next.partial_cmp(&t).is_none_or(|o| o.is_gt());
+            let stretch = ts[u..].iter().zip(&mut acc[u..]).take_while(|(&t, _)| stays(t));
+            let before = u;
+            if cursor == 0 || cursor == s.len() {
+                // Constant beyond the ends; an empty curve reads 0, added like any value
+                // (so −0 sums become +0).
+                let c = s.get(cursor.saturating_sub(1)).map_or(Vec4::ZERO, |&x| vec4(x));
+                stretch.for_each(|(_, a)| {
+                    *a += c;
+                    u += 1;
+                });
+            } else {
+                let seg = Segment::new(s[cursor - 1], s[cursor]);
+                stretch.for_each(|(&t, a)| {
+                    *a += seg.value(t);
+                    u += 1;
+                });
             }
-            u = end;
-        }
-    }
-
-    /// Adds the lerp between samples (t0, v0) and (t1, v1) at each of `ts` to each
-    /// `acc[..][at..]`: the factor is found once per t for all channels, in chunks on the
-    /// stack.
-    #[inline]
-    fn add_lerps<const C: usize>(
-        (t0, v0): (f32, Color),
-        (t1, v1): (f32, Color),
-        ts: &[f32],
-        chans: [usize; C],
-        acc: &mut [Vec<f32>; C],
-        at: usize,
-    ) {
-        const CHUNK: usize = 64;
-        let mut fs = [0.0f32; CHUNK];
-        for (c, tc) in ts.chunks(CHUNK).enumerate() {
-            let fs = &mut fs[..tc.len()];
-            for (f, &t) in fs.iter_mut().zip(tc) {
-                *f = lerpfactor32(t, t0, t1);
-            }
-            let start = at + c * CHUNK;
-            for (a, &k) in acc.iter_mut().zip(&chans) {
-                for (x, &f) in a[start..start + tc.len()].iter_mut().zip(fs.iter()) {
-                    *x += lerp32(v0[k], v1[k], f);
-                }
-            }
+            debug_assert!(u > before || u == ts.len());
         }
     }
 
@@ -218,9 +221,125 @@ impl ColorCurve {
     }
 }
 
+/// Every curve's sample positions, sorted by `f32::total_cmp` and deduplicated by `==`.
+/// Each curve's positions are already sorted (almost always: ±0 compare equal), so they
+/// are merged, not sorted: as integers that order as `total_cmp` does (the usual bit
+/// trick), in a merge sort's passes over whole curves. Positions equal under
+/// `total_cmp` have the same bits, so any sort gives the same list.
+fn union_of_positions(curves: &[ColorCurve]) -> Vec<f32> {
+    // Negative floats: all bits but the sign flipped, so that larger magnitudes order
+    // lower; then the sign flipped, so that they sort below the positive ones.
+    let key = |t: f32| {
+        let b = t.to_bits();
+        (b ^ ((((b as i32) >> 31) as u32) >> 1)) ^ 0x8000_0000
+    };
+    let unkey = |k: u32| {
+        let b = k ^ 0x8000_0000;
+        f32::from_bits(b ^ ((((b as i32) >> 31) as u32) >> 1))
+    };
+    let mut keys = Vec::with_capacity(curves.iter().map(|c| c.samples.len()).sum());
+    let mut runs = vec![0];
+    for c in curves {
+        let start = keys.len();
+        keys.extend(c.samples.iter().map(|s| key(s.0)));
+        if !keys[start..].is_sorted() {
+            keys[start..].sort_unstable();
+        }
+        runs.push(keys.len());
+    }
+    let mut ts: Vec<f32> = merge_runs(keys, runs).into_iter().map(unkey).collect();
+    ts.dedup();
+    ts
+}
+
+/// Merges the sorted runs `keys[runs[i]..runs[i + 1]]` into one sorted list, two by two.
+fn merge_runs(mut keys: Vec<u32>, mut runs: Vec<usize>) -> Vec<u32> {
+    let mut out = vec![0u32; keys.len()];
+    while runs.len() > 2 {
+        for pair in runs.windows(3).step_by(2) {
+            let (a, b) = keys[pair[0]..pair[2]].split_at(pair[1] - pair[0]);
+            merge_two(a, b, &mut out[pair[0]..pair[2]]);
+        }
+        // An odd run out moves over as it is.
+        let odd_out = runs.len().is_multiple_of(2);
+        if odd_out {
+            let (a, b) = (runs[runs.len() - 2], runs[runs.len() - 1]);
+            out[a..b].copy_from_slice(&keys[a..b]);
+        }
+        std::mem::swap(&mut keys, &mut out);
+        runs = runs.iter().copied().step_by(2).chain(odd_out.then(|| runs[runs.len() - 1])).collect();
+    }
+    keys
+}
+
+/// The sorted `a` and `b` merged into `out` (as long as both).
+#[inline]
+fn merge_two(a: &[u32], b: &[u32], out: &mut [u32]) {
+    let (mut i, mut j) = (0, 0);
+    for o in out.iter_mut() {
+        // Past either end, the other run's rest.
+        let take_a = j == b.len() || (i < a.len() && a[i] <= b[j]);
+        if take_a {
+            *o = a[i];
+            i += 1;
+        } else {
+            *o = b[j];
+            j += 1;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The merge gives `sort_by(total_cmp)` then `dedup`'s list, bit for bit: for 1 to 17
+    /// curves built by `add` (sorted, ±0 in either order), with repeats, and with a curve
+    /// of ±0, NaNs of both signs, ±∞ and subnormals out of order.
+    #[test]
+    fn positions_union_as_the_total_order_sort() {
+        let specials = [
+            0.0f32,
+            -0.0,
+            f32::NAN,
+            -f32::NAN,
+            f32::from_bits(0x7fc0_0001),
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            1e-45,
+            -1e-45,
+            f32::MIN_POSITIVE,
+            f32::MAX,
+            f32::MIN,
+            1.0,
+            -1.0,
+        ];
+        let mut rng = crate::util::rand::Rand48::new(3);
+        for n in 1..=17 {
+            let mut curves: Vec<ColorCurve> = (0..n)
+                .map(|_| {
+                    let mut c = ColorCurve::default();
+                    for _ in 0..(rng.nextf() * 90.0) as usize {
+                        let t = (rng.nextf_range(-4.0, 4.0) * 8.0).round() as f32 / 32.0;
+                        c.add(if rng.nextf() < 0.1 { -t } else { t }, [0.0; 3]);
+                    }
+                    c
+                })
+                .collect();
+            if n % 3 == 0 {
+                let odd = specials.iter().chain(&specials).map(|&t| (t, [0.0; 3]));
+                curves.insert(n / 2, ColorCurve { samples: odd.collect() });
+            }
+            let mut want: Vec<f32> = curves.iter().flat_map(|c| c.samples.iter().map(|s| s.0)).collect();
+            want.sort_by(f32::total_cmp);
+            want.dedup();
+            let got = union_of_positions(&curves);
+            let bits = |v: &[f32]| v.iter().map(|t| t.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "{n} curves");
+            // Repeats went (65 positions and -0; the NaNs, never equal, kept).
+            assert!(got.len() < 66 + 2 * specials.len(), "{}", got.len());
+        }
+    }
 
     /// Grey curves (summed in one channel) and coloured ones, with repeated positions
     /// and an empty curve among them.
