@@ -151,6 +151,11 @@ impl Mapping {
         }
     }
 
+    /// Whether the buffer moves over the shutter (a frustum buffer of a moving camera).
+    pub fn moves(&self) -> bool {
+        matches!(self.kind, Kind::Frustum { moving: true, .. })
+    }
+
     /// World → local at a shutter time (frustum buffers move with their camera).
     #[inline]
     pub fn world_to_local_at(&self, ws: DVec3, time: f64) -> DVec3 {

@@ -232,6 +232,10 @@ impl Volume for CompositeVolume {
         self.children.iter().any(|c| c.has(attr))
     }
 
+    fn still(&self) -> bool {
+        self.children.iter().all(|c| c.still())
+    }
+
     /// Each child's intervals, in child order. A child whose `zero_outside` box the ray
     /// misses has none, so it is not asked: the boxes are tested with the ray's inverse
     /// direction found once, where each child would transform the ray first.
@@ -367,6 +371,11 @@ impl Volume for FractalCloud {
 
     fn has(&self, attr: Attr) -> bool {
         attr == Attr::Scattering
+    }
+
+    /// The cloud has no time.
+    fn still(&self) -> bool {
+        true
     }
 
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
@@ -616,6 +625,21 @@ mod tests {
         let p = phases(&mixed);
         assert!(!mixed.phase_ignores_angle() && p[0] != p[2], "{p:?}");
         assert!(!CompositeVolume::new(vec![Arc::new(Plain(mixed.children[1].clone()))]).phase_ignores_angle());
+    }
+
+    /// A composite is still when every child is.
+    #[test]
+    fn a_composite_is_still_when_every_child_is() {
+        let moving: Arc<dyn Volume> = Arc::new(ConstantVolume::new(&params(
+            &ConstantVolumeNode.decl(),
+            json!({"transform": {"curve": [[0, {"scale": 1.0}], [1, {"translate": [1, 0, 0]}]]}}),
+        )));
+        let still = cube(0.0, json!({"scattering": 1.0}));
+        assert!(still.still() && !moving.still());
+        assert!(CompositeVolume::new(vec![still.clone(), still.clone()]).still());
+        assert!(!CompositeVolume::new(vec![still, moving]).still());
+        // Unknown (the default) is not still.
+        assert!(!Plain(cube(0.0, json!({"scattering": 1.0}))).still());
     }
 
     /// PVR 10.8's example: A in front of B, disjoint. Rendering A with B held out plus B

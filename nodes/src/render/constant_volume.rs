@@ -209,6 +209,11 @@ impl Volume for ConstantVolume {
         self.cull
     }
 
+    /// One transform: no curve over the shutter.
+    fn still(&self) -> bool {
+        self.ws_to_ls.len() == 1
+    }
+
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
         let m = self.world_to_local(ray.time);
         let (o, d) = (m.transform_point3(ray.origin), m.transform_vector3(ray.dir));
@@ -335,6 +340,20 @@ mod tests {
             }
         }
         assert!(inside > 100 && outside > 100, "{inside} in, {outside} out");
+        // It moves, so a ray's march depends on its time.
+        assert!(!v.still());
+    }
+
+    /// A cube with one transform is still: what it holds at a point is the same at any
+    /// time.
+    #[test]
+    fn a_cube_without_a_curve_is_still() {
+        let p = crate::testing::params(&ConstantVolumeNode.decl(), json!({"transform": {"translate": [0.5, 0, 0]}}));
+        let v = ConstantVolume::new(&p);
+        assert!(v.still());
+        let ws_p = DVec3::new(0.9, 0.5, 0.5);
+        assert_eq!(v.sample(Attr::Scattering, ws_p, 0.0), [1.0; 3]);
+        assert_eq!(v.sample(Attr::Scattering, ws_p, 0.7), [1.0; 3]);
     }
 
     #[test]

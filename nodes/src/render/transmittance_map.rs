@@ -118,6 +118,10 @@ impl MapSetup {
     /// given shutter times, averaged and made fixed-sample.
     fn pixel(&self, x: usize, y: usize, times: impl Iterator<Item = f64>, scratch: &mut Scratch) -> (ColorCurve, bool) {
         let mut curves = Vec::with_capacity(self.pixel_samples * self.pixel_samples);
+        // Through a still volume, a ray the same as the last one but for its time (a
+        // still light's) marches the same way: its curve is the last one's.
+        let still = self.volume.still();
+        let mut last: Option<([u64; 6], Option<ColorCurve>)> = None;
         for time in times {
             let origin = self.camera.position_at(time);
             let target = self.camera.raster_to_world(DVec3::new(x as f64 + 0.5, y as f64 + 0.5, 1.0), time);
@@ -125,9 +129,19 @@ impl MapSetup {
             ray.depth = 1;
             ray.transmittance_only = true;
             ray.deep_transmittance = true;
-            if let Some(tf) = self.raymarcher.integrate(&ray, self.volume.as_ref(), &[], scratch).deep_t {
-                curves.push(tf);
+            let march =
+                |scratch: &mut Scratch| self.raymarcher.integrate(&ray, self.volume.as_ref(), &[], scratch).deep_t;
+            if !still {
+                curves.extend(march(scratch));
+                continue;
             }
+            let key = bits_of(ray.origin, ray.dir);
+            let curve = match last.take() {
+                Some((k, curve)) if k == key => curve,
+                _ => march(scratch),
+            };
+            curves.extend(curve.clone());
+            last = Some((key, curve));
         }
         // One ray's curve is its own average (taken, not copied).
         let curve = match curves.len() {
@@ -140,6 +154,13 @@ impl MapSetup {
             Err(c) => (c, false),
         }
     }
+}
+
+/// A ray's origin and direction, bit for bit.
+fn bits_of(origin: DVec3, dir: DVec3) -> [u64; 6] {
+    let [a, b, c] = origin.to_array().map(f64::to_bits);
+    let [d, e, f] = dir.to_array().map(f64::to_bits);
+    [a, b, c, d, e, f]
 }
 
 /// The shadow lookup both map occluders make (PVR `TransmittanceMapOccluder::sample`):
@@ -525,6 +546,100 @@ mod tests {
         assert!((t[0] - expect).abs() < 1e-2, "{t:?} vs {expect}");
         let front = occ.sample(DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 10.0), &ray);
         assert!((front[0] - 1.0).abs() < 1e-6);
+    }
+}
+
+#[cfg(test)]
+mod still_tests {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    use super::tests_support::*;
+    use super::*;
+    use crate::render::phase::Phase;
+    use crate::render::volume::{Attr, Interval, RaySampler};
+    use crate::util::bbox::BBox;
+
+    /// A volume as it is, but for what it says of `still`, counting the rays marched.
+    struct Counted {
+        inner: Arc<dyn Volume>,
+        still: bool,
+        marches: AtomicUsize,
+    }
+
+    impl Volume for Counted {
+        fn type_name(&self) -> &'static str {
+            "Counted"
+        }
+        fn sample(&self, attr: Attr, ws_p: DVec3, time: f64) -> [f32; 3] {
+            self.inner.sample(attr, ws_p, time)
+        }
+        fn sample_physical(&self, ws_p: DVec3, time: f64, a: bool, e: bool) -> [[f32; 3]; 3] {
+            self.inner.sample_physical(ws_p, time, a, e)
+        }
+        fn sample_physical_positive(&self, ws_p: DVec3, time: f64, a: bool, e: bool) -> [[f32; 3]; 3] {
+            self.inner.sample_physical_positive(ws_p, time, a, e)
+        }
+        fn bind_ray(&self, ray: &RayState, a: bool, e: bool) -> Option<RaySampler<'_>> {
+            self.inner.bind_ray(ray, a, e)
+        }
+        fn empty_ranges(&self, ray: &RayState, intervals: &[Interval], out: &mut Vec<(f64, f64)>) {
+            self.inner.empty_ranges(ray, intervals, out)
+        }
+        fn still(&self) -> bool {
+            self.still
+        }
+        fn has(&self, attr: Attr) -> bool {
+            self.inner.has(attr)
+        }
+        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+            self.marches.fetch_add(1, Ordering::Relaxed);
+            self.inner.intersect(ray, out)
+        }
+        fn ws_bounds(&self) -> BBox {
+            self.inner.ws_bounds()
+        }
+        fn phase(&self) -> &Phase {
+            self.inner.phase()
+        }
+        fn info(&self) -> Vec<String> {
+            vec![]
+        }
+    }
+
+    /// Through a still volume, a pixel's 16 rays at 16 times (a still light's, all the
+    /// same ray) are marched once, and the pixel has the bits it has when all 16 are.
+    #[test]
+    fn a_still_volume_marches_a_pixel_once_for_all_its_times() {
+        let cam = Camera::new(
+            Projection::Spherical,
+            Curve::constant(DVec3::new(0.5, 0.8, 2.5)),
+            Curve::constant(DQuat::IDENTITY),
+            [48, 32],
+            2,
+        );
+        let setup = |still: bool| {
+            let mut s = slab(cam.clone());
+            let counted = Arc::new(Counted { inner: s.volume, still, marches: AtomicUsize::new(0) });
+            s.volume = counted.clone();
+            s.pixel_samples = 4;
+            (s, counted)
+        };
+        let ((once, once_count), (each, each_count)) = (setup(true), setup(false));
+        let mut scratch = Scratch::default();
+        let times = || (0..16).map(|i| (i as f64 + 0.5) / 16.0);
+        let mut hit = 0;
+        for i in 0..32 * 48 {
+            let (x, y) = (i % 48, i / 48);
+            let (a, a_ok) = once.pixel(x, y, times(), &mut scratch);
+            let (b, b_ok) = each.pixel(x, y, times(), &mut scratch);
+            let bits =
+                |c: &ColorCurve| c.samples.iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect::<Vec<_>>();
+            assert_eq!((bits(&a), a_ok), (bits(&b), b_ok), "pixel ({x}, {y})");
+            hit += usize::from(a.samples.iter().any(|s| s.1[0] < 1.0));
+        }
+        let marches = |c: &Counted| c.marches.load(Ordering::Relaxed);
+        assert!(hit > 30, "{hit} pixels see the slab");
+        assert_eq!((marches(&once_count), marches(&each_count)), (32 * 48, 16 * 32 * 48));
     }
 }
 

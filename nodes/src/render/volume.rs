@@ -136,6 +136,11 @@ pub trait Volume: Send + Sync {
     fn zero_outside(&self) -> Option<BBox> {
         None
     }
+    /// Whether every attribute is the same at every time (nothing moves): a ray's march
+    /// through the volume then does not depend on the ray's time. `false`: unknown.
+    fn still(&self) -> bool {
+        false
+    }
     /// Whether the volume has this attribute at all (lets samplers skip work).
     fn has(&self, attr: Attr) -> bool;
     /// Appends the intervals where the ray overlaps the volume.

@@ -148,6 +148,11 @@ impl Volume for VoxelVolume {
         self.scale(attr).is_some()
     }
 
+    /// The buffer moves only where its frustum's camera does.
+    fn still(&self) -> bool {
+        !self.buffer.mapping.moves()
+    }
+
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
         let Some(iv) = voxel_intersect::intersect(&self.buffer, ray) else { return };
         match (self.eso, self.buffer.blocks()) {
