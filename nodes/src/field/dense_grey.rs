@@ -5,7 +5,7 @@
 
 use glam::DVec3;
 
-use super::interp::{in_bounds_res, linear_dense_grey, Trilinear};
+use super::interp::{in_bounds_res, inner_hi, linear_dense_grey, Trilinear};
 use crate::util::expf::{expf_fma, has_avx2_fma};
 
 #[cfg(test)]
@@ -68,7 +68,7 @@ impl<'a> DenseGrey<'a> {
             res,
             sy: res[0],
             sz: res[0] * res[1],
-            inner_hi: res.map(|n| n as i64 as f64 - 1.0),
+            inner_hi: inner_hi(res),
             lanes: fits && has_avx2_fma() && !lanes_off(),
         }
     }
@@ -82,16 +82,8 @@ impl<'a> DenseGrey<'a> {
     /// per axis; note that PVR's in-bounds range ends at res − 1); None elsewhere.
     #[inline(always)]
     pub fn inner_at(&self, vs: DVec3) -> Option<f32> {
-        let p = vs - DVec3::splat(0.5);
-        let h = self.inner_hi;
-        if !(p.x >= 0.0 && p.y >= 0.0 && p.z >= 0.0 && p.x < h[0] && p.y < h[1] && p.z < h[2]) {
-            return None;
-        }
-        // 0 ≤ p < res − 1: the truncation is the floor, and fits.
-        let c1 = [p.x as i64, p.y as i64, p.z as i64];
-        let f1 = [(c1[0] + 1) as f64 - p.x, (c1[1] + 1) as f64 - p.y, (c1[2] + 1) as f64 - p.z];
-        let f1 = [f1[0] as f32, f1[1] as f32, f1[2] as f32];
-        let w = Trilinear { c1, f1, f2: [1.0 - f1[0], 1.0 - f1[1], 1.0 - f1[2]] };
+        let w = Trilinear::inner_at(vs, self.inner_hi)?;
+        let c1 = w.c1;
         let (sy, sz) = (self.sy, self.sz);
         let base = c1[0] as usize + sy * c1[1] as usize + sz * c1[2] as usize;
         // One bounds check for the eight corners.

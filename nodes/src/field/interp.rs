@@ -96,11 +96,10 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
 /// in one buffer resolves its storage once).
 #[inline(always)]
 pub fn linear_dense(d: &[V3f], r: [usize; 3], vs: DVec3) -> V3f {
-    let w = Trilinear::at(vs);
+    let Some(w) = Trilinear::inner_at(vs, inner_hi(r)) else {
+        return Trilinear::at(vs).clamped(r, |i, j, k| d[i + r[0] * (j + r[1] * k)]);
+    };
     let lo = w.c1;
-    if !w.inner(r) {
-        return w.clamped(r, |i, j, k| d[i + r[0] * (j + r[1] * k)]);
-    }
     // All eight corners inside: no clamping, one base index and fixed strides.
     let (sy, sz) = (r[0], r[0] * r[1]);
     w.strided(d, lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize, sy, sz)
@@ -110,11 +109,10 @@ pub fn linear_dense(d: &[V3f], r: [usize; 3], vs: DVec3) -> V3f {
 /// value of every channel.
 #[inline(always)]
 pub fn linear_dense_grey(g: &[f32], r: [usize; 3], vs: DVec3) -> f32 {
-    let w = Trilinear::at(vs);
+    let Some(w) = Trilinear::inner_at(vs, inner_hi(r)) else {
+        return Trilinear::at(vs).clamped(r, |i, j, k| [g[i + r[0] * (j + r[1] * k)]; 3])[0];
+    };
     let lo = w.c1;
-    if !w.inner(r) {
-        return w.clamped(r, |i, j, k| [g[i + r[0] * (j + r[1] * k)]; 3])[0];
-    }
     let (sy, sz) = (r[0], r[0] * r[1]);
     w.strided_grey(g, lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize, sy, sz)
 }
@@ -122,12 +120,14 @@ pub fn linear_dense_grey(g: &[f32], r: [usize; 3], vs: DVec3) -> f32 {
 /// `linear` over sparse blocks `b` of resolution `r`.
 #[inline(always)]
 pub fn linear_sparse(b: &Blocks, r: [usize; 3], vs: DVec3) -> V3f {
-    let w = Trilinear::at(vs);
+    let Some(w) = Trilinear::inner_at(vs, inner_hi(r)) else {
+        return Trilinear::at(vs).clamped(r, |i, j, k| b.value(i, j, k));
+    };
     let lo = w.c1;
     // Most lookups have all eight corners in one block: find it once.
     let (o, m) = (b.order, (1i64 << b.order) - 1);
-    if !(w.inner(r) && (0..3).all(|a| lo[a] & m != m)) {
-        return w.clamped(r, |i, j, k| b.value(i, j, k));
+    if !(0..3).all(|a| lo[a] & m != m) {
+        return w.inside(|i, j, k| b.value(i, j, k));
     }
     let bi = (lo[0] >> o) as usize + b.bres[0] * ((lo[1] >> o) as usize + b.bres[1] * (lo[2] >> o) as usize);
     match &b.blocks[bi] {
@@ -137,6 +137,13 @@ pub fn linear_sparse(b: &Blocks, r: [usize; 3], vs: DVec3) -> V3f {
             w.strided(block, (lo[0] & m) as usize + sy * (lo[1] & m) as usize + sz * (lo[2] & m) as usize, sy, sz)
         }
     }
+}
+
+/// res − 1 per axis, `Trilinear::inner_at`'s bounds: a lookup point p = vs − ½ with
+/// 0 ≤ p < res − 1 has all eight corners inside. Through i64 (one instruction each).
+#[inline(always)]
+pub(super) fn inner_hi(r: [usize; 3]) -> [f64; 3] {
+    r.map(|n| n as i64 as f64 - 1.0)
 }
 
 /// Field3D trilinear over any voxel source (lazily computed occlusion, for one).
@@ -163,10 +170,40 @@ impl Trilinear {
         Trilinear { c1, f1, f2: [1.0 - f1[0], 1.0 - f1[1], 1.0 - f1[2]] }
     }
 
-    /// Whether all eight corners lie inside resolution `r` (no clamping needed).
+    /// `at`, where all eight corners lie inside a buffer whose `inner_hi` is `hi`:
+    /// where 0 ≤ vs − ½ < res − 1 per axis (then the truncation is the floor, and fits).
+    /// None elsewhere (and for NaN).
     #[inline(always)]
-    fn inner(&self, r: [usize; 3]) -> bool {
-        (0..3).all(|a| self.c1[a] >= 0 && self.c1[a] + 1 < r[a] as i64)
+    pub(super) fn inner_at(vs: DVec3, hi: [f64; 3]) -> Option<Self> {
+        let p = vs - DVec3::splat(0.5);
+        if !(p.x >= 0.0 && p.y >= 0.0 && p.z >= 0.0 && p.x < hi[0] && p.y < hi[1] && p.z < hi[2]) {
+            return None;
+        }
+        // SAFETY: 0 ≤ p < res − 1 < 2^63 on every axis (tested above, NaN failing): each
+        // value fits an i64, so the conversion is the truncation `as` gives, without its
+        // saturating fix-ups.
+        let c1 =
+            unsafe { [p.x.to_int_unchecked::<i64>(), p.y.to_int_unchecked::<i64>(), p.z.to_int_unchecked::<i64>()] };
+        let f1 = [(c1[0] + 1) as f64 - p.x, (c1[1] + 1) as f64 - p.y, (c1[2] + 1) as f64 - p.z];
+        let f1 = [f1[0] as f32, f1[1] as f32, f1[2] as f32];
+        Some(Trilinear { c1, f1, f2: [1.0 - f1[0], 1.0 - f1[1], 1.0 - f1[2]] })
+    }
+
+    /// The blend of corners read from `v`, all eight inside (from `inner_at`).
+    #[inline(always)]
+    fn inside(&self, v: impl Fn(usize, usize, usize) -> V3f) -> V3f {
+        let [x1, y1, z1] = self.c1.map(|c| c as usize);
+        let (x2, y2, z2) = (x1 + 1, y1 + 1, z1 + 1);
+        self.blend([
+            v(x1, y1, z1),
+            v(x1, y1, z2),
+            v(x1, y2, z1),
+            v(x1, y2, z2),
+            v(x2, y1, z1),
+            v(x2, y1, z2),
+            v(x2, y2, z1),
+            v(x2, y2, z2),
+        ])
     }
 
     /// The blend of corners read from `v` with indices clamped to resolution `r`.
@@ -192,7 +229,10 @@ impl Trilinear {
     /// apart (all eight inside: no clamping).
     #[inline(always)]
     fn strided(&self, data: &[V3f], base: usize, sy: usize, sz: usize) -> V3f {
-        let v = |o: usize| data[base + o];
+        // One bounds check for the eight corners.
+        let cell = &data[base..base + sy + sz + 2];
+        // SAFETY: every offset is at most 1 + sy + sz, below the cell's length.
+        let v = |o: usize| unsafe { *cell.get_unchecked(o) };
         self.blend([v(0), v(sz), v(sy), v(sy + sz), v(1), v(1 + sz), v(1 + sy), v(1 + sy + sz)])
     }
 
@@ -481,6 +521,65 @@ mod storage_tests {
                 assert_eq!(interp.sample(&dense, p), interp.sample(&sparse, p), "{name} at {p}");
             }
         }
+    }
+
+    /// Trilinear lookups on every storage give the clamped blend of `buf.value`'s corners
+    /// (Field3D's formula, taken for every point) bit for bit: inside, across blocks, on
+    /// the edges where the fast paths end (vs − ½ at 0 and res − 1), outside and at NaN.
+    #[test]
+    fn trilinear_fast_paths_are_the_clamped_blend() {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, [37, 21, 18]);
+        let mut dense = VoxelBuffer::dense(m.clone());
+        let mut rng = Rand48::new(8);
+        for k in 0..18 {
+            for j in 0..21 {
+                for i in 0..37 {
+                    if rng.nextf() < 0.7 {
+                        dense.set(i, j, k, [rng.nextf() as f32, rng.nextf() as f32, 0.25]);
+                    }
+                }
+            }
+        }
+        let mut sparse = VoxelBuffer::sparse(m, 8);
+        let mut grey = VoxelBuffer::dense(dense.mapping.clone());
+        for k in 0..18 {
+            for j in 0..21 {
+                for i in 0..37 {
+                    let v = dense.value(i, j, k);
+                    // Blocks left empty (read 0) where the voxels are.
+                    if v != [0.0; 3] && (i / 8 + j / 8 + k / 8) % 4 != 0 {
+                        sparse.set(i, j, k, v);
+                    }
+                    grey.set(i, j, k, [v[0]; 3]);
+                }
+            }
+        }
+        grey.compact();
+        assert!(matches!(grey.storage(), Storage::DenseGrey(_)));
+        let edges = [0.5, 0.5 + 1e-12, 0.49999999, 7.5, 8.0, 8.5, 15.9, 16.5, 17.5, 17.49999999, 20.5, 35.5, 36.5];
+        let mut points: Vec<DVec3> = (0..4000)
+            .map(|_| DVec3::new(rng.nextf_range(-1.0, 38.0), rng.nextf_range(-1.0, 22.0), rng.nextf_range(-1.0, 19.0)))
+            .collect();
+        for &a in &edges {
+            for &b in &edges {
+                points.push(DVec3::new(a, b.min(20.6), (a + b).min(18.2)));
+                points.push(DVec3::new(b, 10.3, a.min(17.6)));
+            }
+        }
+        // Each fast path's last cell on one axis (vs − ½ = res − 1, where the upper corner's
+        // weight is 0 and its voxel past the data at the far corner).
+        points.extend([DVec3::new(36.5, 20.4, 17.4), DVec3::new(36.4, 20.5, 17.4), DVec3::new(36.4, 20.4, 17.5)]);
+        points.extend([DVec3::NAN, DVec3::new(f64::NAN, 3.0, 3.0), DVec3::splat(1e300), DVec3::splat(-1e300)]);
+        let mut straddles = 0;
+        for buf in [&dense, &sparse, &grey] {
+            for &p in &points {
+                let want = Trilinear::at(p).clamped(buf.res(), |i, j, k| buf.value(i, j, k));
+                assert_eq!(linear(buf, p).map(f32::to_bits), want.map(f32::to_bits), "at {p}");
+                let c = Trilinear::at(p).c1;
+                straddles += usize::from((0..3).any(|a| c[a] & 7 == 7));
+            }
+        }
+        assert!(straddles > 1000, "{straddles} lookups across blocks");
     }
 
     /// Grey voxels kept one channel each give every scheme the same bits as the same
