@@ -14,7 +14,7 @@ use glam::{DMat4, DVec3, DVec4};
 use super::volume::{wanted_attrs, RayState};
 use crate::field::buffer::{Blocks, Storage, V3f};
 use crate::field::dense_grey::GreyExtinction;
-use crate::field::interp::{in_bounds_res, Interpolation};
+use crate::field::interp::{in_bounds_res, linear_dense, linear_dense_grey, linear_sparse, Interpolation};
 use crate::field::VoxelBuffer;
 
 /// How a ray reads its buffer's voxels, resolved once per ray: trilinear over dense
@@ -77,10 +77,17 @@ impl<'a> VoxelRay<'a> {
         }
     }
 
-    /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
+    /// Absorption, emission and scattering at ray distance `t` (`sample_physical`), the
+    /// usual trilinear lookups without dispatching on the scheme and storage again.
     #[inline]
     pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
-        physical_at(self.buffer, self.interp, self.vs_at(t), &self.scales, self.wanted)
+        let r = self.res();
+        match self.lookup() {
+            Lookup::LinearDense(d) => self.sample_with(t, |vs| linear_dense(d, r, vs)),
+            Lookup::LinearDenseGrey(g) => self.sample_with(t, |vs| [linear_dense_grey(g, r, vs); 3]),
+            Lookup::LinearSparse(b) => self.sample_with(t, |vs| linear_sparse(b, r, vs)),
+            Lookup::Other => physical_at(self.buffer, self.interp, self.vs_at(t), &self.scales, self.wanted),
+        }
     }
 
     /// The buffer's storage and scheme, for `sample_with`.
