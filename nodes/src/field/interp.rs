@@ -193,26 +193,25 @@ impl Trilinear {
     #[inline(always)]
     fn inside(&self, v: impl Fn(usize, usize, usize) -> V3f) -> V3f {
         let [x1, y1, z1] = self.c1.map(|c| c as usize);
-        let (x2, y2, z2) = (x1 + 1, y1 + 1, z1 + 1);
-        self.blend([
-            v(x1, y1, z1),
-            v(x1, y1, z2),
-            v(x1, y2, z1),
-            v(x1, y2, z2),
-            v(x2, y1, z1),
-            v(x2, y1, z2),
-            v(x2, y2, z1),
-            v(x2, y2, z2),
-        ])
+        self.blend_at([x1, x1 + 1], [y1, y1 + 1], [z1, z1 + 1], v)
     }
 
     /// The blend of corners read from `v` with indices clamped to resolution `r`.
     #[inline(always)]
     fn clamped(&self, r: [usize; 3], v: impl Fn(usize, usize, usize) -> V3f) -> V3f {
-        let c1 = self.c1;
-        let (x1, x2) = (clamp_idx(c1[0], r[0]), clamp_idx(c1[0] + 1, r[0]));
-        let (y1, y2) = (clamp_idx(c1[1], r[1]), clamp_idx(c1[1] + 1, r[1]));
-        let (z1, z2) = (clamp_idx(c1[2], r[2]), clamp_idx(c1[2] + 1, r[2]));
+        let axis = |a: usize| [clamp_idx(self.c1[a], r[a]), clamp_idx(self.c1[a] + 1, r[a])];
+        self.blend_at(axis(0), axis(1), axis(2), v)
+    }
+
+    /// The blend of the corners at the lower and upper index of each axis, read from `v`.
+    #[inline(always)]
+    fn blend_at(
+        &self,
+        [x1, x2]: [usize; 2],
+        [y1, y2]: [usize; 2],
+        [z1, z2]: [usize; 2],
+        v: impl Fn(usize, usize, usize) -> V3f,
+    ) -> V3f {
         self.blend([
             v(x1, y1, z1),
             v(x1, y1, z2),
