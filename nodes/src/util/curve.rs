@@ -187,33 +187,41 @@ impl ColorCurve {
         let s = &self.samples;
         let n = n.max(2);
         let constant = |v: Color| ColorCurve { samples: vec![(0.0, v); n] };
-        if s.is_empty() {
+        let (Some(&(_, first)), Some(&(_, last))) = (s.first(), s.last()) else {
             return Ok(constant([0.0; 3]));
-        }
-        if s.len() == 1 || s.iter().all(|x| x.1 == s[0].1) {
-            return Ok(constant(s[0].1));
-        }
-        let first = s[0].1;
-        let last = s[s.len() - 1].1;
+        };
         let sign = if first[0] >= last[0] { 1.0f32 } else { -1.0 };
-        let base = s[0].1;
-        if s[1..].iter().any(|x| (0..3).any(|k| x.1[k] > sign * base[k])) {
+        // One pass for both tests: every value the first (a constant curve), or one
+        // above sign · first (not monotonic). The first decides where both hold.
+        let bound = first.map(|b| sign * b);
+        let (mut same, mut rises) = (true, false);
+        for &(_, v) in &s[1..] {
+            same &= v == first;
+            rises |= v[0] > bound[0] || v[1] > bound[1] || v[2] > bound[2];
+        }
+        if same {
+            return Ok(constant(first));
+        }
+        if rises {
             return Err(constant([0.0; 3]));
         }
         let mut out = Vec::with_capacity(n);
         out.push(s[0]);
-        let mut last_val = s[0].1;
-        let mut p = 0usize;
+        // The scan's sample p and its average, and the one before it (p − 1, or 0 while p
+        // is 0): each average found once, as p moves on.
+        let (mut p, mut avg_p) = (0usize, avg3(first));
+        let mut avg_prev = avg_p;
         for i in 1..n {
             let t = i as f32 / (n - 1) as f32;
             let value = lerp_color(first, last, t);
-            while p < s.len() - 1 && avg3(s[p].1) > avg3(value) * sign {
-                last_val = s[p].1;
+            let avg_value = avg3(value);
+            while p < s.len() - 1 && avg_p > avg_value * sign {
                 p += 1;
+                (avg_prev, avg_p) = (avg_p, avg3(s[p].1));
             }
             let p_prev = p.saturating_sub(1);
-            let factor = lerpfactor32(avg3(value), avg3(last_val), avg3(s[p].1));
-            let interp = lerp_color(last_val, s[p].1, factor);
+            let factor = lerpfactor32(avg_value, avg_prev, avg_p);
+            let interp = lerp_color(s[p_prev].1, s[p].1, factor);
             let position = lerp32(s[p_prev].0, s[p].0, factor);
             out.push((position, interp));
         }
@@ -292,6 +300,84 @@ fn merge_two(a: &[u32], b: &[u32], out: &mut [u32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `fixed_sample` as it was first written (PVR `makeFixedSample`, line by line).
+    fn fixed_sample_reference(c: &ColorCurve, n: usize) -> Result<ColorCurve, ColorCurve> {
+        let s = &c.samples;
+        let n = n.max(2);
+        let constant = |v: Color| ColorCurve { samples: vec![(0.0, v); n] };
+        if s.is_empty() {
+            return Ok(constant([0.0; 3]));
+        }
+        if s.len() == 1 || s.iter().all(|x| x.1 == s[0].1) {
+            return Ok(constant(s[0].1));
+        }
+        let (first, last) = (s[0].1, s[s.len() - 1].1);
+        let sign = if first[0] >= last[0] { 1.0f32 } else { -1.0 };
+        if s[1..].iter().any(|x| (0..3).any(|k| x.1[k] > sign * first[k])) {
+            return Err(constant([0.0; 3]));
+        }
+        let mut out = vec![s[0]];
+        let (mut last_val, mut p) = (s[0].1, 0usize);
+        for i in 1..n {
+            let value = lerp_color(first, last, i as f32 / (n - 1) as f32);
+            while p < s.len() - 1 && avg3(s[p].1) > avg3(value) * sign {
+                last_val = s[p].1;
+                p += 1;
+            }
+            let factor = lerpfactor32(avg3(value), avg3(last_val), avg3(s[p].1));
+            let position = lerp32(s[p.saturating_sub(1)].0, s[p].0, factor);
+            out.push((position, lerp_color(last_val, s[p].1, factor)));
+        }
+        Ok(ColorCurve { samples: out })
+    }
+
+    /// `fixed_sample` gives the reference's bits: falling and rising curves, grey and
+    /// coloured, with flat stretches, repeated positions, ±0, NaN, a rise, constants.
+    #[test]
+    fn fixed_samples_are_the_references() {
+        let mut rng = crate::util::rand::Rand48::new(12);
+        let bits = |r: Result<ColorCurve, ColorCurve>| {
+            let (ok, c) = match r {
+                Ok(c) => (true, c),
+                Err(c) => (false, c),
+            };
+            (ok, c.samples.iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect::<Vec<_>>())
+        };
+        let (mut resampled, mut failed) = (0, 0);
+        for case in 0..3000 {
+            let len = 1 + (rng.nextf() * 120.0) as usize;
+            let rising = case % 5 == 0;
+            let (mut t, mut v) = (0.0f32, [1.0f32, 0.9, 0.8]);
+            let mut c = ColorCurve::default();
+            for _ in 0..len {
+                c.samples.push((t, if case % 2 == 0 { [v[0]; 3] } else { v }));
+                t += [0.0, 0.01, rng.nextf() as f32][(rng.nextf() * 3.0) as usize];
+                let f = [1.0, rng.nextf() as f32, 0.5][(rng.nextf() * 3.0) as usize];
+                v = if rising { v.map(|x| x / f.max(0.3)) } else { v.map(|x| x * f) };
+            }
+            match case % 97 {
+                1 => c.samples[len / 2].1[1] = f32::NAN,
+                2 => c.samples[len / 2].1 = [2.0; 3],
+                3 => c.samples.iter_mut().for_each(|s| s.1 = [0.5; 3]),
+                4 => c.samples.iter_mut().for_each(|s| s.1 = [-0.0; 3]),
+                // Constant in the first channel only.
+                5 => c.samples.iter_mut().for_each(|s| s.1[0] = 1.0),
+                _ => {}
+            }
+            for n in [2, 7, 32] {
+                let (got, want) = (bits(c.fixed_sample(n)), bits(fixed_sample_reference(&c, n)));
+                assert_eq!(got, want, "case {case}, n {n}");
+                if got.0 {
+                    resampled += 1;
+                } else {
+                    failed += 1;
+                }
+            }
+        }
+        // Rising curves fail PVR's test (a value above −first) unless constant.
+        assert!(resampled > 5000 && failed > 1000, "{resampled} resampled, {failed} not monotonic");
+    }
 
     /// The merge gives `sort_by(total_cmp)` then `dedup`'s list, bit for bit: for 1 to 17
     /// curves built by `add` (sorted, ±0 in either order), with repeats, and with a curve

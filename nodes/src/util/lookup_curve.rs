@@ -88,11 +88,17 @@ fn append_guide(data: &mut Vec<f32>, n: usize) -> bool {
         return false;
     }
     data.push(scale);
-    // The n + 1 guide bytes, four to a word, written as they are found.
+    // The n + 1 guide bytes, four to a word, written as they are found; sample i's bucket
+    // found once, not once per guide byte it stops at.
     let (mut i, mut word) = (0, 0u32);
+    let t0 = data[0];
+    let mut bucket_i = bucket(t0, t0, scale, n);
     for b in 0..=n {
-        while i < n && bucket(data[i], data[0], scale, n) < b {
+        while i < n && bucket_i < b {
             i += 1;
+            if i < n {
+                bucket_i = bucket(data[i], t0, scale, n);
+            }
         }
         word |= (i as u32) << (8 * (b % 4));
         if b % 4 == 3 || b == n {
@@ -305,6 +311,31 @@ mod tests {
                 for x in xs {
                     assert_eq!(bucket(x, t0, scale, g), unsigned(x, t0, scale, g), "x {x} t0 {t0} scale {scale} g {g}");
                 }
+            }
+        }
+    }
+
+    /// Guide byte b is the first sample whose bucket is b or more (n past the last), for
+    /// curves of 2 to 255 samples with repeats, clusters and long gaps.
+    #[test]
+    fn guides_point_at_each_buckets_first_sample() {
+        let mut rng = Rand48::new(21);
+        for n in (2..=MAX_GUIDED).step_by(7).chain([MAX_GUIDED]) {
+            let mut t = rng.nextf_range(-5.0, 5.0) as f32;
+            let samples: Vec<(f32, [f32; 3])> = (0..n)
+                .map(|i| {
+                    // A positive span (the last step at least 1), as a guide needs.
+                    t += [0.0, 1e-3, 1.0, 40.0][(rng.nextf() * 4.0) as usize] + if i == n - 1 { 1.0 } else { 0.0 };
+                    (t, [1.0 - i as f32 / n as f32; 3])
+                })
+                .collect();
+            let l = LookupCurve::from(&ColorCurve { samples });
+            assert!(l.guided, "{n} samples");
+            let ts = &l.data[..n];
+            let scale = l.data[2 * n];
+            for b in 0..=n {
+                let want = (0..n).position(|i| bucket(ts[i], ts[0], scale, n) >= b).unwrap_or(n);
+                assert_eq!(l.guide(b), want, "byte {b} of {n}");
             }
         }
     }
