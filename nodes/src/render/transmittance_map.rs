@@ -117,11 +117,12 @@ impl MapSetup {
     /// Traces one map pixel: N² transmittance-only rays through its centre at the
     /// given shutter times, averaged and made fixed-sample.
     fn pixel(&self, x: usize, y: usize, times: impl Iterator<Item = f64>, scratch: &mut Scratch) -> (ColorCurve, bool) {
-        let mut curves = Vec::with_capacity(self.pixel_samples * self.pixel_samples);
+        let mut curves: Vec<ColorCurve> = Vec::with_capacity(self.pixel_samples * self.pixel_samples);
         // Through a still volume, a ray the same as the last one but for its time (a
-        // still light's) marches the same way: its curve is the last one's.
-        let still = self.volume.still();
-        let mut last: Option<([u64; 6], Option<ColorCurve>)> = None;
+        // still light's) marches the same way: its curve is the last one's (`last`: the
+        // last ray marched, and where its curve went, if it had one).
+        let still = self.volume.still() && self.pixel_samples > 1;
+        let mut last: Option<([u64; 6], Option<usize>)> = None;
         for time in times {
             let origin = self.camera.position_at(time);
             let target = self.camera.raster_to_world(DVec3::new(x as f64 + 0.5, y as f64 + 0.5, 1.0), time);
@@ -129,19 +130,19 @@ impl MapSetup {
             ray.depth = 1;
             ray.transmittance_only = true;
             ray.deep_transmittance = true;
-            let march =
-                |scratch: &mut Scratch| self.raymarcher.integrate(&ray, self.volume.as_ref(), &[], scratch).deep_t;
-            if !still {
-                curves.extend(march(scratch));
-                continue;
+            let key = still.then(|| bits_of(ray.origin, ray.dir));
+            match (key, last) {
+                (Some(k), Some((same, at))) if k == same => {
+                    if let Some(i) = at {
+                        curves.push(curves[i].clone());
+                    }
+                }
+                _ => {
+                    let curve = self.raymarcher.integrate(&ray, self.volume.as_ref(), &[], scratch).deep_t;
+                    last = key.map(|k| (k, curve.as_ref().map(|_| curves.len())));
+                    curves.extend(curve);
+                }
             }
-            let key = bits_of(ray.origin, ray.dir);
-            let curve = match last.take() {
-                Some((k, curve)) if k == key => curve,
-                _ => march(scratch),
-            };
-            curves.extend(curve.clone());
-            last = Some((key, curve));
         }
         // One ray's curve is its own average (taken, not copied).
         let curve = match curves.len() {
