@@ -491,10 +491,22 @@ mod tests {
     #[test]
     fn remove_duplicates_in_place_matches_the_copying_rule() {
         let mut rng = crate::util::rand::Rand48::new(17);
-        for _ in 0..2000 {
+        // Coloured curves too, whose runs end in one channel only, with ±0 (equal) and NaN
+        // (never equal) values.
+        let coloured = [0.0f32, -0.0, 1.0, f32::NAN];
+        for case in 0..4000 {
             let n = (rng.nextf() * 12.0) as usize;
-            let samples: Vec<(f32, Color)> =
-                (0..n).map(|i| (i as f32, grey((rng.nextf() * 3.0) as u32 as f32))).collect();
+            let mut value = || match case % 2 {
+                0 => grey((rng.nextf() * 3.0) as u32 as f32),
+                _ => [0, 1, 2].map(|k| {
+                    if k == 0 || rng.nextf() < 0.3 {
+                        coloured[(rng.nextf() * 4.0) as usize]
+                    } else {
+                        1.0
+                    }
+                }),
+            };
+            let samples: Vec<(f32, Color)> = (0..n).map(|i| (i as f32, value())).collect();
             let s = &samples;
             let want: Vec<(f32, Color)> = (0..n)
                 .filter(|&i| match i {
@@ -507,7 +519,9 @@ mod tests {
                 .collect();
             let mut c = ColorCurve { samples: samples.clone() };
             c.remove_duplicates();
-            assert_eq!(c.samples, want, "{samples:?}");
+            let bits =
+                |v: &[(f32, Color)]| v.iter().map(|(t, c)| (t.to_bits(), c.map(f32::to_bits))).collect::<Vec<_>>();
+            assert_eq!(bits(&c.samples), bits(&want), "{samples:?}");
         }
     }
 
