@@ -33,6 +33,11 @@ pub struct CompositeVolume {
     /// Every child's phase ignores the angle (`Volume::phase_ignores_angle`), and so
     /// does the weighted sum of them.
     ignores_angle: bool,
+    /// Per attribute (`Attr::ALL`'s order): whether any child has it, asked once.
+    has_any: [bool; 5],
+    /// Every child binds a ray as a constant cube (`RaySampler::Constant`, whatever the
+    /// ray), so the composite binds rays: found once, with any ray.
+    binds: bool,
 }
 
 /// The most angles `CompositeVolume::weighted_phases` weighs at once.
@@ -82,7 +87,10 @@ impl CompositeVolume {
             children.iter().map(|c| [Attr::Absorption, Attr::Emission, Attr::Scattering].map(|a| c.has(a))).collect();
         let bounds = children.iter().map(|c| c.zero_outside()).collect();
         let ignores_angle = children.iter().all(|c| c.phase_ignores_angle());
-        CompositeVolume { children, has, bounds, ignores_angle }
+        let has_any = Attr::ALL.map(|a| children.iter().any(|c| c.has(a)));
+        let probe = RayState::primary(DVec3::ZERO, DVec3::X, 0.0);
+        let binds = children.iter().all(|c| matches!(c.bind_ray(&probe, false, false), Some(RaySampler::Constant(_))));
+        CompositeVolume { children, has, bounds, ignores_angle, has_any, binds }
     }
 
     /// The children that may be nonzero at `ws_p`, with their attribute flags.
@@ -182,10 +190,19 @@ impl Volume for CompositeVolume {
 
     /// Bound when every child is a constant cube (each binds as a `ConstantRay`).
     fn bind_ray(&self, ray: &RayState, absorption: bool, emission: bool) -> Option<RaySampler<'_>> {
+        if !self.binds {
+            return None;
+        }
         let children = CHILD_LISTS.with(|l| l.borrow_mut().pop()).unwrap_or_default();
         // Dropped (back to the pool) if a child does not bind.
         let mut bound = CompositeRay { composite: self, children };
+        // A child whose zero_outside box the ray misses is outside its cube all along
+        // the ray: its span would be none (as `intersect` finds it, with the same test).
+        let slabs = Slabs::new(ray.origin, ray.dir);
         for (i, c) in self.children.iter().enumerate() {
+            if self.bounds[i].is_some_and(|b| slabs.intersect(&b).is_none()) {
+                continue;
+            }
             let has = self.has[i];
             let Some(RaySampler::Constant(child)) = c.bind_ray(ray, absorption && has[0], emission && has[1]) else {
                 return None;
@@ -229,7 +246,7 @@ impl Volume for CompositeVolume {
     }
 
     fn has(&self, attr: Attr) -> bool {
-        self.children.iter().any(|c| c.has(attr))
+        self.has_any[attr as usize]
     }
 
     fn still(&self) -> bool {
@@ -533,8 +550,24 @@ mod tests {
             let slabs = Slabs::new(ray.origin, ray.dir);
             let missed = fast.bounds.iter().flatten().filter(|b| slabs.intersect(b).is_none()).count();
             (skipped, kept) = (skipped + missed, kept + a.len());
+            // The bound ray has exactly the children whose own binding has a span, with
+            // that span: the children it did not bind had none.
+            let Some(RaySampler::Composite(bound)) = fast.bind_ray(&ray, true, true) else { panic!("binds") };
+            let spans =
+                |c: &[ChildRay]| c.iter().map(|&(i, _, t0, t1)| (i, t0.to_bits(), t1.to_bits())).collect::<Vec<_>>();
+            let want: Vec<ChildRay> = (fast.children.iter().enumerate())
+                .filter_map(|(i, c)| match c.bind_ray(&ray, true, true) {
+                    Some(RaySampler::Constant(r)) => r.span().map(|(t0, t1)| (i, r, t0, t1)),
+                    _ => panic!("a cube binds"),
+                })
+                .collect();
+            assert_eq!(spans(&bound.children), spans(&want), "{ray:?}");
         }
         assert!(skipped > 10_000 && kept > 5_000, "{skipped} children skipped, {kept} intervals");
+        // Any attribute is the composite's where a child has it.
+        for a in Attr::ALL {
+            assert_eq!(fast.has(a), fast.children.iter().any(|c| c.has(a)), "{a:?}");
+        }
     }
 
     #[test]
