@@ -531,8 +531,7 @@ mod tests {
 
     /// A spherical shadow camera at (0, 0, 10).
     fn spherical_camera(resolution: [usize; 2]) -> Camera {
-        let at = Curve::constant(DVec3::new(0.0, 0.0, 10.0));
-        Camera::new(Projection::Spherical, at, Curve::constant(DQuat::IDENTITY), resolution, 2)
+        super::tests_support::spherical_at(DVec3::new(0.0, 0.0, 10.0), resolution)
     }
 
     #[test]
@@ -611,13 +610,7 @@ mod still_tests {
     /// same ray) are marched once, and the pixel has the bits it has when all 16 are.
     #[test]
     fn a_still_volume_marches_a_pixel_once_for_all_its_times() {
-        let cam = Camera::new(
-            Projection::Spherical,
-            Curve::constant(DVec3::new(0.5, 0.8, 2.5)),
-            Curve::constant(DQuat::IDENTITY),
-            [48, 32],
-            2,
-        );
+        let cam = spherical_at(DVec3::new(0.5, 0.8, 2.5), [48, 32]);
         let setup = |still: bool| {
             let mut s = slab(cam.clone());
             let counted = Arc::new(Counted { inner: s.volume, still, marches: AtomicUsize::new(0) });
@@ -651,13 +644,7 @@ mod equality_tests {
 
     #[test]
     fn otf_occluder_matches_the_precomputed_map() {
-        let cam = Camera::new(
-            Projection::Spherical,
-            Curve::constant(DVec3::new(3.0, 4.0, 5.0)),
-            Curve::constant(DQuat::IDENTITY),
-            [48, 32],
-            2,
-        );
+        let cam = spherical_at(DVec3::new(3.0, 4.0, 5.0), [48, 32]);
         let setup = || slab(cam.clone());
         // Eager map: every pixel traced up front.
         let s = setup();
@@ -690,6 +677,11 @@ mod tests_support {
     use crate::field::{Mapping, VoxelBuffer};
     use crate::render::voxel_volume::VoxelVolume;
     use crate::util::bbox::BBox;
+
+    /// A still spherical shadow camera at `p`.
+    pub fn spherical_at(p: DVec3, resolution: [usize; 2]) -> Camera {
+        Camera::new(Projection::Spherical, Curve::constant(p), Curve::constant(DQuat::IDENTITY), resolution, 2)
+    }
 
     /// A slab of scattering 0.5 over [-1, 1]³, seen by `camera`.
     pub fn slab(camera: Camera) -> MapSetup {
