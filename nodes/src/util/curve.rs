@@ -191,18 +191,13 @@ impl ColorCurve {
             return Ok(constant([0.0; 3]));
         };
         let sign = if first[0] >= last[0] { 1.0f32 } else { -1.0 };
-        // One pass for both tests: every value the first (a constant curve), or one
-        // above sign · first (not monotonic). The first decides where both hold.
-        let bound = first.map(|b| sign * b);
-        let (mut same, mut rises) = (true, false);
-        for &(_, v) in &s[1..] {
-            same &= v == first;
-            rises |= v[0] > bound[0] || v[1] > bound[1] || v[2] > bound[2];
-        }
-        if same {
+        // A constant curve (mostly found out at its second sample), then one with a
+        // value above sign · first (not monotonic: mostly a scan to the end).
+        if s[1..].iter().all(|&(_, v)| v == first) {
             return Ok(constant(first));
         }
-        if rises {
+        let bound = first.map(|b| sign * b);
+        if s[1..].iter().any(|&(_, v)| v[0] > bound[0] || v[1] > bound[1] || v[2] > bound[2]) {
             return Err(constant([0.0; 3]));
         }
         let mut out = Vec::with_capacity(n);
