@@ -38,6 +38,8 @@ pub struct CompositeVolume {
     /// Every child binds a ray as a constant cube (`RaySampler::Constant`, whatever the
     /// ray), so the composite binds rays: found once, with any ray.
     binds: bool,
+    /// Every child is still (`Volume::still`).
+    still: bool,
 }
 
 /// The most angles `CompositeVolume::weighted_phases` weighs at once.
@@ -90,7 +92,19 @@ impl CompositeVolume {
         let has_any = Attr::ALL.map(|a| children.iter().any(|c| c.has(a)));
         let probe = RayState::primary(DVec3::ZERO, DVec3::X, 0.0);
         let binds = children.iter().all(|c| matches!(c.bind_ray(&probe, false, false), Some(RaySampler::Constant(_))));
-        CompositeVolume { children, has, bounds, ignores_angle, has_any, binds }
+        let still = children.iter().all(|c| c.still());
+        CompositeVolume { children, has, bounds, ignores_angle, has_any, binds, still }
+    }
+
+    /// The children a ray may meet, with their indices: those whose `zero_outside` box
+    /// `slabs` (the ray's) meets, or that have none. The others are outside their cube
+    /// all along the ray, so they have no interval and no span. The boxes are tested
+    /// with the ray's inverse direction found once, where each child would transform
+    /// the ray first.
+    #[inline]
+    fn met_by<'s>(&'s self, slabs: &'s Slabs) -> impl Iterator<Item = (usize, &'s Arc<dyn Volume>)> + 's {
+        let met = move |b: &Option<BBox>| b.is_none_or(|b| slabs.intersect(&b).is_some());
+        self.children.iter().zip(&self.bounds).enumerate().filter(move |(_, (_, b))| met(b)).map(|(i, (c, _))| (i, c))
     }
 
     /// The children that may be nonzero at `ws_p`, with their attribute flags.
@@ -196,13 +210,8 @@ impl Volume for CompositeVolume {
         let children = CHILD_LISTS.with(|l| l.borrow_mut().pop()).unwrap_or_default();
         // Dropped (back to the pool) if a child does not bind.
         let mut bound = CompositeRay { composite: self, children };
-        // A child whose zero_outside box the ray misses is outside its cube all along
-        // the ray: its span would be none (as `intersect` finds it, with the same test).
         let slabs = Slabs::new(ray.origin, ray.dir);
-        for (i, c) in self.children.iter().enumerate() {
-            if self.bounds[i].is_some_and(|b| slabs.intersect(&b).is_none()) {
-                continue;
-            }
+        for (i, c) in self.met_by(&slabs) {
             let has = self.has[i];
             let Some(RaySampler::Constant(child)) = c.bind_ray(ray, absorption && has[0], emission && has[1]) else {
                 return None;
@@ -250,18 +259,14 @@ impl Volume for CompositeVolume {
     }
 
     fn still(&self) -> bool {
-        self.children.iter().all(|c| c.still())
+        self.still
     }
 
-    /// Each child's intervals, in child order. A child whose `zero_outside` box the ray
-    /// misses has none, so it is not asked: the boxes are tested with the ray's inverse
-    /// direction found once, where each child would transform the ray first.
+    /// Each child's intervals, in child order; a child the ray cannot meet is not asked.
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
         let slabs = Slabs::new(ray.origin, ray.dir);
-        for (c, b) in self.children.iter().zip(&self.bounds) {
-            if b.is_none_or(|b| slabs.intersect(&b).is_some()) {
-                c.intersect(ray, out);
-            }
+        for (_, c) in self.met_by(&slabs) {
+            c.intersect(ray, out);
         }
     }
 
