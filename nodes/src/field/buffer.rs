@@ -11,6 +11,7 @@
 use pvr_engine::{Data, Decoder, Encoder};
 use rayon::prelude::*;
 
+use super::grey_voxels::GreyVoxels;
 use super::mapping::Mapping;
 use super::packed::{read_table, Packed, Shape};
 use crate::util::unpack_once::UnpackOnce;
@@ -67,9 +68,9 @@ pub enum Storage {
     /// x fastest, then y, then z.
     Dense(Vec<V3f>),
     /// Dense voxels whose three channels are equal, one float each (a third of the
-    /// memory; made by [`VoxelBuffer::compact`]). They read as `[v; 3]`; writing to them
-    /// (`storage_mut`) first turns them back into `Dense`.
-    DenseGrey(Vec<f32>),
+    /// memory; made by [`VoxelBuffer::compact`]), planes padded ([`GreyVoxels`]). They
+    /// read as `[v; 3]`; writing to them (`storage_mut`) first turns them back into `Dense`.
+    DenseGrey(GreyVoxels),
     Sparse(Blocks),
 }
 
@@ -157,9 +158,7 @@ impl VoxelBuffer {
     pub fn storage_mut(&mut self) -> &mut Storage {
         let storage = self.storage.get_mut();
         if let Storage::DenseGrey(g) = &*storage {
-            let mut rgb = zeroed::<V3f>(g.len());
-            rgb.par_iter_mut().zip(g.par_iter()).with_min_len(1 << 14).for_each(|(c, &v)| *c = [v; 3]);
-            *storage = Storage::Dense(rgb);
+            *storage = Storage::Dense(g.to_rgb());
         }
         storage
     }
@@ -174,21 +173,8 @@ impl VoxelBuffer {
         if !d.par_iter().with_min_len(1 << 14).all(grey) {
             return;
         }
-        // In place, so that memory never holds both: voxel i's value moves from word 3i
-        // to word i, front to back (no word is written before it is read). A word that
-        // already holds its value is not written, so pages never touched (empty space)
-        // stay unallocated; the freed tail goes back to the system.
-        let mut words: Vec<f32> = bytemuck::allocation::cast_vec(std::mem::take(d));
-        let n = words.len() / 3;
-        for i in 0..n {
-            let v = words[3 * i];
-            if words[i].to_bits() != v.to_bits() {
-                words[i] = v;
-            }
-        }
-        words.truncate(n);
-        words.shrink_to_fit();
-        *storage = Storage::DenseGrey(words);
+        // In place, so that memory never holds both.
+        *storage = Storage::DenseGrey(GreyVoxels::from_grey_rgb(std::mem::take(d), self.mapping.res));
     }
 
     fn shape(&self) -> Shape {
@@ -214,7 +200,7 @@ impl VoxelBuffer {
         let r = self.mapping.res;
         match self.storage() {
             Storage::Dense(d) => d[i + r[0] * (j + r[1] * k)],
-            Storage::DenseGrey(g) => [g[i + r[0] * (j + r[1] * k)]; 3],
+            Storage::DenseGrey(g) => [g.value(i, j, k); 3],
             Storage::Sparse(b) => b.value(i, j, k),
         }
     }
@@ -304,7 +290,7 @@ impl VoxelBuffer {
     pub fn memory_bytes(&self) -> usize {
         match self.shape() {
             Shape::Dense => self.mapping.res.iter().product::<usize>() * std::mem::size_of::<V3f>(),
-            Shape::DenseGrey => self.mapping.res.iter().product::<usize>() * std::mem::size_of::<f32>(),
+            Shape::DenseGrey => GreyVoxels::memory_bytes(self.mapping.res),
             Shape::Sparse { order, allocated, blocks } => {
                 let per_block = std::mem::size_of::<V3f>() << (3 * order);
                 allocated * per_block + blocks * std::mem::size_of::<Option<Box<[V3f]>>>()
@@ -329,11 +315,12 @@ impl VoxelBuffer {
     }
 
     /// Layout 4: the voxels LZ4-compressed (a dense buffer in chunks, a sparse one block
-    /// by block, each decompressed straight into its place); layout 5 adds grey dense
-    /// voxels, so a reader that predates them says so. Layout 3 (raw) still reads.
+    /// by block, each decompressed straight into its place); layout 5 added grey dense
+    /// voxels, and layout 6 writes them with their planes padded ([`GreyVoxels`]), so a
+    /// reader that predates them says so. Layout 5's grey voxels are padded as read. Layout 3 (raw) still reads.
     pub fn encode_into(&self, enc: &mut Encoder) {
         let storage = self.storage();
-        enc.u32(if matches!(storage, Storage::DenseGrey(_)) { 5 } else { 4 }); // layout version
+        enc.u32(if matches!(storage, Storage::DenseGrey(_)) { 6 } else { 4 }); // layout version
         self.mapping.encode_into(enc);
         match storage {
             Storage::Dense(d) => {
@@ -341,8 +328,9 @@ impl VoxelBuffer {
                 enc.compressed(bytemuck::cast_slice(d));
             }
             Storage::DenseGrey(g) => {
-                enc.u8(2);
-                enc.compressed(bytemuck::cast_slice(g));
+                // Padded planes, as held (the padding is zeros).
+                enc.u8(3);
+                enc.compressed(bytemuck::cast_slice(g.data()));
             }
             Storage::Sparse(b) => {
                 enc.u8(1);
@@ -362,7 +350,7 @@ impl VoxelBuffer {
         let (mapping, voxels) = Self::read(dec)?;
         let storage = match voxels {
             Ok(storage) => storage,
-            Err(packed) => packed.unpack(mapping.res.iter().product())?,
+            Err(packed) => packed.unpack(mapping.res)?,
         };
         Ok(VoxelBuffer::from_storage(mapping, storage))
     }
@@ -374,8 +362,12 @@ impl VoxelBuffer {
         Ok(match voxels {
             Ok(storage) => VoxelBuffer::from_storage(mapping, storage),
             Err(packed) => {
-                let (n, shape, packed) = (mapping.res.iter().product(), packed.shape(), packed.into_owned());
-                VoxelBuffer { mapping, storage: UnpackOnce::later(move || packed.unpack(n)), packed_shape: Some(shape) }
+                let (res, shape, packed) = (mapping.res, packed.shape(), packed.into_owned());
+                VoxelBuffer {
+                    mapping,
+                    storage: UnpackOnce::later(move || packed.unpack(res)),
+                    packed_shape: Some(shape),
+                }
             }
         })
     }
@@ -383,7 +375,7 @@ impl VoxelBuffer {
     /// The mapping, then the voxels: read (layout 3, raw) or packed (layout 4).
     fn read<'a>(dec: &mut Decoder<'a>) -> Result<(Mapping, Voxels<'a>), String> {
         let layout = dec.u32()?;
-        if !(3..=5).contains(&layout) {
+        if !(3..=6).contains(&layout) {
             return Err(format!("unknown buffer layout {layout}"));
         }
         let mapping = Mapping::decode_from(dec)?;
@@ -397,7 +389,7 @@ impl VoxelBuffer {
     }
 }
 
-/// A buffer's voxels as read: in place (layout 3), or still packed (layouts 4 and 5).
+/// A buffer's voxels as read: in place (layout 3), or still packed (layouts 4 to 6).
 type Voxels<'a> = Result<Storage, Packed<'a>>;
 
 /// Layout 3's voxels: one raw copy of a dense buffer, or of every allocated block in
@@ -552,6 +544,16 @@ mod tests {
         assert_eq!(bits(&grey), bits(&rgb));
         assert_eq!(grey.memory_bytes() * 3, rgb.memory_bytes());
         assert_eq!(grey.structure_text(), "dense 19x24x5 (grey)");
+        // Planes of 64 KB or more are padded (`GreyVoxels`): 2 of 16 K floats gain 144 each.
+        let mut padded = grey_written([128, 128, 3], 4);
+        let rgb_bytes = padded.memory_bytes();
+        let padded_rgb = padded.clone();
+        padded.compact();
+        assert!(matches!(padded.storage(), Storage::DenseGrey(_)));
+        assert_eq!(padded.memory_bytes() * 3, rgb_bytes + 3 * 4 * 2 * 144);
+        assert_eq!(bits(&padded), bits(&padded_rgb));
+        padded.storage_mut();
+        assert_eq!(padded, padded_rgb);
         // Writing gives the voxels three channels again, and writes.
         let mut written = grey.clone();
         written.set(3, 4, 2, [1.0, 2.0, 3.0]);
@@ -575,18 +577,37 @@ mod tests {
         assert_eq!(sparse, before);
     }
 
+    /// Grey buffers write layout 6 (padded planes) and read back the same, at once or
+    /// lazily; layout 5's unpadded grey voxels still read, padded as they are.
     #[test]
-    fn grey_encoding_round_trips_in_layout_5() {
-        let mut b = grey_written([19, 24, 5], 7);
-        b.compact();
-        let mut enc = Encoder::standalone();
-        b.encode_into(&mut enc);
-        let bytes = enc.into_bytes();
-        assert_eq!(u32::from_le_bytes(bytes[..4].try_into().unwrap()), 5);
-        assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap(), b);
-        let lazy = VoxelBuffer::decode_lazy(&mut Decoder::new(&bytes, vec![])).unwrap();
-        assert_eq!(lazy.summary(), b.summary());
-        assert_eq!(lazy, b);
+    fn grey_encoding_round_trips_in_layout_6_and_reads_layout_5() {
+        for res in [[19, 24, 5], [130, 127, 3]] {
+            let mut b = grey_written(res, 7);
+            b.compact();
+            let mut enc = Encoder::standalone();
+            b.encode_into(&mut enc);
+            let bytes = enc.into_bytes();
+            assert_eq!(u32::from_le_bytes(bytes[..4].try_into().unwrap()), 6);
+            assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&bytes, vec![])).unwrap(), b);
+            let lazy = VoxelBuffer::decode_lazy(&mut Decoder::new(&bytes, vec![])).unwrap();
+            assert_eq!((lazy.summary(), lazy.memory_bytes()), (b.summary(), b.memory_bytes()));
+            assert_eq!(lazy, b);
+            // Layout 5: the same voxels, x, y, z without padding.
+            let plain: Vec<f32> = (0..res.iter().product())
+                .map(|v| {
+                    let (i, j, k) = (v % res[0], v / res[0] % res[1], v / (res[0] * res[1]));
+                    b.value(i, j, k)[0]
+                })
+                .collect();
+            let mut old = Encoder::standalone();
+            old.u32(5);
+            b.mapping.encode_into(&mut old);
+            old.u8(2);
+            old.compressed(bytemuck::cast_slice(&plain));
+            let old = old.into_bytes();
+            assert_eq!(VoxelBuffer::decode_from(&mut Decoder::new(&old, vec![])).unwrap(), b);
+            assert_eq!(VoxelBuffer::decode_lazy(&mut Decoder::new(&old, vec![])).unwrap(), b);
+        }
         // Three-channel buffers still write layout 4.
         let (_, rgb) = encoded([4, 4, 4], None, 1);
         assert_eq!(u32::from_le_bytes(rgb[..4].try_into().unwrap()), 4);

@@ -5,6 +5,7 @@
 
 use glam::DVec3;
 
+use super::grey_voxels::GreyVoxels;
 use super::interp::{in_bounds_res, inner_hi, linear_dense_grey, Trilinear};
 use crate::util::expf::{expf_fma, has_avx2_fma};
 
@@ -49,6 +50,7 @@ pub struct GreySteps {
 /// Grey dense voxels prepared for many trilinear lookups (a ray's march): strides and
 /// bounds found once. `at` gives `linear_dense_grey`'s bits.
 pub struct DenseGrey<'a> {
+    voxels: &'a GreyVoxels,
     pub(super) data: &'a [f32],
     pub(super) res: [usize; 3],
     pub(super) sy: usize,
@@ -61,21 +63,15 @@ pub struct DenseGrey<'a> {
 }
 
 impl<'a> DenseGrey<'a> {
-    pub fn new(data: &'a [f32], res: [usize; 3]) -> Self {
+    pub fn new(voxels: &'a GreyVoxels) -> Self {
+        let (data, res, (sy, sz)) = (voxels.data(), voxels.res(), voxels.strides());
         let fits = res.iter().all(|&n| n >= 2) && data.len() <= i32::MAX as usize;
-        DenseGrey {
-            data,
-            res,
-            sy: res[0],
-            sz: res[0] * res[1],
-            inner_hi: inner_hi(res),
-            lanes: fits && has_avx2_fma() && !lanes_off(),
-        }
+        DenseGrey { voxels, data, res, sy, sz, inner_hi: inner_hi(res), lanes: fits && has_avx2_fma() && !lanes_off() }
     }
 
     #[inline(always)]
     pub fn at(&self, vs: DVec3) -> f32 {
-        self.inner_at(vs).unwrap_or_else(|| linear_dense_grey(self.data, self.res, vs))
+        self.inner_at(vs).unwrap_or_else(|| linear_dense_grey(self.voxels, vs))
     }
 
     /// `at`, where all eight corners lie inside the buffer (vs within [½, res − ½)
@@ -207,7 +203,7 @@ mod tests {
         }
         b.compact();
         let Storage::DenseGrey(g) = b.storage() else { panic!("grey voxels") };
-        let prepared = DenseGrey::new(g, res);
+        let prepared = DenseGrey::new(g);
         let edges = [-0.5, 0.0, 0.5, 0.5 + 1e-12, 1.0, 6.5 - 1e-12, 6.5, 7.0];
         let mut points: Vec<DVec3> = (0..5000)
             .map(|_| DVec3::new(rng.nextf_range(-1.0, 20.0), rng.nextf_range(-1.0, 12.0), rng.nextf_range(-1.0, 8.0)))
@@ -216,7 +212,7 @@ mod tests {
         points.push(DVec3::new(f64::NAN, 3.0, 3.0));
         let (mut inner, mut outer) = (0, 0);
         for p in points {
-            let want = linear_dense_grey(g, res, p);
+            let want = linear_dense_grey(g, p);
             assert_eq!(prepared.at(p).to_bits(), want.to_bits(), "at {p}");
             let q = p - DVec3::splat(0.5);
             let all_inside = (0..3).all(|a| q[a] >= 0.0 && q[a].floor() + 1.0 < res[a] as f64);
@@ -253,7 +249,7 @@ mod tests {
             }
             b.compact();
             let Storage::DenseGrey(g) = b.storage() else { panic!("grey voxels") };
-            let voxels = DenseGrey::new(g, res);
+            let voxels = DenseGrey::new(g);
             assert_eq!(voxels.lanes, has_avx2_fma() && !res.contains(&1), "{res:?}");
             let hi = res.map(|n| n as f64);
             let point = |rng: &mut Rand48| {

@@ -5,6 +5,7 @@
 use glam::DVec3;
 
 use super::buffer::{Blocks, Storage, V3f, VoxelBuffer};
+use super::grey_voxels::GreyVoxels;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Interpolation {
@@ -87,7 +88,7 @@ pub fn linear(buf: &VoxelBuffer, vs: DVec3) -> V3f {
     // One storage dispatch per lookup, not per corner.
     match buf.storage() {
         Storage::Dense(d) => linear_dense(d, buf.res(), vs),
-        Storage::DenseGrey(g) => [linear_dense_grey(g, buf.res(), vs); 3],
+        Storage::DenseGrey(g) => [linear_dense_grey(g, vs); 3],
         Storage::Sparse(b) => linear_sparse(b, buf.res(), vs),
     }
 }
@@ -108,13 +109,14 @@ pub fn linear_dense(d: &[V3f], r: [usize; 3], vs: DVec3) -> V3f {
 /// `linear` over grey dense voxels `g` (each standing for three equal channels): the
 /// value of every channel.
 #[inline(always)]
-pub fn linear_dense_grey(g: &[f32], r: [usize; 3], vs: DVec3) -> f32 {
+pub fn linear_dense_grey(g: &GreyVoxels, vs: DVec3) -> f32 {
+    let r = g.res();
     let Some(w) = Trilinear::inner_at(vs, inner_hi(r)) else {
-        return Trilinear::at(vs).clamped(r, |i, j, k| [g[i + r[0] * (j + r[1] * k)]; 3])[0];
+        return Trilinear::at(vs).clamped(r, |i, j, k| [g.value(i, j, k); 3])[0];
     };
     let lo = w.c1;
-    let (sy, sz) = (r[0], r[0] * r[1]);
-    w.strided_grey(g, lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize, sy, sz)
+    let (sy, sz) = g.strides();
+    w.strided_grey(g.data(), lo[0] as usize + sy * lo[1] as usize + sz * lo[2] as usize, sy, sz)
 }
 
 /// `linear` over sparse blocks `b` of resolution `r`.

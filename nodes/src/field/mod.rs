@@ -5,6 +5,7 @@ pub mod buffer_file;
 pub mod dense_grey;
 #[cfg(target_arch = "x86_64")]
 mod dense_grey_avx2;
+pub mod grey_voxels;
 pub mod interp;
 pub mod mapping;
 pub mod occupancy;

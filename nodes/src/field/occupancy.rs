@@ -44,12 +44,8 @@ impl Occupancy {
                             d[row + lo[0]..row + hi[0]].iter().all(|v| *v == [0.0; 3])
                         })
                     }),
-                    Storage::DenseGrey(g) => (lo[2]..hi[2]).all(|k| {
-                        (lo[1]..hi[1]).all(|j| {
-                            let row = res[0] * (j + res[1] * k);
-                            g[row + lo[0]..row + hi[0]].iter().all(|v| *v == 0.0)
-                        })
-                    }),
+                    Storage::DenseGrey(g) => (lo[2]..hi[2])
+                        .all(|k| (lo[1]..hi[1]).all(|j| g.row(j, k)[lo[0]..hi[0]].iter().all(|v| *v == 0.0))),
                     // A tile lies inside one block when blocks (powers of two) are ≥ 4.
                     Storage::Sparse(b) if b.block_size() >= TILE => {
                         let (o, m) = (b.order, b.block_size() - 1);

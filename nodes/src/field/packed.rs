@@ -1,4 +1,4 @@
-//! A voxel buffer's voxels as the disk cache stores them (layouts 4 and 5: LZ4-compressed,
+//! A voxel buffer's voxels as the disk cache stores them (layouts 4 to 6: LZ4-compressed,
 //! a dense buffer in chunks, a sparse one block by block), read but not yet unpacked.
 //!
 //! A buffer read from the cache keeps its voxels packed until something reads one
@@ -8,12 +8,17 @@
 use pvr_engine::{Compressed, Decoder};
 
 use super::buffer::{Blocks, Storage, V3f};
+use super::grey_voxels::GreyVoxels;
 use crate::util::unpack_once::{decompress_on_threads, on_threads};
 use crate::util::zeroed::zeroed;
 
 pub enum Packed<'a> {
     Dense(Compressed<'a>),
-    DenseGrey(Compressed<'a>),
+    /// Grey voxels, planes padded (layout 6) or not (layout 5).
+    DenseGrey {
+        padded: bool,
+        voxels: Compressed<'a>,
+    },
     /// The block table (each allocated block an empty placeholder) and each allocated
     /// block's voxels, in block order.
     Sparse {
@@ -42,11 +47,12 @@ impl Shape {
 
 impl<'a> Packed<'a> {
     /// Reads the storage `VoxelBuffer::encode_into` writes after the mapping (layouts 4
-    /// and 5) for a buffer of resolution `res`.
+    /// to 6) for a buffer of resolution `res`.
     pub fn read(dec: &mut Decoder<'a>, res: [usize; 3]) -> Result<Packed<'a>, String> {
         match dec.u8()? {
             0 => Ok(Packed::Dense(dec.compressed()?)),
-            2 => Ok(Packed::DenseGrey(dec.compressed()?)),
+            2 => Ok(Packed::DenseGrey { padded: false, voxels: dec.compressed()? }),
+            3 => Ok(Packed::DenseGrey { padded: true, voxels: dec.compressed()? }),
             1 => {
                 let (table, present) = read_table(dec, res)?;
                 let blocks = present.iter().filter(|&&p| p == 1).map(|_| dec.compressed()).collect::<Result<_, _>>()?;
@@ -59,7 +65,7 @@ impl<'a> Packed<'a> {
     pub fn shape(&self) -> Shape {
         match self {
             Packed::Dense(_) => Shape::Dense,
-            Packed::DenseGrey(_) => Shape::DenseGrey,
+            Packed::DenseGrey { .. } => Shape::DenseGrey,
             Packed::Sparse { table, blocks } => {
                 Shape::Sparse { order: table.order, allocated: blocks.len(), blocks: table.blocks.len() }
             }
@@ -70,25 +76,28 @@ impl<'a> Packed<'a> {
     pub fn into_owned(self) -> Packed<'static> {
         match self {
             Packed::Dense(c) => Packed::Dense(c.into_owned()),
-            Packed::DenseGrey(c) => Packed::DenseGrey(c.into_owned()),
+            Packed::DenseGrey { padded, voxels } => Packed::DenseGrey { padded, voxels: voxels.into_owned() },
             Packed::Sparse { table, blocks } => {
                 Packed::Sparse { table, blocks: blocks.into_iter().map(Compressed::into_owned).collect() }
             }
         }
     }
 
-    /// Decompresses the voxels of a buffer of `n` voxels on every core.
-    pub fn unpack(self, n: usize) -> Result<Storage, String> {
+    /// Decompresses the voxels of a buffer of resolution `res` on every core.
+    pub fn unpack(self, res: [usize; 3]) -> Result<Storage, String> {
+        let n = res.iter().product();
         match self {
             Packed::Dense(c) => {
                 let mut data = zeroed::<V3f>(n);
                 decompress_on_threads(&c, bytemuck::cast_slice_mut(&mut data))?;
                 Ok(Storage::Dense(data))
             }
-            Packed::DenseGrey(c) => {
-                let mut data = zeroed::<f32>(n);
-                decompress_on_threads(&c, bytemuck::cast_slice_mut(&mut data))?;
-                Ok(Storage::DenseGrey(data))
+            Packed::DenseGrey { padded, voxels } => {
+                let mut data = zeroed::<f32>(if padded { GreyVoxels::len_for(res) } else { n });
+                decompress_on_threads(&voxels, bytemuck::cast_slice_mut(&mut data))?;
+                let grey =
+                    if padded { GreyVoxels::from_padded(data, res) } else { GreyVoxels::from_unpadded(data, res) };
+                Ok(Storage::DenseGrey(grey.ok_or("grey voxels do not match the resolution")?))
             }
             Packed::Sparse { mut table, blocks } => {
                 let per = 1usize << (3 * table.order);

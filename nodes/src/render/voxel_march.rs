@@ -42,7 +42,7 @@ impl UniformRaymarcher {
                 self.march_extinction(ray, (intervals, empty), deep, lum, extinction_of(physical), exp_neg)
             }
             Lookup::LinearDenseGrey(g) => {
-                let physical = |t| vr.sample_with(t, |vs| [linear_dense_grey(g, r, vs); 3]);
+                let physical = |t| vr.sample_with(t, |vs| [linear_dense_grey(g, vs); 3]);
                 self.march_extinction(ray, (intervals, empty), deep, lum, extinction_of(physical), exp_neg)
             }
             Lookup::LinearSparse(b) => {
@@ -67,7 +67,7 @@ impl UniformRaymarcher {
         deep: &mut DeepCurves,
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
-        let voxels = DenseGrey::new(line.voxels, line.res);
+        let voxels = DenseGrey::new(line.voxels);
         let g = GreyRay {
             ray,
             intervals: steps.0,

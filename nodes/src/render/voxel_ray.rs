@@ -14,6 +14,7 @@ use glam::{DMat4, DVec3, DVec4};
 use super::volume::{wanted_attrs, RayState};
 use crate::field::buffer::{Blocks, Storage, V3f};
 use crate::field::dense_grey::GreyExtinction;
+use crate::field::grey_voxels::GreyVoxels;
 use crate::field::interp::{in_bounds_res, linear_dense, linear_dense_grey, linear_sparse, Interpolation};
 use crate::field::VoxelBuffer;
 
@@ -23,7 +24,7 @@ use crate::field::VoxelBuffer;
 #[derive(Clone, Copy)]
 pub enum Lookup<'a> {
     LinearDense(&'a [V3f]),
-    LinearDenseGrey(&'a [f32]),
+    LinearDenseGrey(&'a GreyVoxels),
     LinearSparse(&'a Blocks),
     Other,
 }
@@ -84,7 +85,7 @@ impl<'a> VoxelRay<'a> {
         let r = self.res();
         match self.lookup() {
             Lookup::LinearDense(d) => self.sample_with(t, |vs| linear_dense(d, r, vs)),
-            Lookup::LinearDenseGrey(g) => self.sample_with(t, |vs| [linear_dense_grey(g, r, vs); 3]),
+            Lookup::LinearDenseGrey(g) => self.sample_with(t, |vs| [linear_dense_grey(g, vs); 3]),
             Lookup::LinearSparse(b) => self.sample_with(t, |vs| linear_sparse(b, r, vs)),
             Lookup::Other => physical_at(self.buffer, self.interp, self.vs_at(t), &self.scales, self.wanted),
         }
@@ -130,7 +131,6 @@ impl<'a> VoxelRay<'a> {
         let (sa, ss) = (grey(0)?, grey(2)?);
         Some(GreyLine {
             voxels,
-            res: self.res(),
             vs_o: self.vs_o.truncate(),
             vs_d: self.vs_d.truncate(),
             ext: GreyExtinction { scattering: self.wanted[2].then_some(ss), absorption: self.wanted[0].then_some(sa) },
@@ -140,8 +140,7 @@ impl<'a> VoxelRay<'a> {
 
 /// A ray through grey dense voxels with grey scales (`VoxelRay::grey_line`).
 pub struct GreyLine<'a> {
-    pub voxels: &'a [f32],
-    pub res: [usize; 3],
+    pub voxels: &'a GreyVoxels,
     /// Voxel-space origin and direction (the homogeneous ones' xyz: w is 1 and 0).
     pub vs_o: DVec3,
     pub vs_d: DVec3,
