@@ -9,7 +9,7 @@
 //! 0 · T · dt at every step), while T stays finite. A ray whose T does not (negative or
 //! NaN voxels) is marched again by the generic loop, where 0 · ∞ makes its luminance NaN.
 //! Grey voxels under grey scales (the usual density buffer) march one transmittance, not
-//! three: every channel's sum is the same number.
+//! three: every channel's sum is the same number, and T, which only falls, stays finite.
 
 use glam::DVec3;
 
@@ -119,7 +119,7 @@ impl UniformRaymarcher {
         g: &GreyRay,
         deep: &mut DeepCurves,
     ) -> Option<[f32; 3]> {
-        let mut m = GreyMarch { t_mid: [0.0; 4], dt: [0.0; 4], t1: [0.0; 4], n: 0, t_e: 1.0, finite: true };
+        let mut m = GreyMarch { t_mid: [0.0; 4], dt: [0.0; 4], t1: [0.0; 4], n: 0, t_e: 1.0 };
         let mut stopped = false;
         let batch = |m: &mut GreyMarch, deep: &mut DeepCurves| self.grey_batch::<RECORD, LANES>(g, m, deep);
         self.walk(g.ray, g.intervals, g.empty, |step| match step {
@@ -142,11 +142,14 @@ impl UniformRaymarcher {
         if !stopped {
             batch(&mut m, deep);
         }
-        m.finite.then_some([m.t_e; 3])
+        Some([m.t_e; 3])
     }
 
     /// The waiting samples' steps, then their updates of T in order: whether the ray
-    /// stops there (early termination, or T left the finite numbers).
+    /// stops there (early termination). T never leaves [0, 1], so it needs no test for
+    /// the finite numbers: a step multiplies it by exp(−σ · dt) only where σ > 0, and
+    /// dt > 0, so by a factor in [0, 1] (`expf_fma` and `f32::exp` are monotonic, and 1
+    /// at −0).
     #[inline(always)]
     fn grey_batch<const RECORD: bool, const LANES: bool>(
         &self,
@@ -181,10 +184,6 @@ impl UniformRaymarcher {
             if se > 0.0 {
                 // Beer-Lambert over the step, PVR 9.6.
                 m.t_e *= steps.e[k];
-                if !(m.t_e + m.t_e + m.t_e).is_finite() {
-                    m.finite = false;
-                    return true;
-                }
             }
             let terminate = self.early_termination && m.t_e < self.threshold;
             if terminate {
@@ -329,7 +328,6 @@ struct GreyMarch {
     t1: [f64; 4],
     n: usize,
     t_e: f32,
-    finite: bool,
 }
 
 #[cfg(test)]
