@@ -5,6 +5,8 @@
 
 use glam::DVec3;
 
+#[cfg(target_arch = "x86_64")]
+pub use super::dense_grey_avx2::LaneQueue;
 use super::grey_voxels::GreyVoxels;
 use super::interp::{in_bounds_res, inner_hi, linear_dense_grey, Trilinear};
 use crate::util::expf::{expf_fma, has_avx2_fma};
@@ -109,9 +111,32 @@ impl<'a> DenseGrey<'a> {
         t_mid: &[f64; 4],
         dt: &[f64; 4],
     ) -> GreySteps {
+        use std::arch::x86_64::_mm256_loadu_pd;
+        // SAFETY: each array holds four f64; the rest is `steps_x4_queued`'s.
+        unsafe {
+            let queue = LaneQueue { t_mid: _mm256_loadu_pd(t_mid.as_ptr()), dt: _mm256_loadu_pd(dt.as_ptr()) };
+            self.steps_x4_queued(line, ext, &queue, t_mid, dt)
+        }
+    }
+
+    /// `steps_x4_lanes` for four samples queued in registers (`queue`; `t_mid` and `dt`
+    /// hold the same four, for the lanes that need the scalar lookup).
+    ///
+    /// # Safety
+    /// As `steps_x4_lanes`.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub unsafe fn steps_x4_queued(
+        &self,
+        line: (DVec3, DVec3),
+        ext: GreyExtinction,
+        queue: &LaneQueue,
+        t_mid: &[f64; 4],
+        dt: &[f64; 4],
+    ) -> GreySteps {
         // SAFETY: `lanes` holds (the caller's promise): the processor has AVX2 and FMA and
         // every corner index fits (`new`), which is what the kernel needs.
-        let (mut steps, edge) = unsafe { super::dense_grey_avx2::steps_x4(self, line, ext, t_mid, dt) };
+        let (mut steps, edge) = unsafe { super::dense_grey_avx2::steps_x4(self, line, ext, queue.t_mid, queue.dt) };
         if edge != 0 {
             self.edge_steps(&mut steps, edge, line, ext, t_mid, dt);
         }

@@ -33,8 +33,8 @@ pub(super) unsafe fn steps_x4(
     g: &DenseGrey,
     (vs_o, vs_d): (DVec3, DVec3),
     ext: GreyExtinction,
-    t_mid: &[f64; 4],
-    dt: &[f64; 4],
+    t_mid: __m256d,
+    dt: __m256d,
 ) -> (GreySteps, u32) {
     // SAFETY: the contract is this function's.
     let (v, inside, inner) = unsafe { lookups(g, (vs_o, vs_d), t_mid) };
@@ -45,8 +45,7 @@ pub(super) unsafe fn steps_x4(
     };
     let se = _mm_and_ps(_mm_add_ps(term(ext.scattering), term(ext.absorption)), inside);
     // exp(−se · dt), dt in f32.
-    // SAFETY: `dt` holds four f64.
-    let dt = _mm256_cvtpd_ps(unsafe { _mm256_loadu_pd(dt.as_ptr()) });
+    let dt = _mm256_cvtpd_ps(dt);
     let (e, exact) = expf_fma_x4(_mm_mul_ps(_mm_xor_ps(se, _mm_set1_ps(-0.0)), dt));
     let mut steps = GreySteps { se: [0.0; 4], e: [0.0; 4], exact: exact as u32 };
     // SAFETY: each array holds four f32.
@@ -63,9 +62,7 @@ pub(super) unsafe fn steps_x4(
 /// As `steps_x4`, this module's entry point.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: &[f64; 4]) -> (__m128, __m128, __m128) {
-    // SAFETY: `t` holds four f64.
-    let t = unsafe { _mm256_loadu_pd(t.as_ptr()) };
+unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: __m256d) -> (__m128, __m128, __m128) {
     // o + d · t, as DVec3's mul then add.
     let along = |o: f64, d: f64| _mm256_add_pd(_mm256_set1_pd(o), _mm256_mul_pd(_mm256_set1_pd(d), t));
     let vs = [along(vs_o.x, vs_d.x), along(vs_o.y, vs_d.y), along(vs_o.z, vs_d.z)];
@@ -119,4 +116,39 @@ unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: &[f64; 4]) -> 
     // 64-bit lane masks to 32-bit ones.
     let narrow = |m: __m256d| _mm256_castps256_ps128(_mm256_permutevar8x32_ps(_mm256_castpd_ps(m), deinterleave));
     (v, narrow(inside), narrow(inner))
+}
+
+/// A march's next four samples (t_mid and dt), gathered in registers as the walk makes
+/// them: each push moves the lanes down one and puts the new sample in lane 3, so after
+/// four pushes lane k holds sample k. Built in memory instead, the kernel's vector load
+/// of four scalar stores could not be forwarded from them, and waited for the stores to
+/// reach the cache.
+#[derive(Clone, Copy)]
+pub struct LaneQueue {
+    pub(super) t_mid: __m256d,
+    pub(super) dt: __m256d,
+}
+
+impl LaneQueue {
+    pub fn new() -> Self {
+        // SAFETY: all-zero bits are four 0.0 in each vector.
+        unsafe { std::mem::zeroed() }
+    }
+
+    /// # Safety
+    /// The processor must have AVX2.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn push(&mut self, t_mid: f64, dt: f64) {
+        let shift = |v: __m256d, x: f64| {
+            _mm256_blend_pd::<0b1000>(_mm256_permute4x64_pd::<0b00_11_10_01>(v), _mm256_set1_pd(x))
+        };
+        (self.t_mid, self.dt) = (shift(self.t_mid, t_mid), shift(self.dt, dt));
+    }
+}
+
+impl Default for LaneQueue {
+    fn default() -> Self {
+        Self::new()
+    }
 }

@@ -16,6 +16,8 @@ use glam::DVec3;
 use super::raymarcher::{exp_neg, extinction, mul, DeepCurves, ExpMemo, Step, UniformRaymarcher};
 use super::volume::{Interval, RaySampler, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
+#[cfg(target_arch = "x86_64")]
+use crate::field::dense_grey::LaneQueue;
 use crate::field::dense_grey::{DenseGrey, GreyExtinction, GreySteps};
 use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse};
 use crate::util::math::any_positive;
@@ -119,7 +121,15 @@ impl UniformRaymarcher {
         g: &GreyRay,
         deep: &mut DeepCurves,
     ) -> Option<[f32; 3]> {
-        let mut m = GreyMarch { t_mid: [0.0; 4], dt: [0.0; 4], t1: [0.0; 4], n: 0, t_e: 1.0 };
+        let mut m = GreyMarch {
+            t_mid: [0.0; 4],
+            dt: [0.0; 4],
+            t1: [0.0; 4],
+            #[cfg(target_arch = "x86_64")]
+            queue: LaneQueue::new(),
+            n: 0,
+            t_e: 1.0,
+        };
         let mut stopped = false;
         let batch = |m: &mut GreyMarch, deep: &mut DeepCurves| self.grey_batch::<RECORD, LANES>(g, m, deep);
         self.walk(g.ray, g.intervals, g.empty, |step| match step {
@@ -134,6 +144,11 @@ impl UniformRaymarcher {
             Step::Sample { t_mid, dt, t1 } => {
                 let k = m.n & 3; // m.n < 4: no bounds checks
                 (m.t_mid[k], m.dt[k], m.t1[k]) = (t_mid, dt, t1);
+                #[cfg(target_arch = "x86_64")]
+                if LANES {
+                    // SAFETY: LANES only in march_grey_lanes, compiled for AVX2.
+                    unsafe { m.queue.push(t_mid, dt) };
+                }
                 m.n += 1;
                 stopped = m.n == 4 && batch(&mut m, deep);
                 stopped
@@ -161,6 +176,12 @@ impl UniformRaymarcher {
         if n == 0 {
             return false;
         }
+        #[cfg(target_arch = "x86_64")]
+        if LANES && n == 4 {
+            // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
+            let steps = unsafe { g.voxels.steps_x4_queued(g.line_vs, g.ext, &m.queue, &m.t_mid, &m.dt) };
+            return self.grey_updates::<RECORD>(g, m, deep, steps, n);
+        }
         // Lanes past n repeat the first sample, and go unused.
         let pad = |v: &[f64; 4]| -> [f64; 4] {
             [v[0], v[(n > 1) as usize], v[2 * (n > 2) as usize], v[3 * (n > 3) as usize]]
@@ -169,15 +190,30 @@ impl UniformRaymarcher {
         let t_mid = pad(&m.t_mid);
         #[cfg(target_arch = "x86_64")]
         // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
-        let mut steps = if LANES {
+        let steps = if LANES {
             unsafe { g.voxels.steps_x4_lanes(g.line_vs, g.ext, &t_mid, &dt) }
         } else {
             g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid)
         };
         #[cfg(not(target_arch = "x86_64"))]
-        let mut steps = g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid);
+        let steps = g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid);
+        self.grey_updates::<RECORD>(g, m, deep, steps, n)
+    }
+
+    /// The first `n` steps' updates of T, in order (Beer-Lambert over each step, PVR
+    /// 9.6), their exponentials first taken one at a time where the lanes left them out:
+    /// whether the ray stops there (early termination).
+    #[inline(always)]
+    fn grey_updates<const RECORD: bool>(
+        &self,
+        g: &GreyRay,
+        m: &mut GreyMarch,
+        deep: &mut DeepCurves,
+        mut steps: GreySteps,
+        n: usize,
+    ) -> bool {
         if steps.exact != 0b1111 {
-            exps_one_by_one(&mut steps, &dt);
+            exps_one_by_one(&mut steps, &m.dt);
         }
         for k in 0..n {
             let se = steps.se[k];
@@ -326,6 +362,9 @@ struct GreyMarch {
     t_mid: [f64; 4],
     dt: [f64; 4],
     t1: [f64; 4],
+    /// The same samples' t_mid and dt in registers, where there are lanes.
+    #[cfg(target_arch = "x86_64")]
+    queue: LaneQueue,
     n: usize,
     t_e: f32,
 }
