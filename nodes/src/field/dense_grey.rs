@@ -112,14 +112,14 @@ impl<'a> DenseGrey<'a> {
         dt: &[f64; 4],
     ) -> GreySteps {
         use std::arch::x86_64::_mm256_loadu_pd;
-        // SAFETY: each array holds four f64; the rest is `steps_x4_queued`'s.
+        // SAFETY: each array holds four f64; the rest is `steps_x4_at`'s.
         unsafe {
-            let queue = LaneQueue { t_mid: _mm256_loadu_pd(t_mid.as_ptr()), dt: _mm256_loadu_pd(dt.as_ptr()) };
-            self.steps_x4_queued(line, ext, &queue, t_mid, dt)
+            let lanes = (_mm256_loadu_pd(t_mid.as_ptr()), _mm256_loadu_pd(dt.as_ptr()));
+            self.steps_x4_at(line, ext, lanes, t_mid, dt)
         }
     }
 
-    /// `steps_x4_lanes` for four samples queued in registers (`queue`; `t_mid` and `dt`
+    /// `steps_x4_lanes` for four samples queued by a march (`queue`; `t_mid` and `dt`
     /// hold the same four, for the lanes that need the scalar lookup).
     ///
     /// # Safety
@@ -134,9 +134,28 @@ impl<'a> DenseGrey<'a> {
         t_mid: &[f64; 4],
         dt: &[f64; 4],
     ) -> GreySteps {
+        // SAFETY: as `steps_x4_at`.
+        unsafe { self.steps_x4_at(line, ext, queue.lanes(), t_mid, dt) }
+    }
+
+    /// The kernel on four samples' t_mid and dt in lanes (`t_mid` and `dt` hold the same
+    /// four, for the lanes that need the scalar lookup).
+    ///
+    /// # Safety
+    /// As `steps_x4_lanes`.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn steps_x4_at(
+        &self,
+        line: (DVec3, DVec3),
+        ext: GreyExtinction,
+        (t_lanes, dt_lanes): (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d),
+        t_mid: &[f64; 4],
+        dt: &[f64; 4],
+    ) -> GreySteps {
         // SAFETY: `lanes` holds (the caller's promise): the processor has AVX2 and FMA and
         // every corner index fits (`new`), which is what the kernel needs.
-        let (mut steps, edge) = unsafe { super::dense_grey_avx2::steps_x4(self, line, ext, queue.t_mid, queue.dt) };
+        let (mut steps, edge) = unsafe { super::dense_grey_avx2::steps_x4(self, line, ext, t_lanes, dt_lanes) };
         if edge != 0 {
             self.edge_steps(&mut steps, edge, line, ext, t_mid, dt);
         }

@@ -118,15 +118,16 @@ unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: __m256d) -> (_
     (v, narrow(inside), narrow(inner))
 }
 
-/// A march's next four samples (t_mid and dt), gathered in registers as the walk makes
-/// them: each push moves the lanes down one and puts the new sample in lane 3, so after
-/// four pushes lane k holds sample k. Built in memory instead, the kernel's vector load
-/// of four scalar stores could not be forwarded from them, and waited for the stores to
-/// reach the cache.
+/// A march's next four samples (t_mid and dt), each kept as it is made in a slot of its
+/// own, a vector of that one value; a batch's lanes are the slots blended, lane k from slot
+/// k. Each slot is one full vector store that a full vector load reads back, which
+/// store-to-load forwarding serves. Built as four scalar stores, the kernel's vector load
+/// of them could not be forwarded, and waited for the stores to reach the cache; built by
+/// shifting each sample into one register, the shifts made a chain through the batch.
 #[derive(Clone, Copy)]
 pub struct LaneQueue {
-    pub(super) t_mid: __m256d,
-    pub(super) dt: __m256d,
+    t_mid: [__m256d; 4],
+    dt: [__m256d; 4],
 }
 
 impl LaneQueue {
@@ -135,15 +136,25 @@ impl LaneQueue {
         unsafe { std::mem::zeroed() }
     }
 
+    /// Sample `k` (of 0..4).
+    ///
     /// # Safety
     /// The processor must have AVX2.
     #[target_feature(enable = "avx2")]
     #[inline]
-    pub unsafe fn push(&mut self, t_mid: f64, dt: f64) {
-        let shift = |v: __m256d, x: f64| {
-            _mm256_blend_pd::<0b1000>(_mm256_permute4x64_pd::<0b00_11_10_01>(v), _mm256_set1_pd(x))
+    pub unsafe fn push(&mut self, k: usize, t_mid: f64, dt: f64) {
+        (self.t_mid[k & 3], self.dt[k & 3]) = (_mm256_set1_pd(t_mid), _mm256_set1_pd(dt));
+    }
+
+    /// The four samples' t_mid and dt, lane k from slot k.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub(super) unsafe fn lanes(&self) -> (__m256d, __m256d) {
+        let join = |s: &[__m256d; 4]| {
+            let (lo, hi) = (_mm256_blend_pd::<0b0010>(s[0], s[1]), _mm256_blend_pd::<0b1000>(s[2], s[3]));
+            _mm256_blend_pd::<0b1100>(lo, hi)
         };
-        (self.t_mid, self.dt) = (shift(self.t_mid, t_mid), shift(self.dt, dt));
+        (join(&self.t_mid), join(&self.dt))
     }
 }
 

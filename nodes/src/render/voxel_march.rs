@@ -147,7 +147,7 @@ impl UniformRaymarcher {
                 #[cfg(target_arch = "x86_64")]
                 if LANES {
                     // SAFETY: LANES only in march_grey_lanes, compiled for AVX2.
-                    unsafe { m.queue.push(t_mid, dt) };
+                    unsafe { m.queue.push(k, t_mid, dt) };
                 }
                 m.n += 1;
                 stopped = m.n == 4 && batch(&mut m, deep);
