@@ -81,8 +81,9 @@ unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: __m256d) -> (_
         let ok = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(p[a], zero), _mm256_cmp_pd::<_CMP_LT_OQ>(p[a], hi));
         inner = _mm256_and_pd(inner, ok);
     }
-    // Lanes not inner look up voxel 0's cell: every read stays in the data.
-    let p = p.map(|p| _mm256_and_pd(p, inner));
+    // Lanes not inner load nothing (the gathers' mask): their indices and weights may be
+    // anything, and so their values, which no caller reads. The indices do not wait for
+    // the bounds tests.
     // 0 ≤ p < 2^31: truncation is the floor, as the scalar's `as i64`.
     let c = p.map(|p| _mm256_cvttpd_epi32(p));
     // Weights toward the lower corner, (c + 1) − p in f64, then f32; and 1 − f1.
@@ -101,7 +102,8 @@ unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: __m256d) -> (_
     let deinterleave = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
     let pair = |o: i32| {
         // SAFETY: base + o + 1 < data.len() in every lane (see the function's contract).
-        let v = unsafe { _mm256_i32gather_epi64::<4>(data, _mm_add_epi32(base, _mm_set1_epi32(o))) };
+        let (zero, mask) = (_mm256_setzero_si256(), _mm256_castpd_si256(inner));
+        let v = unsafe { _mm256_mask_i32gather_epi64::<4>(zero, data, _mm_add_epi32(base, _mm_set1_epi32(o)), mask) };
         _mm256_permutevar8x32_ps(_mm256_castsi256_ps(v), deinterleave)
     };
     let (a, b, c, d) = (pair(0), pair(sz), pair(sy), pair(sy + sz));
