@@ -317,7 +317,8 @@ impl VoxelBuffer {
     /// Layout 4: the voxels LZ4-compressed (a dense buffer in chunks, a sparse one block
     /// by block, each decompressed straight into its place); layout 5 added grey dense
     /// voxels, and layout 6 writes them with their planes padded ([`GreyVoxels`]), so a
-    /// reader that predates them says so. Layout 5's grey voxels are padded as read. Layout 3 (raw) still reads.
+    /// reader that predates them says so. Layout 5's grey voxels are padded as read, and
+    /// layout 3 (raw) still reads.
     pub fn encode_into(&self, enc: &mut Encoder) {
         let storage = self.storage();
         enc.u32(if matches!(storage, Storage::DenseGrey(_)) { 6 } else { 4 }); // layout version

@@ -58,16 +58,16 @@ impl GreyVoxels {
         (data.len() == Self::len_for(res)).then(|| GreyVoxels { data, res, sz: Self::plane_stride(res) })
     }
 
-    /// Voxels in the plain x, y, z order (`res` product floats), padded in place: planes
-    /// move back to front, so none is overwritten before it has moved.
+    /// Voxels in the plain x, y, z order in the first `res` product floats of `data`
+    /// (`len_for(res)` floats, the rest zeros: already the padded size, so that nothing
+    /// is reallocated), padded in place: planes move back to front, so none is
+    /// overwritten before it has moved. None where the length does not match.
     pub fn from_unpadded(mut data: Vec<f32>, res: [usize; 3]) -> Option<GreyVoxels> {
-        let n = res[0] * res[1];
-        if data.len() != n * res[2] {
+        let (n, sz) = (res[0] * res[1], Self::plane_stride(res));
+        if data.len() != Self::len_for(res) {
             return None;
         }
-        let sz = Self::plane_stride(res);
         if sz != n {
-            data.resize(Self::len_for(res), 0.0);
             for k in (1..res[2]).rev() {
                 data.copy_within(k * n..(k + 1) * n, k * sz);
                 data[(k - 1) * sz + n..k * sz].fill(0.0);
@@ -190,7 +190,9 @@ mod tests {
             let plain: Vec<f32> = (0..n).map(|v| (v as f32 * 0.37).sin() + (v % 7 == 0) as u8 as f32).collect();
             let rgb: Vec<V3f> = plain.iter().map(|&v| [v; 3]).collect();
             let a = GreyVoxels::from_grey_rgb(rgb.clone(), res);
-            let b = GreyVoxels::from_unpadded(plain.clone(), res).unwrap();
+            let mut prefix = plain.clone();
+            prefix.resize(GreyVoxels::len_for(res), 0.0);
+            let b = GreyVoxels::from_unpadded(prefix, res).unwrap();
             let c = GreyVoxels::from_padded(a.data().to_vec(), res).unwrap();
             assert_eq!(a.data().len(), GreyVoxels::len_for(res), "{res:?}");
             for g in [&a, &b, &c] {
@@ -210,7 +212,7 @@ mod tests {
                 assert!(pad.iter().all(|v| v.to_bits() == 0), "{res:?}");
             }
             assert!(GreyVoxels::from_padded(vec![0.0; GreyVoxels::len_for(res) + 1], res).is_none());
-            assert!(GreyVoxels::from_unpadded(vec![0.0; n + 1], res).is_none());
+            assert!(GreyVoxels::from_unpadded(vec![0.0; GreyVoxels::len_for(res) + 1], res).is_none());
         }
     }
 }

@@ -93,8 +93,10 @@ impl<'a> Packed<'a> {
                 Ok(Storage::Dense(data))
             }
             Packed::DenseGrey { padded, voxels } => {
-                let mut data = zeroed::<f32>(if padded { GreyVoxels::len_for(res) } else { n });
-                decompress_on_threads(&voxels, bytemuck::cast_slice_mut(&mut data))?;
+                // Layout 5's plain voxels fill the front of the padded size.
+                let mut data = zeroed::<f32>(GreyVoxels::len_for(res));
+                let plain = if padded { &mut data[..] } else { &mut data[..n] };
+                decompress_on_threads(&voxels, bytemuck::cast_slice_mut(plain))?;
                 let grey =
                     if padded { GreyVoxels::from_padded(data, res) } else { GreyVoxels::from_unpadded(data, res) };
                 Ok(Storage::DenseGrey(grey.ok_or("grey voxels do not match the resolution")?))

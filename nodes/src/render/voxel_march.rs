@@ -35,7 +35,7 @@ impl UniformRaymarcher {
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
         if let Some(line) = vr.grey_line() {
-            return self.march_grey(ray, (intervals, empty), &line, deep, lum);
+            return Some(self.march_grey(ray, (intervals, empty), &line, deep, lum));
         }
         let r = vr.res();
         match vr.lookup() {
@@ -58,7 +58,8 @@ impl UniformRaymarcher {
     /// `march_extinction` along a `GreyLine`, whose three channels are one number: one
     /// transmittance, one `exp` per step. The extinction's sum is the generic one's,
     /// scattering plus absorption, each 0 where it is not wanted. Samples wait in fours
-    /// for their steps (`DenseGrey::steps_x4_lanes`, or `_plain`), then update T in
+    /// for their steps (`DenseGrey::steps_x4_queued`, `_lanes` for a ray's last few, or
+    /// `_plain` without lanes), then update T in
     /// order; an empty step first empties the batch. Past an early termination, up to
     /// three lookups go unused.
     fn march_grey(
@@ -68,7 +69,7 @@ impl UniformRaymarcher {
         line: &GreyLine,
         deep: &mut DeepCurves,
         lum: [f32; 3],
-    ) -> Option<[f32; 3]> {
+    ) -> [f32; 3] {
         let voxels = DenseGrey::new(line.voxels);
         let g = GreyRay {
             ray,
@@ -99,14 +100,14 @@ impl UniformRaymarcher {
     /// Only where `g.voxels.lanes()` holds.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn march_grey_lanes<const RECORD: bool>(&self, g: &GreyRay, deep: &mut DeepCurves) -> Option<[f32; 3]> {
+    unsafe fn march_grey_lanes<const RECORD: bool>(&self, g: &GreyRay, deep: &mut DeepCurves) -> [f32; 3] {
         self.march_grey_in::<RECORD, true>(g, deep)
     }
 
     /// `march_grey_in` one lookup at a time, where there are no lanes. One copy serves
     /// rays with and without deep curves: `push` does nothing where none is recorded.
     #[inline(never)]
-    fn march_grey_plain(&self, g: &GreyRay, deep: &mut DeepCurves) -> Option<[f32; 3]> {
+    fn march_grey_plain(&self, g: &GreyRay, deep: &mut DeepCurves) -> [f32; 3] {
         self.march_grey_in::<true, false>(g, deep)
     }
 
@@ -116,11 +117,7 @@ impl UniformRaymarcher {
     /// `march_voxels` beside the other storages' loops, the step reloaded spilled
     /// registers from the stack.
     #[inline(always)]
-    fn march_grey_in<const RECORD: bool, const LANES: bool>(
-        &self,
-        g: &GreyRay,
-        deep: &mut DeepCurves,
-    ) -> Option<[f32; 3]> {
+    fn march_grey_in<const RECORD: bool, const LANES: bool>(&self, g: &GreyRay, deep: &mut DeepCurves) -> [f32; 3] {
         let mut m = GreyMarch {
             t_mid: [0.0; 4],
             dt: [0.0; 4],
@@ -157,7 +154,7 @@ impl UniformRaymarcher {
         if !stopped {
             batch(&mut m, deep);
         }
-        Some([m.t_e; 3])
+        [m.t_e; 3]
     }
 
     /// The waiting samples' steps, then their updates of T in order: whether the ray

@@ -32,6 +32,8 @@ pub enum Lookup<'a> {
 pub struct VoxelRay<'a> {
     buffer: &'a VoxelBuffer,
     interp: Interpolation,
+    /// The storage and scheme, resolved once for the ray's samples.
+    lookup: Lookup<'a>,
     /// Absorption, emission and scattering scales, as `sample_physical` asks for them
     /// (`wanted`; the others are never read). Plain arrays and flags, not options: the
     /// step loop keeps them in registers.
@@ -59,6 +61,7 @@ impl<'a> VoxelRay<'a> {
         VoxelRay {
             buffer,
             interp,
+            lookup: Self::resolve(buffer, interp),
             scales: wanted.map(|s| s.unwrap_or_default()),
             wanted: wanted.map(|s| s.is_some()),
             vs_o: ws_to_vs * ray.origin.extend(1.0),
@@ -83,7 +86,7 @@ impl<'a> VoxelRay<'a> {
     #[inline]
     pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
         let r = self.res();
-        match self.lookup() {
+        match self.lookup {
             Lookup::LinearDense(d) => self.sample_with(t, |vs| linear_dense(d, r, vs)),
             Lookup::LinearDenseGrey(g) => self.sample_with(t, |vs| [linear_dense_grey(g, vs); 3]),
             Lookup::LinearSparse(b) => self.sample_with(t, |vs| linear_sparse(b, r, vs)),
@@ -93,7 +96,12 @@ impl<'a> VoxelRay<'a> {
 
     /// The buffer's storage and scheme, for `sample_with`.
     pub fn lookup(&self) -> Lookup<'a> {
-        match (self.interp, self.buffer.storage()) {
+        self.lookup
+    }
+
+    /// `lookup` for a buffer read by `interp`.
+    fn resolve(buffer: &'a VoxelBuffer, interp: Interpolation) -> Lookup<'a> {
+        match (interp, buffer.storage()) {
             (Interpolation::Linear, Storage::Dense(d)) => Lookup::LinearDense(d),
             (Interpolation::Linear, Storage::DenseGrey(g)) => Lookup::LinearDenseGrey(g),
             (Interpolation::Linear, Storage::Sparse(b)) => Lookup::LinearSparse(b),
