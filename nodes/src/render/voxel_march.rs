@@ -212,23 +212,25 @@ impl UniformRaymarcher {
         if steps.exact != 0b1111 {
             exps_one_by_one(&mut steps, &m.dt);
         }
+        // T stays in a register through the batch; a step without extinction multiplies
+        // it by 1, which leaves its bits as they are (T is never NaN).
+        let mut t_e = m.t_e;
         for k in 0..n {
-            let se = steps.se[k];
-            if se > 0.0 {
-                // Beer-Lambert over the step, PVR 9.6.
-                m.t_e *= steps.e[k];
-            }
-            let terminate = self.early_termination && m.t_e < self.threshold;
+            // Beer-Lambert over the step, PVR 9.6.
+            t_e *= if steps.se[k] > 0.0 { steps.e[k] } else { 1.0 };
+            let terminate = self.early_termination && t_e < self.threshold;
             if terminate {
-                m.t_e = 0.0;
+                t_e = 0.0;
             }
             if RECORD {
-                deep.push(m.t1[k], [m.t_e; 3], g.lum);
+                deep.push(m.t1[k], [t_e; 3], g.lum);
             }
             if terminate {
+                m.t_e = t_e;
                 return true;
             }
         }
+        m.t_e = t_e;
         false
     }
 
