@@ -115,7 +115,27 @@ impl<'a> DenseGrey<'a> {
         // SAFETY: each array holds four f64; the rest is `steps_x4_at`'s.
         unsafe {
             let lanes = (_mm256_loadu_pd(t_mid.as_ptr()), _mm256_loadu_pd(dt.as_ptr()));
-            self.steps_x4_at(line, ext, lanes, t_mid, dt)
+            self.steps_x4_at(line, ext, lanes, || (*t_mid, *dt))
+        }
+    }
+
+    /// `steps_x4_lanes` for the four steps from t[k] to t[k + 1] (a march's run): t_mid
+    /// and dt are (t[k] + t[k + 1]) · ½ and t[k + 1] − t[k], made in lanes.
+    ///
+    /// # Safety
+    /// As `steps_x4_lanes`.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub unsafe fn steps_x4_run(&self, line: (DVec3, DVec3), ext: GreyExtinction, t: &[f64; 5]) -> GreySteps {
+        use std::arch::x86_64::*;
+        // SAFETY: as `steps_x4_at`.
+        unsafe {
+            let (t0, t1) = (_mm256_setr_pd(t[0], t[1], t[2], t[3]), _mm256_setr_pd(t[1], t[2], t[3], t[4]));
+            let lanes = (_mm256_mul_pd(_mm256_add_pd(t0, t1), _mm256_set1_pd(0.5)), _mm256_sub_pd(t1, t0));
+            self.steps_x4_at(line, ext, lanes, || {
+                let each = |f: fn(f64, f64) -> f64| std::array::from_fn(|k| f(t[k], t[k + 1]));
+                (each(|a, b| (a + b) * 0.5), each(|a, b| b - a))
+            })
         }
     }
 
@@ -135,11 +155,11 @@ impl<'a> DenseGrey<'a> {
         dt: &[f64; 4],
     ) -> GreySteps {
         // SAFETY: as `steps_x4_at`.
-        unsafe { self.steps_x4_at(line, ext, queue.lanes(), t_mid, dt) }
+        unsafe { self.steps_x4_at(line, ext, queue.lanes(), || (*t_mid, *dt)) }
     }
 
-    /// The kernel on four samples' t_mid and dt in lanes (`t_mid` and `dt` hold the same
-    /// four, for the lanes that need the scalar lookup).
+    /// The kernel on four samples' t_mid and dt in lanes (`arrays` gives the same four,
+    /// for the lanes that need the scalar lookup).
     ///
     /// # Safety
     /// As `steps_x4_lanes`.
@@ -150,14 +170,14 @@ impl<'a> DenseGrey<'a> {
         line: (DVec3, DVec3),
         ext: GreyExtinction,
         (t_lanes, dt_lanes): (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d),
-        t_mid: &[f64; 4],
-        dt: &[f64; 4],
+        arrays: impl FnOnce() -> ([f64; 4], [f64; 4]),
     ) -> GreySteps {
         // SAFETY: `lanes` holds (the caller's promise): the processor has AVX2 and FMA and
         // every corner index fits (`new`), which is what the kernel needs.
         let (mut steps, edge) = unsafe { super::dense_grey_avx2::steps_x4(self, line, ext, t_lanes, dt_lanes) };
         if edge != 0 {
-            self.edge_steps(&mut steps, edge, line, ext, t_mid, dt);
+            let (t_mid, dt) = arrays();
+            self.edge_steps(&mut steps, edge, line, ext, &t_mid, &dt);
         }
         steps
     }

@@ -791,6 +791,35 @@ pub(super) enum Step {
     Sample { t_mid: f64, dt: f64, t1: f64 },
 }
 
+/// What a march does at its steps (`UniformRaymarcher::walk_runs`): `visit` one step, or
+/// `four` samples in a row at once; each answers whether the march stops there.
+pub(super) trait StepVisitor {
+    fn visit(&mut self, step: Step) -> bool;
+
+    /// The samples from t[k] to t[k + 1], k in 0..4, in order; by default `visit`'s four.
+    /// A sample's t_mid and dt are (t[k] + t[k + 1]) · ½ and t[k + 1] − t[k].
+    #[inline(always)]
+    fn four(&mut self, t: [f64; 5]) -> bool {
+        four_by_one(self, t)
+    }
+}
+
+/// `StepVisitor::four` as four `visit`s.
+#[inline(always)]
+pub(super) fn four_by_one<V: StepVisitor + ?Sized>(v: &mut V, t: [f64; 5]) -> bool {
+    (0..4).any(|k| v.visit(Step::Sample { t_mid: (t[k] + t[k + 1]) * 0.5, dt: t[k + 1] - t[k], t1: t[k + 1] }))
+}
+
+/// A closure as a `StepVisitor` that takes its steps one at a time.
+struct OneByOne<F>(F);
+
+impl<F: FnMut(Step) -> bool> StepVisitor for OneByOne<F> {
+    #[inline(always)]
+    fn visit(&mut self, step: Step) -> bool {
+        (self.0)(step)
+    }
+}
+
 impl UniformRaymarcher {
     /// Walks the steps through `intervals` in order (each interval in equal steps, the
     /// last shortened to end at tEnd), telling `visit` which lie in the `empty` ranges,
@@ -801,7 +830,31 @@ impl UniformRaymarcher {
         ray: &RayState,
         intervals: &[Interval],
         empty: &[(f64, f64)],
-        mut visit: impl FnMut(Step) -> bool,
+        visit: impl FnMut(Step) -> bool,
+    ) {
+        self.walk_in::<false>(ray, intervals, empty, &mut OneByOne(visit))
+    }
+
+    /// `walk`, handing `v` each run of four samples in a row at once (`StepVisitor::four`):
+    /// the same steps in the same order.
+    #[inline(always)]
+    pub(super) fn walk_runs(
+        &self,
+        ray: &RayState,
+        intervals: &[Interval],
+        empty: &[(f64, f64)],
+        v: &mut impl StepVisitor,
+    ) {
+        self.walk_in::<true>(ray, intervals, empty, v)
+    }
+
+    #[inline(always)]
+    fn walk_in<const RUNS: bool>(
+        &self,
+        ray: &RayState,
+        intervals: &[Interval],
+        empty: &[(f64, f64)],
+        v: &mut impl StepVisitor,
     ) {
         // The first empty range not yet behind the samples, and its ends: NaN past the
         // last, so that both tests fail there, as running off the list does.
@@ -818,13 +871,30 @@ impl UniformRaymarcher {
                 continue;
             }
             while t0 < t_end {
+                if RUNS {
+                    // Four full steps, all before t_end, whose last midpoint comes before
+                    // the next empty range (e1 ≥ e0, or both NaN past the last): four
+                    // samples, with the ends the steps one at a time would have.
+                    let n1 = t1 + base;
+                    let n2 = n1 + base;
+                    let n3 = n2 + base;
+                    if n3 < t_end && (e0.is_nan() || e0 > (n2 + n3) * 0.5) {
+                        if v.four([t0, t1, n1, n2, n3]) {
+                            return;
+                        }
+                        t0 = n3;
+                        let next = n3 + base;
+                        t1 = if next < t_end { next } else { t_end };
+                        continue;
+                    }
+                }
                 let t_mid = (t0 + t1) * 0.5;
                 while e1 <= t_mid {
                     next_empty += 1;
                     (e0, e1) = range(next_empty);
                 }
                 let step = if e0 <= t_mid { Step::Empty { t1 } } else { Step::Sample { t_mid, dt: t1 - t0, t1 } };
-                if visit(step) {
+                if v.visit(step) {
                     return;
                 }
                 t0 = t1;
@@ -1148,5 +1218,71 @@ mod tests {
                 Interval { t0: 2.0, t1: 3.0, step: 0.1 }
             ]
         );
+    }
+
+    /// A visitor that records each step's bits, taking runs of four at once (counted),
+    /// and stops after `stop_after` steps.
+    struct Recorder {
+        steps: Vec<[u64; 3]>,
+        runs: usize,
+        stop_after: usize,
+    }
+
+    impl Recorder {
+        fn record(&mut self, step: Step) -> bool {
+            self.steps.push(match step {
+                Step::Empty { t1 } => [u64::MAX, 0, t1.to_bits()],
+                Step::Sample { t_mid, dt, t1 } => [t_mid.to_bits(), dt.to_bits(), t1.to_bits()],
+            });
+            self.steps.len() >= self.stop_after
+        }
+    }
+
+    impl StepVisitor for Recorder {
+        fn visit(&mut self, step: Step) -> bool {
+            self.record(step)
+        }
+        fn four(&mut self, t: [f64; 5]) -> bool {
+            self.runs += 1;
+            four_by_one(self, t)
+        }
+    }
+
+    /// `walk_runs` hands out `walk`'s steps, bit for bit and in order, and stops where
+    /// `walk` does: intervals of many steps, steps that do not divide them, ranges of
+    /// empty space of every length (some behind the first sample, some touching), ends
+    /// that rounding puts a hair before t_end, and stops inside runs.
+    #[test]
+    fn walk_runs_gives_walks_steps() {
+        let mut rng = crate::util::rand::Rand48::new(5);
+        let (mut runs, mut total) = (0, 0);
+        for case in 0..400 {
+            let mut t = rng.nextf_range(-1.0, 1.0);
+            let intervals: Vec<Interval> = (0..1 + case % 3)
+                .map(|_| {
+                    let t0 = t + rng.nextf_range(0.0, 0.5);
+                    t = t0 + rng.nextf_range(0.0, 5.0);
+                    Interval { t0, t1: t, step: [0.1, 0.0625, 0.013, 1.0 / 3.0][case % 4] }
+                })
+                .collect();
+            let mut e = -1.5;
+            let empty: Vec<(f64, f64)> = (0..case % 6)
+                .map(|_| {
+                    let e0 = e + rng.nextf_range(0.0, 1.5);
+                    e = e0 + rng.nextf_range(0.0, 0.8);
+                    (e0, e)
+                })
+                .collect();
+            let ray = RayState { t_min: rng.nextf_range(-1.0, 0.5), ..RayState::primary(DVec3::ZERO, DVec3::Z, 0.0) };
+            let rm = UniformRaymarcher::default();
+            let stop_after = if case % 5 == 0 { 1 + case % 37 } else { usize::MAX };
+            let mut one = Recorder { steps: vec![], runs: 0, stop_after };
+            rm.walk(&ray, &intervals, &empty, |step| one.record(step));
+            let mut fours = Recorder { steps: vec![], runs: 0, stop_after };
+            rm.walk_runs(&ray, &intervals, &empty, &mut fours);
+            assert_eq!(fours.steps, one.steps, "case {case}: {intervals:?} {empty:?}");
+            (runs, total) = (runs + fours.runs, total + one.steps.len());
+        }
+        assert!(runs * 4 > total / 2, "{runs} runs of four in {total} steps");
     }
 }

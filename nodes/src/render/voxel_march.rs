@@ -13,7 +13,9 @@
 
 use glam::DVec3;
 
-use super::raymarcher::{exp_neg, extinction, mul, DeepCurves, ExpMemo, Step, UniformRaymarcher};
+use super::raymarcher::{
+    exp_neg, extinction, four_by_one, mul, DeepCurves, ExpMemo, Step, StepVisitor, UniformRaymarcher,
+};
 use super::volume::{Interval, RaySampler, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
 #[cfg(target_arch = "x86_64")]
@@ -118,7 +120,7 @@ impl UniformRaymarcher {
     /// registers from the stack.
     #[inline(always)]
     fn march_grey_in<const RECORD: bool, const LANES: bool>(&self, g: &GreyRay, deep: &mut DeepCurves) -> [f32; 3] {
-        let mut m = GreyMarch {
+        let m = GreyMarch {
             t_mid: [0.0; 4],
             dt: [0.0; 4],
             t1: [0.0; 4],
@@ -127,34 +129,12 @@ impl UniformRaymarcher {
             n: 0,
             t_e: 1.0,
         };
-        let mut stopped = false;
-        let batch = |m: &mut GreyMarch, deep: &mut DeepCurves| self.grey_batch::<RECORD, LANES>(g, m, deep);
-        self.walk(g.ray, g.intervals, g.empty, |step| match step {
-            Step::Empty { .. } if !RECORD => false,
-            Step::Empty { t1 } => {
-                stopped = batch(&mut m, deep);
-                if !stopped {
-                    deep.push(t1, [m.t_e; 3], g.lum);
-                }
-                stopped
-            }
-            Step::Sample { t_mid, dt, t1 } => {
-                let k = m.n & 3; // m.n < 4: no bounds checks
-                (m.t_mid[k], m.dt[k], m.t1[k]) = (t_mid, dt, t1);
-                #[cfg(target_arch = "x86_64")]
-                if LANES {
-                    // SAFETY: LANES only in march_grey_lanes, compiled for AVX2.
-                    unsafe { m.queue.push(k, t_mid, dt) };
-                }
-                m.n += 1;
-                stopped = m.n == 4 && batch(&mut m, deep);
-                stopped
-            }
-        });
-        if !stopped {
-            batch(&mut m, deep);
+        let mut w = GreyWalk::<RECORD, LANES> { rm: self, g, deep, m, stopped: false };
+        self.walk_runs(g.ray, g.intervals, g.empty, &mut w);
+        if !w.stopped {
+            w.batch();
         }
-        [m.t_e; 3]
+        [w.m.t_e; 3]
     }
 
     /// The waiting samples' steps, then their updates of T in order: whether the ray
@@ -176,7 +156,8 @@ impl UniformRaymarcher {
         #[cfg(target_arch = "x86_64")]
         if LANES && n == 4 {
             // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
-            let steps = unsafe { g.voxels.steps_x4_queued(g.line_vs, g.ext, &m.queue, &m.t_mid, &m.dt) };
+            let mut steps = unsafe { g.voxels.steps_x4_queued(g.line_vs, g.ext, &m.queue, &m.t_mid, &m.dt) };
+            complete_exps(&mut steps, || m.dt);
             return self.grey_updates::<RECORD>(g, m, deep, steps, n);
         }
         // Lanes past n repeat the first sample, and go unused.
@@ -187,31 +168,29 @@ impl UniformRaymarcher {
         let t_mid = pad(&m.t_mid);
         #[cfg(target_arch = "x86_64")]
         // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
-        let steps = if LANES {
+        let mut steps = if LANES {
             unsafe { g.voxels.steps_x4_lanes(g.line_vs, g.ext, &t_mid, &dt) }
         } else {
             g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid)
         };
         #[cfg(not(target_arch = "x86_64"))]
-        let steps = g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid);
+        let mut steps = g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid);
+        complete_exps(&mut steps, || dt);
         self.grey_updates::<RECORD>(g, m, deep, steps, n)
     }
 
     /// The first `n` steps' updates of T, in order (Beer-Lambert over each step, PVR
-    /// 9.6), their exponentials first taken one at a time where the lanes left them out:
-    /// whether the ray stops there (early termination).
+    /// 9.6), from steps with every exponential (`complete_exps`): whether the ray stops
+    /// there (early termination).
     #[inline(always)]
     fn grey_updates<const RECORD: bool>(
         &self,
         g: &GreyRay,
         m: &mut GreyMarch,
         deep: &mut DeepCurves,
-        mut steps: GreySteps,
+        steps: GreySteps,
         n: usize,
     ) -> bool {
-        if steps.exact != 0b1111 {
-            exps_one_by_one(&mut steps, &m.dt);
-        }
         // T stays in a register through the batch; a step without extinction multiplies
         // it by 1, which leaves its bits as they are (T is never NaN).
         let mut t_e = m.t_e;
@@ -333,6 +312,14 @@ fn extinction_of(physical: impl Fn(f64) -> [[f32; 3]; 3]) -> impl Fn(f64) -> [f3
     }
 }
 
+/// The exponentials the lanes left out (`GreySteps::exact`), for steps `dt()` long.
+#[inline(always)]
+fn complete_exps(steps: &mut GreySteps, dt: impl FnOnce() -> [f64; 4]) {
+    if steps.exact != 0b1111 {
+        exps_one_by_one(steps, &dt());
+    }
+}
+
 /// The exponentials the steps left out, by `f32::exp`: out of line, so that the
 /// march's loop makes no call and keeps its registers.
 #[cold]
@@ -342,6 +329,73 @@ fn exps_one_by_one(steps: &mut GreySteps, dt: &[f64; 4]) {
         steps.e[k] = (-steps.se[k] * dt[k] as f32).exp();
     }
     steps.exact = 0b1111;
+}
+
+/// A grey march's visitor of its steps (`march_grey_in`): samples wait in fours in
+/// `m`, and a run of four (`StepVisitor::four`) goes to the lanes at once.
+struct GreyWalk<'a, 'b, const RECORD: bool, const LANES: bool> {
+    rm: &'a UniformRaymarcher,
+    g: &'a GreyRay<'b>,
+    deep: &'a mut DeepCurves,
+    m: GreyMarch,
+    /// Whether the march stopped (early termination).
+    stopped: bool,
+}
+
+impl<const RECORD: bool, const LANES: bool> GreyWalk<'_, '_, RECORD, LANES> {
+    #[inline(always)]
+    fn batch(&mut self) -> bool {
+        self.rm.grey_batch::<RECORD, LANES>(self.g, &mut self.m, self.deep)
+    }
+}
+
+impl<const RECORD: bool, const LANES: bool> StepVisitor for GreyWalk<'_, '_, RECORD, LANES> {
+    #[inline(always)]
+    fn visit(&mut self, step: Step) -> bool {
+        self.stopped = match step {
+            Step::Empty { .. } if !RECORD => false,
+            Step::Empty { t1 } => {
+                let stopped = self.batch();
+                if !stopped {
+                    self.deep.push(t1, [self.m.t_e; 3], self.g.lum);
+                }
+                stopped
+            }
+            Step::Sample { t_mid, dt, t1 } => {
+                let m = &mut self.m;
+                let k = m.n & 3; // m.n < 4: no bounds checks
+                (m.t_mid[k], m.dt[k], m.t1[k]) = (t_mid, dt, t1);
+                #[cfg(target_arch = "x86_64")]
+                if LANES {
+                    // SAFETY: LANES only in march_grey_lanes, compiled for AVX2.
+                    unsafe { m.queue.push(k, t_mid, dt) };
+                }
+                m.n += 1;
+                m.n == 4 && self.batch()
+            }
+        };
+        self.stopped
+    }
+
+    /// With lanes, the samples waiting go first, then these four at once, their t_mid
+    /// and dt made in registers.
+    #[inline(always)]
+    fn four(&mut self, t: [f64; 5]) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if LANES {
+            self.stopped = self.batch() || {
+                if RECORD {
+                    self.m.t1 = [t[1], t[2], t[3], t[4]];
+                }
+                // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
+                let mut steps = unsafe { self.g.voxels.steps_x4_run(self.g.line_vs, self.g.ext, &t) };
+                complete_exps(&mut steps, || std::array::from_fn(|k| t[k + 1] - t[k]));
+                self.rm.grey_updates::<RECORD>(self.g, &mut self.m, self.deep, steps, 4)
+            };
+            return self.stopped;
+        }
+        four_by_one(self, t)
+    }
 }
 
 /// What a grey march reads: the ray, its intervals and empty ranges, its line through the
