@@ -59,11 +59,12 @@ impl UniformRaymarcher {
 
     /// `march_extinction` along a `GreyLine`, whose three channels are one number: one
     /// transmittance, one `exp` per step. The extinction's sum is the generic one's,
-    /// scattering plus absorption, each 0 where it is not wanted. Samples wait in fours
-    /// for their steps (`DenseGrey::steps_x4_queued`, `_lanes` for a ray's last few, or
-    /// `_plain` without lanes), then update T in
-    /// order; an empty step first empties the batch. Past an early termination, up to
-    /// three lookups go unused.
+    /// scattering plus absorption, each 0 where it is not wanted. The walk's runs of four
+    /// samples take their steps at once (`DenseGrey::steps_x4_run`); other samples wait
+    /// in fours (`steps_x4_queued`, `_lanes` for a ray's last few, or `_plain` without
+    /// lanes). Then they update T in order; a run, or an empty step where deep curves are
+    /// recorded, first empties the batch. Past an early termination, up to three lookups
+    /// go unused.
     fn march_grey(
         &self,
         ray: &RayState,
