@@ -874,11 +874,15 @@ impl UniformRaymarcher {
                 if RUNS {
                     // Four full steps, all before t_end, whose last midpoint comes before
                     // the next empty range (e1 ≥ e0, or both NaN past the last): four
-                    // samples, with the ends the steps one at a time would have.
+                    // samples, with the ends the steps one at a time would have. The
+                    // negated test is the one-step test's, NaN included, in one compare
+                    // (`e0.is_nan() || e0 > …` made two, and the march 4% slower).
                     let n1 = t1 + base;
                     let n2 = n1 + base;
                     let n3 = n2 + base;
-                    if n3 < t_end && (e0.is_nan() || e0 > (n2 + n3) * 0.5) {
+                    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+                    let before_empty = !(e0 <= (n2 + n3) * 0.5);
+                    if n3 < t_end && before_empty {
                         if v.four([t0, t1, n1, n2, n3]) {
                             return;
                         }
