@@ -129,7 +129,10 @@ pub fn optimize_uniform(buf: &VoxelBuffer, blocks: &Blocks, ray: &RayState, iv: 
     let (bx, bxy) = (blocks.bres[0] as i64, (blocks.bres[0] * blocks.bres[1]) as i64);
     let stride = [sgn[0], sgn[1] * bx, sgn[2] * bxy];
     let mut idx = x + bx * y + bxy * z;
-    while valid(blocks, x, y, z) && steps <= limit {
+    // In the grid at the start; each step moves one axis, so only that one is tested.
+    let on_axis = |c: i64, a: usize| c >= 0 && (c as usize) < blocks.bres[a];
+    let mut in_grid = valid(blocks, x, y, z);
+    while in_grid && steps <= limit {
         if blocks.blocks[idx as usize].is_some() {
             if !run {
                 start_run = [x, y, z];
@@ -140,19 +143,22 @@ pub fn optimize_uniform(buf: &VoxelBuffer, blocks: &Blocks, ray: &RayState, iv: 
             run = false;
         }
         last = [x, y, z];
-        if t_max.x < t_max.y && t_max.x < t_max.z {
+        in_grid = if t_max.x < t_max.y && t_max.x < t_max.z {
             x += sgn[0];
             idx += stride[0];
             t_max.x += t_delta.x;
+            on_axis(x, 0)
         } else if t_max.y < t_max.z {
             y += sgn[1];
             idx += stride[1];
             t_max.y += t_delta.y;
+            on_axis(y, 1)
         } else {
             z += sgn[2];
             idx += stride[2];
             t_max.z += t_delta.z;
-        }
+            on_axis(z, 2)
+        };
         steps += 1;
     }
     if run {
