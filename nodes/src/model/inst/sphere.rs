@@ -15,7 +15,7 @@ use serde_json::json;
 use super::{f3, noise_params, to_d};
 use crate::geo::attr::{AttrData, AttrTable};
 use crate::geo::Geometry;
-use crate::model::primitive::Instancer;
+use crate::model::primitive::{Chunks, Instancer};
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::rand::Rand48;
@@ -48,6 +48,9 @@ pub fn hollow_sphere_rand(rng: &mut Rand48) -> [f32; 3] {
 pub struct Sphere {
     p: Params,
 }
+
+/// Instances per chunk handed to the Modeler (`instantiate_chunks`): at least this many.
+const CHUNK_INSTANCES: usize = 1 << 16;
 
 struct PointState {
     center: [f32; 3],
@@ -91,6 +94,31 @@ impl Sphere {
     }
 
     /// The instances of one input point, appended to the output columns.
+    /// The instances of `states`, in order: each input point's are independent, so they
+    /// are made in parallel.
+    fn instances(states: &[PointState], ctx: &ComputeCtx) -> Result<Columns, NodeError> {
+        use rayon::prelude::*;
+        let parts: Vec<Columns> = states
+            .par_iter()
+            .map(|st| {
+                let mut c = Columns::default();
+                if !ctx.cancelled() {
+                    Self::instance(st, &mut c);
+                }
+                c
+            })
+            .collect();
+        ctx.check_cancel()?;
+        let mut out = Columns::default();
+        for c in parts {
+            out.p.extend(c.p);
+            out.v.extend(c.v);
+            out.radius.extend(c.radius);
+            out.density.extend(c.density);
+        }
+        Ok(out)
+    }
+
     fn instance(st: &PointState, out: &mut Columns) {
         let mut rng = Rand48::new(st.seed as u32 as u64);
         let offset = [
@@ -189,27 +217,36 @@ impl Instancer for Sphere {
             return Ok(Geometry::default());
         };
         let states: Vec<PointState> = (0..t.len).map(|i| self.state(t, i)).collect();
-        // Instances of each input point are independent: generate in parallel, keep order.
-        use rayon::prelude::*;
-        let parts: Vec<Columns> = states
-            .par_iter()
-            .map(|st| {
-                let mut c = Columns::default();
-                if !ctx.cancelled() {
-                    Self::instance(st, &mut c);
+        Ok(Self::instances(&states, ctx)?.into_geometry())
+    }
+
+    /// Chunks of consecutive input points, each of `CHUNK_INSTANCES` instances or more
+    /// (the last may hold fewer), so the Modeler never holds every instance at once.
+    fn instantiate_chunks<'a>(
+        &'a self,
+        geo: &'a Geometry,
+        ctx: &'a ComputeCtx,
+    ) -> Result<(usize, Chunks<'a>), NodeError> {
+        let Some(t) = &geo.particles else {
+            ctx.warn("SphereInstancer input has no particles; nothing to instance");
+            return Ok((0, Box::new(std::iter::empty())));
+        };
+        let mut groups: Vec<Vec<PointState>> = vec![];
+        let (mut total, mut in_last) = (0, 0);
+        for i in 0..t.len {
+            let st = self.state(t, i);
+            let n = st.num_points;
+            match groups.last_mut() {
+                Some(last) if in_last < CHUNK_INSTANCES => last.push(st),
+                _ => {
+                    groups.push(vec![st]);
+                    in_last = 0;
                 }
-                c
-            })
-            .collect();
-        ctx.check_cancel()?;
-        let mut out = Columns::default();
-        for c in parts {
-            out.p.extend(c.p);
-            out.v.extend(c.v);
-            out.radius.extend(c.radius);
-            out.density.extend(c.density);
+            }
+            (total, in_last) = (total + n, in_last + n);
         }
-        Ok(out.into_geometry())
+        let chunks = groups.into_iter().map(move |g| Ok(Self::instances(&g, ctx)?.into_geometry()));
+        Ok((total, Box::new(chunks)))
     }
 
     fn describe(&self, geo: &Geometry) -> String {
@@ -296,6 +333,40 @@ mod tests {
             }
         }
         assert_eq!(pos, expect);
+    }
+
+    /// The chunks hold `instantiate`'s instances in order, each chunk but the last
+    /// `CHUNK_INSTANCES` or more, with the total count: input points of many sizes, per
+    /// point (`num_points` and `seed` attributes), with noise.
+    #[test]
+    fn chunks_are_the_instances_in_order() {
+        let counts: Vec<i32> = (0..40).map(|i| [9000, 30000, 1, 0, 70000][i % 5]).collect();
+        let geo = Geometry::particles_only(AttrTable {
+            len: counts.len(),
+            attrs: vec![
+                ("P".into(), AttrData::Vector((0..counts.len()).map(|i| [i as f32, 0.0, 1.0]).collect())),
+                ("num_points".into(), AttrData::Int { size: 1, values: counts.clone() }),
+                ("seed".into(), AttrData::Int { size: 1, values: (0..counts.len() as i32).collect() }),
+            ],
+        });
+        let p = crate::testing::params(&SphereInstancerNode.decl(), json!({"density_noise": true}));
+        let params = pvr_engine::Params::new(Default::default(), ".".into());
+        let g = Globals::default();
+        let ctx = ComputeCtx::for_test(&params, vec![], &g, &NullSink);
+        let sphere = Sphere { p };
+        let all = sphere.instantiate(&geo, &ctx).unwrap().particles.unwrap();
+        let (total, chunks) = sphere.instantiate_chunks(&geo, &ctx).unwrap();
+        let chunks: Vec<AttrTable> = chunks.map(|c| c.unwrap().particles.unwrap()).collect();
+        assert_eq!(total, counts.iter().sum::<i32>() as usize);
+        assert_eq!(all.len, total);
+        assert!(chunks.len() > 5, "{} chunks", chunks.len());
+        for c in &chunks[..chunks.len() - 1] {
+            assert!(c.len >= CHUNK_INSTANCES, "{}", c.len);
+        }
+        for name in ["P", "v", "density"] {
+            let joined: Vec<[f32; 3]> = chunks.iter().flat_map(|c| c.vector(name).unwrap().to_vec()).collect();
+            assert_eq!(joined, all.vector(name).unwrap().to_vec(), "{name}");
+        }
     }
 
     #[test]
