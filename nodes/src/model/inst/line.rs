@@ -201,10 +201,7 @@ impl Instancer for LineInst {
         ctx.check_cancel()?;
         let mut out = Columns::default();
         for c in parts {
-            out.p.extend(c.p);
-            out.v.extend(c.v);
-            out.radius.extend(c.radius);
-            out.density.extend(c.density);
+            out.append(c);
         }
         Ok(out.into_geometry())
     }

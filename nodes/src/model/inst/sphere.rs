@@ -111,10 +111,7 @@ impl Sphere {
         ctx.check_cancel()?;
         let mut out = Columns::default();
         for c in parts {
-            out.p.extend(c.p);
-            out.v.extend(c.v);
-            out.radius.extend(c.radius);
-            out.density.extend(c.density);
+            out.append(c);
         }
         Ok(out)
     }
@@ -174,6 +171,14 @@ pub struct Columns {
 }
 
 impl Columns {
+    /// `c`'s instances after these.
+    pub fn append(&mut self, c: Columns) {
+        self.p.extend(c.p);
+        self.v.extend(c.v);
+        self.radius.extend(c.radius);
+        self.density.extend(c.density);
+    }
+
     pub fn into_geometry(self) -> Geometry {
         Geometry::particles_only(AttrTable {
             len: self.p.len(),

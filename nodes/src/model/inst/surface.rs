@@ -129,11 +129,7 @@ impl Instancer for Surface {
         let mut out = Columns::default();
         for (m, mesh) in ms.meshes.iter().enumerate() {
             ctx.check_cancel()?;
-            let c = self.mesh_instances(ms, mesh, &self.mesh_state(&ms.mesh_attrs, m));
-            out.p.extend(c.p);
-            out.v.extend(c.v);
-            out.radius.extend(c.radius);
-            out.density.extend(c.density);
+            out.append(self.mesh_instances(ms, mesh, &self.mesh_state(&ms.mesh_attrs, m)));
         }
         Ok(out.into_geometry())
     }
