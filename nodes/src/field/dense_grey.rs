@@ -5,8 +5,6 @@
 
 use glam::DVec3;
 
-#[cfg(target_arch = "x86_64")]
-pub use super::dense_grey_avx2::LaneQueue;
 use super::grey_voxels::GreyVoxels;
 use super::interp::{in_bounds_res, inner_hi, linear_dense_grey, Trilinear};
 use crate::util::expf::{expf_fma, has_avx2_fma};
@@ -137,25 +135,6 @@ impl<'a> DenseGrey<'a> {
                 (each(|a, b| (a + b) * 0.5), each(|a, b| b - a))
             })
         }
-    }
-
-    /// `steps_x4_lanes` for four samples queued by a march (`queue`; `t_mid` and `dt`
-    /// hold the same four, for the lanes that need the scalar lookup).
-    ///
-    /// # Safety
-    /// As `steps_x4_lanes`.
-    #[cfg(target_arch = "x86_64")]
-    #[inline(always)]
-    pub unsafe fn steps_x4_queued(
-        &self,
-        line: (DVec3, DVec3),
-        ext: GreyExtinction,
-        queue: &LaneQueue,
-        t_mid: &[f64; 4],
-        dt: &[f64; 4],
-    ) -> GreySteps {
-        // SAFETY: as `steps_x4_at`.
-        unsafe { self.steps_x4_at(line, ext, queue.lanes(), || (*t_mid, *dt)) }
     }
 
     /// The kernel on four samples' t_mid and dt in lanes (`arrays` gives the same four,

@@ -18,8 +18,6 @@ use super::raymarcher::{
 };
 use super::volume::{Interval, RaySampler, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
-#[cfg(target_arch = "x86_64")]
-use crate::field::dense_grey::LaneQueue;
 use crate::field::dense_grey::{DenseGrey, GreyExtinction, GreySteps};
 use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse};
 use crate::util::math::any_positive;
@@ -61,8 +59,7 @@ impl UniformRaymarcher {
     /// transmittance, one `exp` per step. The extinction's sum is the generic one's,
     /// scattering plus absorption, each 0 where it is not wanted. The walk's runs of four
     /// samples take their steps at once (`DenseGrey::steps_x4_run`); other samples wait
-    /// in fours (`steps_x4_queued`, `_lanes` for a ray's last few, or `_plain` without
-    /// lanes). Then they update T in order; a run, or an empty step where deep curves are
+    /// in fours (`steps_x4_lanes`, or `_plain` without lanes). Then they update T in order; a run, or an empty step where deep curves are
     /// recorded, first empties the batch. Past an early termination, up to three lookups
     /// go unused.
     fn march_grey(
@@ -121,15 +118,7 @@ impl UniformRaymarcher {
     /// registers from the stack.
     #[inline(always)]
     fn march_grey_in<const RECORD: bool, const LANES: bool>(&self, g: &GreyRay, deep: &mut DeepCurves) -> [f32; 3] {
-        let m = GreyMarch {
-            t_mid: [0.0; 4],
-            dt: [0.0; 4],
-            t1: [0.0; 4],
-            #[cfg(target_arch = "x86_64")]
-            queue: LaneQueue::new(),
-            n: 0,
-            t_e: 1.0,
-        };
+        let m = GreyMarch { t_mid: [0.0; 4], dt: [0.0; 4], t1: [0.0; 4], n: 0, t_e: 1.0 };
         let mut w = GreyWalk::<RECORD, LANES> { rm: self, g, deep, m, stopped: false };
         self.walk_runs(g.ray, g.intervals, g.empty, &mut w);
         if !w.stopped {
@@ -153,13 +142,6 @@ impl UniformRaymarcher {
         let n = std::mem::take(&mut m.n);
         if n == 0 {
             return false;
-        }
-        #[cfg(target_arch = "x86_64")]
-        if LANES && n == 4 {
-            // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
-            let mut steps = unsafe { g.voxels.steps_x4_queued(g.line_vs, g.ext, &m.queue, &m.t_mid, &m.dt) };
-            complete_exps(&mut steps, || m.dt);
-            return self.grey_updates::<RECORD>(g, m, deep, steps, n);
         }
         // Lanes past n repeat the first sample, and go unused.
         let pad = |v: &[f64; 4]| -> [f64; 4] {
@@ -366,11 +348,6 @@ impl<const RECORD: bool, const LANES: bool> StepVisitor for GreyWalk<'_, '_, REC
                 let m = &mut self.m;
                 let k = m.n & 3; // m.n < 4: no bounds checks
                 (m.t_mid[k], m.dt[k], m.t1[k]) = (t_mid, dt, t1);
-                #[cfg(target_arch = "x86_64")]
-                if LANES {
-                    // SAFETY: LANES only in march_grey_lanes, compiled for AVX2.
-                    unsafe { m.queue.push(k, t_mid, dt) };
-                }
                 m.n += 1;
                 m.n == 4 && self.batch()
             }
@@ -416,9 +393,6 @@ struct GreyMarch {
     t_mid: [f64; 4],
     dt: [f64; 4],
     t1: [f64; 4],
-    /// The same samples' t_mid and dt in registers, where there are lanes.
-    #[cfg(target_arch = "x86_64")]
-    queue: LaneQueue,
     n: usize,
     t_e: f32,
 }
