@@ -59,9 +59,9 @@ impl UniformRaymarcher {
     /// transmittance, one `exp` per step. The extinction's sum is the generic one's,
     /// scattering plus absorption, each 0 where it is not wanted. The walk's runs of four
     /// samples take their steps at once (`DenseGrey::steps_x4_run`); other samples wait
-    /// in fours (`steps_x4_lanes`, or `_plain` without lanes). Then they update T in order; a run, or an empty step where deep curves are
-    /// recorded, first empties the batch. Past an early termination, up to three lookups
-    /// go unused.
+    /// in fours (`steps_x4_lanes`, or `_plain` without lanes). Then they update T in
+    /// order; a run, or an empty step where deep curves are recorded, first empties the
+    /// batch. Past an early termination, up to three lookups go unused.
     fn march_grey(
         &self,
         ray: &RayState,
