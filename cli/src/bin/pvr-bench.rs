@@ -251,7 +251,10 @@ fn peer(runs: usize) -> Result<String, String> {
         let py = |script: &str| Command::new("/usr/bin/python3").arg(peers.join(script)).arg(&out).arg("256").status();
         let (gen, make) = (py("gen_grid.py"), py("make_vdb.py"));
         if !gen.is_ok_and(|s| s.success()) || !make.is_ok_and(|s| s.success()) {
-            return Err("could not make the peer grid (needs numpy and python3-openvdb)".into());
+            return Err("could not make the peer grid with /usr/bin/python3: it needs Debian's python3-numpy \
+                        and python3-openvdb, and vdb_render libopenvdb-tools \
+                        (apt-get install -y python3-numpy python3-openvdb libopenvdb-tools)"
+                .into());
         }
     }
     let vdb_png = out.join("vdb_render_256.png");
