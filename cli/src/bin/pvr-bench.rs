@@ -70,7 +70,11 @@ struct Measure {
 /// Runs a command to completion, with its own resource usage (wait4).
 fn measure(cmd: &mut Command) -> Result<Measure, String> {
     let start = std::time::Instant::now();
-    let mut child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().map_err(|e| e.to_string())?;
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("could not start {:?}: {e}", cmd.get_program()))?;
     let mut stdout = String::new();
     let mut stderr = String::new();
     use std::io::Read;
@@ -251,9 +255,10 @@ fn peer(runs: usize) -> Result<String, String> {
         let py = |script: &str| Command::new("/usr/bin/python3").arg(peers.join(script)).arg(&out).arg("256").status();
         let (gen, make) = (py("gen_grid.py"), py("make_vdb.py"));
         if !gen.is_ok_and(|s| s.success()) || !make.is_ok_and(|s| s.success()) {
+            // No half-written grid for the next run to take as made.
+            let _ = std::fs::remove_file(&vdb);
             return Err("could not make the peer grid with /usr/bin/python3: it needs Debian's python3-numpy \
-                        and python3-openvdb, and vdb_render libopenvdb-tools \
-                        (apt-get install -y python3-numpy python3-openvdb libopenvdb-tools)"
+                        and python3-openvdb"
                 .into());
         }
     }
