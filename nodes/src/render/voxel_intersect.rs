@@ -240,11 +240,12 @@ pub fn optimize_frustum(
 /// Local space is a projective image of world space (a frustum mapping's perspective),
 /// so the ray is a line there too: homogeneous h(t) = A + t·B with A = M·(o, 1) and
 /// B = M·(d, 0), and while w stays positive the voxel point res·(A + t·B)/(A_w + t·B_w)
-/// runs along the straight segment between its ends, in order. The walk is
-/// Amanatides–Woo over 4³ tiles along that segment, in a parameter u ∈ [0, 1] linear in
-/// tile space, so each face costs a multiply, not a divide; only the ends of the clear
-/// runs are taken back to ray distances. Rounding moves them by ulps, which the clear
-/// tiles' slack absorbs (`Occupancy`).
+/// runs along the straight segment between its ends, in order. The walk crosses that
+/// segment's 4³ tiles a layer at a time (`clear_layers`), in a parameter u ∈ [0, 1]
+/// linear in tile space, so each layer costs a multiply, not a divide; only the ends of
+/// the clear runs are taken back to ray distances. Rounding moves them by ulps, which
+/// the clear tiles' slack absorbs (`Occupancy`). The ranges need not be every clear
+/// tile's: any part of them is as exact, since a sample there is 0 either way.
 pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {
     let m = &buf.mapping;
     let mat = m.world_to_local_matrix_at(ray.time);
@@ -258,8 +259,7 @@ pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64,
     let ts_at = |t: f64| [0, 1, 2].map(|a| tiles_per_ls[a] * (ha[a] + t * hb[a]) / w(t));
     let (p0, p1) = (ts_at(t0), ts_at(t1));
     let d = [0, 1, 2].map(|a| p1[a] - p0[a]);
-    let walk = TileWalk::new(p0, d, occ.tres);
-    // u back to t through the axis that moves most: ls_b = A_b + t·B_b over w(t).
+    // The layers' axis, and u back to t through it: ls_b = A_b + t·B_b over w(t).
     let b = (0..3).max_by(|&i, &j| d[i].abs().total_cmp(&d[j].abs())).unwrap_or(0);
     let t_at = |u: f64| {
         if u <= 0.0 {
@@ -271,7 +271,7 @@ pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64,
         let ls = (p0[b] + u * d[b]) / tiles_per_ls[b];
         (ls * ha.w - ha[b]) / (hb[b] - ls * hb.w)
     };
-    walk.clear_runs(occ, |u0, u1| {
+    clear_layers(occ, (p0, d), b, |u0, u1| {
         let (a, z) = (t_at(u0), t_at(u1));
         match out.last_mut() {
             Some(last) if last.1 == a => last.1 = z,
@@ -281,108 +281,77 @@ pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64,
     });
 }
 
-/// Amanatides–Woo over the tiles of the segment p0 + u·d, u ∈ [0, 1], in tile space.
-/// Each axis is its own set of scalars (`TileAxis`) and the tile's flat index is kept
-/// as it moves, so the walk's state stays in registers and a tile costs no multiply.
-struct TileWalk {
-    axes: [TileAxis; 3],
-}
-
-/// One axis of a `TileWalk`: where the segment leaves the current tile (`next`), the
-/// tile, the step's sign, and the flat index's stride.
-#[derive(Clone, Copy)]
-struct TileAxis {
-    next: f64,
-    idx: i64,
-    sgn: i64,
-    p0: f64,
-    inv_d: f64,
-    res: i64,
-    stride: i64,
-}
-
-impl TileAxis {
-    /// The u where the segment leaves the current tile.
-    #[inline(always)]
-    fn face_u(&self) -> f64 {
-        if self.sgn == 0 {
-            return f64::INFINITY;
-        }
-        ((self.idx + (self.sgn > 0) as i64) as f64 - self.p0) * self.inv_d
+/// `f(u0, u1)` for each run of clear tiles along the segment p0 + u·d, u ∈ [0, 1], in
+/// tile space (merged, in order), walked one layer of tiles at a time across axis `b`,
+/// the one it moves most along. Within a layer it moves at most one tile along each
+/// other axis, so the (up to) 2 × 2 tiles its ends lie in hold it: where all four are
+/// clear, so is its part in that layer. Every layer costs the same work, with no branch
+/// on which face comes next (Amanatides–Woo's tile-by-tile choice of axis, which the
+/// branch predictor missed about every third tile). A run may so miss a clear tile
+/// whose layer also holds an unclear one: that only samples a zero.
+fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f: impl FnMut(f64, f64)) {
+    if !p0.iter().chain(&d).all(|v| v.is_finite()) || d[b] == 0.0 {
+        return;
     }
-
-    /// Steps into the next tile (moving the flat index `lin` with it), or false where
-    /// that leaves the grid.
-    #[inline(always)]
-    fn advance(&mut self, lin: &mut i64) -> bool {
-        self.idx += self.sgn;
-        if self.idx < 0 || self.idx >= self.res {
-            return false;
-        }
-        *lin += self.sgn * self.stride;
-        self.next = self.face_u();
-        true
-    }
-}
-
-impl TileWalk {
-    fn new(p0: [f64; 3], d: [f64; 3], tres: [usize; 3]) -> Self {
-        let strides = [1, tres[0], tres[0] * tres[1]];
-        let axes = [0, 1, 2].map(|a| {
-            let idx = (p0[a].floor().max(0.0) as i64).min(tres[a] as i64 - 1);
-            let sgn = (d[a] > 0.0) as i64 - (d[a] < 0.0) as i64;
-            let (res, stride) = (tres[a] as i64, strides[a] as i64);
-            let mut axis = TileAxis { next: 0.0, idx, sgn, p0: p0[a], inv_d: 1.0 / d[a], res, stride };
-            axis.next = axis.face_u();
-            axis
-        });
-        TileWalk { axes }
-    }
-
-    /// `f(u0, u1)` for each run of clear tiles, merged, in order.
-    fn clear_runs(self, occ: &Occupancy, mut f: impl FnMut(f64, f64)) {
-        let [mut x, mut y, mut z] = self.axes;
-        let mut lin = x.idx + x.res * (y.idx + y.res * z.idx);
-        let (mut u, mut run): (f64, Option<(f64, f64)>) = (0.0, None);
-        let limit = x.res + y.res + z.res + 3;
-        for _ in 0..limit {
-            let (next, a) = if x.next < y.next && x.next < z.next {
-                (x.next, 0)
-            } else if y.next < z.next {
-                (y.next, 1)
-            } else {
-                (z.next, 2)
+    let res = occ.tres.map(|r| r as i64);
+    let strides = [1, res[0], res[0] * res[1]];
+    let (a1, a2) = ((b + 1) % 3, (b + 2) % 3);
+    let (first, last) = (tile(p0[b], res[b]), tile(p0[b] + d[b], res[b]));
+    let sgn = if last >= first { 1 } else { -1 };
+    let inv_d = 1.0 / d[b];
+    // The flat index's parts along a1 and a2 of the tiles the segment is in at u (an
+    // end a rounding outside the grid lies in an edge tile, whose slack covers it).
+    let hi = res.map(|r| (r - 1) as f64);
+    let offsets = |u: f64| {
+        let along = |a: usize| {
+            let c = (p0[a] + u * d[a]).clamp(0.0, hi[a]);
+            // SAFETY: p0, d and u are finite, so c is, and it lies in [0, res − 1]: its
+            // truncation (its floor) fits an i64.
+            unsafe { c.to_int_unchecked::<i64>() * strides[a] }
+        };
+        (along(a1), along(a2))
+    };
+    let (mut u_in, mut off_in) = (0.0, offsets(0.0));
+    let mut run: Option<(f64, f64)> = None;
+    let mut layer = first;
+    loop {
+        let end = layer == last;
+        // Where the segment leaves the layer (its far face), kept in [u_in, 1].
+        let face = (layer + (sgn > 0) as i64) as f64;
+        let u_out = if end { 1.0 } else { ((face - p0[b]) * inv_d).clamp(u_in, 1.0) };
+        let off_out = offsets(u_out);
+        let base = layer * strides[b];
+        let clear = |i: i64| occ.is_clear_at(i as usize);
+        let four = clear(base + off_in.0 + off_in.1)
+            & clear(base + off_out.0 + off_in.1)
+            & clear(base + off_in.0 + off_out.1)
+            & clear(base + off_out.0 + off_out.1);
+        if four && u_out > u_in {
+            run = match run {
+                Some((r0, r1)) if r1 == u_in => Some((r0, u_out)),
+                Some(r) => {
+                    f(r.0, r.1);
+                    Some((u_in, u_out))
+                }
+                None => Some((u_in, u_out)),
             };
-            // next.min(1.0) as one compare (a NaN gives 1.0 either way).
-            let end = if next < 1.0 { next } else { 1.0 };
-            if end > u && occ.is_clear_at(lin as usize) {
-                run = match run {
-                    Some((r0, r1)) if r1 == u => Some((r0, end)),
-                    Some(r) => {
-                        f(r.0, r.1);
-                        Some((u, end))
-                    }
-                    None => Some((u, end)),
-                };
-            }
-            if next >= 1.0 || next.is_nan() {
-                break;
-            }
-            // next.max(u), not NaN here: one compare.
-            u = if next > u { next } else { u };
-            let inside = match a {
-                0 => x.advance(&mut lin),
-                1 => y.advance(&mut lin),
-                _ => z.advance(&mut lin),
-            };
-            if !inside {
-                break;
-            }
         }
-        if let Some((r0, r1)) = run {
-            f(r0, r1);
+        if end {
+            break;
         }
+        (u_in, off_in, layer) = (u_out, off_out, layer + sgn);
     }
+    if let Some((r0, r1)) = run {
+        f(r0, r1);
+    }
+}
+
+/// The tile at tile coordinate v on an axis of `res` tiles: an end a rounding outside
+/// the grid lies in an edge tile (whose slack covers it). Truncation is the floor here:
+/// they differ only below 0, which clamps to 0 either way.
+#[inline(always)]
+fn tile(v: f64, res: i64) -> i64 {
+    (v as i64).clamp(0, res - 1)
 }
 
 #[cfg(test)]
@@ -473,6 +442,47 @@ mod tests {
                 assert!(iv.t1 >= iv.t0 && iv.step > 0.0, "{iv:?}");
             }
         }
+    }
+
+    /// The layer walk's runs lie in clear tiles only (up to a rounding at a face), in
+    /// order, and find most of the clear length a dense brute-force sampling finds.
+    #[test]
+    fn clear_layers_find_only_clear_tiles_and_most_of_them() {
+        let buf = random_sparse(11, [64, 48, 40], 8, 0.3);
+        let occ = Occupancy::of(&buf);
+        let tres = occ.tres.map(|r| r as f64);
+        let mut rng = Rand48::new(29);
+        let (mut found, mut clear_len) = (0.0, 0.0);
+        for case in 0..3000 {
+            let p0 = [0, 1, 2].map(|a| rng.nextf() * tres[a]);
+            let mut p1 = [0, 1, 2].map(|a| rng.nextf() * tres[a]);
+            if case % 4 == 0 {
+                // Along an axis, or nearly.
+                p1 = [p0[0], p0[1] + 1e-9 * (case % 3) as f64, p1[2]];
+            }
+            let d = [0, 1, 2].map(|a| p1[a] - p0[a]);
+            let b = (0..3).max_by(|&i, &j| d[i].abs().total_cmp(&d[j].abs())).unwrap();
+            let mut runs = Vec::new();
+            clear_layers(&occ, (p0, d), b, |u0, u1| runs.push((u0, u1)));
+            let at = |u: f64| [0, 1, 2].map(|a| p0[a] + u * d[a]);
+            let clear_at = |p: [f64; 3]| {
+                let t = [0, 1, 2].map(|a| (p[a].floor() as usize).min(occ.tres[a] - 1));
+                occ.is_clear(t[0], t[1], t[2])
+            };
+            let on_face = |p: [f64; 3]| p.iter().any(|v| (v - v.round()).abs() < 1e-9);
+            assert!(runs.iter().all(|r| 0.0 <= r.0 && r.0 < r.1 && r.1 <= 1.0), "case {case}: {runs:?}");
+            assert!(runs.windows(2).all(|w| w[0].1 < w[1].0), "case {case}: not merged in order: {runs:?}");
+            for &(u0, u1) in &runs {
+                found += u1 - u0;
+                for k in 0..=32 {
+                    let p = at(u0 + (u1 - u0) * k as f64 / 32.0);
+                    assert!(clear_at(p) || on_face(p), "case {case}: {p:?} in run {u0}..{u1} is not clear");
+                }
+            }
+            clear_len += (0..400).filter(|&k| clear_at(at((k as f64 + 0.5) / 400.0))).count() as f64 / 400.0;
+        }
+        // Not vacuous, and not much lost to the layers' 2 × 2 tiles.
+        assert!(clear_len > 300.0 && found > 0.8 * clear_len, "found {found} of {clear_len}");
     }
 
     #[test]
