@@ -287,26 +287,27 @@ pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64,
 /// other axis, so the (up to) 2 × 2 tiles its ends lie in hold it: where all four are
 /// clear, so is its part in that layer. Every layer costs the same work, with no branch
 /// on which face comes next (Amanatides–Woo's tile-by-tile choice of axis, which the
-/// branch predictor missed about every third tile). A run may so miss a clear tile
+/// branch predictor often missed). A run may so miss a clear tile
 /// whose layer also holds an unclear one: that only samples a zero.
 fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f: impl FnMut(f64, f64)) {
-    if !p0.iter().chain(&d).all(|v| v.is_finite()) || d[b] == 0.0 {
+    let inv_d = 1.0 / d[b];
+    let res = occ.tres.map(|r| r as i64);
+    // Finite ends and a finite 1 / d_b: no u below is NaN.
+    if !p0.iter().chain(&d).chain([&inv_d]).all(|v| v.is_finite()) || res.contains(&0) {
         return;
     }
-    let res = occ.tres.map(|r| r as i64);
     let strides = [1, res[0], res[0] * res[1]];
     let (a1, a2) = ((b + 1) % 3, (b + 2) % 3);
     let (first, last) = (tile(p0[b], res[b]), tile(p0[b] + d[b], res[b]));
     let sgn = if last >= first { 1 } else { -1 };
-    let inv_d = 1.0 / d[b];
     // The flat index's parts along a1 and a2 of the tiles the segment is in at u (an
     // end a rounding outside the grid lies in an edge tile, whose slack covers it).
     let hi = res.map(|r| (r - 1) as f64);
     let offsets = |u: f64| {
         let along = |a: usize| {
             let c = (p0[a] + u * d[a]).clamp(0.0, hi[a]);
-            // SAFETY: p0, d and u are finite, so c is, and it lies in [0, res − 1]: its
-            // truncation (its floor) fits an i64.
+            // SAFETY: p0, d and u are finite, so the sum is not NaN (at worst ±∞), and
+            // the clamp puts it in [0, res − 1]: its truncation (its floor) fits an i64.
             unsafe { c.to_int_unchecked::<i64>() * strides[a] }
         };
         (along(a1), along(a2))
@@ -316,7 +317,8 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
     let mut layer = first;
     loop {
         let end = layer == last;
-        // Where the segment leaves the layer (its far face), kept in [u_in, 1].
+        // Where the segment leaves the layer (its far face), kept in [u_in, 1]: finite
+        // (a finite face and 1 / d_b give a finite or infinite product, not NaN).
         let face = (layer + (sgn > 0) as i64) as f64;
         let u_out = if end { 1.0 } else { ((face - p0[b]) * inv_d).clamp(u_in, 1.0) };
         let off_out = offsets(u_out);
@@ -480,6 +482,11 @@ mod tests {
                 }
             }
             clear_len += (0..400).filter(|&k| clear_at(at((k as f64 + 0.5) / 400.0))).count() as f64 / 400.0;
+        }
+        // Degenerate segments give no run: a subnormal major axis (1 / d_b = ∞), NaN, ∞.
+        for d in [[1e-310, 0.0, 0.0], [f64::NAN, 1.0, 0.0], [f64::INFINITY, 0.0, 0.0], [0.0; 3]] {
+            let b = (0..3).max_by(|&i, &j| d[i].abs().total_cmp(&d[j].abs())).unwrap();
+            clear_layers(&occ, ([1.5, 2.5, 3.5], d), b, |u0, u1| panic!("{d:?}: run {u0}..{u1}"));
         }
         // Not vacuous, and not much lost to the layers' 2 × 2 tiles.
         assert!(clear_len > 300.0 && found > 0.8 * clear_len, "found {found} of {clear_len}");
