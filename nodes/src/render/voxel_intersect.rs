@@ -298,20 +298,13 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
     }
     let strides = [1, res[0], res[0] * res[1]];
     let (a1, a2) = ((b + 1) % 3, (b + 2) % 3);
-    let (first, last) = (tile(p0[b], res[b]), tile(p0[b] + d[b], res[b]));
-    let sgn = if last >= first { 1 } else { -1 };
-    // The flat index's parts along a1 and a2 of the tiles the segment is in at u (an
-    // end a rounding outside the grid lies in an edge tile, whose slack covers it).
+    // The tile at u along axis a. p0, d and u are finite, so its coordinate is not NaN.
     let hi = res.map(|r| (r - 1) as f64);
-    let offsets = |u: f64| {
-        let along = |a: usize| {
-            let c = (p0[a] + u * d[a]).clamp(0.0, hi[a]);
-            // SAFETY: p0, d and u are finite, so the sum is not NaN (at worst ±∞), and
-            // the clamp puts it in [0, res − 1]: its truncation (its floor) fits an i64.
-            unsafe { c.to_int_unchecked::<i64>() * strides[a] }
-        };
-        (along(a1), along(a2))
-    };
+    let tile_at = |a: usize, u: f64| tile(p0[a] + u * d[a], hi[a]);
+    let (first, last) = (tile_at(b, 0.0), tile_at(b, 1.0));
+    let sgn = if last >= first { 1 } else { -1 };
+    // The flat index's parts along a1 and a2 of the tiles the segment is in at u.
+    let offsets = |u: f64| (tile_at(a1, u) * strides[a1], tile_at(a2, u) * strides[a2]);
     let (mut u_in, mut off_in) = (0.0, offsets(0.0));
     let mut run: Option<(f64, f64)> = None;
     let mut layer = first;
@@ -348,12 +341,15 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
     }
 }
 
-/// The tile at tile coordinate v on an axis of `res` tiles: an end a rounding outside
-/// the grid lies in an edge tile (whose slack covers it). Truncation is the floor here:
-/// they differ only below 0, which clamps to 0 either way.
+/// The tile at tile coordinate v (not NaN) on an axis whose last tile is `hi`: a point a
+/// rounding outside the grid lies in an edge tile (whose slack covers it). The clamp
+/// comes first, so that the truncation, which is the floor from 0 up, needs no check
+/// (Rust's saturating `as` made the walk half as long again).
 #[inline(always)]
-fn tile(v: f64, res: i64) -> i64 {
-    (v as i64).clamp(0, res - 1)
+fn tile(v: f64, hi: f64) -> i64 {
+    // SAFETY: v is not NaN (at worst ±∞), and the clamp puts it in [0, hi], hi < 2^63:
+    // its truncation fits an i64.
+    unsafe { v.clamp(0.0, hi).to_int_unchecked::<i64>() }
 }
 
 #[cfg(test)]
