@@ -549,3 +549,45 @@ fn adaptive_raymarcher_converges_on_the_smoke_scene() {
     assert!(da.mean < 5e-3 && da.mean * 4.0 < du.mean, "adaptive {da:?}, uniform {du:?}");
     assert!(adaptive.iter().map(|p| p[3]).sum::<f32>() > 100.0, "the smoke is visible");
 }
+
+/// Runs `pvr-graph ARGS` in `dir` with stdout a pipe nobody reads (its reader closed).
+fn run_into_closed_pipe(dir: &Path, args: &[&str]) -> std::process::Output {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    Command::new(bin())
+        .args(args)
+        .current_dir(dir)
+        .env("PVR_CACHE_DIR", dir.join("cache"))
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap()
+}
+
+/// A reader that goes away (`eval --json-events | head -1`) stops the events, not the
+/// render: the image is the one a run read to the end writes, and nothing panics.
+#[test]
+fn a_closed_event_pipe_does_not_stop_the_render() {
+    let dir = smoke_dir();
+    let a = args(&["eval", "smoke.json", "--json-events", "--no-cache"], SMALL);
+    let o = run_into_closed_pipe(dir.path(), &a);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+    let unread = std::fs::read(dir.path().join("out/smoke.exr")).unwrap();
+    std::fs::remove_dir_all(dir.path().join("out")).unwrap();
+    assert!(run(dir.path(), &a).status.success());
+    assert_eq!(std::fs::read(dir.path().join("out/smoke.exr")).unwrap(), unread);
+}
+
+/// A listing command whose reader went away ends as Unix tools do (SIGPIPE), not in a panic.
+#[cfg(unix)]
+#[test]
+fn a_listing_into_a_closed_pipe_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let dir = smoke_dir();
+    for a in [&["nodes"][..], &["schema"], &["dot", "smoke.json"], &["plan", "smoke.json"]] {
+        let o = run_into_closed_pipe(dir.path(), a);
+        assert_eq!(o.status.signal(), Some(libc::SIGPIPE), "{a:?}: {:?} {}", o.status, stderr(&o));
+        assert!(stderr(&o).is_empty(), "{a:?}: {}", stderr(&o));
+    }
+}

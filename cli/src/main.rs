@@ -6,6 +6,7 @@
 mod catalogue;
 mod report;
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -139,27 +140,46 @@ fn fix_malloc_mmap_threshold() {
     }
 }
 
+/// The commands that only print (everything but `eval`) end quietly when their reader
+/// does (`pvr-graph nodes | head`), as Unix tools do. `eval` keeps SIGPIPE ignored (Rust's
+/// default), so that a closed pipe never stops a render halfway (see `report`).
+fn end_with_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: restores the default action of one signal; called before any threads start.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+/// A line on stderr; unlike `eprintln!`, no panic where stderr is closed.
+fn say(line: std::fmt::Arguments) {
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
 fn main() -> ExitCode {
     fix_malloc_mmap_threshold();
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Eval { .. }) {
+        end_with_closed_pipe();
+    }
     match run(cli) {
         Ok(code) => code,
         Err(Failure::Invalid(diags)) => {
             for d in &diags {
-                eprintln!("error: {d}");
+                say(format_args!("error: {d}"));
             }
             ExitCode::from(2)
         }
         Err(Failure::Usage(m)) => {
-            eprintln!("error: {m}");
+            say(format_args!("error: {m}"));
             ExitCode::from(2)
         }
         Err(Failure::Eval(m)) => {
-            eprintln!("error: {m}");
+            say(format_args!("error: {m}"));
             ExitCode::from(1)
         }
         Err(Failure::Cancelled) => {
-            eprintln!("cancelled");
+            say(format_args!("cancelled"));
             ExitCode::from(130)
         }
     }
@@ -234,12 +254,12 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             if !quiet && !json_events {
                 let computed =
                     report.statuses.iter().filter(|(_, s)| matches!(s, pvr_engine::Status::Computed { .. })).count();
-                eprintln!(
+                say(format_args!(
                     "done in {:.2} s: {} computed, {} cached",
                     start.elapsed().as_secs_f64(),
                     computed,
                     report.statuses.len() - computed
-                );
+                ));
             }
             Ok(ExitCode::SUCCESS)
         }

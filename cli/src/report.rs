@@ -1,7 +1,13 @@
 //! Turns engine events into one log line per node, progress bars (indicatif), PVR-style
 //! detail with `-v`, or JSON lines with `--json-events`.
+//!
+//! Events only report: a reader that goes away (`eval --json-events | head`, a closed
+//! terminal) stops them, never the evaluation, whose outputs and cache entries are
+//! written as if nobody had been listening.
 
 use std::collections::HashMap;
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 use std::time::Duration;
 
@@ -21,18 +27,27 @@ pub struct Printer {
     json: bool,
     multi: MultiProgress,
     bars: Mutex<HashMap<String, ProgressBar>>,
+    /// Set when a write to stdout failed: no more JSON lines are written.
+    stdout_gone: AtomicBool,
 }
 
 impl Printer {
     pub fn new(level: Level, json: bool) -> Self {
         let target =
             if level == Level::Quiet || json { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() };
-        Printer { level, json, multi: MultiProgress::with_draw_target(target), bars: Mutex::new(HashMap::new()) }
+        Printer {
+            level,
+            json,
+            multi: MultiProgress::with_draw_target(target),
+            bars: Mutex::new(HashMap::new()),
+            stdout_gone: AtomicBool::new(false),
+        }
     }
 
     fn line(&self, s: String) {
         if self.multi.is_hidden() {
-            eprintln!("{s}");
+            // Not `eprintln!`, which panics where stderr is closed.
+            let _ = writeln!(std::io::stderr(), "{s}");
         } else {
             let _ = self.multi.println(s);
         }
@@ -68,7 +83,14 @@ impl Printer {
                 json!({"event": "failed", "node": id, "type": node_type, "message": message})
             }
         };
-        println!("{v}");
+        if self.stdout_gone.load(Ordering::Relaxed) {
+            return;
+        }
+        // One line in one write, whole, while other threads emit too.
+        let mut out = std::io::stdout().lock();
+        if writeln!(out, "{v}").and_then(|_| out.flush()).is_err() {
+            self.stdout_gone.store(true, Ordering::Relaxed);
+        }
     }
 }
 
