@@ -165,6 +165,22 @@ fn resolution_beyond_the_memory_limit_is_refused_before_allocating() {
 }
 
 #[test]
+fn a_memory_limit_under_a_tenth_of_a_megabyte_is_said_in_bytes() {
+    let (code, err) =
+        check(&std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap(), &["--memory-limit", "1K"]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("a 200x200x200 buffer needs 96.0 MB, more than --memory-limit 1024 bytes;"), "{err}");
+}
+
+#[test]
+fn a_thread_count_past_1024_is_refused_before_any_thread_starts() {
+    let (code, err) =
+        check(&std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap(), &["--threads", "100000"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("invalid value '100000' for '--threads <THREADS>'") && err.contains("0..=1024"), "{err}");
+}
+
+#[test]
 fn int_resolution_beyond_the_memory_limit_fails_before_allocating() {
     let (code, err) = check(
         &std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap(),

@@ -28,6 +28,10 @@ struct Cli {
     command: Command,
 }
 
+/// The most worker threads `--threads` takes (Blender's limit too): past it a typo
+/// (`--threads 100000`) would spend minutes spawning threads before any work.
+const MAX_THREADS: i64 = 1024;
+
 #[derive(Subcommand)]
 enum Command {
     /// Evaluate a graph: every sink (WriteImage, ...) or the nodes given with --node.
@@ -35,9 +39,9 @@ enum Command {
         graph: PathBuf,
         #[command(flatten)]
         opts: GraphOpts,
-        /// Worker threads (default: one per core).
-        #[arg(long)]
-        threads: Option<usize>,
+        /// Worker threads, at most 1024 (default, or 0: one per core).
+        #[arg(long, value_parser = clap::value_parser!(u16).range(..=MAX_THREADS))]
+        threads: Option<u16>,
         /// Only errors.
         #[arg(short, long)]
         quiet: bool,
@@ -244,7 +248,7 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
                 },
                 json_events,
             ));
-            let engine = engine(&opts, threads.unwrap_or(0), printer.clone())?;
+            let engine = engine(&opts, threads.map_or(0, usize::from), printer.clone())?;
             let flag = engine.cancel_flag();
             let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed));
             let start = std::time::Instant::now();

@@ -185,13 +185,22 @@ impl NodeType for ModelerNode {
 
 fn memory_message(res: [usize; 3], bytes: u128, limit: u64) -> String {
     format!(
-        "a {}x{}x{} buffer needs {:.1} MB, more than --memory-limit {:.1} MB; lower the resolution or raise the limit",
+        "a {}x{}x{} buffer needs {}, more than --memory-limit {}; lower the resolution or raise the limit",
         res[0],
         res[1],
         res[2],
-        bytes as f64 / 1e6,
-        limit as f64 / 1e6
+        megabytes(bytes as f64),
+        megabytes(limit as f64)
     )
+}
+
+/// `96.0 MB`; under 0.1 MB, in bytes (a limit of `1K` is not `0.0 MB`).
+fn megabytes(bytes: f64) -> String {
+    if bytes < 1e5 {
+        format!("{bytes} bytes")
+    } else {
+        format!("{:.1} MB", bytes / 1e6)
+    }
 }
 
 /// Imath-style vector print, `(-2.99219 -2.99219 -2.99219)`.
