@@ -20,6 +20,7 @@ use super::raster::{rasterize, Sample};
 use crate::field::VoxelBuffer;
 use crate::geo::attr::AttrTable;
 use crate::geo::Geometry;
+use crate::noise::fbm::BoundedFbm;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 
@@ -29,7 +30,7 @@ pub struct PyroclasticLine {
 }
 
 struct PolyState {
-    fbm: Fbm,
+    fbm: BoundedFbm,
     scale: [f32; 3],
     pyro: bool,
     pyro_2d: bool,
@@ -63,13 +64,13 @@ impl PyroclasticLine {
         let float = |n: &str| t.lookup_float(n, p.f32(n)).at(i);
         let int = |n: &str| t.lookup_int(n, p.bool(n) as i32).at(i) != 0;
         PolyState {
-            fbm: Fbm {
+            fbm: BoundedFbm::new(Fbm {
                 noise: if int("absolute_noise") { NoiseKind::AbsPerlin } else { NoiseKind::Perlin },
                 scale: 1.0,
                 octaves: float("octaves"),
                 gain: float("octave_gain"),
                 lacunarity: float("lacunarity"),
-            },
+            }),
             scale: t.lookup_vector("scale", self.f3("scale")).at(i),
             pyro: int("pyroclastic"),
             pyro_2d: int("pyroclastic_2d"),
@@ -93,7 +94,7 @@ impl PyroclasticLine {
                     gamma: range.clone().map(|i| pts.lookup_float("gamma", self.p.f32("gamma")).at(i)).collect(),
                 };
                 // Displacement padding: range.max of the fBm times the point's amplitude.
-                let reach = st.fbm.range().1;
+                let reach = st.fbm.fbm.range().1;
                 let (d, v) = (self.f3("density"), self.f3("v"));
                 let lp = LinePoints::new(pts, poly, (&d, &v, self.p.f32("radius")), |k| reach * frame.amplitude[k]);
                 (lp, frame, st)
@@ -132,30 +133,34 @@ impl Rasterizer for PyroclasticLine {
                 let lerp1 = |v: &[f32]| v[i] * (1.0 - t) + v[i + 1] * t;
                 let center = lp.p[i].lerp(lp.p[i + 1], s.t).as_vec3().as_dvec3();
                 let density = lp.lerp_density(&s);
-                let (n, tan) = (lerp3(frame.n[i], frame.n[i + 1], t), lerp3(frame.t[i], frame.t[i + 1], t));
-                let (u, gamma, amp) = (lerp1(&frame.u), lerp1(&frame.gamma), lerp1(&frame.amplitude));
-                let (n, tan) = (to_d(n), to_d(tan));
-                // PVR Math::coordinateSystem: rows e1 = N×T, e2 = N, e3 = T, origin (row vectors).
-                let ls_to_ws = DMat4::from_cols(
-                    n.cross(tan).extend(0.0),
-                    n.extend(0.0),
-                    tan.extend(0.0),
-                    DVec4::new(center.x, center.y, center.z, 1.0),
-                );
-                let ls = ls_to_ws.inverse().project_point3(ws_p);
-                let mut ls_p = DVec3::new(ls.x / s.radius, ls.y / s.radius, u as f64);
-                if st.pyro && st.pyro_2d {
-                    let l = (ls_p.x * ls_p.x + ls_p.y * ls_p.y).sqrt();
-                    if l != 0.0 {
-                        ls_p.x /= l;
-                        ls_p.y /= l;
+                let (gamma, amp) = (lerp1(&frame.gamma), lerp1(&frame.amplitude));
+                // The noise position, found only where the noise is evaluated (most voxels
+                // of the bounds are decided without it).
+                let ns = || {
+                    let (n, tan) = (lerp3(frame.n[i], frame.n[i + 1], t), lerp3(frame.t[i], frame.t[i + 1], t));
+                    let (n, tan) = (to_d(n), to_d(tan));
+                    // PVR Math::coordinateSystem: rows e1 = N×T, e2 = N, e3 = T, origin (row vectors).
+                    let ls_to_ws = DMat4::from_cols(
+                        n.cross(tan).extend(0.0),
+                        n.extend(0.0),
+                        tan.extend(0.0),
+                        DVec4::new(center.x, center.y, center.z, 1.0),
+                    );
+                    let ls = ls_to_ws.inverse().project_point3(ws_p);
+                    let mut ls_p = DVec3::new(ls.x / s.radius, ls.y / s.radius, lerp1(&frame.u) as f64);
+                    if st.pyro && st.pyro_2d {
+                        let l = (ls_p.x * ls_p.x + ls_p.y * ls_p.y).sqrt();
+                        if l != 0.0 {
+                            ls_p.x /= l;
+                            ls_p.y /= l;
+                        }
                     }
-                }
-                let ns = [
-                    (ls_p.x / st.scale[0] as f64) as f32,
-                    (ls_p.y / st.scale[1] as f64) as f32,
-                    (ls_p.z / st.scale[2] as f64) as f32,
-                ];
+                    [
+                        (ls_p.x / st.scale[0] as f64) as f32,
+                        (ls_p.y / st.scale[1] as f64) as f32,
+                        (ls_p.z / st.scale[2] as f64) as f32,
+                    ]
+                };
                 let k = if st.pyro {
                     let filter_width = (vsize / s.radius) as f32;
                     let sphere = (s.distance / s.radius - 1.0) as f32;

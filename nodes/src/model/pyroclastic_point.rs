@@ -28,7 +28,7 @@ use super::raster::{rasterize, Sample};
 use crate::field::VoxelBuffer;
 use crate::geo::attr::{AttrTable, AttrType};
 use crate::geo::Geometry;
-use crate::noise::fbm::Bounded;
+use crate::noise::fbm::{Bounded, BoundedFbm};
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::math::{gamma64, pyroclastic};
@@ -153,11 +153,54 @@ struct PointState {
     density: [f32; 3],
     inv_rotation: DQuat,
     offset: DVec3,
-    fbm: Fbm,
+    fbm: BoundedFbm,
     amplitude: f64,
     gamma: f64,
     pyro: bool,
     pyro_2d: bool,
+    /// Where the point is certainly empty, when its noise has an early-out (`Far`).
+    far: Option<Far>,
+}
+
+/// Beyond `radius · (1 + base + per_diagonal · |voxel diagonal|)` from its centre a
+/// point's density is 0 before any octave: `pyroclastic_density`'s (or
+/// `eroded_density`'s) bound decides `Below` there, with a margin of a thousandth. One
+/// compare of squared lengths then stands for the transform, the noise position and the
+/// bound's divisions: most voxels of a point's bounds lie beyond it.
+#[derive(Clone, Copy, Debug)]
+struct Far {
+    base: f64,
+    per_diagonal: f64,
+}
+
+impl Far {
+    /// The reach for an fBm that can add at most `rest` (`BoundedFbm::rest`), where the
+    /// early-out holds (gamma 1, a positive amplitude) and the numbers are finite.
+    fn new(pyro: bool, rest: f32, radius: f64, amplitude: f64, gamma: f64, octaves: f32) -> Option<Far> {
+        let usable = gamma == 1.0 && amplitude > 0.0 && octaves > 0.0 && radius > 0.0;
+        if !usable {
+            return None;
+        }
+        let rest = rest as f64;
+        // The bound's test, 0.9999·s − 1.001·w − 1e-4 > amplitude · rest for the
+        // distance s = |lsP| − 1 past the sphere and w half the voxel diagonal in local
+        // units (pyroclastic; eroded: 0.9999·s − 1e-4 > amplitude · rest, w = 0), solved
+        // for s and widened by a thousandth against rounding.
+        let (base, per_w) = if pyro {
+            ((amplitude * rest + 1e-4) / 0.9999, 1.001 / 0.9999)
+        } else {
+            (amplitude * (rest + 1e-4) / 0.9999, 0.0)
+        };
+        let far = Far { base: base * 1.001 + 1e-5, per_diagonal: per_w * 1.001 / (2.0 * radius) };
+        (far.base.is_finite() && far.per_diagonal.is_finite()).then_some(far)
+    }
+
+    /// Whether `ws_p` is beyond the reach, `ws_offset` = `ws_p` − centre.
+    #[inline(always)]
+    fn beyond(&self, ws_offset: DVec3, radius: f64, ws_voxel_diagonal: f64) -> bool {
+        let reach = radius * (1.0 + self.base + self.per_diagonal * ws_voxel_diagonal);
+        ws_offset.length_squared() > reach * reach
+    }
 }
 
 const FLOATS: [&str; 8] =
@@ -209,24 +252,31 @@ impl PyroclasticPoint {
             * DQuat::from_rotation_x(o[0] as f64);
         let abs = int("absolute_noise", self.abs_noise) != 0;
         let pyro = int("pyroclastic", self.pyroclastic) != 0;
+        let fbm = BoundedFbm::new(Fbm {
+            noise: if abs { NoiseKind::AbsPerlin } else { NoiseKind::Perlin },
+            scale: float("scale", self.scale),
+            octaves: float("octaves", self.octaves),
+            gain: float("octave_gain", self.octave_gain),
+            lacunarity: float("lacunarity", self.lacunarity),
+        });
+        let (radius, amplitude, gamma) = (
+            float("radius", self.radius) as f64,
+            float("amplitude", self.amplitude) as f64,
+            float("gamma", self.gamma) as f64,
+        );
         PointState {
             center: to_d(vec("P", [0.0; 3])),
             velocity: to_d(vec("v", self.v)),
-            radius: float("radius", self.radius) as f64,
+            radius,
             density: vec("density", self.density),
             inv_rotation: rot.inverse(),
             offset: DVec3::from_array(offset_vector(int("seed", self.seed) as i64)),
-            fbm: Fbm {
-                noise: if abs { NoiseKind::AbsPerlin } else { NoiseKind::Perlin },
-                scale: float("scale", self.scale),
-                octaves: float("octaves", self.octaves),
-                gain: float("octave_gain", self.octave_gain),
-                lacunarity: float("lacunarity", self.lacunarity),
-            },
-            amplitude: float("amplitude", self.amplitude) as f64,
-            gamma: float("gamma", self.gamma) as f64,
+            fbm,
+            amplitude,
+            gamma,
             pyro,
             pyro_2d: int("pyroclastic_2d", self.pyro_2d) != 0,
+            far: Far::new(pyro, fbm.rest(), radius, amplitude, gamma, fbm.fbm.octaves),
         }
     }
 }
@@ -235,17 +285,25 @@ impl PyroclasticPoint {
 /// that cannot change it: 0 where even the largest displacement the remaining octaves
 /// allow cannot reach the point, 1 where the smallest already covers it (the filter's
 /// clamp). Bit-identical to the full evaluation. The early-out needs gamma 1 and a
-/// positive amplitude, where the fractal grows with fBm.
-pub fn pyroclastic_density(fbm: &Fbm, ns: [f32; 3], sphere: f32, filter_width: f32, gamma: f64, amplitude: f64) -> f32 {
+/// positive amplitude, where the fractal grows with fBm. `ns`, the noise position, is
+/// only found where the noise is evaluated.
+pub fn pyroclastic_density(
+    fbm: &BoundedFbm,
+    ns: impl FnOnce() -> [f32; 3],
+    sphere: f32,
+    filter_width: f32,
+    gamma: f64,
+    amplitude: f64,
+) -> f32 {
     let full = |n: f32| pyroclastic(sphere, (gamma64(n as f64, gamma) * amplitude) as f32, filter_width);
     if gamma != 1.0 || amplitude <= 0.0 {
-        return full(fbm.eval(ns));
+        return full(fbm.fbm.eval(ns()));
     }
     // d = clamp(fit(sphere - fractal, -w, w, 1, 0)): 0 beyond +w, 1 below -w.
     let w = filter_width * 0.5;
     let margin = 1e-4 * (1.0 + sphere.abs()) + 1e-3 * w;
     let amp = amplitude as f32;
-    match fbm.eval_bounded(ns, (sphere - w - margin) / amp, (sphere + w + margin) / amp) {
+    match fbm.eval(ns, (sphere - w - margin) / amp, (sphere + w + margin) / amp) {
         Bounded::Below => 0.0,
         Bounded::Above => 1.0,
         Bounded::Value(n) => full(n),
@@ -254,41 +312,49 @@ pub fn pyroclastic_density(fbm: &Fbm, ns: [f32; 3], sphere: f32, filter_width: f
 
 /// The non-pyroclastic density `max(0, sphere + gamma(fBm(ns))·amplitude)` (PVR 7.5.1,
 /// `sphere` = 1 − |P|), without the fBm octaves that cannot lift it off 0. Bit-identical
-/// to the full evaluation; the early-out needs gamma 1 and a positive amplitude.
-pub fn eroded_density(fbm: &Fbm, ns: [f32; 3], sphere: f64, gamma: f64, amplitude: f64) -> f32 {
+/// to the full evaluation; the early-out needs gamma 1 and a positive amplitude. `ns` as
+/// in `pyroclastic_density`.
+pub fn eroded_density(fbm: &BoundedFbm, ns: impl Fn() -> [f32; 3], sphere: f64, gamma: f64, amplitude: f64) -> f32 {
     let full = |n: f32| (sphere + gamma64(n as f64, gamma) * amplitude).max(0.0) as f32;
     if gamma != 1.0 || amplitude <= 0.0 {
-        return full(fbm.eval(ns));
+        return full(fbm.fbm.eval(ns()));
     }
     // 0 wherever n·amplitude ≤ −sphere; the margin is far above the rounding of both.
     let lo = -sphere / amplitude;
     let margin = 1e-4 * (1.0 + lo.abs());
-    match fbm.eval_bounded(ns, (lo - margin) as f32, f32::INFINITY) {
+    match fbm.eval(&ns, (lo - margin) as f32, f32::INFINITY) {
         Bounded::Below => 0.0,
         Bounded::Value(n) => full(n),
-        Bounded::Above => full(fbm.eval(ns)),
+        Bounded::Above => full(fbm.fbm.eval(ns())),
     }
 }
 
 impl PointState {
     /// Bounds radius: r + r·amplitude·range.max (PVR 7.5.3).
     fn total_radius(&self) -> f64 {
-        let range = self.fbm.range().1 as f64;
+        let range = self.fbm.fbm.range().1 as f64;
         self.radius + range * self.amplitude * self.radius
     }
 
     /// PVR `PyroclasticPoint::getSample`.
     fn sample(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> Sample {
+        if self.far.is_some_and(|f| f.beyond(ws_p - self.center, self.radius, ws_voxel_diagonal)) {
+            // What the early-out gives there: density × 0.
+            return Sample { value: self.density.map(|c| c * 0.0), ws_velocity: self.velocity };
+        }
         let ls_unrot = (ws_p - self.center) / self.radius;
         let ls_p = self.inv_rotation * ls_unrot;
         // |ls_p|, found once for the projection onto the sphere and the distance to it.
         let ls_len = ls_p.length();
-        let mut ns_p = ls_p;
-        if self.pyro && self.pyro_2d && ls_len != 0.0 {
-            ns_p /= ls_len;
-        }
-        ns_p += self.offset;
-        let ns = [ns_p.x as f32, ns_p.y as f32, ns_p.z as f32];
+        // The noise position, found only where the noise is evaluated.
+        let ns = || {
+            let mut ns_p = ls_p;
+            if self.pyro && self.pyro_2d && ls_len != 0.0 {
+                ns_p /= ls_len;
+            }
+            ns_p += self.offset;
+            [ns_p.x as f32, ns_p.y as f32, ns_p.z as f32]
+        };
         let value = if self.pyro {
             let sphere = ls_len - 1.0;
             let filter_width = (ws_voxel_diagonal / self.radius) as f32;
@@ -393,7 +459,7 @@ mod tests {
         let vsize = DVec3::splat(0.05);
         let off = offset_vector(1);
         let n = ws / ws.length() + DVec3::from_array(off);
-        let f = s.fbm.eval([n.x as f32, n.y as f32, n.z as f32]);
+        let f = s.fbm.fbm.eval([n.x as f32, n.y as f32, n.z as f32]);
         let w = (vsize.length() as f32) * 0.5;
         let d = ws.length() as f32 - 1.0 - f;
         let expect = (-((d + w) / (2.0 * w)) + 1.0).clamp(0.0, 1.0);
@@ -417,7 +483,7 @@ mod tests {
                         let ws = (DVec3::new(i as f64, j as f64, k as f64) / 47.0 * 2.0 - 1.0) * r;
                         let ls = s.inv_rotation * ((ws - s.center) / s.radius);
                         let n = s.offset + ls / ls.length();
-                        let f = s.fbm.eval([n.x as f32, n.y as f32, n.z as f32]) as f64 * s.amplitude;
+                        let f = s.fbm.fbm.eval([n.x as f32, n.y as f32, n.z as f32]) as f64 * s.amplitude;
                         let w = (vs.length() / s.radius) as f32;
                         let d = pyroclastic((ls.length() - 1.0) as f32, f as f32, w);
                         let got = s.sample(ws, vs.length()).value;
@@ -427,6 +493,40 @@ mod tests {
                 }
             }
             assert!(decided > 48 * 48 * 48 / 2, "most voxels are empty or full: {decided}");
+        }
+    }
+
+    /// Around the reach beyond which `Far` skips the noise (within 2% of it, in many
+    /// directions, for both kinds of point, several amplitudes and voxel sizes), every
+    /// sample equals the full-fBm formula bit for bit, and `Far` skips some of them.
+    #[test]
+    fn samples_near_the_far_reach_equal_the_full_fbm_bit_for_bit() {
+        for (pyro, abs, amplitude, vsize) in
+            [(1, 1, 1.0, 0.05), (1, 0, 0.6, 0.02), (1, 1, 2.5, 0.2), (0, 1, 1.0, 0.0), (0, 0, 0.3, 0.0)]
+        {
+            let p = PyroclasticPoint { pyroclastic: pyro, pyro_2d: pyro, abs_noise: abs, amplitude, ..defaults() };
+            let s = p.point(origin().particles.as_ref().unwrap(), 0);
+            let far = s.far.expect("gamma 1 and a positive amplitude have a reach");
+            let diag = DVec3::splat(vsize).length();
+            let reach = s.radius * (1.0 + far.base + far.per_diagonal * diag);
+            let mut rng = crate::util::rand::Rand48::new(7);
+            let mut skipped = 0;
+            for _ in 0..4000 {
+                let dir = DVec3::new(rng.nextf_range(-1.0, 1.0), rng.nextf_range(-1.0, 1.0), rng.nextf_range(-1.0, 1.0));
+                let ws = dir.normalize_or(DVec3::X) * reach * rng.nextf_range(0.98, 1.02);
+                let ls = s.inv_rotation * ((ws - s.center) / s.radius);
+                let f = if pyro == 1 { ls / ls.length() } else { ls } + s.offset;
+                let f = s.fbm.fbm.eval([f.x as f32, f.y as f32, f.z as f32]) as f64 * s.amplitude;
+                let d = if pyro == 1 {
+                    pyroclastic((ls.length() - 1.0) as f32, f as f32, (diag / s.radius) as f32)
+                } else {
+                    (1.0 - ls.length() + f).max(0.0) as f32
+                };
+                let got = s.sample(ws, diag).value;
+                assert_eq!(got.map(f32::to_bits), s.density.map(|c| (c * d).to_bits()), "at {ws}");
+                skipped += far.beyond(ws - s.center, s.radius, diag) as usize;
+            }
+            assert!((1000..3000).contains(&skipped), "{skipped} of 4000 beyond the reach");
         }
     }
 
@@ -445,7 +545,7 @@ mod tests {
                         let ws = (DVec3::new(i as f64, j as f64, k as f64) / 39.0 * 2.0 - 1.0) * r;
                         let ls = s.inv_rotation * ((ws - s.center) / s.radius);
                         let n = s.offset + ls;
-                        let f = s.fbm.eval([n.x as f32, n.y as f32, n.z as f32]) as f64 * s.amplitude;
+                        let f = s.fbm.fbm.eval([n.x as f32, n.y as f32, n.z as f32]) as f64 * s.amplitude;
                         let d = (1.0 - ls.length() + f).max(0.0) as f32;
                         let got = s.sample(ws, DVec3::splat(0.05).length()).value;
                         assert_eq!(got.map(f32::to_bits), s.density.map(|c| (c * d).to_bits()), "at {ws}");

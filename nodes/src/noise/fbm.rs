@@ -58,7 +58,7 @@ impl Fbm {
     /// amplitude (at least 0 for absolute noise). When it does not stop, the value is
     /// `eval`'s, bit for bit (the same operations in the same order).
     pub fn eval_bounded(&self, p: [f32; 3], below: f32, above: f32) -> Bounded {
-        with_kernel!(self.eval_bounded_in / eval_bounded_avx2(p, below, above))
+        BoundedFbm::new(*self).eval(|| p, below, above)
     }
 
     /// Vector fBm (`evalVec`), signed Perlin per channel.
@@ -74,8 +74,8 @@ impl Fbm {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn eval_bounded_avx2(&self, p: [f32; 3], below: f32, above: f32) -> Bounded {
-        self.eval_bounded_in::<Avx2>(p, below, above)
+    unsafe fn eval_bounded_avx2(&self, p: [f32; 3], below: f32, above: f32, rest: f32) -> Bounded {
+        self.eval_bounded_in::<Avx2>(p, below, above, rest)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -103,20 +103,12 @@ impl Fbm {
     }
 
     #[inline(always)]
-    fn eval_bounded_in<K: Kernel>(&self, p: [f32; 3], below: f32, above: f32) -> Bounded {
+    /// `rest`: `BoundedFbm::rest`, what all the octaves can add at most.
+    fn eval_bounded_in<K: Kernel>(&self, p: [f32; 3], below: f32, above: f32, mut rest: f32) -> Bounded {
         let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
         let signed = self.noise == NoiseKind::Perlin;
         let (mut r, mut amp, mut o) = (0.0f32, 1.0f32, self.octaves);
-        let mut rest = self.abs_amplitude_sum() * PERLIN_BOUND;
-        let decided = |r: f32, rest: f32| {
-            if r + rest < below {
-                Some(Bounded::Below)
-            } else if r - if signed { rest } else { 0.0 } > above {
-                Some(Bounded::Above)
-            } else {
-                None
-            }
-        };
+        let decided = |r: f32, rest: f32| decided(signed, r, rest, below, above);
         while o > 1.0 {
             if let Some(d) = decided(r, rest) {
                 return d;
@@ -217,6 +209,55 @@ impl Fbm {
     }
 }
 
+/// Whether the sum `r` so far, with at most `rest` still to come, is certain to end below
+/// `below` or above `above` (`signed`: the rest may also subtract).
+#[inline(always)]
+fn decided(signed: bool, r: f32, rest: f32, below: f32, above: f32) -> Option<Bounded> {
+    if r + rest < below {
+        Some(Bounded::Below)
+    } else if r - if signed { rest } else { 0.0 } > above {
+        Some(Bounded::Above)
+    } else {
+        None
+    }
+}
+
+/// An fBm for many bounded evaluations: the bound on what its octaves can add, which
+/// `Fbm::eval_bounded` finds at every call, is found once.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoundedFbm {
+    pub fbm: Fbm,
+    /// Σ |octave amplitude| · `PERLIN_BOUND`.
+    rest: f32,
+}
+
+impl BoundedFbm {
+    pub fn new(fbm: Fbm) -> Self {
+        BoundedFbm { fbm, rest: fbm.abs_amplitude_sum() * PERLIN_BOUND }
+    }
+
+    /// The most all the octaves can add (or, for signed noise, subtract): 1.1 × Σ |amplitude|.
+    pub fn rest(&self) -> f32 {
+        self.rest
+    }
+
+    /// `fbm.eval_bounded(p(), below, above)`, bit for bit. Where the bounds decide before
+    /// the first octave (a voxel far outside a pyroclastic sphere, or deep inside it),
+    /// `p` is not called: such a voxel needs no noise position.
+    #[inline]
+    pub fn eval(&self, p: impl FnOnce() -> [f32; 3], below: f32, above: f32) -> Bounded {
+        let fbm = &self.fbm;
+        // `eval_bounded_in` tests the same first, with nothing summed, where it has an octave.
+        if fbm.octaves > 0.0 {
+            if let Some(d) = decided(fbm.noise == NoiseKind::Perlin, 0.0, self.rest, below, above) {
+                return d;
+            }
+        }
+        let (p, rest) = (p(), self.rest);
+        with_kernel!(fbm.eval_bounded_in / eval_bounded_avx2(p, below, above, rest))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,6 +304,45 @@ mod tests {
                 }
             }
             assert!(early > total / 10, "{noise:?}: {early} of {total} decided early");
+        }
+    }
+
+    /// A bound that decides before the first octave asks for no noise position; one that
+    /// does not asks once. Either way the answer is the full evaluation's.
+    #[test]
+    fn bounded_fbm_finds_the_noise_position_only_when_it_needs_it() {
+        for noise in [NoiseKind::AbsPerlin, NoiseKind::Perlin] {
+            for octaves in [0.0, 0.5, 1.0, 3.25, 8.0] {
+                let fbm = Fbm { noise, octaves, ..default_abs() };
+                let bounded = BoundedFbm::new(fbm);
+                // What all the octaves can add: 1.1 × Σ |amplitude|.
+                let rest = fbm.abs_amplitude_sum() * PERLIN_BOUND;
+                let p = [0.3f32, -1.7, 2.1];
+                let v = fbm.eval(p);
+                for (lo, hi, decided) in [
+                    (rest * 1.01, f32::INFINITY, octaves > 0.0),
+                    (-rest * 1.01, f32::INFINITY, false),
+                    (-f32::INFINITY, -rest * 1.01, octaves > 0.0),
+                    (-f32::INFINITY, -1e-3, octaves > 0.0 && noise == NoiseKind::AbsPerlin),
+                    (v - 1e-6, v + 1e-6, false),
+                ] {
+                    let calls = std::cell::Cell::new(0);
+                    let got = bounded.eval(
+                        || {
+                            calls.set(calls.get() + 1);
+                            p
+                        },
+                        lo,
+                        hi,
+                    );
+                    assert_eq!(calls.get(), usize::from(!decided), "{noise:?} {octaves} [{lo}, {hi}]");
+                    match got {
+                        Bounded::Below => assert!(v < lo),
+                        Bounded::Above => assert!(v > hi),
+                        Bounded::Value(x) => assert_eq!(x.to_bits(), v.to_bits()),
+                    }
+                }
+            }
         }
     }
 

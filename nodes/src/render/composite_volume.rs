@@ -18,7 +18,7 @@ use super::constant_volume::ConstantRay;
 use super::phase::{phase_param, Phase};
 use super::volume::{Attr, Interval, RaySampler, RayState, Volume, VolumeValue};
 use super::voxel_volume::as_volume;
-use crate::noise::fbm::Bounded;
+use crate::noise::fbm::{Bounded, BoundedFbm};
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::{intersect_box, BBox, Slabs};
 use crate::util::math::max3;
@@ -337,7 +337,7 @@ impl NodeType for CompositeVolumeNode {
 }
 
 pub struct FractalCloud {
-    fbm: Fbm,
+    fbm: BoundedFbm,
     density: f32,
     reach: f64,
     phase: Phase,
@@ -354,7 +354,7 @@ impl FractalCloud {
         };
         let reach = (1.0 + fbm.range().1 as f64) * 3f64.sqrt();
         FractalCloud {
-            fbm,
+            fbm: BoundedFbm::new(fbm),
             density: p.f32("density"),
             reach,
             phase: p.get("phase").map(Phase::from_json).unwrap_or(Phase::Isotropic),
@@ -371,7 +371,7 @@ impl Volume for FractalCloud {
         if attr != Attr::Scattering {
             return [0.0; 3];
         }
-        let f = self.fbm.eval([ws_p.x as f32, ws_p.y as f32, ws_p.z as f32]);
+        let f = self.fbm.fbm.eval([ws_p.x as f32, ws_p.y as f32, ws_p.z as f32]);
         let v = (1.0 - ws_p.length() as f32 + f) * self.density;
         [v; 3]
     }
@@ -383,10 +383,10 @@ impl Volume for FractalCloud {
         let len = ws_p.length() as f32;
         // A margin far above f32 rounding: below it, the density is certainly negative.
         let below = (len - 1.0) - 1e-4 * (1.0 + len);
-        let f = match self.fbm.eval_bounded(p, below, f32::INFINITY) {
+        let f = match self.fbm.eval(|| p, below, f32::INFINITY) {
             Bounded::Below => return [[0.0; 3]; 3],
             Bounded::Value(f) => f,
-            Bounded::Above => self.fbm.eval(p),
+            Bounded::Above => self.fbm.fbm.eval(p),
         };
         [[0.0; 3], [0.0; 3], [(1.0 - len + f) * self.density; 3]]
     }
