@@ -31,7 +31,7 @@ use crate::geo::Geometry;
 use crate::noise::fbm::{Bounded, BoundedFbm};
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
-use crate::util::math::{gamma64, pyroclastic};
+use crate::util::math::{div_exact32, div_exact64, gamma64, pyroclastic};
 use crate::util::rand::offset_vector;
 
 const ANY: ParamKind = ParamKind::Float { min: f64::NEG_INFINITY, max: f64::INFINITY };
@@ -303,7 +303,7 @@ pub fn pyroclastic_density(
     let w = filter_width * 0.5;
     let margin = 1e-4 * (1.0 + sphere.abs()) + 1e-3 * w;
     let amp = amplitude as f32;
-    match fbm.eval(ns, (sphere - w - margin) / amp, (sphere + w + margin) / amp) {
+    match fbm.eval(ns, div_exact32(sphere - w - margin, amp), div_exact32(sphere + w + margin, amp)) {
         Bounded::Below => 0.0,
         Bounded::Above => 1.0,
         Bounded::Value(n) => full(n),
@@ -342,7 +342,9 @@ impl PointState {
             // What the early-out gives there: density × 0.
             return Sample { value: self.density.map(|c| c * 0.0), ws_velocity: self.velocity };
         }
-        let ls_unrot = (ws_p - self.center) / self.radius;
+        let ws_offset = ws_p - self.center;
+        let r = self.radius;
+        let ls_unrot = DVec3::new(div_exact64(ws_offset.x, r), div_exact64(ws_offset.y, r), div_exact64(ws_offset.z, r));
         let ls_p = self.inv_rotation * ls_unrot;
         // |ls_p|, found once for the projection onto the sphere and the distance to it.
         let ls_len = ls_p.length();
@@ -357,7 +359,7 @@ impl PointState {
         };
         let value = if self.pyro {
             let sphere = ls_len - 1.0;
-            let filter_width = (ws_voxel_diagonal / self.radius) as f32;
+            let filter_width = div_exact64(ws_voxel_diagonal, r) as f32;
             let d = pyroclastic_density(&self.fbm, ns, sphere as f32, filter_width, self.gamma, self.amplitude);
             [self.density[0] * d, self.density[1] * d, self.density[2] * d]
         } else {

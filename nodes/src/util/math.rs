@@ -86,9 +86,62 @@ pub fn avg3(v: [f32; 3]) -> f32 {
     (v[0] + v[1] + v[2]) / 3.0
 }
 
+/// `x / d`, as a multiply where that gives the same bits: for `d` a power of two whose
+/// reciprocal is normal, `x · (1/d)` and `x / d` are both the exact x / d rounded once.
+/// The test is a few integer operations on `d`'s bits, against a division's latency.
+#[inline(always)]
+pub fn div_exact32(x: f32, d: f32) -> f32 {
+    let (bits, exp) = (d.to_bits(), (d.to_bits() >> 23) & 0xff);
+    // Mantissa zero, exponent normal (1..=253, so that 2^-(exp-127) is normal too).
+    if bits & 0x007f_ffff == 0 && (1..=253).contains(&exp) {
+        x * f32::from_bits((bits & 0x8000_0000) | ((254 - exp) << 23))
+    } else {
+        x / d
+    }
+}
+
+/// `div_exact32` for f64 (exponent 1..=2045).
+#[inline(always)]
+pub fn div_exact64(x: f64, d: f64) -> f64 {
+    let (bits, exp) = (d.to_bits(), (d.to_bits() >> 52) & 0x7ff);
+    if bits & 0x000f_ffff_ffff_ffff == 0 && (1..=2045).contains(&exp) {
+        x * f64::from_bits((bits & (1 << 63)) | ((2046 - exp) << 52))
+    } else {
+        x / d
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Exact for every divisor kind: powers of two (both signs, the extremes whose
+    /// reciprocal is or is not normal), others, zero, subnormals, ∞ and NaN; against
+    /// numerators of every magnitude.
+    #[test]
+    fn exact_divisions_equal_the_division_bit_for_bit() {
+        let mut rng = crate::util::rand::Rand48::new(3);
+        let mut ds32: Vec<f32> = vec![1.0, -1.0, 2.0, 0.5, -0.25, 1024.0, 2f32.powi(126), 2f32.powi(127), 2f32.powi(-126)];
+        ds32.extend([2f32.powi(-127), 3.0, 0.1, 0.0, -0.0, f32::INFINITY, f32::NAN, f32::MIN_POSITIVE / 4.0]);
+        let mut xs32: Vec<f32> = vec![0.0, -0.0, 1.0, f32::MAX, f32::MIN_POSITIVE, 1e-40, f32::INFINITY, f32::NAN];
+        xs32.extend((0..200).map(|_| rng.nextf_range(-1.0, 1.0) as f32 * 2f32.powi(rng.nextf_range(-140.0, 127.0) as i32)));
+        for &d in &ds32 {
+            for &x in &xs32 {
+                let (got, want) = (div_exact32(x, d), x / d);
+                assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()), "{x} / {d}");
+            }
+        }
+        let ds64 = [1.0, -2.0, 0.125, 2f64.powi(1022), 2f64.powi(1023), 2f64.powi(-1022), 2f64.powi(-1023), 3.0, 0.0];
+        for d in ds64.into_iter().chain([f64::INFINITY, f64::NAN, 1e-310]) {
+            for &x in &xs32 {
+                let x = x as f64 * 1.000_000_1;
+                for x in [x, x * 2f64.powi(900), x * 2f64.powi(-900)] {
+                    let (got, want) = (div_exact64(x, d), x / d);
+                    assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()), "{x} / {d}");
+                }
+            }
+        }
+    }
 
     /// Every triple of ±0, ±1, ±∞, NaN and the smallest subnormal: `any_positive` is
     /// `max3 > 0`.
