@@ -147,8 +147,7 @@ pub fn perlin3_vec(p: [f32; 3]) -> [f32; 3] {
 /// `perlin3` through kernel `K`.
 #[inline(always)]
 pub(crate) fn perlin3_with<K: Kernel>(p: [f32; 3]) -> f32 {
-    let (i, f, fade) = cell(p);
-    K::perlin3(i, f, fade)
+    K::perlin3_at(p)
 }
 
 /// How a cell's noise is computed from its corner `i`, fraction `f` and fade weights.
@@ -156,6 +155,12 @@ pub(crate) fn perlin3_with<K: Kernel>(p: [f32; 3]) -> f32 {
 /// Vector noise is only asked for eight points at a time (a vector fBm's octaves).
 pub(crate) trait Kernel: Sized {
     fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32;
+    /// `perlin3` of the cell holding `p`.
+    #[inline(always)]
+    fn perlin3_at(p: [f32; 3]) -> f32 {
+        let (i, f, fade) = cell(p);
+        Self::perlin3(i, f, fade)
+    }
     /// `perlin3` at eight points (lane j for point j).
     #[inline(always)]
     fn perlin3_x8(ps: &[[f32; 3]; 8]) -> [f32; 8] {
@@ -193,6 +198,11 @@ impl Kernel for Avx2 {
     fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32 {
         // SAFETY: `Avx2` is only used where the processor has AVX2 (see the type).
         unsafe { super::perlin_avx2::perlin3(i, f, fade) }
+    }
+    #[inline(always)]
+    fn perlin3_at(p: [f32; 3]) -> f32 {
+        // SAFETY: as above.
+        unsafe { super::perlin_avx2::perlin3_at(p) }
     }
     #[inline(always)]
     fn perlin3_x8(ps: &[[f32; 3]; 8]) -> [f32; 8] {
@@ -291,6 +301,15 @@ mod tests {
                 assert_eq!(perlin3_with::<Avx2>(p).to_bits(), perlin3_portable(i, f, fade).to_bits(), "{p:?}");
                 let v8 = Avx2::perlin3_vec_x8(&[p; 8]);
                 assert!(v8.iter().all(|v| v.map(f32::to_bits) == w.map(f32::to_bits)), "{p:?}");
+            }
+        }
+        // Past the vector floor's range, NaN and −0: the one-point AVX2 kernel takes the
+        // scalar cell there (a NaN result only has to be NaN).
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            let bits = |x: f32| if x.is_nan() { u32::MAX } else { x.to_bits() };
+            for p in [[-0.0, 0.5, 0.25], [2.5e9, 1.0, -3.0e9], [f32::NAN, 0.1, 0.2], [0.3, f32::INFINITY, -0.0]] {
+                assert_eq!(bits(perlin3_with::<Avx2>(p)), bits(perlin3(p)), "{p:?}");
             }
         }
     }

@@ -93,6 +93,50 @@ pub fn perlin3(i: [i32; 3], f: [f32; 3], fade: [f32; 3]) -> f32 {
     blend8(grad(h, o), fade)
 }
 
+/// `perlin::perlin3_with` of one point: its cell found for the three axes in one register
+/// (as `cells8` does for eight points, with the same fallback to the scalar `cell` past
+/// the vector floor's range or for NaN), and the corners' lattice coordinates and offsets
+/// made from it by broadcasts, not through the scalar arrays.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub fn perlin3_at(p: [f32; 3]) -> f32 {
+    let x = _mm_setr_ps(p[0], p[1], p[2], 0.0);
+    let abs = _mm_andnot_ps(_mm_set1_ps(-0.0), x);
+    if _mm_movemask_ps(_mm_cmple_ps(abs, _mm_set1_ps(2147483520.0))) != 0b1111 {
+        let (i, f, fade) = super::perlin::cell(p);
+        return perlin3(i, f, fade);
+    }
+    // quick_floor: the truncation, one less below 0 (the mask is -1 there).
+    let below = _mm_castps_si128(_mm_cmplt_ps(x, _mm_setzero_ps()));
+    let i = _mm_add_epi32(_mm_cvttps_epi32(x), below);
+    let f = _mm_sub_ps(x, _mm_cvtepi32_ps(i));
+    // fade(t) = t·t·t·(t·(t·6 − 15) + 10), in the scalar version's order.
+    let t3 = _mm_mul_ps(_mm_mul_ps(f, f), f);
+    let inner = _mm_sub_ps(_mm_mul_ps(f, _mm_set1_ps(6.0)), _mm_set1_ps(15.0));
+    let fade = _mm_mul_ps(t3, _mm_add_ps(_mm_mul_ps(f, inner), _mm_set1_ps(10.0)));
+    // Corner n's offset on each axis (0 or 1), lane n, as `corners`.
+    let d = [
+        _mm256_setr_epi32(0, 1, 0, 1, 0, 1, 0, 1),
+        _mm256_setr_epi32(0, 0, 1, 1, 0, 0, 1, 1),
+        _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1),
+    ];
+    let (i8, f8) = (_mm256_castsi128_si256(i), _mm256_castps128_ps256(f));
+    let lattice = |a: i32, d: __m256i| {
+        let axis = _mm256_permutevar8x32_epi32(i8, _mm256_set1_epi32(a));
+        _mm256_add_epi32(_mm256_add_epi32(_mm256_set1_epi32(HASH_INIT), axis), d)
+    };
+    // f − 0 is f, bit for bit (−0 included; NaN took the scalar path).
+    let offset = |a: i32, d: __m256i| {
+        _mm256_sub_ps(_mm256_permutevar8x32_ps(f8, _mm256_set1_epi32(a)), _mm256_cvtepi32_ps(d))
+    };
+    let h = bjfinal(lattice(0, d[0]), lattice(1, d[1]), lattice(2, d[2]));
+    let o = [offset(0, d[0]), offset(1, d[1]), offset(2, d[2])];
+    let mut w = [0.0f32; 4];
+    // SAFETY: `w` has room for four floats; the store is unaligned.
+    unsafe { _mm_storeu_ps(w.as_mut_ptr(), fade) };
+    blend8(grad(h, o), [w[0], w[1], w[2]])
+}
+
 /// Eight points at once, one per lane (octaves of one fBm: independent evaluations,
 /// which keeps eight hash chains in flight instead of one).
 pub struct Cells8 {
