@@ -344,7 +344,8 @@ impl PointState {
         }
         let ws_offset = ws_p - self.center;
         let r = self.radius;
-        let ls_unrot = DVec3::new(div_exact64(ws_offset.x, r), div_exact64(ws_offset.y, r), div_exact64(ws_offset.z, r));
+        let ls_unrot =
+            DVec3::new(div_exact64(ws_offset.x, r), div_exact64(ws_offset.y, r), div_exact64(ws_offset.z, r));
         let ls_p = self.inv_rotation * ls_unrot;
         // |ls_p|, found once for the projection onto the sphere and the distance to it.
         let ls_len = ls_p.length();
@@ -514,7 +515,8 @@ mod tests {
             let mut rng = crate::util::rand::Rand48::new(7);
             let mut skipped = 0;
             for _ in 0..4000 {
-                let dir = DVec3::new(rng.nextf_range(-1.0, 1.0), rng.nextf_range(-1.0, 1.0), rng.nextf_range(-1.0, 1.0));
+                let dir =
+                    DVec3::new(rng.nextf_range(-1.0, 1.0), rng.nextf_range(-1.0, 1.0), rng.nextf_range(-1.0, 1.0));
                 let ws = dir.normalize_or(DVec3::X) * reach * rng.nextf_range(0.98, 1.02);
                 let ls = s.inv_rotation * ((ws - s.center) / s.radius);
                 let f = if pyro == 1 { ls / ls.length() } else { ls } + s.offset;

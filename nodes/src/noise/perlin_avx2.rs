@@ -126,9 +126,8 @@ pub fn perlin3_at(p: [f32; 3]) -> f32 {
         _mm256_add_epi32(_mm256_add_epi32(_mm256_set1_epi32(HASH_INIT), axis), d)
     };
     // f − 0 is f, bit for bit (−0 included; NaN took the scalar path).
-    let offset = |a: i32, d: __m256i| {
-        _mm256_sub_ps(_mm256_permutevar8x32_ps(f8, _mm256_set1_epi32(a)), _mm256_cvtepi32_ps(d))
-    };
+    let offset =
+        |a: i32, d: __m256i| _mm256_sub_ps(_mm256_permutevar8x32_ps(f8, _mm256_set1_epi32(a)), _mm256_cvtepi32_ps(d));
     let h = bjfinal(lattice(0, d[0]), lattice(1, d[1]), lattice(2, d[2]));
     let o = [offset(0, d[0]), offset(1, d[1]), offset(2, d[2])];
     let mut w = [0.0f32; 4];

@@ -121,10 +121,13 @@ mod tests {
     #[test]
     fn exact_divisions_equal_the_division_bit_for_bit() {
         let mut rng = crate::util::rand::Rand48::new(3);
-        let mut ds32: Vec<f32> = vec![1.0, -1.0, 2.0, 0.5, -0.25, 1024.0, 2f32.powi(126), 2f32.powi(127), 2f32.powi(-126)];
+        let mut ds32: Vec<f32> =
+            vec![1.0, -1.0, 2.0, 0.5, -0.25, 1024.0, 2f32.powi(126), 2f32.powi(127), 2f32.powi(-126)];
         ds32.extend([2f32.powi(-127), 3.0, 0.1, 0.0, -0.0, f32::INFINITY, f32::NAN, f32::MIN_POSITIVE / 4.0]);
         let mut xs32: Vec<f32> = vec![0.0, -0.0, 1.0, f32::MAX, f32::MIN_POSITIVE, 1e-40, f32::INFINITY, f32::NAN];
-        xs32.extend((0..200).map(|_| rng.nextf_range(-1.0, 1.0) as f32 * 2f32.powi(rng.nextf_range(-140.0, 127.0) as i32)));
+        xs32.extend(
+            (0..200).map(|_| rng.nextf_range(-1.0, 1.0) as f32 * 2f32.powi(rng.nextf_range(-140.0, 127.0) as i32)),
+        );
         for &d in &ds32 {
             for &x in &xs32 {
                 let (got, want) = (div_exact32(x, d), x / d);
