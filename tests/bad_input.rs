@@ -165,6 +165,26 @@ fn resolution_beyond_the_memory_limit_is_refused_before_allocating() {
 }
 
 #[test]
+fn a_graph_without_sinks_says_there_is_nothing_to_evaluate() {
+    let (code, err) = check(r#"{"format": "pvr-graph/1", "nodes": {"cam": {"type": "PerspectiveCamera"}}}"#, &[]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.starts_with("warning: nothing to evaluate: the graph has no sinks"), "{err}");
+    let (code, err) =
+        check(r#"{"format": "pvr-graph/1", "nodes": {"cam": {"type": "PerspectiveCamera"}}}"#, &["--node", "cam"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(!err.contains("nothing to evaluate"), "{err}");
+}
+
+#[test]
+fn a_node_id_written_twice_is_an_error_not_a_lost_node() {
+    assert_error(
+        "{\n \"format\": \"pvr-graph/1\",\n \"nodes\": {\n  \"cam\": {\"type\": \"PerspectiveCamera\"},\n  \"cam\": {\"type\": \"PointLight\"}\n }\n}",
+        &[],
+        "error: line 5, column 7: JSON syntax error: duplicate key 'cam'",
+    );
+}
+
+#[test]
 fn a_memory_limit_under_a_tenth_of_a_megabyte_is_said_in_bytes() {
     let (code, err) =
         check(&std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap(), &["--memory-limit", "1K"]);

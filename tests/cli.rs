@@ -591,3 +591,16 @@ fn a_listing_into_a_closed_pipe_ends_quietly() {
         assert!(stderr(&o).is_empty(), "{a:?}: {}", stderr(&o));
     }
 }
+
+/// Asking about a cache that is not there answers so and makes no folder.
+#[test]
+fn cache_commands_on_a_missing_cache_leave_no_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("no/such/cache");
+    for action in ["stats", "gc", "clear"] {
+        let o = run(dir.path(), &["cache", action, "--cache-dir", missing.to_str().unwrap()]);
+        assert!(o.status.success(), "{action}: {}", stderr(&o));
+        assert!(stdout(&o).starts_with("no cache at "), "{action}: {}", stdout(&o));
+        assert!(!dir.path().join("no").exists(), "{action} made a folder");
+    }
+}

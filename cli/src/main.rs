@@ -115,6 +115,15 @@ enum CacheAction {
     Clear,
 }
 
+impl CacheAction {
+    fn verb(&self) -> &'static str {
+        match self {
+            CacheAction::Stats => "show",
+            CacheAction::Gc { .. } | CacheAction::Clear => "remove",
+        }
+    }
+}
+
 fn parse_bytes(s: &str) -> Result<u64, String> {
     let s = s.trim();
     let (num, mult) = match s.chars().last().map(|c| c.to_ascii_uppercase()) {
@@ -238,6 +247,11 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
     match cli.command {
         Command::Eval { graph, opts, threads, quiet, verbose, json_events } => {
             let vg = load(&graph, &opts.set, memory_limit(&opts))?;
+            if opts.nodes.is_empty() && vg.sinks().is_empty() && !quiet {
+                say(format_args!(
+                    "warning: nothing to evaluate: the graph has no sinks (WriteImage, ...); name nodes with --node"
+                ));
+            }
             let printer = Arc::new(report::Printer::new(
                 if quiet {
                     report::Level::Quiet
@@ -304,6 +318,11 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
         }
         Command::Cache { action, cache_dir } => {
             let root = cache_dir.unwrap_or_else(DiskCache::default_root);
+            // Looking at a cache that is not there makes none (no folders left behind).
+            if !root.exists() {
+                println!("no cache at {}: nothing to {}", root.display(), action.verb());
+                return Ok(ExitCode::SUCCESS);
+            }
             let cache = DiskCache::open(&root, u64::MAX).map_err(|e| Failure::Usage(e.to_string()))?;
             match action {
                 CacheAction::Stats => {

@@ -79,7 +79,7 @@ impl GraphDoc {
 
     /// Parses graph text; relative paths resolve against `base_dir`.
     pub fn parse(text: &str, base_dir: PathBuf) -> Result<GraphDoc, Vec<Diagnostic>> {
-        let root: J = serde_json::from_str(text).map_err(|e| vec![syntax_error(text, &e)])?;
+        let root: J = crate::strict_json::from_str(text).map_err(|e| vec![syntax_error(text, &e)])?;
         Self::from_json(&root, base_dir)
     }
 

@@ -17,6 +17,7 @@ pub mod node;
 pub mod param;
 pub mod registry;
 pub mod scheduler;
+pub mod strict_json;
 pub mod sub_result;
 pub mod validate;
 

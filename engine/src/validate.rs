@@ -58,7 +58,7 @@ pub fn apply_set(doc: &mut GraphDoc, spec: &str) -> Result<(), Diagnostic> {
     // Unquoted text that does not look like JSON is taken as a string (paths, enums).
     let looks_json = json.trim_start().starts_with(|c: char| c.is_ascii_digit() || "-[{\"".contains(c))
         || ["true", "false", "null"].contains(&json.trim());
-    let value: J = match serde_json::from_str(json) {
+    let value: J = match crate::strict_json::from_str(json) {
         Ok(v) => v,
         Err(_) if !looks_json => J::String(json.to_string()),
         Err(e) => {

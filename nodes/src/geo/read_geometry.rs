@@ -24,7 +24,8 @@ use super::particles::columns_to_table;
 use super::ply::read_ply;
 
 pub fn read_json_geometry(text: &str) -> Result<Geometry, String> {
-    let v: J = serde_json::from_str(text).map_err(|e| format!("line {}, column {}: {e}", e.line(), e.column()))?;
+    let v: J = pvr_engine::strict_json::from_str(text)
+        .map_err(|e| format!("line {}, column {}: {e}", e.line(), e.column()))?;
     match v.get("format").and_then(J::as_str) {
         Some("pvr-geometry/1") => {}
         other => return Err(format!("format {other:?}; expected \"pvr-geometry/1\"")),
