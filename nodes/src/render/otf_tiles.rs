@@ -158,7 +158,8 @@ impl Lookups<'_> {
 
     /// `value` of the four pixels of a bilinear lookup, (x0, y0), (x1, y0), (x0, y1)
     /// and (x1, y1) in that order, as `with_pixel` gives each. Mostly all four lie in one
-    /// tile: it is then found in this thread's table once, not four times.
+    /// tile: it is then found in this thread's table once, not four times; a quad across
+    /// a tile's edge finds each of its two tiles once.
     #[inline]
     pub fn quad<R>(
         &mut self,
@@ -169,16 +170,40 @@ impl Lookups<'_> {
     ) -> [R; 4] {
         let c = self.cache;
         let (t, t1) = (c.tile_of(x0, y0), c.tile_of(x1, y1));
-        let Some(recent) = self.recent.as_deref_mut().filter(|_| t == t1) else {
+        let (t_x1, t_y1) = (c.tile_of(x1, y0), c.tile_of(x0, y1));
+        let one_or_two = t == t1 || t_x1 == t || t_y1 == t;
+        let Some(recent) = self.recent.as_deref_mut().filter(|_| one_or_two) else {
+            // No table at hand, or at a tile's corner (four tiles): pixel by pixel.
             let mut at = |x, y| self.with_pixel(x, y, || trace(x, y), &value);
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         };
-        let (tile, hints) = c.at_hand(recent, t);
-        let mut at = |x: usize, y: usize| {
-            let p = pixel_of(x, y);
-            value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[p])
+        if t == t1 {
+            let (tile, hints) = c.at_hand(recent, t);
+            let mut at = |x: usize, y: usize| {
+                let p = pixel_of(x, y);
+                value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[p])
+            };
+            return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
+        }
+        // Across one edge: two pixels in each of two tiles.
+        let mut in_tile = |t: usize, pixels: [(usize, usize); 2]| {
+            let (tile, hints) = c.at_hand(recent, t);
+            pixels.map(|(x, y)| {
+                let p = pixel_of(x, y);
+                value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[p])
+            })
         };
-        [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)]
+        if t_y1 == t {
+            // A vertical edge: column x0 in one tile, x1 in the next.
+            let [a, d] = in_tile(t, [(x0, y0), (x0, y1)]);
+            let [b, e] = in_tile(t_x1, [(x1, y0), (x1, y1)]);
+            [a, b, d, e]
+        } else {
+            // A horizontal edge: row y0 in one tile, y1 in the next.
+            let [a, b] = in_tile(t, [(x0, y0), (x1, y0)]);
+            let [d, e] = in_tile(t_y1, [(x0, y1), (x1, y1)]);
+            [a, b, d, e]
+        }
     }
 }
 
