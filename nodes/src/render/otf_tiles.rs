@@ -186,12 +186,13 @@ impl Lookups<'_> {
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         }
         // Across one edge: two pixels in each of two tiles.
-        let mut in_tile = |t: usize, pixels: [(usize, usize); 2]| {
+        let mut in_tile = |t: usize, [(xa, ya), (xb, yb)]: [(usize, usize); 2]| {
             let (tile, hints) = c.at_hand(recent, t);
-            pixels.map(|(x, y)| {
+            let mut at = |x: usize, y: usize| {
                 let p = pixel_of(x, y);
                 value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[p])
-            })
+            };
+            [at(xa, ya), at(xb, yb)]
         };
         if t_y1 == t {
             // A vertical edge: column x0 in one tile, x1 in the next.
