@@ -165,6 +165,21 @@ fn resolution_beyond_the_memory_limit_is_refused_before_allocating() {
 }
 
 #[test]
+fn two_writers_of_one_file_are_refused_unless_only_one_is_evaluated() {
+    let g = std::fs::read_to_string(repo().join("graphs/smoke.json")).unwrap();
+    let (code, err) = check(&g, &["--set", "png.path=\"out/./smoke.exr\""]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.starts_with("error: node 'png' at nodes.png.params.path: node 'exr' writes ")
+            && err.contains("out/smoke.exr too; two writers of one file would leave whichever finished last"),
+        "{err}"
+    );
+    let small = ["--set", "density.resolution=20", "--set", "camera.resolution=[32,24]"];
+    let (code, err) = check(&g, &args(&["--set", "png.path=\"out/smoke.exr\"", "--node", "exr"], &small));
+    assert_eq!(code, Some(0), "{err}");
+}
+
+#[test]
 fn a_graph_without_sinks_says_there_is_nothing_to_evaluate() {
     let (code, err) = check(r#"{"format": "pvr-graph/1", "nodes": {"cam": {"type": "PerspectiveCamera"}}}"#, &[]);
     assert_eq!(code, Some(0), "{err}");

@@ -14,6 +14,7 @@ pub mod events;
 pub mod graph;
 pub mod key;
 pub mod node;
+pub mod outputs;
 pub mod param;
 pub mod registry;
 pub mod scheduler;

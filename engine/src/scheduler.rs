@@ -168,7 +168,19 @@ impl Engine {
         self.cancel.clone()
     }
 
+    /// The nodes to evaluate (`ids`, else every sink), where no two of them and their
+    /// inputs write one file (`outputs`).
     fn targets(vg: &ValidGraph, ids: &[String]) -> Result<Vec<usize>, EvalError> {
+        let targets = Self::named(vg, ids)?;
+        let errs = crate::outputs::check_one_writer_each(vg, &targets);
+        if errs.is_empty() {
+            Ok(targets)
+        } else {
+            Err(EvalError::Invalid(errs))
+        }
+    }
+
+    fn named(vg: &ValidGraph, ids: &[String]) -> Result<Vec<usize>, EvalError> {
         if ids.is_empty() {
             return Ok(vg.sinks());
         }
