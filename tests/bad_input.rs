@@ -180,6 +180,38 @@ fn two_writers_of_one_file_are_refused_unless_only_one_is_evaluated() {
 }
 
 #[test]
+fn a_node_may_not_read_a_file_that_the_same_evaluation_writes() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = r#"{"format": "pvr-graph/1", "nodes": {
+        "pts": {"type": "Particles", "params": {"points": {"P": [[0, 0, 0]]}}},
+        "puff": {"type": "PyroclasticPoint", "inputs": {"geometry": "pts"}},
+        "density": {"type": "Modeler", "inputs": {"primitives": ["puff"]}, "params": {"resolution": 16}},
+        "save": {"type": "WriteVoxelBuffer", "inputs": {"buffer": "density"}, "params": {"path": "d.pvrvox"}},
+        "load": {"type": "ReadVoxelBuffer", "params": {"path": "d.pvrvox"}},
+        "copy": {"type": "WriteVoxelBuffer", "inputs": {"buffer": "load"}, "params": {"path": "e.pvrvox"}}}}"#;
+    write_graph(dir.path(), "g.json", g);
+    // The file must be there to validate the reader: written first by the writer alone.
+    let mut first: serde_json::Value = serde_json::from_str(g).unwrap();
+    for id in ["load", "copy"] {
+        first["nodes"].as_object_mut().unwrap().remove(id);
+    }
+    write_graph(dir.path(), "first.json", &first.to_string());
+    let o = run(dir.path(), &["eval", "first.json", "--no-cache"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(dir.path(), &["eval", "g.json", "--no-cache"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.starts_with("error: node 'load' at nodes.load.params.path: node 'save' writes ")
+            && err.contains("d.pvrvox in this evaluation; read it in a later one (or evaluate --node save first)"),
+        "{err}"
+    );
+    // One at a time, as the message says.
+    let o = run(dir.path(), &["eval", "g.json", "--no-cache", "--node", "copy"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
 fn a_graph_without_sinks_says_there_is_nothing_to_evaluate() {
     let (code, err) = check(r#"{"format": "pvr-graph/1", "nodes": {"cam": {"type": "PerspectiveCamera"}}}"#, &[]);
     assert_eq!(code, Some(0), "{err}");

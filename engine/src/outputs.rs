@@ -1,9 +1,12 @@
-//! One file, one writer: two nodes of an evaluation may not write the same path.
+//! One file, one writer: two nodes of an evaluation may not write the same path, and no
+//! node may read a path another one writes.
 //!
 //! Output paths (`ParamKind::OutputPath`) are written by nodes that run in parallel, so
-//! two writers of one file would leave whichever finished last: an output that depends
-//! on scheduling. Only the nodes an evaluation needs are checked, so a graph may keep
-//! alternative writers of one file and evaluate one at a time (`--node`).
+//! two writers of one file would leave whichever finished last, and a reader of it
+//! (`ParamKind::InputPath`) would see the old bytes or the new depending on scheduling;
+//! its key, made from the old bytes, would then name what it did not read. Only the
+//! nodes an evaluation needs are checked, so a graph may keep alternative writers of one
+//! file and evaluate one at a time (`--node`).
 
 use std::collections::HashMap;
 use std::path::{Component, Path, PathBuf};
@@ -24,28 +27,45 @@ pub fn check_one_writer_each(vg: &ValidGraph, targets: &[usize]) -> Vec<Diagnost
     }
     let mut order: Vec<usize> = (0..vg.nodes.len()).filter(|&i| needed[i]).collect();
     order.sort_by(|&a, &b| vg.nodes[a].id.cmp(&vg.nodes[b].id));
+    let paths = |kind: fn(&ParamKind) -> bool| {
+        order.iter().flat_map(move |&i| {
+            let node = &vg.nodes[i];
+            node.decl.params.iter().filter(move |p| kind(&p.kind)).filter_map(move |spec| {
+                node.params.values.get(spec.name)?.as_str()?;
+                Some((node, spec.name, lexical_absolute(&node.params.path(spec.name))))
+            })
+        })
+    };
     let mut writers: HashMap<PathBuf, &str> = HashMap::new();
     let mut errs = Vec::new();
-    for i in order {
-        let node = &vg.nodes[i];
-        for spec in node.decl.params.iter().filter(|p| matches!(p.kind, ParamKind::OutputPath)) {
-            if node.params.values.get(spec.name).and_then(|v| v.as_str()).is_none() {
-                continue;
+    let at = |node: &crate::validate::VNode, param: &str, msg: String| {
+        Diagnostic::new(Some(&node.id), format!("nodes.{}.params.{param}", node.id), msg)
+    };
+    for (node, param, path) in paths(|k| matches!(k, ParamKind::OutputPath)) {
+        match writers.get(&path) {
+            Some(first) => errs.push(at(
+                node,
+                param,
+                format!(
+                    "node '{first}' writes {} too; two writers of one file would leave whichever finished last",
+                    path.display()
+                ),
+            )),
+            None => {
+                writers.insert(path, &node.id);
             }
-            let path = lexical_absolute(&node.params.path(spec.name));
-            match writers.get(&path) {
-                Some(first) => errs.push(Diagnostic::new(
-                    Some(&node.id),
-                    format!("nodes.{}.params.{}", node.id, spec.name),
-                    format!(
-                        "node '{first}' writes {} too; two writers of one file would leave whichever finished last",
-                        path.display()
-                    ),
-                )),
-                None => {
-                    writers.insert(path, &node.id);
-                }
-            }
+        }
+    }
+    for (node, param, path) in paths(|k| matches!(k, ParamKind::InputPath)) {
+        if let Some(writer) = writers.get(&path) {
+            errs.push(at(
+                node,
+                param,
+                format!(
+                    "node '{writer}' writes {} in this evaluation; read it in a later one (or evaluate --node {writer} first)",
+                    path.display()
+                ),
+            ));
         }
     }
     errs
