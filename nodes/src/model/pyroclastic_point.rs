@@ -174,14 +174,14 @@ struct Far {
 }
 
 impl Far {
-    /// The reach for an fBm that can add at most `rest` (`BoundedFbm::rest`), where the
-    /// early-out holds (gamma 1, a positive amplitude) and the numbers are finite.
-    fn new(pyro: bool, rest: f32, radius: f64, amplitude: f64, gamma: f64, octaves: f32) -> Option<Far> {
-        let usable = gamma == 1.0 && amplitude > 0.0 && octaves > 0.0 && radius > 0.0;
+    /// The reach of `fbm`'s bound, where the early-out holds (gamma 1, a positive
+    /// amplitude, some octaves) and the numbers are finite.
+    fn new(pyro: bool, fbm: &BoundedFbm, radius: f64, amplitude: f64, gamma: f64) -> Option<Far> {
+        let usable = gamma == 1.0 && amplitude > 0.0 && fbm.fbm.octaves > 0.0 && radius > 0.0;
         if !usable {
             return None;
         }
-        let rest = rest as f64;
+        let rest = fbm.rest() as f64;
         // The bound's test, 0.9999·s − 1.001·w − 1e-4 > amplitude · rest for the
         // distance s = |lsP| − 1 past the sphere and w half the voxel diagonal in local
         // units (pyroclastic; eroded: 0.9999·s − 1e-4 > amplitude · rest, w = 0), solved
@@ -276,7 +276,7 @@ impl PyroclasticPoint {
             gamma,
             pyro,
             pyro_2d: int("pyroclastic_2d", self.pyro_2d) != 0,
-            far: Far::new(pyro, fbm.rest(), radius, amplitude, gamma, fbm.fbm.octaves),
+            far: Far::new(pyro, &fbm, radius, amplitude, gamma),
         }
     }
 }

@@ -102,27 +102,28 @@ impl Fbm {
         r
     }
 
+    /// The octaves of `BoundedFbm::eval`, which has made the test before the first one
+    /// (with nothing summed and `rest`, what all the octaves can add at most); the test
+    /// before each later octave is made here, after the one before it.
     #[inline(always)]
-    /// `rest`: `BoundedFbm::rest`, what all the octaves can add at most.
     fn eval_bounded_in<K: Kernel>(&self, p: [f32; 3], below: f32, above: f32, mut rest: f32) -> Bounded {
         let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
         let signed = self.noise == NoiseKind::Perlin;
         let (mut r, mut amp, mut o) = (0.0f32, 1.0f32, self.octaves);
-        let decided = |r: f32, rest: f32| decided(signed, r, rest, below, above);
         while o > 1.0 {
-            if let Some(d) = decided(r, rest) {
-                return d;
-            }
             r += self.noise.eval_with::<K>(p) * amp;
             rest -= amp.abs() * PERLIN_BOUND;
             amp *= self.gain;
             p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
             o -= 1.0;
+            // Another octave follows, full or the fractional last.
+            if o > 0.0 {
+                if let Some(d) = decided(signed, r, rest, below, above) {
+                    return d;
+                }
+            }
         }
         if o > 0.0 {
-            if let Some(d) = decided(r, rest) {
-                return d;
-            }
             r += self.noise.eval_with::<K>(p) * amp * o;
         }
         Bounded::Value(r)
@@ -247,7 +248,7 @@ impl BoundedFbm {
     #[inline]
     pub fn eval(&self, p: impl FnOnce() -> [f32; 3], below: f32, above: f32) -> Bounded {
         let fbm = &self.fbm;
-        // `eval_bounded_in` tests the same first, with nothing summed, where it has an octave.
+        // The test before the first octave, where there is one (`eval_bounded_in` makes the rest).
         if fbm.octaves > 0.0 {
             if let Some(d) = decided(fbm.noise == NoiseKind::Perlin, 0.0, self.rest, below, above) {
                 return d;

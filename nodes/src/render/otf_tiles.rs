@@ -185,7 +185,9 @@ impl Lookups<'_> {
             };
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         }
-        // Across one edge: two pixels in each of two tiles.
+        // Across one edge: two pixels in each of two tiles. (The pixel read is written
+        // out here and above: one closure shared by both took 3.8% more instructions in
+        // rendering/holdout, as LLVM inlined it less.)
         let mut in_tile = |t: usize, [(xa, ya), (xb, yb)]: [(usize, usize); 2]| {
             let (tile, hints) = c.at_hand(recent, t);
             let mut at = |x: usize, y: usize| {
