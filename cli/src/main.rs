@@ -6,7 +6,6 @@
 mod catalogue;
 mod report;
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -16,6 +15,8 @@ use pvr_engine::cache::DiskCache;
 use pvr_engine::scheduler::{EvalError, PlanStatus};
 use pvr_engine::validate::apply_set;
 use pvr_engine::{Diagnostic, Engine, EngineOptions, GraphDoc, ValidGraph, ValidateOptions};
+
+use report::say;
 
 #[derive(Parser)]
 #[command(
@@ -162,11 +163,6 @@ fn end_with_closed_pipe() {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-}
-
-/// A line on stderr; unlike `eprintln!`, no panic where stderr is closed.
-fn say(line: std::fmt::Arguments) {
-    let _ = writeln!(std::io::stderr(), "{line}");
 }
 
 fn main() -> ExitCode {

@@ -46,8 +46,7 @@ impl Printer {
 
     fn line(&self, s: String) {
         if self.multi.is_hidden() {
-            // Not `eprintln!`, which panics where stderr is closed.
-            let _ = writeln!(std::io::stderr(), "{s}");
+            say(format_args!("{s}"));
         } else {
             let _ = self.multi.println(s);
         }
@@ -92,6 +91,11 @@ impl Printer {
             self.stdout_gone.store(true, Ordering::Relaxed);
         }
     }
+}
+
+/// A line on stderr; unlike `eprintln!`, no panic where stderr is closed.
+pub fn say(line: std::fmt::Arguments) {
+    let _ = writeln!(std::io::stderr(), "{line}");
 }
 
 fn status_words(s: &Status) -> (String, Option<f64>) {
