@@ -33,14 +33,25 @@ fn bjfinal(mut a: __m256i, mut b: __m256i, mut c: __m256i) -> __m256i {
     _mm256_sub_epi32(_mm256_xor_si256(c, b), rot::<24, 8>(b))
 }
 
+/// Corner n's step from the cell's corner on each axis (0 or 1), in lane n: x = n & 1,
+/// y = n >> 1 & 1, z = n >> 2.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn corner_steps() -> [__m256i; 3] {
+    [
+        _mm256_setr_epi32(0, 1, 0, 1, 0, 1, 0, 1),
+        _mm256_setr_epi32(0, 0, 1, 1, 0, 0, 1, 1),
+        _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1),
+    ]
+}
+
 /// The corner hashes and the offsets from each corner to the point (x, y, z).
 #[target_feature(enable = "avx2")]
 #[inline]
 fn corners(i: [i32; 3], f: [f32; 3]) -> (__m256i, [__m256; 3]) {
     let lattice = |c: i32, d: __m256i| _mm256_add_epi32(_mm256_set1_epi32(HASH_INIT.wrapping_add(c)), d);
-    let x = lattice(i[0], _mm256_setr_epi32(0, 1, 0, 1, 0, 1, 0, 1));
-    let y = lattice(i[1], _mm256_setr_epi32(0, 0, 1, 1, 0, 0, 1, 1));
-    let z = lattice(i[2], _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1));
+    let d = corner_steps();
+    let (x, y, z) = (lattice(i[0], d[0]), lattice(i[1], d[1]), lattice(i[2], d[2]));
     let (x1, y1, z1) = (f[0] - 1.0, f[1] - 1.0, f[2] - 1.0);
     let ox = _mm256_setr_ps(f[0], x1, f[0], x1, f[0], x1, f[0], x1);
     let oy = _mm256_setr_ps(f[1], f[1], y1, y1, f[1], f[1], y1, y1);
@@ -114,12 +125,7 @@ pub fn perlin3_at(p: [f32; 3]) -> f32 {
     let t3 = _mm_mul_ps(_mm_mul_ps(f, f), f);
     let inner = _mm_sub_ps(_mm_mul_ps(f, _mm_set1_ps(6.0)), _mm_set1_ps(15.0));
     let fade = _mm_mul_ps(t3, _mm_add_ps(_mm_mul_ps(f, inner), _mm_set1_ps(10.0)));
-    // Corner n's offset on each axis (0 or 1), lane n, as `corners`.
-    let d = [
-        _mm256_setr_epi32(0, 1, 0, 1, 0, 1, 0, 1),
-        _mm256_setr_epi32(0, 0, 1, 1, 0, 0, 1, 1),
-        _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1),
-    ];
+    let d = corner_steps();
     let (i8, f8) = (_mm256_castsi128_si256(i), _mm256_castps128_ps256(f));
     let lattice = |a: i32, d: __m256i| {
         let axis = _mm256_permutevar8x32_epi32(i8, _mm256_set1_epi32(a));
