@@ -21,6 +21,22 @@ pub struct Occupancy {
     /// Tiles per axis.
     pub tres: [usize; 3],
     clear: Vec<bool>,
+    /// Groups of `GROUP`³ tiles per axis (the last ones partial where `tres` is not a
+    /// multiple of `GROUP`), and each group's `Group` state: a walk crosses a group whose
+    /// tiles are all alike at once (`voxel_intersect::clear_layers`).
+    pub gres: [usize; 3],
+    groups: Vec<Group>,
+}
+
+/// Tiles per group edge.
+pub const GROUP: usize = 8;
+
+/// Whether a group's tiles are all clear, none is, or some are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Group {
+    Mixed,
+    NoneClear,
+    AllClear,
 }
 
 impl Occupancy {
@@ -71,14 +87,21 @@ impl Occupancy {
             // Beyond the grid, reads clamp to the edge voxels, which are in the grid.
             out(x, 0) || out(y, 1) || out(z, 2) || zero[x as usize + tres[0] * (y as usize + tres[1] * z as usize)]
         };
-        let clear = (0..n)
+        let clear: Vec<bool> = (0..n)
             .into_par_iter()
             .map(|t| {
                 let c = coords(t).map(|v| v as i64);
                 (-1..=1).all(|dz| (-1..=1).all(|dy| (-1..=1).all(|dx| is_zero(c[0] + dx, c[1] + dy, c[2] + dz))))
             })
             .collect();
-        Occupancy { tres, clear }
+        let (gres, groups) = groups_of(tres, &clear);
+        Occupancy { tres, clear, gres, groups }
+    }
+
+    /// The state of the group at flat index x + gres[0] · (y + gres[1] · z).
+    #[inline]
+    pub fn group_at(&self, i: usize) -> Group {
+        self.groups[i]
     }
 
     /// Whether tile (x, y, z) is clear (the walk keeps the flat index: `is_clear_at`).
@@ -100,6 +123,34 @@ impl Occupancy {
     }
 }
 
+/// Each `GROUP`³ group's state from the tiles' clear flags.
+fn groups_of(tres: [usize; 3], clear: &[bool]) -> ([usize; 3], Vec<Group>) {
+    let gres = tres.map(|r| r.div_ceil(GROUP));
+    let groups = (0..gres.iter().product::<usize>())
+        .into_par_iter()
+        .with_min_len(64)
+        .map(|g| {
+            let gc = [g % gres[0], (g / gres[0]) % gres[1], g / (gres[0] * gres[1])];
+            let tiles = |a: usize| gc[a] * GROUP..(gc[a] * GROUP + GROUP).min(tres[a]);
+            let (mut any, mut all) = (false, true);
+            for z in tiles(2) {
+                for y in tiles(1) {
+                    for x in tiles(0) {
+                        let c = clear[x + tres[0] * (y + tres[1] * z)];
+                        (any, all) = (any | c, all & c);
+                    }
+                }
+            }
+            match (any, all) {
+                (_, true) => Group::AllClear,
+                (false, _) => Group::NoneClear,
+                _ => Group::Mixed,
+            }
+        })
+        .collect();
+    (gres, groups)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -113,6 +164,30 @@ mod tests {
         for name in Interpolation::NAMES {
             assert!(Interpolation::from_name(name).reach() + 1.5 <= TILE as f64, "{name}");
         }
+    }
+
+    /// A group is all clear, none clear or mixed as its tiles are, partial groups at the
+    /// far faces included.
+    #[test]
+    fn groups_are_as_their_tiles() {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, [40, 36, 70]);
+        let mut b = VoxelBuffer::dense(m);
+        // Tiles 10 × 9 × 18 in groups 2 × 2 × 3 (of 8³ tiles, the far ones partial).
+        let o = Occupancy::of(&b);
+        assert_eq!(o.gres, [2, 2, 3]);
+        assert!((0..12).all(|g| o.group_at(g) == Group::AllClear));
+        // One voxel in tile (9, 8, 17): tiles (8..=9, 7..=8, 16..=17) are not clear. They
+        // fill the partial group (1, 1, 2) (tiles 8..=9, 8, 16..=17) and are some of the
+        // tiles of group (1, 0, 2) (y tiles 0..=7).
+        b.set(39, 35, 69, [0.5; 3]);
+        let o = Occupancy::of(&b);
+        let at = |x: usize, y: usize, z: usize| o.group_at(x + 2 * (y + 2 * z));
+        assert_eq!((at(1, 1, 2), at(1, 0, 2)), (Group::NoneClear, Group::Mixed));
+        assert_eq!((0..12).filter(|&g| o.group_at(g) == Group::AllClear).count(), 10);
+        // Every voxel set: no tile is clear.
+        crate::field::buffer::fill(&mut b, |_| [1.0; 3]);
+        let o = Occupancy::of(&b);
+        assert!((0..12).all(|g| o.group_at(g) == Group::NoneClear));
     }
 
     #[test]

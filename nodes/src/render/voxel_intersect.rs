@@ -10,7 +10,7 @@ use glam::DVec3;
 use super::volume::{Interval, RayState};
 use crate::field::buffer::Blocks;
 use crate::field::mapping::Mapping;
-use crate::field::occupancy::{Occupancy, TILE};
+use crate::field::occupancy::{Group, Occupancy, GROUP, TILE};
 use crate::field::VoxelBuffer;
 use crate::util::bbox::{intersect_box, BBox};
 
@@ -289,6 +289,11 @@ pub fn empty_ranges(buf: &VoxelBuffer, occ: &Occupancy, ray: &RayState, t0: f64,
 /// on which face comes next (Amanatides–Woo's tile-by-tile choice of axis, which the
 /// branch predictor often missed). A run may so miss a clear tile
 /// whose layer also holds an unclear one: that only samples a zero.
+///
+/// Across the layers of one `GROUP`³ group it moves at most `GROUP` tiles along the
+/// other axes, so the 2 × 2 groups its ends there lie in hold it: where these are all
+/// clear or all not clear, the group's layers are crossed at once, with the runs (the
+/// same bits) that the layers one at a time give.
 fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f: impl FnMut(f64, f64)) {
     let inv_d = 1.0 / d[b];
     let res = occ.tres.map(|r| r as i64);
@@ -297,6 +302,7 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
         return;
     }
     let strides = [1, res[0], res[0] * res[1]];
+    let g_strides = [1, occ.gres[0], occ.gres[0] * occ.gres[1]].map(|s| s as i64);
     let (a1, a2) = ((b + 1) % 3, (b + 2) % 3);
     // The tile at u along axis a. p0, d and u are finite, so its coordinate is not NaN.
     let hi = res.map(|r| (r - 1) as f64);
@@ -305,23 +311,20 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
     let sgn = if last >= first { 1 } else { -1 };
     // The flat index's parts along a1 and a2 of the tiles the segment is in at u.
     let offsets = |u: f64| (tile_at(a1, u) * strides[a1], tile_at(a2, u) * strides[a2]);
+    // Where the segment leaves layer `layer` (its far face), kept in [u_in, 1]: finite
+    // (a finite face and 1 / d_b give a finite or infinite product, not NaN). The faces'
+    // u grow with the layers, so this is also where it leaves every layer before.
+    let leaves = |layer: i64, u_in: f64| {
+        if layer == last {
+            return 1.0;
+        }
+        let face = (layer + (sgn > 0) as i64) as f64;
+        ((face - p0[b]) * inv_d).clamp(u_in, 1.0)
+    };
     let (mut u_in, mut off_in) = (0.0, offsets(0.0));
     let mut run: Option<(f64, f64)> = None;
-    let mut layer = first;
-    loop {
-        let end = layer == last;
-        // Where the segment leaves the layer (its far face), kept in [u_in, 1]: finite
-        // (a finite face and 1 / d_b give a finite or infinite product, not NaN).
-        let face = (layer + (sgn > 0) as i64) as f64;
-        let u_out = if end { 1.0 } else { ((face - p0[b]) * inv_d).clamp(u_in, 1.0) };
-        let off_out = offsets(u_out);
-        let base = layer * strides[b];
-        let clear = |i: i64| occ.is_clear_at(i as usize);
-        let four = clear(base + off_in.0 + off_in.1)
-            & clear(base + off_out.0 + off_in.1)
-            & clear(base + off_in.0 + off_out.1)
-            & clear(base + off_out.0 + off_out.1);
-        if four && u_out > u_in {
+    let mut add = |u_in: f64, u_out: f64| {
+        if u_out > u_in {
             run = match run {
                 Some((r0, r1)) if r1 == u_in => Some((r0, u_out)),
                 Some(r) => {
@@ -331,7 +334,46 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
                 None => Some((u_in, u_out)),
             };
         }
-        if end {
+    };
+    let group = GROUP as i64;
+    let mut layer = first;
+    loop {
+        // A group's first layer along the walk: its layers at once, where they are alike.
+        if layer == first || layer % group == if sgn > 0 { 0 } else { group - 1 } {
+            let g_first = layer / group * group;
+            let g_end = if sgn > 0 { (g_first + group - 1).min(last) } else { g_first.max(last) };
+            let u_out = leaves(g_end, u_in);
+            let cell = |u: f64| (tile_at(a1, u) / group * g_strides[a1], tile_at(a2, u) / group * g_strides[a2]);
+            let (c_in, c_out, base) = (cell(u_in), cell(u_out), layer / group * g_strides[b]);
+            let g = |i: i64| occ.group_at(i as usize);
+            let state = g(base + c_in.0 + c_in.1);
+            let alike = state != Group::Mixed
+                && g(base + c_out.0 + c_in.1) == state
+                && g(base + c_in.0 + c_out.1) == state
+                && g(base + c_out.0 + c_out.1) == state;
+            if alike {
+                if state == Group::AllClear {
+                    add(u_in, u_out);
+                }
+                if g_end == last {
+                    break;
+                }
+                (u_in, off_in, layer) = (u_out, offsets(u_out), g_end + sgn);
+                continue;
+            }
+        }
+        let u_out = leaves(layer, u_in);
+        let off_out = offsets(u_out);
+        let base = layer * strides[b];
+        let clear = |i: i64| occ.is_clear_at(i as usize);
+        let four = clear(base + off_in.0 + off_in.1)
+            & clear(base + off_out.0 + off_in.1)
+            & clear(base + off_in.0 + off_out.1)
+            & clear(base + off_out.0 + off_out.1);
+        if four {
+            add(u_in, u_out);
+        }
+        if layer == last {
             break;
         }
         (u_in, off_in, layer) = (u_out, off_out, layer + sgn);
@@ -486,6 +528,99 @@ mod tests {
         }
         // Not vacuous, and not much lost to the layers' 2 × 2 tiles.
         assert!(clear_len > 300.0 && found > 0.8 * clear_len, "found {found} of {clear_len}");
+    }
+
+    /// `clear_layers` as it was before groups: every layer one at a time (the reference
+    /// for the group skips).
+    fn clear_layers_one_by_one(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize) -> Vec<(f64, f64)> {
+        let mut runs: Vec<(f64, f64)> = Vec::new();
+        let inv_d = 1.0 / d[b];
+        let res = occ.tres.map(|r| r as i64);
+        if !p0.iter().chain(&d).chain([&inv_d]).all(|v| v.is_finite()) {
+            return runs;
+        }
+        let hi = res.map(|r| (r - 1) as f64);
+        let tile_at = |a: usize, u: f64| tile(p0[a] + u * d[a], hi[a]);
+        let (first, last) = (tile_at(b, 0.0), tile_at(b, 1.0));
+        let sgn = if last >= first { 1 } else { -1 };
+        let at = |u: f64| {
+            let mut t = [0i64; 3];
+            for a in [(b + 1) % 3, (b + 2) % 3] {
+                t[a] = tile_at(a, u);
+            }
+            t
+        };
+        let (mut u_in, mut layer) = (0.0, first);
+        loop {
+            let end = layer == last;
+            let face = (layer + (sgn > 0) as i64) as f64;
+            let u_out = if end { 1.0 } else { ((face - p0[b]) * inv_d).clamp(u_in, 1.0) };
+            let (ti, to) = (at(u_in), at(u_out));
+            let four = [(ti, ti), (to, ti), (ti, to), (to, to)].iter().all(|(p, q)| {
+                let mut c = [0i64; 3];
+                c[b] = layer;
+                c[(b + 1) % 3] = p[(b + 1) % 3];
+                c[(b + 2) % 3] = q[(b + 2) % 3];
+                occ.is_clear(c[0] as usize, c[1] as usize, c[2] as usize)
+            });
+            if four && u_out > u_in {
+                match runs.last_mut() {
+                    Some(r) if r.1 == u_in => r.1 = u_out,
+                    _ => runs.push((u_in, u_out)),
+                }
+            }
+            if end {
+                return runs;
+            }
+            (u_in, layer) = (u_out, layer + sgn);
+        }
+    }
+
+    /// Crossing a group of tiles at once gives the runs, bit for bit, that crossing its
+    /// layers one at a time gives: through a ball of filled voxels (groups none of whose
+    /// tiles is clear), the clear space around it (groups all clear) and scattered specks
+    /// (mixed groups), with partial groups at the far faces, along every axis and both ways.
+    #[test]
+    fn group_skips_give_the_one_layer_at_a_time_runs() {
+        let res = [150, 120, 101];
+        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, res);
+        let mut buf = VoxelBuffer::dense(m);
+        let mut rng = Rand48::new(17);
+        let centre = DVec3::new(70.0, 60.0, 50.0);
+        for k in 0..res[2] {
+            for j in 0..res[1] {
+                for i in 0..res[0] {
+                    let p = DVec3::new(i as f64, j as f64, k as f64);
+                    if p.distance(centre) < 45.0 || rng.nextf() < 5e-6 {
+                        buf.set(i, j, k, [1.0; 3]);
+                    }
+                }
+            }
+        }
+        let occ = Occupancy::of(&buf);
+        let count = |g: Group| (0..occ.gres.iter().product()).filter(|&i| occ.group_at(i) == g).count();
+        let (none, all, mixed) = (count(Group::NoneClear), count(Group::AllClear), count(Group::Mixed));
+        assert!(none >= 4 && all >= 15 && mixed >= 15, "{none} none clear, {all} all clear, {mixed} mixed");
+        let tres = occ.tres.map(|r| r as f64);
+        let mut runs_found = 0;
+        for case in 0..20000 {
+            let p0 = [0, 1, 2].map(|a| rng.nextf_range(-1.0, tres[a] + 1.0));
+            let mut p1 = [0, 1, 2].map(|a| rng.nextf_range(-1.0, tres[a] + 1.0));
+            if case % 5 == 0 {
+                // Along an axis, or nearly.
+                let a = case % 3;
+                p1 = std::array::from_fn(|k| if k == a { p1[k] } else { p0[k] + 1e-9 * (case % 2) as f64 });
+            }
+            let d = [0, 1, 2].map(|a| p1[a] - p0[a]);
+            let b = (0..3).max_by(|&i, &j| d[i].abs().total_cmp(&d[j].abs())).unwrap();
+            let mut runs = Vec::new();
+            clear_layers(&occ, (p0, d), b, |u0, u1| runs.push((u0, u1)));
+            let want = clear_layers_one_by_one(&occ, (p0, d), b);
+            let bits = |r: &[(f64, f64)]| r.iter().map(|(a, b)| (a.to_bits(), b.to_bits())).collect::<Vec<_>>();
+            assert_eq!(bits(&runs), bits(&want), "case {case}: {p0:?} → {p1:?}");
+            runs_found += runs.len();
+        }
+        assert!(runs_found > 10000, "{runs_found} runs");
     }
 
     #[test]
