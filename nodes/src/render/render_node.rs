@@ -209,6 +209,11 @@ pub(super) struct Shot<'a> {
 /// seldom wait for one another on the same lazily traced map pixel.
 const ROW_CHUNK: usize = 8;
 
+/// Pixels of each row a chunk renders before it goes on to the next row: an 8 × 8
+/// block's rays are near one another, and so are the voxels and map pixels they read
+/// (whole rows took 5–7% longer in rendering/phase_hg and multiple_constant_volumes).
+const COLUMN_BLOCK: usize = 8;
+
 /// A pixel's rays, given one at a time to the callback.
 pub(super) type PixelRays<'r> = &'r mut dyn FnMut(&mut dyn FnMut(RayState));
 
@@ -248,21 +253,33 @@ impl Shot<'_> {
         // threads work on neighbouring rows: one band of voxels and of lazily traced map
         // tiles at a time.
         let next = AtomicUsize::new(0);
-        let render_row = |y: usize| {
-            let mut state = init();
-            let mut rng = Rand48::new(0);
-            rng.skip((y * w * draws) as u64);
-            for x in 0..w {
-                pixel(&mut state, &mut |f: &mut dyn FnMut(RayState)| {
-                    for ix in 0..n {
-                        for iy in 0..n {
-                            f(self.ray(x, y, ix + iy * n, &mut rng));
-                        }
+        let render_chunk = |ys: std::ops::Range<usize>| {
+            // Each row's state and random stream, starting where the sequential loop's is.
+            let mut rows: Vec<(usize, S, Rand48)> = ys
+                .map(|y| {
+                    let mut rng = Rand48::new(0);
+                    rng.skip((y * w * draws) as u64);
+                    (y, init(), rng)
+                })
+                .collect();
+            // Column blocks across the chunk's rows, each row still left to right: the
+            // rays of a block are near one another, and so are their voxels and map pixels.
+            for x0 in (0..w).step_by(COLUMN_BLOCK) {
+                for (y, state, rng) in &mut rows {
+                    for x in x0..w.min(x0 + COLUMN_BLOCK) {
+                        pixel(state, &mut |f: &mut dyn FnMut(RayState)| {
+                            for ix in 0..n {
+                                for iy in 0..n {
+                                    f(self.ray(x, *y, ix + iy * n, rng));
+                                }
+                            }
+                        });
                     }
-                });
+                }
             }
-            ctx.progress(done.fetch_add(1, Ordering::Relaxed) + 1, h as u64);
-            state
+            let chunk = rows.len() as u64;
+            ctx.progress(done.fetch_add(chunk, Ordering::Relaxed) + chunk, h as u64);
+            rows.into_iter().map(|(y, state, _)| (y, state))
         };
         let mut rows: Vec<(usize, S)> = (0..rayon::current_num_threads())
             .into_par_iter()
@@ -273,7 +290,7 @@ impl Shot<'_> {
                     if y0 >= h || ctx.cancelled() {
                         return out;
                     }
-                    out.extend((y0..h.min(y0 + ROW_CHUNK)).map(|y| (y, render_row(y))));
+                    out.extend(render_chunk(y0..h.min(y0 + ROW_CHUNK)));
                 }
             })
             .collect();
