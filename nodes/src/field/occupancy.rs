@@ -44,13 +44,12 @@ impl Occupancy {
         let res = buf.res();
         let tres = res.map(|r| r.div_ceil(TILE));
         let n = tres.iter().product::<usize>();
-        let coords = |t: usize| [t % tres[0], (t / tres[0]) % tres[1], t / (tres[0] * tres[1])];
         // Each tile is read until its first nonzero voxel (most nonzero tiles stop at once).
         let zero: Vec<bool> = (0..n)
             .into_par_iter()
             .with_min_len(256)
             .map(|t| {
-                let tc = coords(t);
+                let tc = coords(t, tres);
                 let lo = tc.map(|c| c * TILE);
                 let hi = [0, 1, 2].map(|a| (lo[a] + TILE).min(res[a]));
                 match buf.storage() {
@@ -85,12 +84,12 @@ impl Occupancy {
         let is_zero = |x: i64, y: i64, z: i64| {
             let out = |v: i64, a: usize| v < 0 || v >= tres[a] as i64;
             // Beyond the grid, reads clamp to the edge voxels, which are in the grid.
-            out(x, 0) || out(y, 1) || out(z, 2) || zero[x as usize + tres[0] * (y as usize + tres[1] * z as usize)]
+            out(x, 0) || out(y, 1) || out(z, 2) || zero[flat([x, y, z].map(|v| v as usize), tres)]
         };
         let clear: Vec<bool> = (0..n)
             .into_par_iter()
             .map(|t| {
-                let c = coords(t).map(|v| v as i64);
+                let c = coords(t, tres).map(|v| v as i64);
                 (-1..=1).all(|dz| (-1..=1).all(|dy| (-1..=1).all(|dx| is_zero(c[0] + dx, c[1] + dy, c[2] + dz))))
             })
             .collect();
@@ -107,7 +106,7 @@ impl Occupancy {
     /// Whether tile (x, y, z) is clear (the walk keeps the flat index: `is_clear_at`).
     #[cfg(test)]
     pub fn is_clear(&self, x: usize, y: usize, z: usize) -> bool {
-        self.is_clear_at(x + self.tres[0] * (y + self.tres[1] * z))
+        self.is_clear_at(flat([x, y, z], self.tres))
     }
 
     /// Whether the tile at flat index x + tres[0] · (y + tres[1] · z) is clear.
@@ -123,6 +122,17 @@ impl Occupancy {
     }
 }
 
+/// Cell (x, y, z)'s flat index x + res[0] · (y + res[1] · z) in a grid of `res` cells.
+#[inline]
+fn flat([x, y, z]: [usize; 3], res: [usize; 3]) -> usize {
+    x + res[0] * (y + res[1] * z)
+}
+
+/// The cell at flat index `i` (`flat`'s inverse).
+fn coords(i: usize, res: [usize; 3]) -> [usize; 3] {
+    [i % res[0], (i / res[0]) % res[1], i / (res[0] * res[1])]
+}
+
 /// Each `GROUP`³ group's state from the tiles' clear flags.
 fn groups_of(tres: [usize; 3], clear: &[bool]) -> ([usize; 3], Vec<Group>) {
     let gres = tres.map(|r| r.div_ceil(GROUP));
@@ -130,13 +140,13 @@ fn groups_of(tres: [usize; 3], clear: &[bool]) -> ([usize; 3], Vec<Group>) {
         .into_par_iter()
         .with_min_len(64)
         .map(|g| {
-            let gc = [g % gres[0], (g / gres[0]) % gres[1], g / (gres[0] * gres[1])];
+            let gc = coords(g, gres);
             let tiles = |a: usize| gc[a] * GROUP..(gc[a] * GROUP + GROUP).min(tres[a]);
             let (mut any, mut all) = (false, true);
             for z in tiles(2) {
                 for y in tiles(1) {
                     for x in tiles(0) {
-                        let c = clear[x + tres[0] * (y + tres[1] * z)];
+                        let c = clear[flat([x, y, z], tres)];
                         (any, all) = (any | c, all & c);
                     }
                 }

@@ -262,8 +262,7 @@ impl Shot<'_> {
                     (y, init(), rng)
                 })
                 .collect();
-            // Column blocks across the chunk's rows, each row still left to right: the
-            // rays of a block are near one another, and so are their voxels and map pixels.
+            // Column blocks across the chunk's rows (`COLUMN_BLOCK`), each row still left to right.
             for x0 in (0..w).step_by(COLUMN_BLOCK) {
                 for (y, state, rng) in &mut rows {
                     for x in x0..w.min(x0 + COLUMN_BLOCK) {
