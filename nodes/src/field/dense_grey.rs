@@ -5,6 +5,8 @@
 
 use glam::DVec3;
 
+#[cfg(target_arch = "x86_64")]
+pub use super::dense_grey_avx2::{LineLanes, StepsX4};
 use super::grey_voxels::GreyVoxels;
 use super::interp::{in_bounds_res, inner_hi, linear_dense_grey, Trilinear};
 use crate::util::expf::{expf_fma, has_avx2_fma};
@@ -94,69 +96,81 @@ impl<'a> DenseGrey<'a> {
         self.lanes
     }
 
-    /// Four steps along the line `vs_o + vs_d · t` (a ray in voxel space), at `t_mid`
-    /// and `dt` lane by lane, in AVX2 lanes: `steps_x4_scalar`'s bits.
+    /// The line `vs_o + vs_d · t` (a ray in voxel space) and the scales `ext` in lanes,
+    /// for `steps_x4_lanes` and `steps_x4_run`.
     ///
     /// # Safety
-    /// Only where `lanes()` holds. Called from a function compiled for AVX2 and FMA, the
-    /// kernel inlines.
+    /// Only where `lanes()` holds.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    pub unsafe fn steps_x4_lanes(
-        &self,
-        line: (DVec3, DVec3),
-        ext: GreyExtinction,
-        t_mid: &[f64; 4],
-        dt: &[f64; 4],
-    ) -> GreySteps {
+    pub unsafe fn line_lanes(&self, line: (DVec3, DVec3), ext: GreyExtinction) -> LineLanes {
+        // SAFETY: lanes() holds: the processor has AVX2 and FMA.
+        unsafe { super::dense_grey_avx2::line_lanes(self, line, ext) }
+    }
+
+    /// Four steps along `l`'s line at `t_mid` and `dt` lane by lane, in AVX2 lanes:
+    /// `steps_x4_scalar`'s bits.
+    ///
+    /// # Safety
+    /// Only where `lanes()` holds, with `l` from this buffer's `line_lanes`. Called from
+    /// a function compiled for AVX2 and FMA, the kernel inlines.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub unsafe fn steps_x4_lanes(&self, l: &LineLanes, t_mid: &[f64; 4], dt: &[f64; 4]) -> GreySteps {
         use std::arch::x86_64::_mm256_loadu_pd;
-        // SAFETY: each array holds four f64; the rest is `steps_x4_at`'s.
+        // SAFETY: each array holds four f64; the rest is the caller's promise.
         unsafe {
-            let lanes = (_mm256_loadu_pd(t_mid.as_ptr()), _mm256_loadu_pd(dt.as_ptr()));
-            self.steps_x4_at(line, ext, lanes, || (*t_mid, *dt))
+            let x4 = super::dense_grey_avx2::steps_x4(
+                self,
+                l,
+                _mm256_loadu_pd(t_mid.as_ptr()),
+                _mm256_loadu_pd(dt.as_ptr()),
+            );
+            self.finish(l, &x4, t_mid, dt)
         }
     }
 
-    /// `steps_x4_lanes` for the four steps from t[k] to t[k + 1] (a march's run): t_mid
-    /// and dt are (t[k] + t[k + 1]) · ½ and t[k + 1] − t[k], made in lanes.
+    /// The four steps from t[k] to t[k + 1] (a march's run) along `l`'s line, in lanes:
+    /// t_mid and dt are (t[k] + t[k + 1]) · ½ and t[k + 1] − t[k], made in lanes. Lanes
+    /// on the half-voxel edges are left to `finish_run`.
     ///
     /// # Safety
     /// As `steps_x4_lanes`.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    pub unsafe fn steps_x4_run(&self, line: (DVec3, DVec3), ext: GreyExtinction, t: &[f64; 5]) -> GreySteps {
+    pub unsafe fn steps_x4_run(&self, l: &LineLanes, t: &[f64; 5]) -> StepsX4 {
         use std::arch::x86_64::*;
-        // SAFETY: as `steps_x4_at`.
+        // SAFETY: the caller's promise.
         unsafe {
             let (t0, t1) = (_mm256_setr_pd(t[0], t[1], t[2], t[3]), _mm256_setr_pd(t[1], t[2], t[3], t[4]));
-            let lanes = (_mm256_mul_pd(_mm256_add_pd(t0, t1), _mm256_set1_pd(0.5)), _mm256_sub_pd(t1, t0));
-            self.steps_x4_at(line, ext, lanes, || {
-                let each = |f: fn(f64, f64) -> f64| std::array::from_fn(|k| f(t[k], t[k + 1]));
-                (each(|a, b| (a + b) * 0.5), each(|a, b| b - a))
-            })
+            let t_mid = _mm256_mul_pd(_mm256_add_pd(t0, t1), _mm256_set1_pd(0.5));
+            super::dense_grey_avx2::steps_x4(self, l, t_mid, _mm256_sub_pd(t1, t0))
         }
     }
 
-    /// The kernel on four samples' t_mid and dt in lanes (`arrays` gives the same four,
-    /// for the lanes that need the scalar lookup).
+    /// A run's steps (`steps_x4_run`) as arrays, its edge lanes taken one at a time.
     ///
     /// # Safety
     /// As `steps_x4_lanes`.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    unsafe fn steps_x4_at(
-        &self,
-        line: (DVec3, DVec3),
-        ext: GreyExtinction,
-        (t_lanes, dt_lanes): (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d),
-        arrays: impl FnOnce() -> ([f64; 4], [f64; 4]),
-    ) -> GreySteps {
-        // SAFETY: `lanes` holds (the caller's promise): the processor has AVX2 and FMA and
-        // every corner index fits (`new`), which is what the kernel needs.
-        let (mut steps, edge) = unsafe { super::dense_grey_avx2::steps_x4(self, line, ext, t_lanes, dt_lanes) };
-        if edge != 0 {
-            let (t_mid, dt) = arrays();
-            self.edge_steps(&mut steps, edge, line, ext, &t_mid, &dt);
+    pub unsafe fn finish_run(&self, l: &LineLanes, x4: &StepsX4, t: &[f64; 5]) -> GreySteps {
+        let each = |f: fn(f64, f64) -> f64| std::array::from_fn(|k| f(t[k], t[k + 1]));
+        // SAFETY: the caller's promise.
+        unsafe { self.finish(l, x4, &each(|a, b| (a + b) * 0.5), &each(|a, b| b - a)) }
+    }
+
+    /// `x4` as arrays, its edge lanes (at `t_mid`, `dt` long) taken one at a time.
+    ///
+    /// # Safety
+    /// As `steps_x4_lanes`.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn finish(&self, l: &LineLanes, x4: &StepsX4, t_mid: &[f64; 4], dt: &[f64; 4]) -> GreySteps {
+        // SAFETY: the caller's promise.
+        let mut steps = unsafe { x4.to_steps() };
+        if x4.edge != 0 {
+            self.edge_steps(&mut steps, x4.edge, l.line, l.ext, t_mid, dt);
         }
         steps
     }
@@ -313,7 +327,7 @@ mod tests {
                 let ext = exts[i % exts.len()];
                 let got = if voxels.lanes() {
                     // SAFETY: lanes() holds.
-                    unsafe { voxels.steps_x4_lanes((vs_o, vs_d), ext, &t, &dt) }
+                    unsafe { voxels.steps_x4_lanes(&voxels.line_lanes((vs_o, vs_d), ext), &t, &dt) }
                 } else {
                     voxels.steps_x4_plain((vs_o, vs_d), ext, &t)
                 };

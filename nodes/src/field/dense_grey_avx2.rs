@@ -20,38 +20,111 @@ use glam::DVec3;
 use super::dense_grey::{DenseGrey, GreyExtinction, GreySteps};
 use crate::util::expf::expf_fma_x4;
 
-/// The four steps, and the lanes (bit k for lane k) that are inside the data window
-/// (`in_bounds_res`) without all eight corners inside it (`DenseGrey::inner_at`): their
-/// steps are not the lookup's, and the caller takes them one at a time.
+/// A line's constants in lanes, broadcast once per ray (`DenseGrey::line_lanes`): the
+/// kernel reads them as memory operands, not building them again at every step. The
+/// line and scales themselves serve the lanes taken one at a time.
+#[derive(Clone, Copy)]
+pub struct LineLanes {
+    o: [__m256d; 3],
+    d: [__m256d; 3],
+    hi: [__m256d; 3],
+    sy: __m128i,
+    sz: __m128i,
+    /// A scale, and all ones where it is wanted (0 and 0 where not).
+    scattering: [__m128; 2],
+    absorption: [__m128; 2],
+    pub(super) line: (DVec3, DVec3),
+    pub(super) ext: GreyExtinction,
+}
+
+/// `LineLanes` for the line `vs_o + vs_d · t` through `g`, with the scales `ext`.
+///
+/// # Safety
+/// The processor must have AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+pub(super) unsafe fn line_lanes(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), ext: GreyExtinction) -> LineLanes {
+    let splat = |v: DVec3| [v.x, v.y, v.z].map(|x| _mm256_set1_pd(x));
+    let scale =
+        |s: Option<f32>| [_mm_set1_ps(s.unwrap_or(0.0)), _mm_castsi128_ps(_mm_set1_epi32(-(s.is_some() as i32)))];
+    LineLanes {
+        o: splat(vs_o),
+        d: splat(vs_d),
+        hi: g.inner_hi.map(|h| _mm256_set1_pd(h)),
+        sy: _mm_set1_epi32(g.sy as i32),
+        sz: _mm_set1_epi32(g.sz as i32),
+        scattering: scale(ext.scattering),
+        absorption: scale(ext.absorption),
+        line: (vs_o, vs_d),
+        ext,
+    }
+}
+
+/// Four steps in lanes: the extinctions, and Beer-Lambert's exp(−σ · dt) (PVR 9.6) where
+/// `exact` has the lane's bit; `edge`, the lanes inside the data window (`in_bounds_res`)
+/// without all eight corners inside it (`DenseGrey::inner_at`), whose steps are not the
+/// lookup's and are taken one at a time.
+#[derive(Clone, Copy)]
+pub struct StepsX4 {
+    pub se: __m128,
+    pub e: __m128,
+    pub exact: u32,
+    pub edge: u32,
+}
+
+impl StepsX4 {
+    /// T after the four steps in order, each multiplying it by its exponential where its
+    /// extinction is positive (`grey_updates`' products, in registers), where every lane
+    /// is the scalar step's; None elsewhere.
+    ///
+    /// # Safety
+    /// The processor must have AVX2 (the caller is compiled for it, so that this inlines).
+    #[inline(always)]
+    pub unsafe fn transmit(&self, t_e: f32) -> Option<f32> {
+        if self.exact != 0b1111 || self.edge != 0 {
+            return None;
+        }
+        // SAFETY: the caller's promise.
+        unsafe {
+            let f = _mm_blendv_ps(_mm_set1_ps(1.0), self.e, _mm_cmpgt_ps(self.se, _mm_setzero_ps()));
+            let t_e = t_e * _mm_cvtss_f32(f);
+            let t_e = t_e * _mm_cvtss_f32(_mm_movehdup_ps(f));
+            let t_e = t_e * _mm_cvtss_f32(_mm_movehl_ps(f, f));
+            Some(t_e * _mm_cvtss_f32(_mm_shuffle_ps::<0b11>(f, f)))
+        }
+    }
+
+    /// The steps as arrays (lanes not `exact` hold no exponential, `edge` lanes no value).
+    ///
+    /// # Safety
+    /// As `transmit`.
+    #[inline(always)]
+    pub unsafe fn to_steps(&self) -> GreySteps {
+        let mut steps = GreySteps { se: [0.0; 4], e: [0.0; 4], exact: self.exact };
+        // SAFETY: each array holds four f32.
+        unsafe { (_mm_storeu_ps(steps.se.as_mut_ptr(), self.se), _mm_storeu_ps(steps.e.as_mut_ptr(), self.e)) };
+        steps
+    }
+}
+
+/// The four steps at `t_mid`, `dt` long, along `l`'s line.
 ///
 /// # Safety
 /// The processor must have AVX2 and FMA, every axis of `g` two voxels or more, and every
 /// index into `g.data` must fit in an i32 (what `DenseGrey::new` checks).
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-pub(super) unsafe fn steps_x4(
-    g: &DenseGrey,
-    (vs_o, vs_d): (DVec3, DVec3),
-    ext: GreyExtinction,
-    t_mid: __m256d,
-    dt: __m256d,
-) -> (GreySteps, u32) {
+pub(super) unsafe fn steps_x4(g: &DenseGrey, l: &LineLanes, t_mid: __m256d, dt: __m256d) -> StepsX4 {
     // SAFETY: the contract is this function's.
-    let (v, inside, inner) = unsafe { lookups(g, (vs_o, vs_d), t_mid) };
+    let (v, inside, inner) = unsafe { lookups(g, l, t_mid) };
     // ext.of(v): each term a product, or +0 where not wanted; +0 outside the window.
-    let term = |scale: Option<f32>| {
-        let on = _mm_castsi128_ps(_mm_set1_epi32(-(scale.is_some() as i32)));
-        _mm_and_ps(_mm_mul_ps(_mm_set1_ps(scale.unwrap_or(0.0)), v), on)
-    };
-    let se = _mm_and_ps(_mm_add_ps(term(ext.scattering), term(ext.absorption)), inside);
+    let term = |[scale, on]: [__m128; 2]| _mm_and_ps(_mm_mul_ps(scale, v), on);
+    let se = _mm_and_ps(_mm_add_ps(term(l.scattering), term(l.absorption)), inside);
     // exp(−se · dt), dt in f32.
     let dt = _mm256_cvtpd_ps(dt);
     let (e, exact) = expf_fma_x4(_mm_mul_ps(_mm_xor_ps(se, _mm_set1_ps(-0.0)), dt));
-    let mut steps = GreySteps { se: [0.0; 4], e: [0.0; 4], exact: exact as u32 };
-    // SAFETY: each array holds four f32.
-    unsafe { (_mm_storeu_ps(steps.se.as_mut_ptr(), se), _mm_storeu_ps(steps.e.as_mut_ptr(), e)) };
     let (inside, inner) = (_mm_movemask_ps(inside) as u32, _mm_movemask_ps(inner) as u32);
-    (steps, inside & !inner)
+    StepsX4 { se, e, exact: exact as u32, edge: inside & !inner }
 }
 
 /// The four lookups' values, the lanes inside the data window and the lanes whose eight
@@ -62,17 +135,17 @@ pub(super) unsafe fn steps_x4(
 /// As `steps_x4`, this module's entry point.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: __m256d) -> (__m128, __m128, __m128) {
+unsafe fn lookups(g: &DenseGrey, l: &LineLanes, t: __m256d) -> (__m128, __m128, __m128) {
     // o + d · t, as DVec3's mul then add.
-    let along = |o: f64, d: f64| _mm256_add_pd(_mm256_set1_pd(o), _mm256_mul_pd(_mm256_set1_pd(d), t));
-    let vs = [along(vs_o.x, vs_d.x), along(vs_o.y, vs_d.y), along(vs_o.z, vs_d.z)];
+    let along = |a: usize| _mm256_add_pd(l.o[a], _mm256_mul_pd(l.d[a], t));
+    let vs = [along(0), along(1), along(2)];
     let zero = _mm256_setzero_pd();
     let half = _mm256_set1_pd(0.5);
     let all = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
     let (mut inside, mut inner) = (all, all);
     let mut p = [zero; 3];
     for a in 0..3 {
-        let hi = _mm256_set1_pd(g.inner_hi[a]);
+        let hi = l.hi[a];
         // in_bounds_res: 0 ≤ vs ≤ res − 1 (ordered: NaN is outside).
         let ok = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(vs[a], zero), _mm256_cmp_pd::<_CMP_LE_OQ>(vs[a], hi));
         inside = _mm256_and_pd(inside, ok);
@@ -92,21 +165,18 @@ unsafe fn lookups(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), t: __m256d) -> (_
         _mm256_cvtpd_ps(_mm256_sub_pd(c1, p[a]))
     });
     let f2 = f1.map(|f| _mm_sub_ps(_mm_set1_ps(1.0), f));
-    let (sy, sz) = (g.sy as i32, g.sz as i32);
-    let base = _mm_add_epi32(
-        c[0],
-        _mm_add_epi32(_mm_mullo_epi32(c[1], _mm_set1_epi32(sy)), _mm_mullo_epi32(c[2], _mm_set1_epi32(sz))),
-    );
+    let base = _mm_add_epi32(c[0], _mm_add_epi32(_mm_mullo_epi32(c[1], l.sy), _mm_mullo_epi32(c[2], l.sz)));
     // Corners (x, x + 1) at base + o: [x1 lanes | x2 lanes].
     let data = g.data.as_ptr().cast::<i64>();
     let deinterleave = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
-    let pair = |o: i32| {
-        // SAFETY: base + o + 1 < data.len() in every lane (see the function's contract).
+    let pair = |at: __m128i| {
+        // SAFETY: at + 1 < data.len() in every lane not masked off (the contract).
         let (zero, mask) = (_mm256_setzero_si256(), _mm256_castpd_si256(inner));
-        let v = unsafe { _mm256_mask_i32gather_epi64::<4>(zero, data, _mm_add_epi32(base, _mm_set1_epi32(o)), mask) };
+        let v = unsafe { _mm256_mask_i32gather_epi64::<4>(zero, data, at, mask) };
         _mm256_permutevar8x32_ps(_mm256_castsi256_ps(v), deinterleave)
     };
-    let (a, b, c, d) = (pair(0), pair(sz), pair(sy), pair(sy + sz));
+    let (base_y, base_z) = (_mm_add_epi32(base, l.sy), _mm_add_epi32(base, l.sz));
+    let (a, b, c, d) = (pair(base), pair(base_z), pair(base_y), pair(_mm_add_epi32(base_y, l.sz)));
     let both = |f: __m128| _mm256_set_m128(f, f);
     let (f1z, f2z, f1y, f2y) = (both(f1[2]), both(f2[2]), both(f1[1]), both(f2[1]));
     // f1z·a + f2z·b, f1z·c + f2z·d, then f1y·(…) + f2y·(…): strided_grey's order.

@@ -18,6 +18,8 @@ use super::raymarcher::{
 };
 use super::volume::{Interval, RaySampler, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
+#[cfg(target_arch = "x86_64")]
+use crate::field::dense_grey::LineLanes;
 use crate::field::dense_grey::{DenseGrey, GreyExtinction, GreySteps};
 use crate::field::interp::{linear_dense, linear_dense_grey, linear_sparse};
 use crate::util::math::any_positive;
@@ -58,10 +60,11 @@ impl UniformRaymarcher {
     /// `march_extinction` along a `GreyLine`, whose three channels are one number: one
     /// transmittance, one `exp` per step. The extinction's sum is the generic one's,
     /// scattering plus absorption, each 0 where it is not wanted. The walk's runs of four
-    /// samples take their steps at once (`DenseGrey::steps_x4_run`); other samples wait
-    /// in fours (`steps_x4_lanes`, or `_plain` without lanes). Then they update T in
-    /// order; a run, or an empty step where deep curves are recorded, first empties the
-    /// batch. Past an early termination, up to three lookups go unused.
+    /// samples take their steps at once (`DenseGrey::steps_x4_run`, the line's constants
+    /// in lanes made once per ray: `line_lanes`); other samples wait in fours
+    /// (`steps_x4_lanes`, or `_plain` without lanes). Then they update T in order; a
+    /// run, or an empty step where deep curves are recorded, first empties the batch.
+    /// Past an early termination, up to three lookups go unused.
     fn march_grey(
         &self,
         ray: &RayState,
@@ -119,7 +122,18 @@ impl UniformRaymarcher {
     #[inline(always)]
     fn march_grey_in<const RECORD: bool, const LANES: bool>(&self, g: &GreyRay, deep: &mut DeepCurves) -> [f32; 3] {
         let m = GreyMarch { t_mid: [0.0; 4], dt: [0.0; 4], t1: [0.0; 4], n: 0, t_e: 1.0 };
-        let mut w = GreyWalk::<RECORD, LANES> { rm: self, g, deep, m, stopped: false };
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
+        let lanes = LANES.then(|| unsafe { g.voxels.line_lanes(g.line_vs, g.ext) });
+        let mut w = GreyWalk::<RECORD, LANES> {
+            rm: self,
+            g,
+            deep,
+            m,
+            #[cfg(target_arch = "x86_64")]
+            lanes,
+            stopped: false,
+        };
         self.walk_runs(g.ray, g.intervals, g.empty, &mut w);
         if !w.stopped {
             w.batch();
@@ -136,6 +150,7 @@ impl UniformRaymarcher {
     fn grey_batch<const RECORD: bool, const LANES: bool>(
         &self,
         g: &GreyRay,
+        #[cfg(target_arch = "x86_64")] lanes: Option<&LineLanes>,
         m: &mut GreyMarch,
         deep: &mut DeepCurves,
     ) -> bool {
@@ -150,11 +165,10 @@ impl UniformRaymarcher {
         let dt = pad(&m.dt);
         let t_mid = pad(&m.t_mid);
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
-        let mut steps = if LANES {
-            unsafe { g.voxels.steps_x4_lanes(g.line_vs, g.ext, &t_mid, &dt) }
-        } else {
-            g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid)
+        let mut steps = match lanes {
+            // SAFETY: lanes are made only where g.voxels.lanes() holds.
+            Some(l) => unsafe { g.voxels.steps_x4_lanes(l, &t_mid, &dt) },
+            None => g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid),
         };
         #[cfg(not(target_arch = "x86_64"))]
         let mut steps = g.voxels.steps_x4_plain(g.line_vs, g.ext, &t_mid);
@@ -321,6 +335,9 @@ struct GreyWalk<'a, 'b, const RECORD: bool, const LANES: bool> {
     g: &'a GreyRay<'b>,
     deep: &'a mut DeepCurves,
     m: GreyMarch,
+    /// The line in lanes, with LANES.
+    #[cfg(target_arch = "x86_64")]
+    lanes: Option<LineLanes>,
     /// Whether the march stopped (early termination).
     stopped: bool,
 }
@@ -328,7 +345,39 @@ struct GreyWalk<'a, 'b, const RECORD: bool, const LANES: bool> {
 impl<const RECORD: bool, const LANES: bool> GreyWalk<'_, '_, RECORD, LANES> {
     #[inline(always)]
     fn batch(&mut self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        return self.rm.grey_batch::<RECORD, LANES>(self.g, self.lanes.as_ref(), &mut self.m, self.deep);
+        #[cfg(not(target_arch = "x86_64"))]
         self.rm.grey_batch::<RECORD, LANES>(self.g, &mut self.m, self.deep)
+    }
+
+    /// A run of four in lanes (`four`): whether the march stops there. Without deep
+    /// curves, where every lane is the scalar step's and T stays above the threshold
+    /// after the four (it only falls, so it did at each), T is their product in
+    /// registers; elsewhere the steps go through `grey_updates` one by one.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn run(&mut self, t: &[f64; 5]) -> bool {
+        let Some(l) = self.lanes.as_ref() else {
+            return four_by_one(self, *t);
+        };
+        // SAFETY (all three): lanes are made only where g.voxels.lanes() holds, and
+        // this runs inside march_grey_lanes, compiled for AVX2 and FMA.
+        let x4 = unsafe { self.g.voxels.steps_x4_run(l, t) };
+        if !RECORD {
+            if let Some(t_e) = unsafe { x4.transmit(self.m.t_e) } {
+                if !(self.rm.early_termination && t_e < self.rm.threshold) {
+                    self.m.t_e = t_e;
+                    return false;
+                }
+            }
+        }
+        if RECORD {
+            self.m.t1 = [t[1], t[2], t[3], t[4]];
+        }
+        let mut steps = unsafe { self.g.voxels.finish_run(l, &x4, t) };
+        complete_exps(&mut steps, || std::array::from_fn(|k| t[k + 1] - t[k]));
+        self.rm.grey_updates::<RECORD>(self.g, &mut self.m, self.deep, steps, 4)
     }
 }
 
@@ -361,15 +410,7 @@ impl<const RECORD: bool, const LANES: bool> StepVisitor for GreyWalk<'_, '_, REC
     fn four(&mut self, t: [f64; 5]) -> bool {
         #[cfg(target_arch = "x86_64")]
         if LANES {
-            self.stopped = self.batch() || {
-                if RECORD {
-                    self.m.t1 = [t[1], t[2], t[3], t[4]];
-                }
-                // SAFETY: LANES only in march_grey_lanes, where g.voxels.lanes() holds.
-                let mut steps = unsafe { self.g.voxels.steps_x4_run(self.g.line_vs, self.g.ext, &t) };
-                complete_exps(&mut steps, || std::array::from_fn(|k| t[k + 1] - t[k]));
-                self.rm.grey_updates::<RECORD>(self.g, &mut self.m, self.deep, steps, 4)
-            };
+            self.stopped = self.batch() || self.run(&t);
             return self.stopped;
         }
         four_by_one(self, t)
@@ -512,6 +553,32 @@ mod tests {
         NO_LANES.with(|c| c.set(false));
         // Not vacuous: shadows fall, and the negative volumes' rays went to the generic loop.
         assert!(shadowed > 2000 && nan > 200, "{shadowed} shadowed, {nan} NaN");
+    }
+
+    /// A ray along a slab of 32 voxels, then 32 clear ones, one step a voxel: its samples
+    /// in the slab all come in runs of four and those past it are empty steps, so where T
+    /// falls below the threshold in a run (the 14th sample), that run must stop the march.
+    #[test]
+    fn a_run_that_crosses_the_threshold_stops_the_march() {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::new(64.0, 8.0, 8.0) }, [64, 8, 8]);
+        let mut b = VoxelBuffer::dense(m);
+        for (i, j, k) in (0..32).flat_map(|i| (0..8).flat_map(move |j| (0..8).map(move |k| (i, j, k)))) {
+            b.set(i, j, k, [1.0; 3]);
+        }
+        b.compact();
+        let v = volume_with(b, json!({"scattering": 0.5}));
+        let mut ray = RayState::primary(DVec3::new(-1.0, 4.0, 4.0), DVec3::X, 0.0);
+        (ray.depth, ray.transmittance_only) = (1, true);
+        let mut scratch = Scratch::default();
+        for no_lanes in [false, true] {
+            NO_LANES.with(|c| c.set(no_lanes));
+            for (early_termination, want) in [(true, 0.0), (false, (-0.5f32).exp().powi(32))] {
+                let rm = UniformRaymarcher { early_termination, ..Default::default() };
+                let a = march_both(&rm, &ray, v.as_ref(), &Plain(v.clone()), &mut scratch);
+                assert!((a.transmittance[0] - want).abs() <= want * 1e-5, "{:?} against {want}", a.transmittance);
+            }
+        }
+        NO_LANES.with(|c| c.set(false));
     }
 
     /// A constant cube turned, moved and scaled at random, with `attributes`.
