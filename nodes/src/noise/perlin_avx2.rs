@@ -215,10 +215,12 @@ fn blend8_lanes(g: [__m256; 8], [u, v, w]: [__m256; 3]) -> __m256 {
 #[inline]
 pub fn perlin3_x8(ps: &[[f32; 3]; 8]) -> [f32; 8] {
     let c = cells8(ps);
-    let g: [__m256; 8] = std::array::from_fn(|n| {
+    // A loop, not `array::from_fn`, whose closure the compiler may leave out of line.
+    let mut g = [_mm256_setzero_ps(); 8];
+    for (n, g) in g.iter_mut().enumerate() {
         let (h, o) = corner8(&c, n);
-        grad(h, o)
-    });
+        *g = grad(h, o);
+    }
     to_array(blend8_lanes(g, c.fade))
 }
 
