@@ -178,14 +178,23 @@ impl Mapping {
     }
 
     /// `local_to_world_at` of several points, the time's matrix found once.
-    pub fn local_to_world_points_at<const N: usize>(&self, ls: [DVec3; N], time: f64) -> [DVec3; N] {
+    pub fn local_to_world_points_at<const N: usize>(&self, mut ls: [DVec3; N], time: f64) -> [DVec3; N] {
+        // Loops, not `array::map`, which the compiler may leave out of line (it runs per
+        // ray, for frustum intersections).
         match &self.kind {
             Kind::Frustum { lps_to_ws, .. } => {
                 let m = lerp_matrix(lps_to_ws, time);
-                ls.map(|p| m.project_point3(p))
+                for p in &mut ls {
+                    *p = m.project_point3(*p);
+                }
             }
-            _ => ls.map(|p| self.local_to_world(p)),
+            _ => {
+                for p in &mut ls {
+                    *p = self.local_to_world(*p);
+                }
+            }
         }
+        ls
     }
 
     #[inline]
