@@ -5,7 +5,7 @@
 //! Every interval steps one voxel along the ray (`makeInterval`). Each run restarts the
 //! step grid, so sample positions depend on which blocks exist, as in PVR.
 
-use glam::DVec3;
+use glam::{DMat4, DVec3};
 
 use super::volume::{Interval, RayState};
 use crate::field::buffer::Blocks;
@@ -21,11 +21,12 @@ pub fn make_interval(ray: &RayState, t0: f64, t1: f64, m: &Mapping) -> Interval 
     Interval { t0, t1, step: (t1 - t0) / voxels }
 }
 
-/// The interval where the ray crosses the buffer (before empty-space optimisation).
-pub fn intersect(buf: &VoxelBuffer, ray: &RayState) -> Option<Interval> {
+/// The interval where the ray crosses the buffer (before empty-space optimisation); a
+/// frustum buffer's planes from `planes` where they are the ray's.
+pub fn intersect(buf: &VoxelBuffer, ray: &RayState, planes: Option<&FrustumPlanes>) -> Option<Interval> {
     let m = &buf.mapping;
     let (t0, t1) = if m.is_frustum() {
-        intersect_frustum(m, ray)?
+        intersect_frustum(m, ray, planes)?
     } else {
         // Local space with an unnormalised direction, so t stays world t (PVR §5.13).
         let o = m.world_to_local_at(ray.origin, ray.time);
@@ -52,20 +53,56 @@ impl Plane {
     }
 }
 
-/// PVR `FrustumMappingIntersection`: planes through the world-space corners of the local
-/// cube; a plane whose normal faces along the ray bounds t1, the others t0 (clamped to 0).
-fn intersect_frustum(m: &Mapping, ray: &RayState) -> Option<(f64, f64)> {
-    let c = m.local_to_world_points_at(BBox::UNIT.corners(), ray.time);
-    let planes = [
+/// A frustum buffer's six planes at its mapping's matrix for time 0, made once per volume
+/// (`VoxelVolume`). A ray whose time gives that very matrix, bit for bit (every ray of a
+/// still camera), reads them: the planes are a function of the matrix alone, so these
+/// are the bits it would make. Other rays make their own.
+pub struct FrustumPlanes {
+    lps_to_ws: DMat4,
+    planes: [Plane; 6],
+}
+
+impl FrustumPlanes {
+    /// None for uniform mappings.
+    pub fn of(m: &Mapping) -> Option<FrustumPlanes> {
+        let lps_to_ws = m.lps_to_ws_at(0.0)?;
+        Some(FrustumPlanes { lps_to_ws, planes: planes_of(lps_to_ws) })
+    }
+}
+
+/// PVR `FrustumMappingIntersection`'s planes through the world-space corners of the local
+/// cube, projected by `lps_to_ws` (`Mapping::local_to_world_points_at`'s operations).
+fn planes_of(lps_to_ws: DMat4) -> [Plane; 6] {
+    let mut c = BBox::UNIT.corners();
+    for p in &mut c {
+        *p = lps_to_ws.project_point3(*p);
+    }
+    [
         Plane::new(c[4], c[0], c[6]),
         Plane::new(c[1], c[5], c[3]),
         Plane::new(c[4], c[5], c[0]),
         Plane::new(c[2], c[3], c[6]),
         Plane::new(c[0], c[1], c[2]),
         Plane::new(c[5], c[4], c[7]),
-    ];
+    ]
+}
+
+/// PVR `FrustumMappingIntersection`: a plane whose normal faces along the ray bounds t1,
+/// the others t0 (clamped to 0). The planes are `cached`'s where its matrix is the ray's.
+fn intersect_frustum(m: &Mapping, ray: &RayState, cached: Option<&FrustumPlanes>) -> Option<(f64, f64)> {
+    let lps_to_ws = m.lps_to_ws_at(ray.time)?;
+    let same =
+        |a: &DMat4| a.to_cols_array().iter().zip(&lps_to_ws.to_cols_array()).all(|(x, y)| x.to_bits() == y.to_bits());
+    let made;
+    let planes = match cached {
+        Some(c) if same(&c.lps_to_ws) => &c.planes,
+        _ => {
+            made = planes_of(lps_to_ws);
+            &made
+        }
+    };
     let (mut t0, mut t1) = (f64::MIN, f64::MAX);
-    for p in &planes {
+    for p in planes {
         if let Some(t) = p.intersect_t(ray) {
             if ray.dir.dot(p.normal) > 0.0 {
                 t1 = t1.min(t);
@@ -458,7 +495,7 @@ mod tests {
             let block = [8, 16][case % 2];
             let buf = random_sparse(case as u64, [37, 29, 45], block, 0.35);
             let ray = random_ray(&mut rng, case % 3);
-            let Some(full) = intersect(&buf, &ray) else { continue };
+            let Some(full) = intersect(&buf, &ray, None) else { continue };
             let mut ivs = Vec::new();
             optimize_uniform(&buf, buf.blocks().unwrap(), &ray, full, &mut ivs);
             let tol = 1e-9 * (1.0 + full.t1.abs());
@@ -628,7 +665,7 @@ mod tests {
         let buf = random_sparse(3, [16, 16, 16], 8, 0.5);
         for dir in [DVec3::X, DVec3::Y, DVec3::Z, DVec3::new(1e-300, 0.0, 1.0).normalize()] {
             let ray = RayState::primary(DVec3::new(0.1, 0.1, 0.1), dir, 0.0);
-            let full = intersect(&buf, &ray).unwrap();
+            let full = intersect(&buf, &ray, None).unwrap();
             let mut ivs = Vec::new();
             optimize_uniform(&buf, buf.blocks().unwrap(), &ray, full, &mut ivs);
             assert!(ivs.len() <= 16);
@@ -649,14 +686,56 @@ mod tests {
             Mapping::frustum(&cam.screen_to_world_matrices(), cam.camera_to_world_matrices(), 2.0, 6.0, [64, 48, 20]);
         let buf = VoxelBuffer::dense(m);
         let ray = RayState::primary(DVec3::new(0.0, 0.0, 10.0), DVec3::NEG_Z, 0.0);
-        let iv = intersect(&buf, &ray).unwrap();
+        let iv = intersect(&buf, &ray, None).unwrap();
         assert!((iv.t0 - 2.0).abs() < 1e-9 && (iv.t1 - 6.0).abs() < 1e-9, "{iv:?}");
         // The near and far planes land on the ends of the voxel z range.
         let (near, far) = (buf.mapping.world_to_voxel(ray.at(2.0)), buf.mapping.world_to_voxel(ray.at(6.0)));
         assert!(near.z.abs() < 1e-9 && (far.z - 20.0).abs() < 1e-9, "{near} {far}");
         assert!((near.x - 32.0).abs() < 1e-9 && (near.y - 24.0).abs() < 1e-9);
         // A ray outside the frustum misses.
-        assert!(intersect(&buf, &RayState::primary(DVec3::new(0.0, 0.0, 10.0), DVec3::Z, 0.0)).is_none());
+        assert!(intersect(&buf, &RayState::primary(DVec3::new(0.0, 0.0, 10.0), DVec3::Z, 0.0), None).is_none());
+    }
+
+    /// A frustum buffer's planes made once give the bits of planes made per ray, for a
+    /// still camera (whose rays all read them) and a moving one (whose rays at other times
+    /// make their own).
+    #[test]
+    fn frustum_planes_made_once_are_the_rays_own() {
+        use crate::render::camera::{Camera, Curve, Projection};
+        let mut rng = Rand48::new(8);
+        for moving in [false, true] {
+            let mut position = Curve::constant(DVec3::new(0.3, -0.2, 10.0));
+            if moving {
+                position.samples.push((1.0, DVec3::new(1.3, 0.4, 9.0)));
+            }
+            let projection = Projection::Perspective { fov_degrees: 35.0, near: 2.0, far: 6.0 };
+            let cam = Camera::new(projection, position, Curve::constant(glam::DQuat::IDENTITY), [64, 48], 2);
+            let m = Mapping::frustum(
+                &cam.screen_to_world_matrices(),
+                cam.camera_to_world_matrices(),
+                2.0,
+                6.0,
+                [64, 48, 20],
+            );
+            let buf = VoxelBuffer::dense(m);
+            let planes = FrustumPlanes::of(&buf.mapping).unwrap();
+            let (mut hit, mut read) = (0, 0);
+            for i in 0..2000 {
+                let dir = DVec3::new(rng.nextf() - 0.5, rng.nextf() - 0.5, -1.0).normalize();
+                let time = if i % 4 == 0 { 0.0 } else { rng.nextf() };
+                let ray = RayState::primary(DVec3::new(0.0, 0.0, 10.0), dir, time);
+                let (a, b) = (intersect(&buf, &ray, Some(&planes)), intersect(&buf, &ray, None));
+                let bits = |iv: Option<Interval>| iv.map(|iv| [iv.t0, iv.t1, iv.step].map(f64::to_bits));
+                assert_eq!(bits(a), bits(b), "moving {moving}, {ray:?}");
+                hit += a.is_some() as usize;
+                read += (buf.mapping.lps_to_ws_at(time).unwrap() == planes.lps_to_ws) as usize;
+            }
+            // Not vacuous: rays cross the frustum; the moving camera's rays read the planes
+            // made once only at time 0, the still one's also where its two equal samples
+            // interpolate back to the same bits (about half the times).
+            assert!(hit > 500, "{hit} rays cross");
+            assert!(if moving { read == 500 } else { read > 800 }, "moving {moving}: {read} read");
+        }
     }
 
     #[test]
@@ -716,7 +795,7 @@ mod tests {
             let raster = DVec3::new(rng.nextf_range(0.0, 64.0), rng.nextf_range(0.0, 48.0), 1.0);
             let target = cam.raster_to_world(raster, 0.0);
             let ray = RayState::primary(cam.position_at(0.0), (target - cam.position_at(0.0)).normalize(), 0.0);
-            let Some(full) = intersect(&buf, &ray) else { continue };
+            let Some(full) = intersect(&buf, &ray, None) else { continue };
             let mut ivs = Vec::new();
             if !optimize_frustum(&buf, buf.blocks().unwrap(), &ray, full, &mut ivs) {
                 continue;

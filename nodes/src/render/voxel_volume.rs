@@ -22,7 +22,7 @@ use super::phase::{phase_param, Phase};
 use super::volume::{
     attribute_info, physical_attrs, wanted_attrs, Attr, Interval, RaySampler, RayState, Volume, VolumeValue,
 };
-use super::voxel_intersect;
+use super::voxel_intersect::{self, FrustumPlanes};
 use super::voxel_ray::{physical_at, VoxelRay};
 use crate::field::interp::{in_bounds, Interpolation};
 use crate::field::occupancy::Occupancy;
@@ -73,6 +73,8 @@ pub struct VoxelVolume {
     eso: bool,
     /// Clear tiles, for stepping over empty space inside intervals.
     occupancy: OnceLock<Occupancy>,
+    /// A frustum buffer's planes, made once.
+    frustum: Option<FrustumPlanes>,
     phase: Phase,
     params: Map<String, J>,
 }
@@ -102,7 +104,8 @@ impl VoxelVolume {
         let eso = p.bool("empty_space_optimization") && buffer.is_sparse();
         let physical = physical_attrs(&attrs);
         let occupancy = OnceLock::new();
-        VoxelVolume { buffer, attrs, physical, interp, eso, occupancy, phase, params: p.values.clone() }
+        let frustum = FrustumPlanes::of(&buffer.mapping);
+        VoxelVolume { buffer, attrs, physical, interp, eso, occupancy, frustum, phase, params: p.values.clone() }
     }
 
     fn scale(&self, attr: Attr) -> Option<[f32; 3]> {
@@ -154,7 +157,7 @@ impl Volume for VoxelVolume {
     }
 
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
-        let Some(iv) = voxel_intersect::intersect(&self.buffer, ray) else { return };
+        let Some(iv) = voxel_intersect::intersect(&self.buffer, ray, self.frustum.as_ref()) else { return };
         match (self.eso, self.buffer.blocks()) {
             (true, Some(blocks)) if self.buffer.mapping.is_frustum() => {
                 if !voxel_intersect::optimize_frustum(&self.buffer, blocks, ray, iv, out) {
