@@ -173,37 +173,13 @@ impl Mapping {
         }
     }
 
-    pub fn local_to_world_at(&self, ls: DVec3, time: f64) -> DVec3 {
-        self.local_to_world_points_at([ls], time)[0]
-    }
-
-    /// A frustum mapping's local-perspective → world matrix at `time` (what
-    /// `local_to_world_points_at` projects by); None for uniform mappings.
+    /// A frustum mapping's local-perspective → world matrix at `time` (a still
+    /// camera's samples interpolated as a moving one's are); None for uniform mappings.
     pub fn lps_to_ws_at(&self, time: f64) -> Option<DMat4> {
         match &self.kind {
             Kind::Frustum { lps_to_ws, .. } => Some(lerp_matrix(lps_to_ws, time)),
             Kind::Uniform { .. } => None,
         }
-    }
-
-    /// `local_to_world_at` of several points, the time's matrix found once.
-    pub fn local_to_world_points_at<const N: usize>(&self, mut ls: [DVec3; N], time: f64) -> [DVec3; N] {
-        // Loops, not `array::map`, which the compiler may leave out of line (it runs per
-        // ray, for frustum intersections).
-        match &self.kind {
-            Kind::Frustum { lps_to_ws, .. } => {
-                let m = lerp_matrix(lps_to_ws, time);
-                for p in &mut ls {
-                    *p = m.project_point3(*p);
-                }
-            }
-            _ => {
-                for p in &mut ls {
-                    *p = self.local_to_world(*p);
-                }
-            }
-        }
-        ls
     }
 
     #[inline]

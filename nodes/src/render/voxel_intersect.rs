@@ -54,9 +54,10 @@ impl Plane {
 }
 
 /// A frustum buffer's six planes at its mapping's matrix for time 0, made once per volume
-/// (`VoxelVolume`). A ray whose time gives that very matrix, bit for bit (every ray of a
-/// still camera), reads them: the planes are a function of the matrix alone, so these
-/// are the bits it would make. Other rays make their own.
+/// (`VoxelVolume`). A ray whose time gives that very matrix, bit for bit, reads them: the
+/// planes are a function of the matrix alone, so these are the bits it would make. That
+/// is every ray at time 0, and a still camera's rays wherever its equal time samples
+/// interpolate back to the same bits (about half of all times). Other rays make their own.
 pub struct FrustumPlanes {
     lps_to_ws: DMat4,
     planes: [Plane; 6],
@@ -71,7 +72,7 @@ impl FrustumPlanes {
 }
 
 /// PVR `FrustumMappingIntersection`'s planes through the world-space corners of the local
-/// cube, projected by `lps_to_ws` (`Mapping::local_to_world_points_at`'s operations).
+/// cube, projected by `lps_to_ws` (`Mapping::lps_to_ws_at`).
 fn planes_of(lps_to_ws: DMat4) -> [Plane; 6] {
     let mut c = BBox::UNIT.corners();
     for p in &mut c {
