@@ -147,7 +147,7 @@ impl UniformRaymarcher {
     /// dt > 0, so by a factor in [0, 1] (`expf_fma` and `f32::exp` are monotonic, and 1
     /// at −0).
     #[inline(always)]
-    fn grey_batch<const RECORD: bool, const LANES: bool>(
+    fn grey_batch<const RECORD: bool>(
         &self,
         g: &GreyRay,
         #[cfg(target_arch = "x86_64")] lanes: Option<&LineLanes>,
@@ -176,6 +176,12 @@ impl UniformRaymarcher {
         self.grey_updates::<RECORD>(g, m, deep, steps, n)
     }
 
+    /// Whether a grey march's T stops it (early termination: `terminates`, one channel).
+    #[inline(always)]
+    fn grey_stops(&self, t_e: f32) -> bool {
+        self.early_termination && t_e < self.threshold
+    }
+
     /// The first `n` steps' updates of T, in order (Beer-Lambert over each step, PVR
     /// 9.6), from steps with every exponential (`complete_exps`): whether the ray stops
     /// there (early termination).
@@ -194,7 +200,7 @@ impl UniformRaymarcher {
         for k in 0..n {
             // Beer-Lambert over the step, PVR 9.6.
             t_e *= if steps.se[k] > 0.0 { steps.e[k] } else { 1.0 };
-            let terminate = self.early_termination && t_e < self.threshold;
+            let terminate = self.grey_stops(t_e);
             if terminate {
                 t_e = 0.0;
             }
@@ -346,9 +352,9 @@ impl<const RECORD: bool, const LANES: bool> GreyWalk<'_, '_, RECORD, LANES> {
     #[inline(always)]
     fn batch(&mut self) -> bool {
         #[cfg(target_arch = "x86_64")]
-        return self.rm.grey_batch::<RECORD, LANES>(self.g, self.lanes.as_ref(), &mut self.m, self.deep);
+        return self.rm.grey_batch::<RECORD>(self.g, self.lanes.as_ref(), &mut self.m, self.deep);
         #[cfg(not(target_arch = "x86_64"))]
-        self.rm.grey_batch::<RECORD, LANES>(self.g, &mut self.m, self.deep)
+        self.rm.grey_batch::<RECORD>(self.g, &mut self.m, self.deep)
     }
 
     /// A run of four in lanes (`four`): whether the march stops there. Without deep
@@ -366,7 +372,7 @@ impl<const RECORD: bool, const LANES: bool> GreyWalk<'_, '_, RECORD, LANES> {
         let x4 = unsafe { self.g.voxels.steps_x4_run(l, t) };
         if !RECORD {
             if let Some(t_e) = unsafe { x4.transmit(self.m.t_e) } {
-                if !(self.rm.early_termination && t_e < self.rm.threshold) {
+                if !self.rm.grey_stops(t_e) {
                     self.m.t_e = t_e;
                     return false;
                 }
