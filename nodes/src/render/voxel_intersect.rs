@@ -339,16 +339,11 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
     if !p0.iter().chain(&d).chain([&inv_d]).all(|v| v.is_finite()) || res.contains(&0) {
         return;
     }
-    let strides = [1, res[0], res[0] * res[1]];
-    let g_strides = [1, occ.gres[0], occ.gres[0] * occ.gres[1]].map(|s| s as i64);
-    let (a1, a2) = ((b + 1) % 3, (b + 2) % 3);
-    // The tile at u along axis a. p0, d and u are finite, so its coordinate is not NaN.
-    let hi = res.map(|r| (r - 1) as f64);
-    let tile_at = |a: usize, u: f64| tile(p0[a] + u * d[a], hi[a]);
-    let (first, last) = (tile_at(b, 0.0), tile_at(b, 1.0));
+    let across = Across::new(occ, (p0, d), b);
+    let hi_b = (res[b] - 1) as f64;
+    let (first, last) = (tile(p0[b], hi_b), tile(p0[b] + d[b], hi_b));
     let sgn = if last >= first { 1 } else { -1 };
-    // The flat index's parts along a1 and a2 of the tiles the segment is in at u.
-    let offsets = |u: f64| (tile_at(a1, u) * strides[a1], tile_at(a2, u) * strides[a2]);
+    let (stride_b, g_stride_b) = (across.stride_b, across.g_stride_b);
     // Where the segment leaves layer `layer` (its far face), kept in [u_in, 1]: finite
     // (a finite face and 1 / d_b give a finite or infinite product, not NaN). The faces'
     // u grow with the layers, so this is also where it leaves every layer before.
@@ -357,9 +352,15 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
             return 1.0;
         }
         let face = (layer + (sgn > 0) as i64) as f64;
-        ((face - p0[b]) * inv_d).clamp(u_in, 1.0)
+        let u = (face - p0[b]) * inv_d;
+        let u = if u < u_in { u_in } else { u };
+        if u > 1.0 {
+            1.0
+        } else {
+            u
+        }
     };
-    let (mut u_in, mut off_in) = (0.0, offsets(0.0));
+    let (mut u_in, mut t_in) = (0.0, across.tiles(0.0));
     let mut run: Option<(f64, f64)> = None;
     let mut add = |u_in: f64, u_out: f64| {
         if u_out > u_in {
@@ -381,14 +382,14 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
             let g_first = layer / group * group;
             let g_end = if sgn > 0 { (g_first + group - 1).min(last) } else { g_first.max(last) };
             let u_out = leaves(g_end, u_in);
-            let cell = |u: f64| (tile_at(a1, u) / group * g_strides[a1], tile_at(a2, u) / group * g_strides[a2]);
-            let (c_in, c_out, base) = (cell(u_in), cell(u_out), layer / group * g_strides[b]);
+            let t_out = across.tiles(u_out);
+            let (c_in, c_out, base) = (across.cell(t_in), across.cell(t_out), layer / group * g_stride_b);
             let g = |i: i64| occ.group_at(i as usize);
-            let state = g(base + c_in.0 + c_in.1);
+            let state = g(base + c_in[0] + c_in[1]);
             let alike = state != Group::Mixed
-                && g(base + c_out.0 + c_in.1) == state
-                && g(base + c_in.0 + c_out.1) == state
-                && g(base + c_out.0 + c_out.1) == state;
+                && g(base + c_out[0] + c_in[1]) == state
+                && g(base + c_in[0] + c_out[1]) == state
+                && g(base + c_out[0] + c_out[1]) == state;
             if alike {
                 if state == Group::AllClear {
                     add(u_in, u_out);
@@ -396,28 +397,78 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
                 if g_end == last {
                     break;
                 }
-                (u_in, off_in, layer) = (u_out, offsets(u_out), g_end + sgn);
+                (u_in, t_in, layer) = (u_out, t_out, g_end + sgn);
                 continue;
             }
         }
         let u_out = leaves(layer, u_in);
-        let off_out = offsets(u_out);
-        let base = layer * strides[b];
+        let t_out = across.tiles(u_out);
+        let (o_in, o_out, base) = (across.offsets(t_in), across.offsets(t_out), layer * stride_b);
         let clear = |i: i64| occ.is_clear_at(i as usize);
-        let four = clear(base + off_in.0 + off_in.1)
-            & clear(base + off_out.0 + off_in.1)
-            & clear(base + off_in.0 + off_out.1)
-            & clear(base + off_out.0 + off_out.1);
+        let four = clear(base + o_in[0] + o_in[1])
+            & clear(base + o_out[0] + o_in[1])
+            & clear(base + o_in[0] + o_out[1])
+            & clear(base + o_out[0] + o_out[1]);
         if four {
             add(u_in, u_out);
         }
         if layer == last {
             break;
         }
-        (u_in, off_in, layer) = (u_out, off_out, layer + sgn);
+        (u_in, t_in, layer) = (u_out, t_out, layer + sgn);
     }
     if let Some((r0, r1)) = run {
         f(r0, r1);
+    }
+}
+
+/// The segment p0 + u·d along the two axes other than the layers' (`b + 1`, `b + 2`,
+/// mod 3), held apart so that the walk's per-layer work reads no axis index: the tiles
+/// the segment is in at u, and their parts of the tiles' and the groups' flat indices.
+struct Across {
+    p0: [f64; 2],
+    d: [f64; 2],
+    hi: [f64; 2],
+    stride: [i64; 2],
+    g_stride: [i64; 2],
+    stride_b: i64,
+    g_stride_b: i64,
+}
+
+impl Across {
+    fn new(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize) -> Across {
+        let (res, gres) = (occ.tres.map(|r| r as i64), occ.gres.map(|r| r as i64));
+        let strides = [1, res[0], res[0] * res[1]];
+        let g_strides = [1, gres[0], gres[0] * gres[1]];
+        let axes = [(b + 1) % 3, (b + 2) % 3];
+        Across {
+            p0: axes.map(|a| p0[a]),
+            d: axes.map(|a| d[a]),
+            hi: axes.map(|a| (res[a] - 1) as f64),
+            stride: axes.map(|a| strides[a]),
+            g_stride: axes.map(|a| g_strides[a]),
+            stride_b: strides[b],
+            g_stride_b: g_strides[b],
+        }
+    }
+
+    /// The tiles along the two axes at u (finite, as p0 and d are).
+    #[inline(always)]
+    fn tiles(&self, u: f64) -> [i64; 2] {
+        [tile(self.p0[0] + u * self.d[0], self.hi[0]), tile(self.p0[1] + u * self.d[1], self.hi[1])]
+    }
+
+    /// The tiles' parts of a tile's flat index.
+    #[inline(always)]
+    fn offsets(&self, t: [i64; 2]) -> [i64; 2] {
+        [t[0] * self.stride[0], t[1] * self.stride[1]]
+    }
+
+    /// The parts of the flat index of the group the tiles are in (tiles are ≥ 0).
+    #[inline(always)]
+    fn cell(&self, t: [i64; 2]) -> [i64; 2] {
+        let g = |t: i64| (t as u64 / GROUP as u64) as i64;
+        [g(t[0]) * self.g_stride[0], g(t[1]) * self.g_stride[1]]
     }
 }
 
@@ -427,9 +478,12 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
 /// (Rust's saturating `as` made the walk half as long again).
 #[inline(always)]
 fn tile(v: f64, hi: f64) -> i64 {
+    // v.clamp(0.0, hi), without clamp's check that 0 ≤ hi (hi is a count less one).
+    let v = if v > 0.0 { v } else { 0.0 };
+    let v = if v < hi { v } else { hi };
     // SAFETY: v is not NaN (at worst ±∞), and the clamp puts it in [0, hi], hi < 2^63:
     // its truncation fits an i64.
-    unsafe { v.clamp(0.0, hi).to_int_unchecked::<i64>() }
+    unsafe { v.to_int_unchecked::<i64>() }
 }
 
 #[cfg(test)]
