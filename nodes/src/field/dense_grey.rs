@@ -132,7 +132,8 @@ impl<'a> DenseGrey<'a> {
 
     /// The four steps from t[k] to t[k + 1] (a march's run) along `l`'s line, in lanes:
     /// t_mid and dt are (t[k] + t[k + 1]) · ½ and t[k + 1] − t[k], made in lanes. Lanes
-    /// on the half-voxel edges are left to `finish_run`.
+    /// on the half-voxel edges are left to `finish_run`. Four t_mid in the line's inner
+    /// span (most of a run through the buffer) take no bounds tests.
     ///
     /// # Safety
     /// As `steps_x4_lanes`.
@@ -144,7 +145,13 @@ impl<'a> DenseGrey<'a> {
         unsafe {
             let (t0, t1) = (_mm256_setr_pd(t[0], t[1], t[2], t[3]), _mm256_setr_pd(t[1], t[2], t[3], t[4]));
             let t_mid = _mm256_mul_pd(_mm256_add_pd(t0, t1), _mm256_set1_pd(0.5));
-            super::dense_grey_avx2::steps_x4(self, l, t_mid, _mm256_sub_pd(t1, t0))
+            let dt = _mm256_sub_pd(t1, t0);
+            // Without the bounds tests where they would pass.
+            if super::dense_grey_avx2::in_inner_span(l, t_mid) {
+                super::dense_grey_avx2::steps_x4_inner(self, l, t_mid, dt)
+            } else {
+                super::dense_grey_avx2::steps_x4(self, l, t_mid, dt)
+            }
         }
     }
 
@@ -345,5 +352,66 @@ mod tests {
             }
             assert!(lit > counted / 20 || res.contains(&1), "{res:?}: {lit} of {counted} lit");
         }
+    }
+
+    /// Runs of four (`steps_x4_run`, then `finish_run`) give four scalar steps' bits,
+    /// with and without the bounds tests: lines that enter and leave the buffer, whose
+    /// runs lie inside their inner span, across its ends and outside it. Within the span
+    /// every point is inside the window with its eight corners.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn runs_give_the_scalar_bits_inside_the_inner_span_and_out() {
+        if !has_avx2_fma() {
+            eprintln!("skipped: the processor has no AVX2 and FMA");
+            return;
+        }
+        let mut rng = Rand48::new(12);
+        let ext = GreyExtinction { scattering: Some(2.5), absorption: Some(0.5) };
+        let (mut within, mut across) = (0, 0);
+        for res in [[19, 11, 7], [2, 2, 2], [40, 3, 33]] {
+            let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, res);
+            let mut b = VoxelBuffer::dense(m);
+            crate::field::buffer::fill(&mut b, |i| [0.1 + (i * 37 % 101) as f32 / 50.0; 3]);
+            b.compact();
+            let Storage::DenseGrey(g) = b.storage() else { panic!("grey voxels") };
+            let voxels = DenseGrey::new(g);
+            let hi = res.map(|n| n as f64);
+            for i in 0..2000 {
+                // From beyond one side of the buffer to beyond the other, t in [0, 1].
+                let mut ends = [0, 1].map(|_| DVec3::from(std::array::from_fn(|a| rng.nextf_range(-1.0, hi[a]))));
+                if i % 4 == 0 {
+                    ends[1][i % 3] = ends[0][i % 3];
+                }
+                let (vs_o, vs_d) = (ends[0], ends[1] - ends[0]);
+                // SAFETY: lanes() holds (AVX2 and FMA, no axis of one voxel).
+                let l = unsafe { voxels.line_lanes((vs_o, vs_d), ext) };
+                let (lo, up) = l.inner;
+                if lo <= up {
+                    for k in 0..20 {
+                        let t = lo + (up - lo) * k as f64 / 19.0;
+                        let vs = vs_o + vs_d * t;
+                        assert!((0..3).all(|a| vs[a] >= 0.5 && vs[a] <= hi[a] - 1.0), "{vs} at {t}");
+                    }
+                }
+                let dt = 0.01 + 0.05 * rng.nextf();
+                let mut t0 = -0.1;
+                while t0 < 1.1 {
+                    let t: [f64; 5] = std::array::from_fn(|k| t0 + dt * k as f64);
+                    let each = |f: fn(f64, f64) -> f64| std::array::from_fn(|k| f(t[k], t[k + 1]));
+                    let (t_mid, dts) = (each(|a, b| (a + b) * 0.5), each(|a, b| b - a));
+                    let inside = t_mid.iter().filter(|&&t| lo <= t && t <= up).count();
+                    (within, across) = (within + (inside == 4) as usize, across + (inside % 4 != 0) as usize);
+                    // SAFETY: as above.
+                    let got = unsafe { voxels.finish_run(&l, &voxels.steps_x4_run(&l, &t), &t) };
+                    let want = voxels.steps_x4_scalar((vs_o, vs_d), ext, &t_mid, &dts);
+                    let at = || format!("{res:?} {vs_o} {vs_d} {t:?}");
+                    assert_eq!(got.se.map(f32::to_bits), want.se.map(f32::to_bits), "{}", at());
+                    assert_eq!(got.exact, want.exact, "{}", at());
+                    assert_eq!(got.e.map(f32::to_bits), want.e.map(f32::to_bits), "{}", at());
+                    t0 += 4.0 * dt;
+                }
+            }
+        }
+        assert!(within > 10_000 && across > 1000, "{within} runs within the span, {across} across its ends");
     }
 }

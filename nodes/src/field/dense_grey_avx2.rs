@@ -33,6 +33,9 @@ pub struct LineLanes {
     /// A scale, and all ones where it is wanted (0 and 0 where not).
     scattering: [__m128; 2],
     absorption: [__m128; 2],
+    /// The t over which the line is inside the window with all eight corners
+    /// (`inner_span`): four steps there take no bounds tests (`steps_x4_run`).
+    pub(super) inner: (f64, f64),
     pub(super) line: (DVec3, DVec3),
     pub(super) ext: GreyExtinction,
 }
@@ -55,8 +58,40 @@ pub(super) unsafe fn line_lanes(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), ext
         sz: _mm_set1_epi32(g.sz as i32),
         scattering: scale(ext.scattering),
         absorption: scale(ext.absorption),
+        inner: inner_span((vs_o, vs_d), g.inner_hi),
         line: (vs_o, vs_d),
         ext,
+    }
+}
+
+/// The span [lo, hi] of t over which the line's point `vs_o + vs_d · t`, as `lookups`
+/// makes it, lies within [½, res − 1] on every axis: there it is inside the data window
+/// (0 ≤ vs ≤ res − 1) and so are its eight corners (0 ≤ vs − ½ < res − 1), so both of
+/// `lookups`' tests pass. Along each axis the point is monotonic in t (a product, then a
+/// sum, each rounded monotonically), so the two ends, tested as `lookups` would, stand
+/// for every t between them. An empty span (lo > hi) where they fail.
+fn inner_span((vs_o, vs_d): (DVec3, DVec3), hi: [f64; 3]) -> (f64, f64) {
+    const EMPTY: (f64, f64) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (o, d) = (vs_o.to_array(), vs_d.to_array());
+    let (mut lo_t, mut hi_t) = (f64::NEG_INFINITY, f64::INFINITY);
+    // An axis the line does not move along is tested at the ends.
+    for a in (0..3).filter(|&a| d[a] != 0.0) {
+        let (ta, tb) = ((0.5 - o[a]) / d[a], (hi[a] - o[a]) / d[a]);
+        (lo_t, hi_t) = (lo_t.max(ta.min(tb)), hi_t.min(ta.max(tb)));
+    }
+    // A millionth of the span in from each end, past the divisions' rounding.
+    let margin = (hi_t - lo_t) * 1e-6;
+    let (lo_t, hi_t) = (lo_t + margin, hi_t - margin);
+    let inner = |t: f64| {
+        (0..3).all(|a| {
+            let v = o[a] + d[a] * t;
+            0.5 <= v && v <= hi[a]
+        })
+    };
+    if lo_t <= hi_t && inner(lo_t) && inner(hi_t) {
+        (lo_t, hi_t)
+    } else {
+        EMPTY
     }
 }
 
@@ -116,7 +151,45 @@ impl StepsX4 {
 #[inline]
 pub(super) unsafe fn steps_x4(g: &DenseGrey, l: &LineLanes, t_mid: __m256d, dt: __m256d) -> StepsX4 {
     // SAFETY: the contract is this function's.
-    let (v, inside, inner) = unsafe { lookups(g, l, t_mid) };
+    unsafe { steps_x4_tested::<true>(g, l, t_mid, dt) }
+}
+
+/// `steps_x4`, where every lane's t lies in the line's inner span (`inner_span`): the
+/// same bits without the bounds tests, which would pass.
+///
+/// # Safety
+/// As `steps_x4`, this module's entry point.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+pub(super) unsafe fn steps_x4_inner(g: &DenseGrey, l: &LineLanes, t_mid: __m256d, dt: __m256d) -> StepsX4 {
+    // SAFETY: the caller's promise.
+    unsafe { steps_x4_tested::<false>(g, l, t_mid, dt) }
+}
+
+/// Whether every lane's t lies in the line's inner span: where it does, a run's
+/// steps may be `steps_x4_inner`'s.
+///
+/// # Safety
+/// The processor must have AVX2 (the caller is compiled for it, so that this inlines).
+#[inline(always)]
+pub(super) unsafe fn in_inner_span(l: &LineLanes, t_mid: __m256d) -> bool {
+    // SAFETY: the caller's promise.
+    unsafe {
+        let (lo, hi) = (_mm256_set1_pd(l.inner.0), _mm256_set1_pd(l.inner.1));
+        let within = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(lo, t_mid), _mm256_cmp_pd::<_CMP_LE_OQ>(t_mid, hi));
+        _mm256_movemask_pd(within) == 0b1111
+    }
+}
+
+/// `steps_x4`, with its bounds tests (`TESTED`) or without, where they would pass.
+///
+/// # Safety
+/// As `steps_x4`; without `TESTED`, every lane's t in the line's inner span.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn steps_x4_tested<const TESTED: bool>(g: &DenseGrey, l: &LineLanes, t_mid: __m256d, dt: __m256d) -> StepsX4 {
+    // SAFETY: the contract is this function's.
+    let (v, inside, inner) = unsafe { lookups::<TESTED>(g, l, t_mid) };
     // ext.of(v): each term a product, or +0 where not wanted; +0 outside the window.
     let term = |[scale, on]: [__m128; 2]| _mm_and_ps(_mm_mul_ps(scale, v), on);
     let se = _mm_and_ps(_mm_add_ps(term(l.scattering), term(l.absorption)), inside);
@@ -129,13 +202,14 @@ pub(super) unsafe fn steps_x4(g: &DenseGrey, l: &LineLanes, t_mid: __m256d, dt: 
 
 /// The four lookups' values, the lanes inside the data window and the lanes whose eight
 /// corners all lie inside it, as 32-bit lane masks. A value is the lookup's only in a
-/// lane that is both.
+/// lane that is both. Without `TESTED`, every lane is both (the caller's promise: its t
+/// lies in the inner span) and the masks are all ones, untested.
 ///
 /// # Safety
-/// As `steps_x4`, this module's entry point.
+/// As `steps_x4_tested`.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-unsafe fn lookups(g: &DenseGrey, l: &LineLanes, t: __m256d) -> (__m128, __m128, __m128) {
+unsafe fn lookups<const TESTED: bool>(g: &DenseGrey, l: &LineLanes, t: __m256d) -> (__m128, __m128, __m128) {
     // o + d · t, as DVec3's mul then add.
     let along = |a: usize| _mm256_add_pd(l.o[a], _mm256_mul_pd(l.d[a], t));
     let vs = [along(0), along(1), along(2)];
@@ -145,12 +219,16 @@ unsafe fn lookups(g: &DenseGrey, l: &LineLanes, t: __m256d) -> (__m128, __m128, 
     let (mut inside, mut inner) = (all, all);
     let mut p = [zero; 3];
     for a in 0..3 {
+        // inner_at's p = vs − ½.
+        p[a] = _mm256_sub_pd(vs[a], half);
+        if !TESTED {
+            continue;
+        }
         let hi = l.hi[a];
         // in_bounds_res: 0 ≤ vs ≤ res − 1 (ordered: NaN is outside).
         let ok = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(vs[a], zero), _mm256_cmp_pd::<_CMP_LE_OQ>(vs[a], hi));
         inside = _mm256_and_pd(inside, ok);
-        // inner_at: 0 ≤ p < res − 1, p = vs − ½.
-        p[a] = _mm256_sub_pd(vs[a], half);
+        // inner_at: 0 ≤ p < res − 1.
         let ok = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(p[a], zero), _mm256_cmp_pd::<_CMP_LT_OQ>(p[a], hi));
         inner = _mm256_and_pd(inner, ok);
     }
