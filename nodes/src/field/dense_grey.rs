@@ -385,7 +385,7 @@ mod tests {
                 let (vs_o, vs_d) = (ends[0], ends[1] - ends[0]);
                 // SAFETY: lanes() holds (AVX2 and FMA, no axis of one voxel).
                 let l = unsafe { voxels.line_lanes((vs_o, vs_d), ext) };
-                let (lo, up) = l.inner;
+                let (lo, up) = l.inner_span();
                 if lo <= up {
                     for k in 0..20 {
                         let t = lo + (up - lo) * k as f64 / 19.0;

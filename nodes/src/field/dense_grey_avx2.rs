@@ -5,10 +5,11 @@
 //! Lane k takes the point `vs_o + vs_d · t_mid[k]`. Positions, bounds and weights are
 //! the scalar lookup's f64 operations in four f64 lanes; each lookup's eight corners come
 //! from four 64-bit gathers, since corners x and x + 1 lie side by side; the blend is the
-//! scalar's f32 operations in the same order, the x1 half in the low 128 bits and the x2
-//! half in the high. The extinction and its exponential (`expf_fma_x4`) follow, lane by
-//! lane. So every lane has `DenseGrey::steps_x4_scalar`'s bits (`dense_grey::tests`
-//! checks it).
+//! scalar's f32 operations in the same order: along z and y on the pairs as gathered
+//! (each weight beside itself), then, the pairs taken apart, along x. The extinction
+//! and its exponential (`expf_fma_x4`) follow, lane by lane. So every lane has
+//! `DenseGrey::steps_x4_scalar`'s bits (`dense_grey::tests` checks it). A run's four
+//! steps inside the line's inner span skip the bounds tests (`inner_span`).
 //!
 //! Every function here needs AVX2 and FMA: callers must have checked that the processor
 //! has them.
@@ -33,11 +34,21 @@ pub struct LineLanes {
     /// A scale, and all ones where it is wanted (0 and 0 where not).
     scattering: [__m128; 2],
     absorption: [__m128; 2],
-    /// The t over which the line is inside the window with all eight corners
-    /// (`inner_span`): four steps there take no bounds tests (`steps_x4_run`).
-    pub(super) inner: (f64, f64),
+    /// The ends of the t over which the line is inside the window with all eight
+    /// corners (`inner_span`), in lanes: four steps there take no bounds tests
+    /// (`steps_x4_run`).
+    inner: [__m256d; 2],
     pub(super) line: (DVec3, DVec3),
     pub(super) ext: GreyExtinction,
+}
+
+impl LineLanes {
+    /// The line's inner span (`inner_span`).
+    #[cfg(test)]
+    pub(super) fn inner_span(&self) -> (f64, f64) {
+        // SAFETY: a LineLanes is made only where the processor has AVX (line_lanes).
+        unsafe { (_mm256_cvtsd_f64(self.inner[0]), _mm256_cvtsd_f64(self.inner[1])) }
+    }
 }
 
 /// `LineLanes` for the line `vs_o + vs_d · t` through `g`, with the scales `ext`.
@@ -48,6 +59,7 @@ pub struct LineLanes {
 #[inline]
 pub(super) unsafe fn line_lanes(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), ext: GreyExtinction) -> LineLanes {
     let splat = |v: DVec3| [v.x, v.y, v.z].map(|x| _mm256_set1_pd(x));
+    let inner = inner_span((vs_o, vs_d), g.inner_hi);
     let scale =
         |s: Option<f32>| [_mm_set1_ps(s.unwrap_or(0.0)), _mm_castsi128_ps(_mm_set1_epi32(-(s.is_some() as i32)))];
     LineLanes {
@@ -58,7 +70,7 @@ pub(super) unsafe fn line_lanes(g: &DenseGrey, (vs_o, vs_d): (DVec3, DVec3), ext
         sz: _mm_set1_epi32(g.sz as i32),
         scattering: scale(ext.scattering),
         absorption: scale(ext.absorption),
-        inner: inner_span((vs_o, vs_d), g.inner_hi),
+        inner: [_mm256_set1_pd(inner.0), _mm256_set1_pd(inner.1)],
         line: (vs_o, vs_d),
         ext,
     }
@@ -175,7 +187,7 @@ pub(super) unsafe fn steps_x4_inner(g: &DenseGrey, l: &LineLanes, t_mid: __m256d
 pub(super) unsafe fn in_inner_span(l: &LineLanes, t_mid: __m256d) -> bool {
     // SAFETY: the caller's promise.
     unsafe {
-        let (lo, hi) = (_mm256_set1_pd(l.inner.0), _mm256_set1_pd(l.inner.1));
+        let [lo, hi] = l.inner;
         let within = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(lo, t_mid), _mm256_cmp_pd::<_CMP_LE_OQ>(t_mid, hi));
         _mm256_movemask_pd(within) == 0b1111
     }
@@ -244,23 +256,25 @@ unsafe fn lookups<const TESTED: bool>(g: &DenseGrey, l: &LineLanes, t: __m256d) 
     });
     let f2 = f1.map(|f| _mm_sub_ps(_mm_set1_ps(1.0), f));
     let base = _mm_add_epi32(c[0], _mm_add_epi32(_mm_mullo_epi32(c[1], l.sy), _mm_mullo_epi32(c[2], l.sz)));
-    // Corners (x, x + 1) at base + o: [x1 lanes | x2 lanes].
+    // Corners (x, x + 1) at base + o, side by side: [x1 x2] per lane.
     let data = g.data.as_ptr().cast::<i64>();
-    let deinterleave = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
     let pair = |at: __m128i| {
         // SAFETY: at + 1 < data.len() in every lane not masked off (the contract).
         let (zero, mask) = (_mm256_setzero_si256(), _mm256_castpd_si256(inner));
-        let v = unsafe { _mm256_mask_i32gather_epi64::<4>(zero, data, at, mask) };
-        _mm256_permutevar8x32_ps(_mm256_castsi256_ps(v), deinterleave)
+        _mm256_castsi256_ps(unsafe { _mm256_mask_i32gather_epi64::<4>(zero, data, at, mask) })
     };
     let (base_y, base_z) = (_mm_add_epi32(base, l.sy), _mm_add_epi32(base, l.sz));
     let (a, b, c, d) = (pair(base), pair(base_z), pair(base_y), pair(_mm_add_epi32(base_y, l.sz)));
-    let both = |f: __m128| _mm256_set_m128(f, f);
-    let (f1z, f2z, f1y, f2y) = (both(f1[2]), both(f2[2]), both(f1[1]), both(f2[1]));
+    // Each lane's weight beside itself, for both corners of its pair.
+    let twice =
+        |f: __m128| _mm256_permutevar8x32_ps(_mm256_castps128_ps256(f), _mm256_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3));
+    let (f1z, f2z, f1y, f2y) = (twice(f1[2]), twice(f2[2]), twice(f1[1]), twice(f2[1]));
     // f1z·a + f2z·b, f1z·c + f2z·d, then f1y·(…) + f2y·(…): strided_grey's order.
     let y1 = _mm256_add_ps(_mm256_mul_ps(f1z, a), _mm256_mul_ps(f2z, b));
     let y2 = _mm256_add_ps(_mm256_mul_ps(f1z, c), _mm256_mul_ps(f2z, d));
-    let x = _mm256_add_ps(_mm256_mul_ps(f1y, y1), _mm256_mul_ps(f2y, y2));
+    // The pairs apart: [x1 lanes | x2 lanes].
+    let deinterleave = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
+    let x = _mm256_permutevar8x32_ps(_mm256_add_ps(_mm256_mul_ps(f1y, y1), _mm256_mul_ps(f2y, y2)), deinterleave);
     let (x1, x2) = (_mm256_castps256_ps128(x), _mm256_extractf128_ps::<1>(x));
     let v = _mm_add_ps(_mm_mul_ps(f1[0], x1), _mm_mul_ps(f2[0], x2));
     // 64-bit lane masks to 32-bit ones.
