@@ -375,15 +375,17 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
         }
     };
     let group = GROUP as i64;
+    // A layer's place in its group, and its group's first layer (layers are ≥ 0).
+    let in_group = |layer: i64| (layer as u64 % GROUP as u64) as i64;
     let mut layer = first;
     loop {
         // A group's first layer along the walk: its layers at once, where they are alike.
-        if layer == first || layer % group == if sgn > 0 { 0 } else { group - 1 } {
-            let g_first = layer / group * group;
+        if layer == first || in_group(layer) == if sgn > 0 { 0 } else { group - 1 } {
+            let g_first = layer - in_group(layer);
             let g_end = if sgn > 0 { (g_first + group - 1).min(last) } else { g_first.max(last) };
             let u_out = leaves(g_end, u_in);
             let t_out = across.tiles(u_out);
-            let (c_in, c_out, base) = (across.cell(t_in), across.cell(t_out), layer / group * g_stride_b);
+            let (c_in, c_out, base) = (across.cell(t_in), across.cell(t_out), g_first / group * g_stride_b);
             let g = |i: i64| occ.group_at(i as usize);
             let state = g(base + c_in[0] + c_in[1]);
             let alike = state != Group::Mixed
