@@ -802,6 +802,63 @@ pub(super) trait StepVisitor {
     fn four(&mut self, t: [f64; 5]) -> bool {
         four_by_one(self, t)
     }
+
+    /// The runs of four from `s` on, while they last (`RunSpan::next_run`), each `four`'s:
+    /// the next step's ends, or None where the march stopped.
+    #[inline(always)]
+    fn runs(&mut self, s: RunSpan) -> Option<(f64, f64)> {
+        runs_by_four(self, s)
+    }
+}
+
+/// Where a walk stands in an interval (`walk_runs`): the next step from t0 to t1, steps
+/// `base` long up to `t_end`, and the next empty range starting at `e0` (NaN past the
+/// last).
+#[derive(Clone, Copy)]
+pub(super) struct RunSpan {
+    pub t0: f64,
+    pub t1: f64,
+    pub base: f64,
+    pub t_end: f64,
+    pub e0: f64,
+}
+
+impl RunSpan {
+    /// The next four steps' five ends where they are all samples: full steps, all before
+    /// t_end, whose last midpoint comes before the next empty range (with the ends the
+    /// steps one at a time would have). The negated test is the one-step test's, NaN
+    /// included, in one compare (`e0.is_nan() || e0 > …` made two, and the march 4%
+    /// slower).
+    #[inline(always)]
+    pub fn next_run(&self) -> Option<[f64; 5]> {
+        let n1 = self.t1 + self.base;
+        let n2 = n1 + self.base;
+        let n3 = n2 + self.base;
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
+        let before_empty = !(self.e0 <= (n2 + n3) * 0.5);
+        (n3 < self.t_end && before_empty).then_some([self.t0, self.t1, n1, n2, n3])
+    }
+
+    /// Past a run that ended at `n3`: the next step, as one step at a time would take it.
+    #[inline(always)]
+    pub fn after(&mut self, n3: f64) {
+        self.t0 = n3;
+        // t_end.min(n3 + base), in one instruction (t_end is not NaN in a walk).
+        let next = n3 + self.base;
+        self.t1 = if next < self.t_end { next } else { self.t_end };
+    }
+}
+
+/// `StepVisitor::runs` as one `four` a run.
+#[inline(always)]
+pub(super) fn runs_by_four<V: StepVisitor + ?Sized>(v: &mut V, mut s: RunSpan) -> Option<(f64, f64)> {
+    while let Some(t) = s.next_run() {
+        if v.four(t) {
+            return None;
+        }
+        s.after(t[4]);
+    }
+    Some((s.t0, s.t1))
 }
 
 /// `StepVisitor::four` as four `visit`s.
@@ -872,24 +929,16 @@ impl UniformRaymarcher {
             }
             while t0 < t_end {
                 if RUNS {
-                    // Four full steps, all before t_end, whose last midpoint comes before
-                    // the next empty range (e1 ≥ e0, or both NaN past the last): four
-                    // samples, with the ends the steps one at a time would have. The
-                    // negated test is the one-step test's, NaN included, in one compare
-                    // (`e0.is_nan() || e0 > …` made two, and the march 4% slower).
-                    let n1 = t1 + base;
-                    let n2 = n1 + base;
-                    let n3 = n2 + base;
+                    // Runs of four while they last (e1 ≥ e0, or both NaN past the last, so
+                    // the runs need only e0), in a loop of their own.
+                    let Some(next) = v.runs(RunSpan { t0, t1, base, t_end, e0 }) else {
+                        return;
+                    };
+                    (t0, t1) = next;
+                    // The loop's own test, NaN included.
                     #[allow(clippy::neg_cmp_op_on_partial_ord)]
-                    let before_empty = !(e0 <= (n2 + n3) * 0.5);
-                    if n3 < t_end && before_empty {
-                        if v.four([t0, t1, n1, n2, n3]) {
-                            return;
-                        }
-                        t0 = n3;
-                        let next = n3 + base;
-                        t1 = if next < t_end { next } else { t_end };
-                        continue;
+                    if !(t0 < t_end) {
+                        break;
                     }
                 }
                 let t_mid = (t0 + t1) * 0.5;

@@ -14,7 +14,8 @@
 use glam::DVec3;
 
 use super::raymarcher::{
-    exp_neg, extinction, four_by_one, mul, DeepCurves, ExpMemo, Step, StepVisitor, UniformRaymarcher,
+    exp_neg, extinction, four_by_one, mul, runs_by_four, DeepCurves, ExpMemo, RunSpan, Step, StepVisitor,
+    UniformRaymarcher,
 };
 use super::volume::{Interval, RaySampler, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
@@ -387,6 +388,53 @@ impl<const RECORD: bool, const LANES: bool> GreyWalk<'_, '_, RECORD, LANES> {
     }
 }
 
+impl<const RECORD: bool, const LANES: bool> GreyWalk<'_, '_, RECORD, LANES> {
+    /// `runs` in lanes without deep curves: the samples waiting go first, before the first
+    /// run; then each run's T is `run`'s, kept in a register from run to run, and the
+    /// early-termination test read once.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn runs_in_lanes(&mut self, mut s: RunSpan) -> Option<(f64, f64)> {
+        let Some(l) = self.lanes.as_ref() else {
+            return runs_by_four(self, s);
+        };
+        let Some(mut t) = s.next_run() else {
+            return Some((s.t0, s.t1));
+        };
+        if self.rm.grey_batch::<RECORD>(self.g, Some(l), &mut self.m, self.deep) {
+            self.stopped = true;
+            return None;
+        }
+        let (early, threshold) = (self.rm.early_termination, self.rm.threshold);
+        let mut t_e = self.m.t_e;
+        loop {
+            // SAFETY (both): lanes are made only where g.voxels.lanes() holds, and this
+            // runs inside march_grey_lanes, compiled for AVX2 and FMA.
+            let x4 = unsafe { self.g.voxels.steps_x4_run(l, &t) };
+            match unsafe { x4.transmit(t_e) } {
+                Some(next) if !(early && next < threshold) => t_e = next,
+                _ => {
+                    self.m.t_e = t_e;
+                    let mut steps = unsafe { self.g.voxels.finish_run(l, &x4, &t) };
+                    complete_exps(&mut steps, || std::array::from_fn(|k| t[k + 1] - t[k]));
+                    if self.rm.grey_updates::<RECORD>(self.g, &mut self.m, self.deep, steps, 4) {
+                        self.stopped = true;
+                        return None;
+                    }
+                    t_e = self.m.t_e;
+                }
+            }
+            s.after(t[4]);
+            match s.next_run() {
+                Some(next) => t = next,
+                None => break,
+            }
+        }
+        self.m.t_e = t_e;
+        Some((s.t0, s.t1))
+    }
+}
+
 impl<const RECORD: bool, const LANES: bool> StepVisitor for GreyWalk<'_, '_, RECORD, LANES> {
     #[inline(always)]
     fn visit(&mut self, step: Step) -> bool {
@@ -408,6 +456,16 @@ impl<const RECORD: bool, const LANES: bool> StepVisitor for GreyWalk<'_, '_, REC
             }
         };
         self.stopped
+    }
+
+    /// With lanes and without deep curves, in a loop of their own (`runs_in_lanes`).
+    #[inline(always)]
+    fn runs(&mut self, s: RunSpan) -> Option<(f64, f64)> {
+        #[cfg(target_arch = "x86_64")]
+        if LANES && !RECORD {
+            return self.runs_in_lanes(s);
+        }
+        runs_by_four(self, s)
     }
 
     /// With lanes, the samples waiting go first, then these four at once, their t_mid
@@ -582,6 +640,45 @@ mod tests {
                 let rm = UniformRaymarcher { early_termination, ..Default::default() };
                 let a = march_both(&rm, &ray, v.as_ref(), &Plain(v.clone()), &mut scratch);
                 assert!((a.transmittance[0] - want).abs() <= want * 1e-5, "{:?} against {want}", a.transmittance);
+            }
+        }
+        NO_LANES.with(|c| c.set(false));
+    }
+
+    /// Two slabs with clear voxels between them, marched at eight step lengths (so that
+    /// the empty range begins at every offset from the steps): runs up to it, up to three
+    /// samples waiting in the batch around it (too few steps are left for a run), then
+    /// runs again: the generic loop's bits. (The waiting samples lie in the zero voxels
+    /// around the clear tiles, so their order against the next run does not show in T.)
+    #[test]
+    fn runs_around_an_empty_range_give_the_generic_loops_bits() {
+        let m = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::new(64.0, 8.0, 8.0) }, [64, 8, 8]);
+        let mut b = VoxelBuffer::dense(m);
+        for (i, j, k) in (0..64).flat_map(|i| (0..8).flat_map(move |j| (0..8).map(move |k| (i, j, k)))) {
+            let d = match i {
+                0..20 => 0.3 + 0.05 * (i % 7) as f32,
+                44.. => 0.2 + 0.03 * (i % 5) as f32,
+                _ => 0.0,
+            };
+            b.set(i, j, k, [d; 3]);
+        }
+        b.compact();
+        let v = volume_with(b, json!({"scattering": 0.37}));
+        let mut scratch = Scratch::default();
+        for k in 0..8 {
+            let mut ray = RayState::primary(DVec3::new(-1.0, 4.0, 4.0), DVec3::X, 0.0);
+            (ray.depth, ray.transmittance_only) = (1, true);
+            let (mut intervals, mut empty) = (vec![], vec![]);
+            v.intersect(&ray, &mut intervals);
+            v.empty_ranges(&ray, &intervals, &mut empty);
+            assert!(!empty.is_empty(), "no empty range along {ray:?}");
+            for no_lanes in [false, true] {
+                NO_LANES.with(|c| c.set(no_lanes));
+                for early_termination in [true, false] {
+                    let step_multiplier = [1.0, 1.3, 1.7, 2.2, 2.6, 3.1, 3.5, 3.9][k];
+                    let rm = UniformRaymarcher { early_termination, step_multiplier, ..Default::default() };
+                    march_both(&rm, &ray, v.as_ref(), &Plain(v.clone()), &mut scratch);
+                }
             }
         }
         NO_LANES.with(|c| c.set(false));
