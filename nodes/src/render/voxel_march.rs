@@ -180,7 +180,18 @@ impl UniformRaymarcher {
     /// Whether a grey march's T stops it (early termination: `terminates`, one channel).
     #[inline(always)]
     fn grey_stops(&self, t_e: f32) -> bool {
-        self.early_termination && t_e < self.threshold
+        t_e < self.grey_stop_below()
+    }
+
+    /// The T below which a grey march stops: the threshold with early termination, else
+    /// −∞ (no T is below it).
+    #[inline(always)]
+    fn grey_stop_below(&self) -> f32 {
+        if self.early_termination {
+            self.threshold
+        } else {
+            f32::NEG_INFINITY
+        }
     }
 
     /// The first `n` steps' updates of T, in order (Beer-Lambert over each step, PVR
@@ -358,72 +369,57 @@ impl<const RECORD: bool, const LANES: bool> GreyWalk<'_, '_, RECORD, LANES> {
         self.rm.grey_batch::<RECORD>(self.g, &mut self.m, self.deep)
     }
 
-    /// A run of four in lanes (`four`): whether the march stops there. Without deep
-    /// curves, where every lane is the scalar step's and T stays above the threshold
-    /// after the four (it only falls, so it did at each), T is their product in
-    /// registers; elsewhere the steps go through `grey_updates` one by one.
+    /// A run of four in lanes from T = `t_e`: T after it, or None where it stops the
+    /// march (`stop_below`: `grey_stop_below`, read once by the caller). Without deep curves, where every lane is the scalar step's and T stays
+    /// above the threshold after the four (it only falls, so it did at each), T is their
+    /// product in registers; elsewhere the steps go through `grey_updates` one by one.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    fn run(&mut self, t: &[f64; 5]) -> bool {
+    fn run_from(&mut self, t: &[f64; 5], t_e: f32, stop_below: f32) -> Option<f32> {
         let Some(l) = self.lanes.as_ref() else {
-            return four_by_one(self, *t);
+            self.m.t_e = t_e;
+            return (!four_by_one(self, *t)).then_some(self.m.t_e);
         };
         // SAFETY (all three): lanes are made only where g.voxels.lanes() holds, and
         // this runs inside march_grey_lanes, compiled for AVX2 and FMA.
         let x4 = unsafe { self.g.voxels.steps_x4_run(l, t) };
         if !RECORD {
-            if let Some(t_e) = unsafe { x4.transmit(self.m.t_e) } {
-                if !self.rm.grey_stops(t_e) {
-                    self.m.t_e = t_e;
-                    return false;
+            if let Some(next) = unsafe { x4.transmit(t_e) } {
+                // Not `grey_stops(next)` (T is never NaN).
+                if next >= stop_below {
+                    return Some(next);
                 }
             }
         }
         if RECORD {
             self.m.t1 = [t[1], t[2], t[3], t[4]];
         }
+        self.m.t_e = t_e;
         let mut steps = unsafe { self.g.voxels.finish_run(l, &x4, t) };
         complete_exps(&mut steps, || std::array::from_fn(|k| t[k + 1] - t[k]));
-        self.rm.grey_updates::<RECORD>(self.g, &mut self.m, self.deep, steps, 4)
+        let stops = self.rm.grey_updates::<RECORD>(self.g, &mut self.m, self.deep, steps, 4);
+        (!stops).then_some(self.m.t_e)
     }
-}
 
-impl<const RECORD: bool, const LANES: bool> GreyWalk<'_, '_, RECORD, LANES> {
     /// `runs` in lanes without deep curves: the samples waiting go first, before the first
-    /// run; then each run's T is `run`'s, kept in a register from run to run, and the
-    /// early-termination test read once.
+    /// run; then the runs follow one another (`run_from`), T in a register throughout.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     fn runs_in_lanes(&mut self, mut s: RunSpan) -> Option<(f64, f64)> {
-        let Some(l) = self.lanes.as_ref() else {
-            return runs_by_four(self, s);
-        };
         let Some(mut t) = s.next_run() else {
             return Some((s.t0, s.t1));
         };
-        if self.rm.grey_batch::<RECORD>(self.g, Some(l), &mut self.m, self.deep) {
+        if self.batch() {
             self.stopped = true;
             return None;
         }
-        let (early, threshold) = (self.rm.early_termination, self.rm.threshold);
-        let mut t_e = self.m.t_e;
+        let (mut t_e, stop_below) = (self.m.t_e, self.rm.grey_stop_below());
         loop {
-            // SAFETY (both): lanes are made only where g.voxels.lanes() holds, and this
-            // runs inside march_grey_lanes, compiled for AVX2 and FMA.
-            let x4 = unsafe { self.g.voxels.steps_x4_run(l, &t) };
-            match unsafe { x4.transmit(t_e) } {
-                Some(next) if !(early && next < threshold) => t_e = next,
-                _ => {
-                    self.m.t_e = t_e;
-                    let mut steps = unsafe { self.g.voxels.finish_run(l, &x4, &t) };
-                    complete_exps(&mut steps, || std::array::from_fn(|k| t[k + 1] - t[k]));
-                    if self.rm.grey_updates::<RECORD>(self.g, &mut self.m, self.deep, steps, 4) {
-                        self.stopped = true;
-                        return None;
-                    }
-                    t_e = self.m.t_e;
-                }
-            }
+            let Some(next) = self.run_from(&t, t_e, stop_below) else {
+                self.stopped = true;
+                return None;
+            };
+            t_e = next;
             s.after(t[4]);
             match s.next_run() {
                 Some(next) => t = next,
@@ -474,7 +470,16 @@ impl<const RECORD: bool, const LANES: bool> StepVisitor for GreyWalk<'_, '_, REC
     fn four(&mut self, t: [f64; 5]) -> bool {
         #[cfg(target_arch = "x86_64")]
         if LANES {
-            self.stopped = self.batch() || self.run(&t);
+            self.stopped = self.batch() || {
+                let (t_e, stop_below) = (self.m.t_e, self.rm.grey_stop_below());
+                match self.run_from(&t, t_e, stop_below) {
+                    Some(next) => {
+                        self.m.t_e = next;
+                        false
+                    }
+                    None => true,
+                }
+            };
             return self.stopped;
         }
         four_by_one(self, t)
