@@ -120,7 +120,7 @@ impl<'a> DenseGrey<'a> {
         use std::arch::x86_64::_mm256_loadu_pd;
         // SAFETY: each array holds four f64; the rest is the caller's promise.
         unsafe {
-            let x4 = super::dense_grey_avx2::steps_x4(
+            let x4 = super::dense_grey_avx2::steps_x4::<true>(
                 self,
                 l,
                 _mm256_loadu_pd(t_mid.as_ptr()),
@@ -148,9 +148,9 @@ impl<'a> DenseGrey<'a> {
             let dt = _mm256_sub_pd(t1, t0);
             // Without the bounds tests where they would pass.
             if super::dense_grey_avx2::in_inner_span(l, t_mid) {
-                super::dense_grey_avx2::steps_x4_inner(self, l, t_mid, dt)
+                super::dense_grey_avx2::steps_x4::<false>(self, l, t_mid, dt)
             } else {
-                super::dense_grey_avx2::steps_x4(self, l, t_mid, dt)
+                super::dense_grey_avx2::steps_x4::<true>(self, l, t_mid, dt)
             }
         }
     }

@@ -154,32 +154,8 @@ impl StepsX4 {
     }
 }
 
-/// The four steps at `t_mid`, `dt` long, along `l`'s line.
-///
-/// # Safety
-/// The processor must have AVX2 and FMA, every axis of `g` two voxels or more, and every
-/// index into `g.data` must fit in an i32 (what `DenseGrey::new` checks).
-#[target_feature(enable = "avx2,fma")]
-#[inline]
-pub(super) unsafe fn steps_x4(g: &DenseGrey, l: &LineLanes, t_mid: __m256d, dt: __m256d) -> StepsX4 {
-    // SAFETY: the contract is this function's.
-    unsafe { steps_x4_tested::<true>(g, l, t_mid, dt) }
-}
-
-/// `steps_x4`, where every lane's t lies in the line's inner span (`inner_span`): the
-/// same bits without the bounds tests, which would pass.
-///
-/// # Safety
-/// As `steps_x4`, this module's entry point.
-#[target_feature(enable = "avx2,fma")]
-#[inline]
-pub(super) unsafe fn steps_x4_inner(g: &DenseGrey, l: &LineLanes, t_mid: __m256d, dt: __m256d) -> StepsX4 {
-    // SAFETY: the caller's promise.
-    unsafe { steps_x4_tested::<false>(g, l, t_mid, dt) }
-}
-
 /// Whether every lane's t lies in the line's inner span: where it does, a run's
-/// steps may be `steps_x4_inner`'s.
+/// steps may be `steps_x4::<false>`'s.
 ///
 /// # Safety
 /// The processor must have AVX2 (the caller is compiled for it, so that this inlines).
@@ -193,13 +169,22 @@ pub(super) unsafe fn in_inner_span(l: &LineLanes, t_mid: __m256d) -> bool {
     }
 }
 
-/// `steps_x4`, with its bounds tests (`TESTED`) or without, where they would pass.
+/// The four steps at `t_mid`, `dt` long, along `l`'s line; with the bounds tests
+/// (`TESTED`), or without them where every lane's t lies in the line's inner span
+/// (`inner_span`), where they would pass: the same bits.
 ///
 /// # Safety
-/// As `steps_x4`; without `TESTED`, every lane's t in the line's inner span.
+/// The processor must have AVX2 and FMA, every axis of `g` two voxels or more, and every
+/// index into `g.data` must fit in an i32 (what `DenseGrey::new` checks); without
+/// `TESTED`, every lane's t in the line's inner span (`in_inner_span`).
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-unsafe fn steps_x4_tested<const TESTED: bool>(g: &DenseGrey, l: &LineLanes, t_mid: __m256d, dt: __m256d) -> StepsX4 {
+pub(super) unsafe fn steps_x4<const TESTED: bool>(
+    g: &DenseGrey,
+    l: &LineLanes,
+    t_mid: __m256d,
+    dt: __m256d,
+) -> StepsX4 {
     // SAFETY: the contract is this function's.
     let (v, inside, inner) = unsafe { lookups::<TESTED>(g, l, t_mid) };
     // ext.of(v): each term a product, or +0 where not wanted; +0 outside the window.
@@ -218,7 +203,7 @@ unsafe fn steps_x4_tested<const TESTED: bool>(g: &DenseGrey, l: &LineLanes, t_mi
 /// lies in the inner span) and the masks are all ones, untested.
 ///
 /// # Safety
-/// As `steps_x4_tested`.
+/// As `steps_x4`.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 unsafe fn lookups<const TESTED: bool>(g: &DenseGrey, l: &LineLanes, t: __m256d) -> (__m128, __m128, __m128) {
