@@ -352,13 +352,7 @@ fn clear_layers(occ: &Occupancy, (p0, d): ([f64; 3], [f64; 3]), b: usize, mut f:
             return 1.0;
         }
         let face = (layer + (sgn > 0) as i64) as f64;
-        let u = (face - p0[b]) * inv_d;
-        let u = if u < u_in { u_in } else { u };
-        if u > 1.0 {
-            1.0
-        } else {
-            u
-        }
+        clamp((face - p0[b]) * inv_d, u_in, 1.0)
     };
     let (mut u_in, mut t_in) = (0.0, across.tiles(0.0));
     let mut run: Option<(f64, f64)> = None;
@@ -480,12 +474,22 @@ impl Across {
 /// (Rust's saturating `as` made the walk half as long again).
 #[inline(always)]
 fn tile(v: f64, hi: f64) -> i64 {
-    // v.clamp(0.0, hi), without clamp's check that 0 ≤ hi (hi is a count less one).
-    let v = if v > 0.0 { v } else { 0.0 };
-    let v = if v < hi { v } else { hi };
     // SAFETY: v is not NaN (at worst ±∞), and the clamp puts it in [0, hi], hi < 2^63:
     // its truncation fits an i64.
-    unsafe { v.to_int_unchecked::<i64>() }
+    unsafe { clamp(v, 0.0, hi).to_int_unchecked::<i64>() }
+}
+
+/// `v.clamp(lo, hi)` for v not NaN, without `f64::clamp`'s check that lo ≤ hi (which the
+/// walk's bounds always are): two compares.
+#[inline(always)]
+fn clamp(v: f64, lo: f64, hi: f64) -> f64 {
+    // In this order the compares are one max and one min.
+    let v = if v > lo { v } else { lo };
+    if v < hi {
+        v
+    } else {
+        hi
+    }
 }
 
 #[cfg(test)]
