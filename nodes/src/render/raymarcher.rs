@@ -22,6 +22,7 @@ use super::adaptive_raymarcher::AdaptiveRaymarcher;
 use super::light::{Light, LightRay};
 use super::phase::Phase;
 use super::volume::{Attr, Interval, RaySampler, RayState, Volume};
+use super::voxel_ray::SampleUser;
 use crate::util::curve::ColorCurve;
 use crate::util::expf::exp3;
 use crate::util::math::{any_positive, max3};
@@ -725,6 +726,34 @@ impl UniformRaymarcher {
                 None => {}
             }
         }
+        // The sampling chosen once per ray, so that each common kind's is inlined into
+        // its own copy of the loop; the rest through the bound sampler's match.
+        let lit =
+            Lit { march: self, ray, runs: (intervals, empty), deep: &mut deep, sink, bound: &bound, volume, lights };
+        let (lum, t) = match &bound.volume {
+            Some(RaySampler::Constant(c)) if use_holdout => lit.held(|t| c.sample_with_holdout(t)),
+            Some(RaySampler::Constant(c)) => lit.run(|t| c.sample(t)),
+            Some(RaySampler::Composite(c)) if use_holdout => lit.held(|t| c.sample_with_holdout(t)),
+            Some(RaySampler::Composite(c)) => lit.run(|t| c.sample(t)),
+            Some(RaySampler::Voxels(vr)) if !use_holdout => vr.with_sample(lit),
+            _ => lit.any(&sampler, use_holdout),
+        };
+        deep.finish(lum, t)
+    }
+
+    /// PVR's raymarch loop (`UniformRaymarcher::integrate`, PVR 10.6–10.8): at each step
+    /// `sample` starts the sample in `sink` and gives the extinction and the holdout;
+    /// returns the luminance and the transmittance (T_alpha for primary rays, PVR 10.8).
+    #[inline(always)]
+    fn march_lit<S: LumSink>(
+        &self,
+        ray: &RayState,
+        (intervals, empty): (&[Interval], &[(f64, f64)]),
+        deep: &mut DeepCurves,
+        sink: &mut S,
+        sample: impl Fn(f64, &mut S) -> ([f32; 3], [f32; 3]),
+    ) -> ([f32; 3], [f32; 3]) {
+        let primary = ray.depth == 0;
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
         let (mut holdout_exp, mut extinction_exp) = (ExpMemo::default(), ExpMemo::default());
         self.walk(ray, intervals, empty, |step| {
@@ -737,11 +766,7 @@ impl UniformRaymarcher {
                 }
                 Step::Sample { t_mid, dt, t1 } => (t_mid, dt, t1),
             };
-            let (mut se, hold) = if use_holdout {
-                sampler.sample_held_at(&bound, ray, t_mid, volume, lights, sink)
-            } else {
-                (sampler.sample_at(&bound, ray, t_mid, volume, lights, sink), [0.0; 3])
-            };
+            let (mut se, hold) = sample(t_mid, sink);
             // PVR updateTransmittance.
             let mut e_h = [1.0f32; 3];
             if !primary {
@@ -778,7 +803,56 @@ impl UniformRaymarcher {
             deep.push_with(t1, t_e, || sink.total());
             terminate
         });
-        deep.finish(sink.total(), if primary { t_alpha } else { t_e })
+        (sink.total(), if primary { t_alpha } else { t_e })
+    }
+}
+
+/// A lit march's ray and where its samples go (`UniformRaymarcher::march_lit`), for a
+/// given way of sampling.
+struct Lit<'r, 'b, S> {
+    march: &'r UniformRaymarcher,
+    ray: &'r RayState,
+    runs: (&'r [Interval], &'r [(f64, f64)]),
+    deep: &'r mut DeepCurves,
+    sink: &'r mut S,
+    bound: &'r RayBinding<'b>,
+    volume: &'r dyn Volume,
+    lights: &'r [Arc<Light>],
+}
+
+impl<S: LumSink> Lit<'_, '_, S> {
+    /// The march where `sample` gives absorption, emission and scattering, and the
+    /// holdout, at ray distance t.
+    #[inline(always)]
+    fn held(self, sample: impl Fn(f64) -> ([[f32; 3]; 3], [f32; 3])) -> ([f32; 3], [f32; 3]) {
+        let Lit { march, ray, runs, deep, sink, bound, volume, lights } = self;
+        march.march_lit(ray, runs, deep, sink, |t, sink| {
+            let (physical, hold) = sample(t);
+            let at = At { ray, t, ws_p: ray.at(t), bound: Some(bound) };
+            (physical_into(physical, at, volume, lights, sink), hold)
+        })
+    }
+
+    /// The march through whatever `sampler` has bound, point by point where nothing is.
+    fn any(self, sampler: &BoundSampler, use_holdout: bool) -> ([f32; 3], [f32; 3]) {
+        let Lit { march, ray, runs, deep, sink, bound, volume, lights } = self;
+        march.march_lit(ray, runs, deep, sink, |t, sink| {
+            if use_holdout {
+                sampler.sample_held_at(bound, ray, t, volume, lights, sink)
+            } else {
+                (sampler.sample_at(bound, ray, t, volume, lights, sink), [0.0; 3])
+            }
+        })
+    }
+}
+
+/// Without holdouts.
+impl<S: LumSink> SampleUser for Lit<'_, '_, S> {
+    type Out = ([f32; 3], [f32; 3]);
+
+    #[inline(always)]
+    fn run(self, sample: impl Fn(f64) -> [[f32; 3]; 3]) -> Self::Out {
+        self.held(|t| (sample(t), [0.0; 3]))
     }
 }
 

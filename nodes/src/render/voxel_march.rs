@@ -689,6 +689,66 @@ mod tests {
         NO_LANES.with(|c| c.set(false));
     }
 
+    /// Camera rays lit by two point lights through voxels of each storage (dense grey,
+    /// dense, sparse), constant cubes and composites, with and without holdouts: the lit
+    /// march's loops, each specialised to its volume's sampling, and the generic one
+    /// (through `Plain`, which binds nothing) give the same bits, deep curves included.
+    #[test]
+    fn lit_camera_rays_match_the_generic_loop_bit_for_bit() {
+        use crate::render::light::{Light, NullOccluder};
+        let light = |i: usize| {
+            Arc::new(Light {
+                kind: "PointLight",
+                position: DVec3::new(3.0 - 5.0 * i as f64, 2.0, -1.5),
+                cone: None,
+                intensity: [1.0, 0.5, 0.25 + i as f32],
+                falloff: true,
+                direction: None,
+                occluder: Arc::new(NullOccluder),
+            })
+        };
+        let lights: Vec<Arc<Light>> = (0..2).map(light).collect();
+        let mut rng = Rand48::new(8);
+        let scatters = cube(&mut rng, json!({"scattering": [3.0, 1.0, 0.5]}));
+        let emits = cube(&mut rng, json!({"scattering": 2.0, "absorption": 0.5, "emission": [0.5, 0.2, 0.1]}));
+        let holds = cube(&mut rng, json!({"scattering": 1.0, "holdout": [2.0, 1.0, 4.0]}));
+        let volumes: Vec<Arc<dyn Volume>> = vec![
+            volume(buffer(false, |d| [d; 3])),
+            volume(buffer(false, |d| [d, d * 0.5, 0.1])),
+            volume(buffer(true, |d| [d; 3])),
+            scatters.clone(),
+            emits.clone(),
+            holds.clone(),
+            Arc::new(CompositeVolume::new(vec![scatters.clone(), emits])),
+            Arc::new(CompositeVolume::new(vec![scatters, holds.clone()])),
+        ];
+        assert!(matches!(
+            volumes[0].bind_ray(&RayState::primary(DVec3::ZERO, DVec3::Z, 0.0), false, false),
+            Some(crate::render::volume::RaySampler::Voxels(_))
+        ));
+        let mut scratch = Scratch::default();
+        let (mut lit, mut held) = (0, 0);
+        for v in &volumes {
+            let plain = Plain(v.clone());
+            for early_termination in [true, false] {
+                let rm = UniformRaymarcher { early_termination, ..Default::default() };
+                for i in 0..200 {
+                    let mut ray = shadow_ray(&mut rng, i, 1.0);
+                    (ray.depth, ray.transmittance_only) = (0, false);
+                    let a = rm.integrate(&ray, v.as_ref(), &lights, &mut scratch);
+                    let b = rm.integrate(&ray, &plain, &lights, &mut scratch);
+                    assert_eq!(a.transmittance.map(f32::to_bits), b.transmittance.map(f32::to_bits), "{ray:?}");
+                    assert_eq!(a.luminance.map(f32::to_bits), b.luminance.map(f32::to_bits), "{ray:?}");
+                    assert_eq!(format!("{:?}", (&a.deep_t, &a.deep_l)), format!("{:?}", (&b.deep_t, &b.deep_l)));
+                    lit += (a.luminance[2] > 0.0) as usize;
+                    held += (Arc::ptr_eq(v, &holds) && a.transmittance[0] < 0.9) as usize;
+                }
+            }
+        }
+        // Not vacuous: rays are lit, and held out.
+        assert!(lit > 1000 && held > 50, "{lit} lit, {held} held out");
+    }
+
     /// A constant cube turned, moved and scaled at random, with `attributes`.
     fn cube(rng: &mut Rand48, attributes: serde_json::Value) -> Arc<dyn Volume> {
         let p = crate::testing::params(

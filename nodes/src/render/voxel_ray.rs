@@ -29,6 +29,13 @@ pub enum Lookup<'a> {
     Other,
 }
 
+/// What `VoxelRay::with_sample` runs: something generic over how a sample is taken
+/// (absorption, emission and scattering at ray distance t).
+pub trait SampleUser {
+    type Out;
+    fn run(self, sample: impl Fn(f64) -> [[f32; 3]; 3]) -> Self::Out;
+}
+
 pub struct VoxelRay<'a> {
     buffer: &'a VoxelBuffer,
     interp: Interpolation,
@@ -91,6 +98,20 @@ impl<'a> VoxelRay<'a> {
             Lookup::LinearDenseGrey(g) => self.sample_with(t, |vs| [linear_dense_grey(g, vs); 3]),
             Lookup::LinearSparse(b) => self.sample_with(t, |vs| linear_sparse(b, r, vs)),
             Lookup::Other => physical_at(self.buffer, self.interp, self.vs_at(t), &self.scales, self.wanted),
+        }
+    }
+
+    /// `user` given `sample` specialised to this ray's storage and scheme: the lookup is
+    /// chosen once, and each kind's trilinear code is inlined into its own copy of
+    /// what `user` runs (a march's loop), not reached through `sample`'s match.
+    #[inline(always)]
+    pub fn with_sample<U: SampleUser>(&self, user: U) -> U::Out {
+        let r = self.res();
+        match self.lookup {
+            Lookup::LinearDense(d) => user.run(|t| self.sample_with(t, |vs| linear_dense(d, r, vs))),
+            Lookup::LinearDenseGrey(g) => user.run(|t| self.sample_with(t, |vs| [linear_dense_grey(g, vs); 3])),
+            Lookup::LinearSparse(b) => user.run(|t| self.sample_with(t, |vs| linear_sparse(b, r, vs))),
+            Lookup::Other => user.run(|t| self.sample(t)),
         }
     }
 
