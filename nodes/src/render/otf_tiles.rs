@@ -64,12 +64,24 @@ pub struct TileCache {
     peak_bytes: AtomicUsize,
 }
 
-/// Per entry: cache id, tile, the tile, and each pixel's lookup hint
-/// (`LookupCurve::interpolate_hinted`).
-type Recent = [(u64, usize, Option<Arc<Tile>>, [u16; TILE * TILE]); RECENT];
+/// A thread's tiles at hand, direct-mapped by cache id and tile: per entry the key
+/// (cache id, tile; 0 for none), the tile, and each of its pixels' lookup hints
+/// (`LookupCurve::interpolate_hinted`). Three arrays, so that a quad across two tiles
+/// can hold both while it updates their hints.
+struct Recent {
+    keys: [(u64, usize); RECENT],
+    tiles: [Option<Arc<Tile>>; RECENT],
+    hints: [[u16; TILE * TILE]; RECENT],
+}
 
 thread_local! {
-    static RECENT_TILES: RefCell<Recent> = const { RefCell::new([const { (0, 0, None, [0; TILE * TILE]) }; RECENT]) };
+    static RECENT_TILES: RefCell<Recent> = const {
+        RefCell::new(Recent {
+            keys: [(0, 0); RECENT],
+            tiles: [const { None }; RECENT],
+            hints: [[0; TILE * TILE]; RECENT],
+        })
+    };
 }
 
 /// Cache ids start at 1, so that 0 marks an empty per-thread entry.
@@ -149,8 +161,8 @@ impl Lookups<'_> {
         let (t, p) = (c.tile_of(x, y), pixel_of(x, y));
         match self.recent.as_deref_mut() {
             Some(recent) => {
-                let (tile, hints) = c.at_hand(recent, t);
-                f(c.pixel_in(tile, p, trace), &mut hints[p])
+                let e = c.at_hand(recent, t);
+                f(c.pixel_in(held(&recent.tiles, e), p, trace), &mut recent.hints[e][p])
             }
             None => f(c.pixel_in(&c.shared(t), p, trace), &mut 0),
         }
@@ -178,35 +190,44 @@ impl Lookups<'_> {
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         };
         if t == t1 {
-            let (tile, hints) = c.at_hand(recent, t);
+            let e = c.at_hand(recent, t);
+            let (tile, hints) = (held(&recent.tiles, e), &mut recent.hints[e]);
             let mut at = |x: usize, y: usize| {
                 let p = pixel_of(x, y);
                 value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[p])
             };
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         }
-        // Across one edge: two pixels in each of two tiles. (The pixel read is written
-        // out here and above: one closure shared by both took 3.8% more instructions in
-        // rendering/holdout, as LLVM inlined it less.)
-        let mut in_tile = |t: usize, [(xa, ya), (xb, yb)]: [(usize, usize); 2]| {
-            let (tile, hints) = c.at_hand(recent, t);
-            let mut at = |x: usize, y: usize| {
-                let p = pixel_of(x, y);
-                value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[p])
-            };
-            [at(xa, ya), at(xb, yb)]
-        };
-        if t_y1 == t {
-            // A vertical edge: column x0 in one tile, x1 in the next.
-            let [a, d] = in_tile(t, [(x0, y0), (x0, y1)]);
-            let [b, e] = in_tile(t_x1, [(x1, y0), (x1, y1)]);
-            [a, b, d, e]
-        } else {
-            // A horizontal edge: row y0 in one tile, y1 in the next.
-            let [a, b] = in_tile(t, [(x0, y0), (x1, y0)]);
-            let [d, e] = in_tile(t_y1, [(x0, y1), (x1, y1)]);
-            [a, b, d, e]
+        // Across one edge: two pixels in each of two tiles, both at hand at once.
+        let vertical = t_y1 == t;
+        let (e, e_next) = (c.at_hand(recent, t), c.at_hand(recent, if vertical { t_x1 } else { t_y1 }));
+        if recent.keys[e] != (c.id, t) {
+            // The second tile put the first out of their shared entry: pixel by pixel.
+            let mut at = |x, y| self.with_pixel(x, y, || trace(x, y), &value);
+            return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         }
+        let Recent { tiles, hints, .. } = recent;
+        let (tile, tile_next) = (held(tiles, e), held(tiles, e_next));
+        let mut at = |tile: &Tile, e: usize, x: usize, y: usize| {
+            let p = pixel_of(x, y);
+            value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[e][p])
+        };
+        if vertical {
+            // Column x0 in one tile, x1 in the next.
+            [at(tile, e, x0, y0), at(tile_next, e_next, x1, y0), at(tile, e, x0, y1), at(tile_next, e_next, x1, y1)]
+        } else {
+            // Row y0 in one tile, y1 in the next.
+            [at(tile, e, x0, y0), at(tile, e, x1, y0), at(tile_next, e_next, x0, y1), at(tile_next, e_next, x1, y1)]
+        }
+    }
+}
+
+/// The tile held in entry `e` of a thread's table (`TileCache::at_hand` filled it).
+#[inline(always)]
+fn held(tiles: &[Option<Arc<Tile>>; RECENT], e: usize) -> &Tile {
+    match &tiles[e] {
+        Some(tile) => tile,
+        None => unreachable!("an entry at hand holds its tile"),
     }
 }
 
@@ -222,22 +243,22 @@ impl TileCache {
         x / TILE + (y / TILE) * self.tiles_x
     }
 
-    /// Tile t and this thread's hints for its pixels, from the thread's table, where the
-    /// tile is put (from the shared table) if it is not there.
+    /// The entry of this thread's table that holds tile t, where the tile is put (from
+    /// the shared table) if it is not there.
     #[inline(always)]
-    fn at_hand<'r>(&self, recent: &'r mut Recent, t: usize) -> (&'r Tile, &'r mut [u16; TILE * TILE]) {
-        let entry = (self.id as usize).wrapping_mul(31).wrapping_add(t) % RECENT;
-        match &recent[entry] {
-            (id, tile, Some(_), _) if *id == self.id && *tile == t => {
-                // Marked used for the clock (a load first: no write while marked).
-                if !self.used[t].load(Ordering::Relaxed) {
-                    self.used[t].store(true, Ordering::Relaxed);
-                }
+    fn at_hand(&self, recent: &mut Recent, t: usize) -> usize {
+        let e = (self.id as usize).wrapping_mul(31).wrapping_add(t) % RECENT;
+        if recent.keys[e] == (self.id, t) {
+            // Marked used for the clock (a load first: no write while marked).
+            if !self.used[t].load(Ordering::Relaxed) {
+                self.used[t].store(true, Ordering::Relaxed);
             }
-            _ => recent[entry] = (self.id, t, Some(self.shared(t)), [0; TILE * TILE]),
+        } else {
+            recent.keys[e] = (self.id, t);
+            recent.tiles[e] = Some(self.shared(t));
+            recent.hints[e] = [0; TILE * TILE];
         }
-        let (_, _, Some(tile), hints) = &mut recent[entry] else { unreachable!("the entry was just filled") };
-        (tile, hints)
+        e
     }
 
     fn pixel_in<'t>(&self, tile: &'t Tile, p: usize, trace: impl FnOnce() -> LookupCurve) -> &'t LookupCurve {
@@ -381,6 +402,28 @@ mod tests {
         let got =
             cache.lookups(|_| cache.lookups(|l| l.quad([7, 8], [3, 4], curve, |c, h| c.interpolate_hinted(2.0, h)[0])));
         assert_eq!(got, [3007.0, 3008.0, 4007.0, 4008.0]);
+    }
+
+    /// In a map 256 tiles wide, a tile and the one below it share an entry of the
+    /// thread's table: a quad across their edge still reads its four pixels, and keeps
+    /// reading them as its tiles put each other out.
+    #[test]
+    fn quads_across_tiles_that_share_an_entry_read_the_four_pixels() {
+        let cache = TileCache::new(RECENT * TILE, 2 * TILE, usize::MAX);
+        for pass in 0..2 {
+            for x0 in (0..RECENT * TILE - 1).step_by(5) {
+                let (xs, ys) = ([x0, x0 + 1], [TILE - 1, TILE]);
+                let got = cache.lookups(|l| l.quad(xs, ys, curve, |c, hint| c.interpolate_hinted(2.0, hint)[0]));
+                let want = [(xs[0], ys[0]), (xs[1], ys[0]), (xs[0], ys[1]), (xs[1], ys[1])];
+                assert_eq!(got, want.map(|(x, y)| (x + 1000 * y) as f32), "pass {pass} at {xs:?} {ys:?}");
+            }
+        }
+        // Each pixel went to its own tile: the rows beside those read hold their own.
+        for x in (0..RECENT * TILE).step_by(5) {
+            for y in [TILE - 2, 2 * TILE - 1] {
+                assert_eq!(read(&cache, x, y), (x + 1000 * y) as f32, "at {x} {y}");
+            }
+        }
     }
 
     #[test]
