@@ -67,10 +67,14 @@ fn padded_bounds(ls_to_ws: &DMat4) -> Option<BBox> {
         .then(|| BBox { min: b.min - DVec3::splat(pad), max: b.max + DVec3::splat(pad) })
 }
 
-/// Whether a local point is in the closed unit cube, the volume's extent.
+/// Whether a local point is in the closed unit cube, the volume's extent, read as
+/// `min_element() >= 0 && max_element() <= 1`, whose min and max pass over NaN: no
+/// coordinate but a NaN is outside [0, 1], and not all three are NaN. Written as those
+/// compares, not the NaN-aware min and max (a third of a constant cube's sample).
 #[inline]
 fn in_unit_cube(ls_p: DVec3) -> bool {
-    ls_p.min_element() >= 0.0 && ls_p.max_element() <= 1.0
+    let out = |c: f64| c < 0.0 || c > 1.0;
+    !(out(ls_p.x) || out(ls_p.y) || out(ls_p.z)) && !(ls_p.x.is_nan() && ls_p.y.is_nan() && ls_p.z.is_nan())
 }
 
 /// The world bounds of the unit cube's corners under `ls_to_ws`.
@@ -292,6 +296,28 @@ mod tests {
             json!({"transform": {"scale": 2.0}, "attributes": {"absorption": sigma}}),
         );
         ConstantVolume::new(&p)
+    }
+
+    /// `in_unit_cube` is the min/max test it stands for, at every mix of coordinates
+    /// inside, on the faces, outside, infinite and NaN.
+    #[test]
+    fn the_unit_cube_test_is_the_min_max_test() {
+        let vals =
+            [f64::NEG_INFINITY, -1.0, -1e-300, -0.0, 0.0, 1e-300, 0.5, 1.0, 1.0 + 1e-15, 2.0, f64::INFINITY, f64::NAN];
+        let mut inside = 0;
+        for &x in &vals {
+            for &y in &vals {
+                for &z in &vals {
+                    let p = DVec3::new(x, y, z);
+                    let want = p.min_element() >= 0.0 && p.max_element() <= 1.0;
+                    assert_eq!(in_unit_cube(p), want, "{p:?}");
+                    inside += want as usize;
+                }
+            }
+        }
+        // Five values of the twelve are in [0, 1]; NaN, passed over, makes six, less the
+        // all-NaN point.
+        assert_eq!(inside, 6 * 6 * 6 - 1);
     }
 
     #[test]
