@@ -73,8 +73,10 @@ fn padded_bounds(ls_to_ws: &DMat4) -> Option<BBox> {
 /// compares, not the NaN-aware min and max (a third of a constant cube's sample).
 #[inline]
 fn in_unit_cube(ls_p: DVec3) -> bool {
+    // Not `!(0.0..=1.0).contains(&c)`, which holds for NaN.
+    #[allow(clippy::manual_range_contains)]
     let out = |c: f64| c < 0.0 || c > 1.0;
-    !(out(ls_p.x) || out(ls_p.y) || out(ls_p.z)) && !(ls_p.x.is_nan() && ls_p.y.is_nan() && ls_p.z.is_nan())
+    !(out(ls_p.x) || out(ls_p.y) || out(ls_p.z) || (ls_p.x.is_nan() && ls_p.y.is_nan() && ls_p.z.is_nan()))
 }
 
 /// The world bounds of the unit cube's corners under `ls_to_ws`.
