@@ -92,13 +92,16 @@ impl<'a> VoxelRay<'a> {
     /// usual trilinear lookups without dispatching on the scheme and storage again.
     #[inline]
     pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
-        let r = self.res();
-        match self.lookup {
-            Lookup::LinearDense(d) => self.sample_with(t, |vs| linear_dense(d, r, vs)),
-            Lookup::LinearDenseGrey(g) => self.sample_with(t, |vs| [linear_dense_grey(g, vs); 3]),
-            Lookup::LinearSparse(b) => self.sample_with(t, |vs| linear_sparse(b, r, vs)),
-            Lookup::Other => physical_at(self.buffer, self.interp, self.vs_at(t), &self.scales, self.wanted),
+        /// One sample at t.
+        struct At(f64);
+        impl SampleUser for At {
+            type Out = [[f32; 3]; 3];
+            #[inline(always)]
+            fn run(self, sample: impl Fn(f64) -> [[f32; 3]; 3]) -> Self::Out {
+                sample(self.0)
+            }
         }
+        self.with_sample(At(t))
     }
 
     /// `user` given `sample` specialised to this ray's storage and scheme: the lookup is
@@ -111,7 +114,9 @@ impl<'a> VoxelRay<'a> {
             Lookup::LinearDense(d) => user.run(|t| self.sample_with(t, |vs| linear_dense(d, r, vs))),
             Lookup::LinearDenseGrey(g) => user.run(|t| self.sample_with(t, |vs| [linear_dense_grey(g, vs); 3])),
             Lookup::LinearSparse(b) => user.run(|t| self.sample_with(t, |vs| linear_sparse(b, r, vs))),
-            Lookup::Other => user.run(|t| self.sample(t)),
+            Lookup::Other => {
+                user.run(|t| physical_at(self.buffer, self.interp, self.vs_at(t), &self.scales, self.wanted))
+            }
         }
     }
 
