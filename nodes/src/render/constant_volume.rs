@@ -70,7 +70,7 @@ fn padded_bounds(ls_to_ws: &DMat4) -> Option<BBox> {
 /// Whether a local point is in the closed unit cube, the volume's extent, read as
 /// `min_element() >= 0 && max_element() <= 1`, whose min and max pass over NaN: no
 /// coordinate but a NaN is outside [0, 1], and not all three are NaN. Written as those
-/// compares, not the NaN-aware min and max (a third of a constant cube's sample).
+/// compares: the NaN-aware min and max took ~30 instructions a sample.
 #[inline]
 fn in_unit_cube(ls_p: DVec3) -> bool {
     // Not `!(0.0..=1.0).contains(&c)`, which holds for NaN.
