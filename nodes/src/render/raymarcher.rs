@@ -374,8 +374,9 @@ impl RayBinding<'_> {
 }
 
 /// Starts a sample in `sink` from its absorption, emission and scattering; returns the
-/// extinction.
-#[inline]
+/// extinction. Inlined into each loop, with `in_scatter`: out of line, the call and its
+/// arguments took 3% of a lit cube's instructions.
+#[inline(always)]
 fn physical_into<S: LumSink>(
     [sa, l, ss]: [[f32; 3]; 3],
     at: At,
@@ -496,7 +497,7 @@ const LIGHT_BATCH: usize = 16;
 /// (composites weigh their children once per sample, not once per light). Up to four
 /// lights are the same single batch in arrays of four (or one), not zeroing room for
 /// sixteen at every sample.
-#[inline]
+#[inline(always)]
 fn in_scatter<S: LumSink>(sink: &mut S, ss: [f32; 3], at: At, volume: &dyn Volume, lights: &[Arc<Light>]) {
     match lights.len() {
         0 => {}
@@ -507,7 +508,7 @@ fn in_scatter<S: LumSink>(sink: &mut S, ss: [f32; 3], at: At, volume: &dyn Volum
 }
 
 /// `in_scatter` with per-batch arrays of `ROOM` lights (at least each batch's count).
-#[inline]
+#[inline(always)]
 fn in_scatter_by<const ROOM: usize, S: LumSink>(
     sink: &mut S,
     ss: [f32; 3],

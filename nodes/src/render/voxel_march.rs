@@ -241,36 +241,39 @@ impl UniformRaymarcher {
         deep: &mut DeepCurves,
         lum: [f32; 3],
     ) -> Option<[f32; 3]> {
-        // A copy each: the loop without holdouts tests for none at each step.
-        if holdout {
-            self.march_constant_in::<true>(ray, steps, sampler, deep, lum)
-        } else {
-            self.march_constant_in::<false>(ray, steps, sampler, deep, lum)
+        // A copy of the loop for each kind of sampler, with and without holdouts, its
+        // sampling inline (a shadow ray's holdout is extinction too, PVR
+        // updateTransmittance).
+        let plain = |[sa, _, ss]: [[f32; 3]; 3]| extinction(sa, ss);
+        let held = |([sa, _, ss], h): ([[f32; 3]; 3], [f32; 3])| {
+            let se = extinction(sa, ss);
+            [se[0] + h[0], se[1] + h[1], se[2] + h[2]]
+        };
+        match (sampler, holdout) {
+            (RaySampler::Constant(c), false) => self.march_constant_by(ray, steps, deep, lum, |t| plain(c.sample(t))),
+            (RaySampler::Constant(c), true) => {
+                self.march_constant_by(ray, steps, deep, lum, |t| held(c.sample_with_holdout(t)))
+            }
+            (RaySampler::Composite(c), false) => self.march_constant_by(ray, steps, deep, lum, |t| plain(c.sample(t))),
+            (RaySampler::Composite(c), true) => {
+                self.march_constant_by(ray, steps, deep, lum, |t| held(c.sample_with_holdout(t)))
+            }
+            // Voxels have no bound holdouts: their samples alone.
+            (RaySampler::Voxels(_), _) => self.march_constant_by(ray, steps, deep, lum, |t| plain(sampler.sample(t))),
         }
     }
 
-    fn march_constant_in<const HOLDOUT: bool>(
+    /// `march_constant` with the extinction at ray distance t from `extinction_at`.
+    #[inline(always)]
+    fn march_constant_by(
         &self,
         ray: &RayState,
         steps: (&[Interval], &[(f64, f64)]),
-        sampler: &RaySampler,
         deep: &mut DeepCurves,
         lum: [f32; 3],
+        extinction_at: impl Fn(f64) -> [f32; 3],
     ) -> Option<[f32; 3]> {
         let mut memo = ExpMemo::default();
-        let extinction_at = |t| {
-            // A shadow ray's holdout is extinction too (PVR updateTransmittance).
-            match HOLDOUT.then(|| sampler.sample_with_holdout(t)).flatten() {
-                Some(([sa, _, ss], h)) => {
-                    let se = extinction(sa, ss);
-                    [se[0] + h[0], se[1] + h[1], se[2] + h[2]]
-                }
-                None => {
-                    let [sa, _, ss] = sampler.sample(t);
-                    extinction(sa, ss)
-                }
-            }
-        };
         self.march_extinction(ray, steps, deep, lum, extinction_at, |s, dt| memo.exp_neg(s, dt))
     }
 
