@@ -230,9 +230,10 @@ impl UniformRaymarcher {
 
     /// The transmittance of a shadow ray through constant cubes (a bound `Constant` or
     /// `Composite` sampler) without emission, as `march_voxels` gives a voxel ray's: the
-    /// generic loop's values, or None where T left the finite numbers. Its holdouts, where
-    /// the volume has them, add to the extinction as there. A cube's extinction is the
-    /// same at every step inside it, so a ray's last `exp` is kept.
+    /// generic loop's values, or None where T left the finite numbers (or for a voxel
+    /// sampler, which is not a cube's). Its holdouts, where the volume has them, add to
+    /// the extinction as there. A cube's extinction is the same at every step inside it,
+    /// so a ray's last `exp` is kept.
     pub(super) fn march_constant(
         &self,
         ray: &RayState,
@@ -258,8 +259,8 @@ impl UniformRaymarcher {
             (RaySampler::Composite(c), true) => {
                 self.march_constant_by(ray, steps, deep, lum, |t| held(c.sample_with_holdout(t)))
             }
-            // Voxels have no bound holdouts: their samples alone.
-            (RaySampler::Voxels(_), _) => self.march_constant_by(ray, steps, deep, lum, |t| plain(sampler.sample(t))),
+            // Not a cube's sampler (the caller sends none): the generic loop marches it.
+            (RaySampler::Voxels(_), _) => None,
         }
     }
 
@@ -373,9 +374,10 @@ impl<const RECORD: bool, const LANES: bool> GreyWalk<'_, '_, RECORD, LANES> {
     }
 
     /// A run of four in lanes from T = `t_e`: T after it, or None where it stops the
-    /// march (`stop_below`: `grey_stop_below`, read once by the caller). Without deep curves, where every lane is the scalar step's and T stays
-    /// above the threshold after the four (it only falls, so it did at each), T is their
-    /// product in registers; elsewhere the steps go through `grey_updates` one by one.
+    /// march (`stop_below`: `grey_stop_below`, read once by the caller). Without deep
+    /// curves, where every lane is the scalar step's and T stays above the threshold
+    /// after the four (it only falls, so it did at each), T is their product in
+    /// registers; elsewhere the steps go through `grey_updates` one by one.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     fn run_from(&mut self, t: &[f64; 5], t_e: f32, stop_below: f32) -> Option<f32> {
