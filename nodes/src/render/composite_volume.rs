@@ -103,7 +103,7 @@ impl CompositeVolume {
     /// the ray first.
     #[inline]
     fn met_by<'s>(&'s self, slabs: &'s Slabs) -> impl Iterator<Item = (usize, &'s Arc<dyn Volume>)> + 's {
-        let met = move |b: &Option<BBox>| b.is_none_or(|b| slabs.intersect(&b).is_some());
+        let met = move |b: &Option<BBox>| b.is_none_or(|b| slabs.meets(&b));
         self.children.iter().zip(&self.bounds).enumerate().filter(move |(_, (_, b))| met(b)).map(|(i, (c, _))| (i, c))
     }
 

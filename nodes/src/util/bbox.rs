@@ -95,11 +95,37 @@ impl Slabs {
         }
         Some((t0, t1))
     }
+
+    /// Whether `intersect(b)` is `Some`, in fewer operations: the same t's per axis, the
+    /// axes' early exits left to one test at the end (t0 only rises and t1 only falls),
+    /// and the NaN-skipping max and min as single compares (t0 and t1 are never NaN, so
+    /// `<=` is `!(t0 > t1)`).
+    /// The axes written out, so that each inverse is loaded, not divided for again.
+    #[inline]
+    pub fn meets(&self, b: &BBox) -> bool {
+        let mut t = (f64::MIN, f64::MAX);
+        let mut axis = |o: f64, d: f64, inv: f64, min: f64, max: f64| {
+            if d == 0.0 {
+                return !(o < min || o > max);
+            }
+            let (near, far) = ((min - o) * inv, (max - o) * inv);
+            let (lo, hi) = if near > far { (far, near) } else { (near, far) };
+            t.0 = if lo > t.0 { lo } else { t.0 };
+            t.1 = if hi < t.1 { hi } else { t.1 };
+            true
+        };
+        let (o, d, inv) = (self.origin, self.dir, self.inv);
+        axis(o.x, d.x, inv.x, b.min.x, b.max.x)
+            && axis(o.y, d.y, inv.y, b.min.y, b.max.y)
+            && axis(o.z, d.z, inv.z, b.min.z, b.max.z)
+            && t.0 <= t.1
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::util::rand::Rand48;
 
     #[test]
     fn ray_through_unit_box() {
@@ -109,5 +135,35 @@ mod tests {
         let (t0, _) = intersect_box(DVec3::splat(0.5), DVec3::X * 2.0, &b).unwrap();
         assert_eq!(t0, -0.25);
         assert!(intersect_box(DVec3::new(2.0, 2.0, -1.0), DVec3::Z, &b).is_none());
+    }
+    /// `meets` is `intersect(..).is_some()`: rays from inside, outside and on the faces,
+    /// along the axes and diagonals, with zero, subnormal, huge, infinite and NaN
+    /// components, against boxes thin, flat, inverted and unbounded.
+    #[test]
+    fn meets_is_whether_the_slabs_intersect() {
+        let mut rng = Rand48::new(21);
+        let specials = [0.0, -0.0, 1.0, -1.0, 0.5, 1e-310, -1e-310, 1e300, f64::INFINITY, f64::NEG_INFINITY, f64::NAN];
+        let mut pick = || {
+            if rng.nextf() < 0.3 {
+                specials[(rng.nextf() * specials.len() as f64) as usize]
+            } else {
+                rng.nextf_range(-2.0, 2.0)
+            }
+        };
+        let mut v = || DVec3::new(pick(), pick(), pick());
+        let (mut met, mut missed) = (0, 0);
+        for case in 0..200_000 {
+            let (o, d, a, c) = (v(), v(), v(), v());
+            let b = if case % 5 != 0 { BBox { min: a.min(c), max: a.max(c) } } else { BBox { min: a, max: c } };
+            let slabs = Slabs::new(o, d);
+            let want = slabs.intersect(&b).is_some();
+            assert_eq!(slabs.meets(&b), want, "ray {o} {d}, box {b:?}");
+            if want {
+                met += 1;
+            } else {
+                missed += 1;
+            }
+        }
+        assert!(met > 20_000 && missed > 20_000, "{met} met, {missed} missed");
     }
 }
