@@ -1039,6 +1039,15 @@ impl UniformRaymarcher {
     pub(super) fn terminates(&self, t_e: [f32; 3]) -> bool {
         self.early_termination && max3(t_e) < self.threshold
     }
+
+    /// `terminates` for a T without NaN: its maximum by plain compares, which agree with
+    /// `max`'s (that passes over NaN) where there is none.
+    #[inline(always)]
+    pub(super) fn terminates_finite(&self, t_e: [f32; 3]) -> bool {
+        debug_assert!(!t_e.iter().any(|x| x.is_nan()));
+        let max = |a: f32, b: f32| if a > b { a } else { b };
+        self.early_termination && max(max(t_e[0], t_e[1]), t_e[2]) < self.threshold
+    }
 }
 
 pub struct RaymarcherValue(pub Raymarcher);

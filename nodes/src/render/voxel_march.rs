@@ -311,7 +311,8 @@ impl UniformRaymarcher {
                     return true;
                 }
             }
-            let terminate = self.terminates(t_e);
+            // T is finite here: 1 at first, and tested after each change.
+            let terminate = self.terminates_finite(t_e);
             if terminate {
                 t_e = [0.0; 3];
             }
