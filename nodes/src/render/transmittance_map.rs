@@ -115,9 +115,17 @@ impl MapSetup {
     }
 
     /// Traces one map pixel: N² transmittance-only rays through its centre at the
-    /// given shutter times, averaged and made fixed-sample.
-    fn pixel(&self, x: usize, y: usize, times: impl Iterator<Item = f64>, scratch: &mut Scratch) -> (ColorCurve, bool) {
-        let mut curves: Vec<ColorCurve> = Vec::with_capacity(self.pixel_samples * self.pixel_samples);
+    /// given shutter times, averaged and made fixed-sample (false where that gave the
+    /// warning's 0).
+    fn pixel(
+        &self,
+        x: usize,
+        y: usize,
+        times: impl Iterator<Item = f64>,
+        scratch: &mut Scratch,
+    ) -> (LookupCurve, bool) {
+        let n2 = self.pixel_samples * self.pixel_samples;
+        let mut curves: Vec<ColorCurve> = Vec::with_capacity(n2);
         // Through a still volume, a ray the same as the last one but for its time (a
         // still light's) marches the same way: its curve is the last one's (`last`: the
         // last ray marched, and where its curve went, if it had one).
@@ -150,7 +158,7 @@ impl MapSetup {
             1 => curves.pop().unwrap_or_default(),
             _ => ColorCurve::average(&curves),
         };
-        match curve.fixed_sample(self.samples) {
+        match LookupCurve::fixed_sample_of(&curve, self.samples) {
             Ok(c) => (c, true),
             Err(c) => (c, false),
         }
@@ -323,8 +331,7 @@ impl NodeType for TransmittanceMapNode {
                     (0..w)
                         .map(|x| {
                             let times: Vec<f64> = (0..n2).map(|i| (i as f64 + rng.nextf()) / n2 as f64).collect();
-                            let (curve, ok) = setup.pixel(x, y, times.into_iter(), &mut scratch);
-                            (LookupCurve::from(&curve), ok)
+                            setup.pixel(x, y, times.into_iter(), &mut scratch)
                         })
                         .collect()
                 };
@@ -424,7 +431,7 @@ impl OtfMapOccluder {
         let n2 = self.setup.pixel_samples * self.setup.pixel_samples;
         let mut rng = Rand48::new((x + y * w) as u64);
         let times = (0..n2).map(move |i| (i as f64 + rng.nextf()) / n2 as f64);
-        Scratch::with_thread_local(|s| LookupCurve::from(&self.setup.pixel(x, y, times, s).0))
+        Scratch::with_thread_local(|s| self.setup.pixel(x, y, times, s).0)
     }
 }
 
@@ -626,10 +633,12 @@ mod still_tests {
             let (x, y) = (i % 48, i / 48);
             let (a, a_ok) = once.pixel(x, y, times(), &mut scratch);
             let (b, b_ok) = each.pixel(x, y, times(), &mut scratch);
-            let bits =
-                |c: &ColorCurve| c.samples.iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect::<Vec<_>>();
+            let samples = |c: &LookupCurve| (0..c.len()).map(|i| c.sample(i)).collect::<Vec<_>>();
+            let bits = |c: &LookupCurve| {
+                samples(c).iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect::<Vec<_>>()
+            };
             assert_eq!((bits(&a), a_ok), (bits(&b), b_ok), "pixel ({x}, {y})");
-            hit += usize::from(a.samples.iter().any(|s| s.1[0] < 1.0));
+            hit += usize::from(samples(&a).iter().any(|s| s.1[0] < 1.0));
         }
         let marches = |c: &Counted| c.marches.load(Ordering::Relaxed);
         assert!(hit > 30, "{hit} pixels see the slab");
@@ -649,9 +658,7 @@ mod equality_tests {
         // Eager map: every pixel traced up front.
         let s = setup();
         let mut scratch = Scratch::default();
-        let pixels = (0..32 * 48)
-            .map(|i| LookupCurve::from(&s.pixel(i % 48, i / 48, std::iter::once(0.5), &mut scratch).0))
-            .collect();
+        let pixels = (0..32 * 48).map(|i| s.pixel(i % 48, i / 48, std::iter::once(0.5), &mut scratch).0).collect();
         let map = LookupDeepImage { width: 48, height: 32, num_samples: s.samples, pixels };
         let eager = MapOccluder { map: Arc::new(TransmittanceMapValue::new(cam.clone(), map)) };
         let otf = OtfMapOccluder::new(setup(), usize::MAX);

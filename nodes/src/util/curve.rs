@@ -184,24 +184,44 @@ impl ColorCurve {
     /// (PVR indexes `samples[-1]` for a constant curve: that bug is not copied); a
     /// non-monotonic curve gives 0 with a warning (returned as `Err`).
     pub fn fixed_sample(&self, n: usize) -> Result<ColorCurve, ColorCurve> {
+        let mut out = Vec::new();
+        match self.fixed_sample_each(n, |i, t, v| {
+            if i == 0 {
+                out.reserve_exact(n.max(2));
+            }
+            out.push((t, v))
+        }) {
+            Fixed::Resampled => Ok(ColorCurve { samples: out }),
+            Fixed::Constant { value, monotonic } => {
+                let c = ColorCurve { samples: vec![(0.0, value); n.max(2)] };
+                if monotonic {
+                    Ok(c)
+                } else {
+                    Err(c)
+                }
+            }
+        }
+    }
+
+    /// `fixed_sample`'s resampling, its samples i = 0, 1, .. max(n, 2) − 1 handed to
+    /// `out` in order as (i, position, value), or what constant it gives.
+    #[inline(always)]
+    pub fn fixed_sample_each(&self, n: usize, mut out: impl FnMut(usize, f32, Color)) -> Fixed {
         let s = &self.samples;
         let n = n.max(2);
-        let constant = |v: Color| ColorCurve { samples: vec![(0.0, v); n] };
         let (Some(&(_, first)), Some(&(_, last))) = (s.first(), s.last()) else {
-            return Ok(constant([0.0; 3]));
+            return Fixed::Constant { value: [0.0; 3], monotonic: true };
         };
         let sign = if first[0] >= last[0] { 1.0f32 } else { -1.0 };
         // A constant curve (mostly found out at its second sample), then one with a
-        // value above sign · first (not monotonic: mostly a scan to the end).
+        // value above sign · first (not monotonic).
         if s[1..].iter().all(|&(_, v)| v == first) {
-            return Ok(constant(first));
+            return Fixed::Constant { value: first, monotonic: true };
         }
-        let bound = first.map(|b| sign * b);
-        if s[1..].iter().any(|&(_, v)| v[0] > bound[0] || v[1] > bound[1] || v[2] > bound[2]) {
-            return Err(constant([0.0; 3]));
+        if !below_or_at(&s[1..], first.map(|b| sign * b)) {
+            return Fixed::Constant { value: [0.0; 3], monotonic: false };
         }
-        let mut out = Vec::with_capacity(n);
-        out.push(s[0]);
+        out(0, s[0].0, s[0].1);
         // The scan's sample p and its average, and the one before it (p − 1, or 0 while p
         // is 0): each average found once, as p moves on.
         let (mut p, mut avg_p) = (0usize, avg3(first));
@@ -216,12 +236,32 @@ impl ColorCurve {
             }
             let p_prev = p.saturating_sub(1);
             let factor = lerpfactor32(avg_value, avg_prev, avg_p);
-            let interp = lerp_color(s[p_prev].1, s[p].1, factor);
-            let position = lerp32(s[p_prev].0, s[p].0, factor);
-            out.push((position, interp));
+            out(i, lerp32(s[p_prev].0, s[p].0, factor), lerp_color(s[p_prev].1, s[p].1, factor));
         }
-        Ok(ColorCurve { samples: out })
+        Fixed::Resampled
     }
+}
+
+/// What `fixed_sample` makes of a curve: its n resampled samples, or n copies of
+/// (0, `value`), where `monotonic` is false for the 0 of a non-monotonic curve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Fixed {
+    Resampled,
+    Constant { value: Color, monotonic: bool },
+}
+
+/// Whether no sample's value is above `bound` in any channel (NaN is not above):
+/// `!any(v[k] > bound[k])` as one branch-free pass of maxima, each kept as `maxss`
+/// keeps it (a NaN value is passed over, as `>` passes it).
+#[inline]
+fn below_or_at(s: &[(f32, Color)], bound: Color) -> bool {
+    let mut top = [f32::NEG_INFINITY; 3];
+    for (_, v) in s {
+        for k in 0..3 {
+            top[k] = if v[k] > top[k] { v[k] } else { top[k] };
+        }
+    }
+    !(top[0] > bound[0] || top[1] > bound[1] || top[2] > bound[2])
 }
 
 /// Every curve's sample positions, sorted by `f32::total_cmp` and deduplicated by `==`.

@@ -12,7 +12,7 @@
 //! sample in a lower bucket than t lies below t, and one in a higher bucket above it:
 //! the first sample past t lies in [guide[b], guide[b + 1]], which is searched.
 
-use super::curve::{Color, ColorCurve};
+use super::curve::{Color, ColorCurve, Fixed};
 use super::math::{lerp32, lerpfactor32};
 
 /// Largest sample count with a guide (its entries are bytes, up to n).
@@ -67,6 +67,46 @@ impl LookupCurve {
     }
 }
 
+impl LookupCurve {
+    /// `LookupCurve::from(&c.fixed_sample(n))`, bit for bit (`Err` as there), without the
+    /// curve between them: the resampled samples go straight into the layout.
+    pub fn fixed_sample_of(c: &ColorCurve, n: usize) -> Result<LookupCurve, LookupCurve> {
+        let n = n.max(2);
+        // Positions, then values as RGB until all are known to be grey.
+        let mut data = LookupCurve::data_for(n, false);
+        data.resize(4 * n, 0.0);
+        let (ts, vs) = data.split_at_mut(n);
+        let mut grey = true;
+        let fixed = c.fixed_sample_each(n, |i, t, v| {
+            ts[i] = t;
+            vs[3 * i..3 * i + 3].copy_from_slice(&v);
+            grey &= v[0] == v[1] && v[1] == v[2];
+        });
+        let monotonic = match fixed {
+            Fixed::Resampled => true,
+            Fixed::Constant { value, monotonic } => {
+                // n copies of (0, value): the positions are 0 already.
+                vs.chunks_exact_mut(3).for_each(|v| v.copy_from_slice(&value));
+                grey = value[0] == value[1] && value[1] == value[2];
+                monotonic
+            }
+        };
+        if grey {
+            // One value per sample (forward: sample j's moves down from n + 3j).
+            for j in 0..n {
+                data[n + j] = data[n + 3 * j];
+            }
+            data.truncate(2 * n);
+        }
+        let curve = LookupCurve::from_parts(data, n, grey);
+        if monotonic {
+            Ok(curve)
+        } else {
+            Err(curve)
+        }
+    }
+}
+
 /// The bucket of position `x` (the one formula both building and lookups use):
 /// ⌊(x − t₀)·scale⌋ clamped to [0, G − 1], NaN 0. Through i64, whose conversion is one
 /// instruction (the unsigned one takes a dozen), with the same value.
@@ -79,7 +119,9 @@ fn bucket(x: f32, t0: f32, scale: f32, buckets: usize) -> usize {
 /// finite, a positive span and at most `MAX_GUIDED` samples.
 fn append_guide(data: &mut Vec<f32>, n: usize) -> bool {
     let ts = &data[..n];
-    if !(2..=MAX_GUIDED).contains(&n) || !ts.iter().all(|t| t.is_finite()) || !ts.windows(2).all(|w| w[0] <= w[1]) {
+    // Sorted by `<=` (which NaN fails) between finite ends: finite throughout.
+    let sorted = || ts.windows(2).fold(true, |ok, w| ok & (w[0] <= w[1]));
+    if !((2..=MAX_GUIDED).contains(&n) && ts[0].is_finite() && ts[n - 1].is_finite() && sorted()) {
         return false;
     }
     let span = ts[n - 1] - ts[0];
@@ -87,24 +129,23 @@ fn append_guide(data: &mut Vec<f32>, n: usize) -> bool {
     if !(span > 0.0 && scale.is_finite()) {
         return false;
     }
+    // guide[b] for b ≤ n: sample i is the first whose bucket is ≥ b for each b up to its
+    // bucket (buckets rise with the positions), and n is past the last (no bucket is n).
+    let mut guide = [0u8; (MAX_GUIDED + 1).div_ceil(4) * 4];
+    let mut b = 0;
+    for (i, &t) in ts.iter().enumerate() {
+        let bucket_i = bucket(t, ts[0], scale, n);
+        while b <= bucket_i {
+            guide[b] = i as u8;
+            b += 1;
+        }
+    }
+    guide[b..=n].fill(n as u8);
     data.push(scale);
-    // The n + 1 guide bytes, four to a word, written as they are found; sample i's bucket
-    // found once, not once per guide byte it stops at.
-    let (mut i, mut word) = (0, 0u32);
-    let t0 = data[0];
-    let mut bucket_i = bucket(t0, t0, scale, n);
-    for b in 0..=n {
-        while i < n && bucket_i < b {
-            i += 1;
-            if i < n {
-                bucket_i = bucket(data[i], t0, scale, n);
-            }
-        }
-        word |= (i as u32) << (8 * (b % 4));
-        if b % 4 == 3 || b == n {
-            data.push(f32::from_bits(word));
-            word = 0;
-        }
+    // Four to a word, byte b at bits 8 · (b % 4); the last word's unused bytes 0 (the
+    // array has room for them past n).
+    for w in guide[..(n + 1).div_ceil(4) * 4].chunks_exact(4) {
+        data.push(f32::from_bits(u32::from_le_bytes([w[0], w[1], w[2], w[3]])));
     }
     true
 }
@@ -444,5 +485,41 @@ mod tests {
         // Positions + values + scale + 33 guide bytes in 9 words.
         assert_eq!(grey.bytes(), (32 + 32 + 1 + 9) * 4);
         assert_eq!(rgb.bytes(), (32 + 96 + 1 + 9) * 4);
+    }
+    /// `fixed_sample_of` builds `From<&ColorCurve>`'s curve of `fixed_sample`, word for
+    /// word: falling curves grey and coloured (all of them through the RGB layout that
+    /// grey ones are compacted from), with flat stretches and NaN, rising ones (the
+    /// warning's 0), constants, one sample and none.
+    #[test]
+    fn fixed_samples_go_straight_into_the_layout() {
+        let mut rng = Rand48::new(31);
+        let words = |c: &LookupCurve| (c.data.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), c.n, c.grey, c.guided);
+        let mut kinds = [0usize; 3];
+        for case in 0..2000 {
+            let len = (rng.nextf() * 90.0) as usize;
+            let (mut t, mut v) = (rng.nextf_range(-1.0, 1.0) as f32, [1.0f32, 0.9, 0.8]);
+            let mut c = ColorCurve::default();
+            for _ in 0..len {
+                c.samples.push((t, if case % 2 == 0 { [v[0]; 3] } else { v }));
+                t += [0.0, 0.01, rng.nextf() as f32][(rng.nextf() * 3.0) as usize];
+                let f = [1.0, rng.nextf() as f32, 0.5][(rng.nextf() * 3.0) as usize];
+                v = if case % 7 == 0 { v.map(|x| x / f.max(0.3)) } else { v.map(|x| x * f) };
+            }
+            match case % 53 {
+                1 if len > 0 => c.samples[len / 2].1[2] = f32::NAN,
+                2 => c.samples.iter_mut().for_each(|s| s.1 = [0.5; 3]),
+                _ => {}
+            }
+            for n in [0, 2, 5, 32] {
+                let (want, got) = (c.fixed_sample(n), LookupCurve::fixed_sample_of(&c, n));
+                assert_eq!(want.is_ok(), got.is_ok(), "case {case}, n {n}");
+                let (want, got) = (want.unwrap_or_else(|e| e), got.unwrap_or_else(|e| e));
+                let want = LookupCurve::from(&want);
+                assert_eq!(words(&got), words(&want), "case {case}, n {n}");
+                kinds[usize::from(want.guided) + usize::from(want.grey && want.guided)] += 1;
+            }
+        }
+        // Unguided (constants, the 0s), guided RGB and guided grey curves, all many times.
+        assert!(kinds.iter().all(|&k| k > 500), "{kinds:?}");
     }
 }
