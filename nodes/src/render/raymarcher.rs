@@ -83,10 +83,13 @@ impl IntegrationResult {
 }
 
 /// The deep T and L curves a ray records when asked: they start at (t0, T=1 / L=0), get a
-/// point per step end and lose duplicates at the end (PVR `removeDuplicates`).
+/// point per step end and lose duplicates at the end (PVR `removeDuplicates`), unless the
+/// ray keeps them.
 pub struct DeepCurves {
     t: Option<ColorCurve>,
     l: Option<ColorCurve>,
+    /// `RayState::deep_duplicates`.
+    duplicates: bool,
 }
 
 impl DeepCurves {
@@ -111,6 +114,7 @@ impl DeepCurves {
         DeepCurves {
             t: ray.deep_transmittance.then(|| curve([1.0; 3])),
             l: ray.deep_luminance.then(|| curve([0.0; 3])),
+            duplicates: ray.deep_duplicates,
         }
     }
     /// Whether any curve is recorded (else `push` does nothing).
@@ -133,7 +137,7 @@ impl DeepCurves {
         }
     }
     pub fn finish(mut self, luminance: [f32; 3], transmittance: [f32; 3]) -> IntegrationResult {
-        for c in [self.t.as_mut(), self.l.as_mut()].into_iter().flatten() {
+        for c in [self.t.as_mut(), self.l.as_mut()].into_iter().flatten().filter(|_| !self.duplicates) {
             c.remove_duplicates();
         }
         IntegrationResult { luminance, transmittance, deep_t: self.t, deep_l: self.l }

@@ -138,6 +138,8 @@ impl MapSetup {
             ray.depth = 1;
             ray.transmittance_only = true;
             ray.deep_transmittance = true;
+            // One ray's curve goes to `fixed_sample` as it is, which reads past duplicates.
+            ray.deep_duplicates = n2 == 1;
             let key = still.then(|| bits_of(ray.origin, ray.dir));
             match (key, last) {
                 (Some(k), Some((same, at))) if k == same => {
@@ -153,11 +155,22 @@ impl MapSetup {
             }
         }
         // One ray's curve is its own average (taken, not copied).
-        let curve = match curves.len() {
+        let mut curve = match curves.len() {
             0 => ColorCurve::constant([1.0; 3]),
             1 => curves.pop().unwrap_or_default(),
-            _ => ColorCurve::average(&curves),
+            _ => {
+                // More rays than the one asked for: their curves as the average wants them.
+                if n2 == 1 {
+                    curves.iter_mut().for_each(ColorCurve::remove_duplicates);
+                }
+                ColorCurve::average(&curves)
+            }
         };
+        // Duplicates change `fixed_sample`'s result only where dropping them empties the
+        // curve, which needs its first two samples the same.
+        if n2 == 1 && matches!(&curve.samples[..], [a, b, ..] if a == b) {
+            curve.remove_duplicates();
+        }
         match LookupCurve::fixed_sample_of(&curve, self.samples) {
             Ok(c) => (c, true),
             Err(c) => (c, false),

@@ -53,6 +53,9 @@ pub struct RayState {
     pub transmittance_only: bool,
     pub deep_transmittance: bool,
     pub deep_luminance: bool,
+    /// The deep curves keep the samples PVR's `removeDuplicates` drops: for a reader
+    /// that passes over them (`ColorCurve::fixed_sample` does, see its tests).
+    pub deep_duplicates: bool,
 }
 
 impl RayState {
@@ -67,6 +70,7 @@ impl RayState {
             transmittance_only: false,
             deep_transmittance: false,
             deep_luminance: false,
+            deep_duplicates: false,
         }
     }
     /// A transmittance-only ray from `origin` to `target` (a shadow ray), one bounce deeper

@@ -580,4 +580,54 @@ mod tests {
         assert!(f.samples.iter().all(|s| s.1 == grey(1.0)));
         assert!(ColorCurve { samples: vec![(0.0, grey(0.5)), (1.0, grey(0.9))] }.fixed_sample(4).is_err());
     }
+    /// `fixed_sample` reads past the samples `remove_duplicates` drops: the same bits with
+    /// or without them, for curves full of flat runs (±0, NaN, repeated positions), unless
+    /// the first two samples are the same (only then can dropping empty the curve).
+    #[test]
+    fn fixed_samples_pass_over_duplicates() {
+        let mut rng = crate::util::rand::Rand48::new(41);
+        let bits = |r: Result<ColorCurve, ColorCurve>| {
+            let (ok, c) = match r {
+                Ok(c) => (true, c),
+                Err(c) => (false, c),
+            };
+            (ok, c.samples.iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect::<Vec<_>>())
+        };
+        let (mut shorter, mut emptied) = (0, 0);
+        for case in 0..6000 {
+            let len = (rng.nextf() * 40.0) as usize;
+            let (mut t, mut v) = (0.0f32, [1.0f32, 0.9, 0.8]);
+            let mut c = ColorCurve::default();
+            for _ in 0..len {
+                let grey = case % 2 == 0;
+                c.samples.push((t, if grey { [v[0]; 3] } else { v }));
+                t += [0.0, 0.25, rng.nextf() as f32][(rng.nextf() * 3.0) as usize];
+                // Mostly flat: runs of every length, some of −0 among +0.
+                v = match (rng.nextf() * 6.0) as usize {
+                    0 => v.map(|x| x * rng.nextf() as f32),
+                    1 => v.map(|x| if x == 0.0 { -x } else { x }),
+                    2 if case % 5 == 0 => [0.0; 3],
+                    _ => v,
+                };
+            }
+            if case % 31 == 1 && len > 2 {
+                c.samples[len / 2].1[0] = f32::NAN;
+            }
+            if case % 37 == 2 {
+                let s0 = c.samples.first().copied().unwrap_or((0.0, [0.5; 3]));
+                c.samples = vec![s0; len.max(2)];
+            }
+            let mut deduped = c.clone();
+            deduped.remove_duplicates();
+            if c.samples.len() >= 2 && c.samples[0] == c.samples[1] {
+                emptied += usize::from(deduped.samples.is_empty());
+                continue;
+            }
+            shorter += usize::from(deduped.samples.len() < c.samples.len());
+            for n in [2, 7, 32] {
+                assert_eq!(bits(c.fixed_sample(n)), bits(deduped.fixed_sample(n)), "case {case}, n {n}");
+            }
+        }
+        assert!(shorter > 2000 && emptied > 50, "{shorter} shortened, {emptied} emptied");
+    }
 }
