@@ -40,6 +40,9 @@ pub struct CompositeVolume {
     binds: bool,
     /// Every child is still (`Volume::still`).
     still: bool,
+    /// The composite binds rays and every child's phase is isotropic: each child's
+    /// `phase_at` is the one constant (cubes take their phase's).
+    isotropic_cubes: bool,
 }
 
 /// The most angles `CompositeVolume::weighted_phases` weighs at once.
@@ -93,7 +96,8 @@ impl CompositeVolume {
         let probe = RayState::primary(DVec3::ZERO, DVec3::X, 0.0);
         let binds = children.iter().all(|c| matches!(c.bind_ray(&probe, false, false), Some(RaySampler::Constant(_))));
         let still = children.iter().all(|c| c.still());
-        CompositeVolume { children, has, bounds, ignores_angle, has_any, binds, still }
+        let isotropic_cubes = binds && children.iter().all(|c| matches!(c.phase(), Phase::Isotropic));
+        CompositeVolume { children, has, bounds, ignores_angle, has_any, binds, still, isotropic_cubes }
     }
 
     /// The children a ray may meet, with their indices: those whose `zero_outside` box
@@ -179,11 +183,41 @@ impl CompositeRay<'_> {
     /// `phase_at_each` at ray distance `t` (`ws_p` = `ray.at(t)`): the children's phase
     /// functions weighted by their scattering there.
     pub fn phase_at_each(&self, t: f64, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
+        if self.composite.isotropic_cubes {
+            self.isotropic_phase_at_each(t, cos_theta, out)
+        } else {
+            self.weighted_phase_at_each(t, ws_p, time, cos_theta, out)
+        }
+    }
+
+    /// `phase_at_each` through the children's own phases.
+    fn weighted_phase_at_each(&self, t: f64, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
         let v = self.composite;
         let weights = || {
             self.children_at(t).filter(|(i, _)| v.has[*i][2]).map(move |(i, c)| (&v.children[i], max3(c.sample(t)[2])))
         };
         v.weighted_phases(weights, ws_p, time, cos_theta, out);
+    }
+}
+
+impl CompositeRay<'_> {
+    /// `phase_at_each` where every child's phase is the isotropic constant p: each
+    /// angle's Σ p·wᵢ / Σ wᵢ is the same, so it is found once, without asking the
+    /// children for their phases.
+    fn isotropic_phase_at_each(&self, t: f64, cos_theta: &[f32], out: &mut [f32]) {
+        let v = self.composite;
+        let p = Phase::Isotropic.eval(0.0);
+        let (mut num, mut den) = (0.0f32, 0.0f32);
+        for (_, c) in self.children_at(t).filter(|(i, _)| v.has[*i][2]) {
+            let w = max3(c.sample(t)[2]);
+            if w != 0.0 {
+                num += p * w;
+                den += w;
+            }
+        }
+        for (o, &cos) in out.iter_mut().zip(cos_theta) {
+            *o = if den == 0.0 { v.phase().eval(cos) } else { num / den };
+        }
     }
 }
 
@@ -704,5 +738,42 @@ mod tests {
         }
         assert!((alpha_a + alpha_b - alpha).abs() < 1e-5, "{alpha_a} + {alpha_b} vs {alpha}");
         assert!(alpha_b > 0.0 && alpha_a > alpha_b * 0.1);
+    }
+    /// A composite of isotropic cubes finds its phase once per sample, with the bits of
+    /// weighing each child's: cubes overlapping or apart, some without scattering and
+    /// some scattering 0, at points inside some, all or none of them, for 1 to 20 angles.
+    #[test]
+    fn isotropic_cubes_weigh_their_phases_once() {
+        let mut rng = crate::util::rand::Rand48::new(23);
+        let mut checked = [0usize; 2];
+        for case in 0..200 {
+            let children: Vec<Arc<dyn Volume>> = (0..1 + case % 8)
+                .map(|k| {
+                    let s = [0.0, 0.3, rng.nextf() * 4.0, rng.nextf()][(rng.nextf() * 4.0) as usize];
+                    let attrs =
+                        if k == 3 { json!({"absorption": 1.0}) } else { json!({"scattering": [s, 2.0 * s, 0.5]}) };
+                    cube(rng.nextf_range(-0.2, 0.2), attrs)
+                })
+                .collect();
+            let v = CompositeVolume::new(children);
+            assert!(v.isotropic_cubes);
+            let ray = RayState::primary(DVec3::new(rng.nextf_range(0.2, 0.45), 0.1, 5.0), DVec3::NEG_Z, 0.0);
+            let Some(RaySampler::Composite(bound)) = v.bind_ray(&ray, true, true) else { panic!("cubes bind") };
+            let cos: Vec<f32> = (0..1 + case % 20).map(|_| rng.nextf_range(-1.0, 1.0) as f32).collect();
+            for _ in 0..50 {
+                let t = rng.nextf_range(3.2, 5.8);
+                let (mut fast, mut slow) = (vec![0.0f32; cos.len()], vec![1.0f32; cos.len()]);
+                bound.phase_at_each(t, ray.at(t), 0.0, &cos, &mut fast);
+                bound.weighted_phase_at_each(t, ray.at(t), 0.0, &cos, &mut slow);
+                assert_eq!(
+                    fast.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    slow.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    "case {case} at {t}"
+                );
+                checked[usize::from(fast[0] != Phase::Isotropic.eval(0.0))] += 1;
+            }
+        }
+        // Both the plain constant (no child scatters there, or one does) and rounded sums.
+        assert!(checked.iter().all(|&k| k > 500), "{checked:?}");
     }
 }
