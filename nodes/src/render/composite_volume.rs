@@ -8,6 +8,7 @@
 //! `noise` (perlin | abs_perlin), `scale` (1), `octaves` (8), `octave_gain` (0.5),
 //! `lacunarity` (1.92), `phase`.
 
+use std::ops::ControlFlow;
 use std::sync::Arc;
 
 use glam::DVec3;
@@ -20,7 +21,7 @@ use super::volume::{Attr, Interval, RaySampler, RayState, Volume, VolumeValue};
 use super::voxel_volume::as_volume;
 use crate::noise::fbm::{Bounded, BoundedFbm};
 use crate::noise::{Fbm, NoiseKind};
-use crate::util::bbox::{intersect_box, BBox, Slabs};
+use crate::util::bbox::{intersect_box, BBox, BoxSet, Slabs};
 use crate::util::math::max3;
 
 pub struct CompositeVolume {
@@ -30,6 +31,8 @@ pub struct CompositeVolume {
     /// Per child: the box outside which it is 0 (`Volume::zero_outside`). A point outside
     /// is not asked for (it would add exact zeros), which saves a call per child.
     bounds: Vec<Option<BBox>>,
+    /// The same boxes axis by axis, for testing rays against all of them.
+    boxes: BoxSet,
     /// Every child's phase ignores the angle (`Volume::phase_ignores_angle`), and so
     /// does the weighted sum of them.
     ignores_angle: bool,
@@ -90,25 +93,39 @@ impl CompositeVolume {
     pub fn new(children: Vec<Arc<dyn Volume>>) -> Self {
         let has =
             children.iter().map(|c| [Attr::Absorption, Attr::Emission, Attr::Scattering].map(|a| c.has(a))).collect();
-        let bounds = children.iter().map(|c| c.zero_outside()).collect();
+        let bounds: Vec<Option<BBox>> = children.iter().map(|c| c.zero_outside()).collect();
+        let boxes = BoxSet::new(&bounds);
         let ignores_angle = children.iter().all(|c| c.phase_ignores_angle());
         let has_any = Attr::ALL.map(|a| children.iter().any(|c| c.has(a)));
         let probe = RayState::primary(DVec3::ZERO, DVec3::X, 0.0);
         let binds = children.iter().all(|c| matches!(c.bind_ray(&probe, false, false), Some(RaySampler::Constant(_))));
         let still = children.iter().all(|c| c.still());
         let isotropic_cubes = binds && children.iter().all(|c| matches!(c.phase(), Phase::Isotropic));
-        CompositeVolume { children, has, bounds, ignores_angle, has_any, binds, still, isotropic_cubes }
+        CompositeVolume { children, has, bounds, boxes, ignores_angle, has_any, binds, still, isotropic_cubes }
     }
 
-    /// The children a ray may meet, with their indices: those whose `zero_outside` box
-    /// `slabs` (the ray's) meets, or that have none. The others are outside their cube
-    /// all along the ray, so they have no interval and no span. The boxes are tested
-    /// with the ray's inverse direction found once, where each child would transform
-    /// the ray first.
+    /// `f` of each child a ray may meet, with its index, in child order, until `f`
+    /// breaks: those whose `zero_outside` box `slabs` (the ray's) meets, or that have
+    /// none. The others are outside their cube all along the ray, so they have no
+    /// interval and no span. The boxes are tested with the ray's inverse direction
+    /// found once, where each child would transform the ray first.
     #[inline]
-    fn met_by<'s>(&'s self, slabs: &'s Slabs) -> impl Iterator<Item = (usize, &'s Arc<dyn Volume>)> + 's {
-        let met = move |b: &Option<BBox>| b.is_none_or(|b| slabs.meets(&b));
-        self.children.iter().zip(&self.bounds).enumerate().filter(move |(_, (_, b))| met(b)).map(|(i, (c, _))| (i, c))
+    fn each_met(
+        &self,
+        slabs: &Slabs,
+        mut f: impl FnMut(usize, &Arc<dyn Volume>) -> ControlFlow<()>,
+    ) -> ControlFlow<()> {
+        // A chunk of the boxes at a time, tested together.
+        const CHUNK: usize = 32;
+        let mut met = [false; CHUNK];
+        for first in (0..self.children.len()).step_by(CHUNK) {
+            let met = &mut met[..(self.children.len() - first).min(CHUNK)];
+            slabs.meets_each(&self.boxes, first, met);
+            for (k, _) in met.iter().enumerate().filter(|(_, m)| **m) {
+                f(first + k, &self.children[first + k])?;
+            }
+        }
+        ControlFlow::Continue(())
     }
 
     /// The children that may be nonzero at `ws_p`, with their attribute flags.
@@ -245,16 +262,17 @@ impl Volume for CompositeVolume {
         // Dropped (back to the pool) if a child does not bind.
         let mut bound = CompositeRay { composite: self, children };
         let slabs = Slabs::new(ray.origin, ray.dir);
-        for (i, c) in self.met_by(&slabs) {
+        let each = self.each_met(&slabs, |i, c| {
             let has = self.has[i];
             let Some(RaySampler::Constant(child)) = c.bind_ray(ray, absorption && has[0], emission && has[1]) else {
-                return None;
+                return ControlFlow::Break(());
             };
             if let Some((t0, t1)) = child.span() {
                 bound.children.push((i, child, t0, t1));
             }
-        }
-        Some(RaySampler::Composite(bound))
+            ControlFlow::Continue(())
+        });
+        each.is_continue().then_some(RaySampler::Composite(bound))
     }
 
     #[inline]
@@ -299,9 +317,10 @@ impl Volume for CompositeVolume {
     /// Each child's intervals, in child order; a child the ray cannot meet is not asked.
     fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
         let slabs = Slabs::new(ray.origin, ray.dir);
-        for (_, c) in self.met_by(&slabs) {
+        let _ = self.each_met(&slabs, |_, c| {
             c.intersect(ray, out);
-        }
+            ControlFlow::Continue(())
+        });
     }
 
     fn ws_bounds(&self) -> BBox {
@@ -551,7 +570,7 @@ mod tests {
                                          "rotate_radians": [rng.nextf() * 6.0, rng.nextf() * 6.0, rng.nextf() * 6.0],
                                          "scale": 0.2 + rng.nextf() * 0.5},
                            "attributes": {"scattering": [1.0 + i as f64, 2.0, 0.5], second: 0.1 * i as f64},
-                           "phase": {"type": "HenyeyGreenstein", "g": 0.1 * i as f64 - 0.5}}),
+                           "phase": {"type": "HenyeyGreenstein", "g": 0.1 * (i % 15) as f64 - 0.5}}),
                 );
                 Arc::new(ConstantVolume::new(&p)) as Arc<dyn Volume>
             })
@@ -561,7 +580,8 @@ mod tests {
     #[test]
     fn children_outside_their_bounds_are_not_asked_and_sums_do_not_change() {
         let mut rng = crate::util::rand::Rand48::new(4);
-        let children = random_cubes(&mut rng, 12, "emission");
+        // More than a chunk of boxes (`each_met` tests 32 at a time).
+        let children = random_cubes(&mut rng, 40, "emission");
         assert!(children.iter().all(|c| c.zero_outside().is_some()));
         let fast = CompositeVolume::new(children.clone());
         let slow = CompositeVolume::new(children.into_iter().map(|c| Arc::new(Plain(c)) as Arc<dyn Volume>).collect());

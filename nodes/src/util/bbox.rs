@@ -95,30 +95,61 @@ impl Slabs {
         }
         Some((t0, t1))
     }
+}
 
-    /// Whether `intersect(b)` is `Some`, in fewer operations: the same t's per axis, the
-    /// axes' early exits left to one test at the end (t0 only rises and t1 only falls),
-    /// and the NaN-skipping max and min as single compares (t0 and t1 are never NaN, so
-    /// `<=` is `!(t0 > t1)`).
-    /// The axes written out, so that each inverse is loaded, not divided for again.
-    #[inline]
-    pub fn meets(&self, b: &BBox) -> bool {
-        let mut t = (f64::MIN, f64::MAX);
-        let mut axis = |o: f64, d: f64, inv: f64, min: f64, max: f64| {
-            if d == 0.0 {
-                return !(o < min || o > max);
+/// Many boxes axis by axis, for one ray's `Slabs::meets_each`; every ray meets `None`
+/// (no box).
+#[derive(Clone, Debug, Default)]
+pub struct BoxSet {
+    min: [Vec<f64>; 3],
+    max: [Vec<f64>; 3],
+    unbounded: Vec<bool>,
+}
+
+impl BoxSet {
+    pub fn new(boxes: &[Option<BBox>]) -> Self {
+        let axis = |a: usize, f: fn(&BBox) -> DVec3| boxes.iter().map(|b| b.map_or(0.0, |b| f(&b)[a])).collect();
+        BoxSet {
+            min: [0, 1, 2].map(|a| axis(a, |b| b.min)),
+            max: [0, 1, 2].map(|a| axis(a, |b| b.max)),
+            unbounded: boxes.iter().map(Option::is_none).collect(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.min[0].len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl Slabs {
+    /// Whether `intersect(b).is_some()`, for boxes `first..first + out.len()` of `boxes`,
+    /// into `out`, in fewer operations: the same t's per axis, the axes' early exits left
+    /// to one test at the end (t0 only rises and t1 only falls), the NaN-skipping max and
+    /// min as single compares (t0 and t1 are never NaN), and each axis's arms (a zero
+    /// direction's test, or its slab) as selects, so that boxes go through in lanes.
+    pub fn meets_each(&self, boxes: &BoxSet, first: usize, out: &mut [bool]) {
+        let (o, d, inv) = (self.origin.to_array(), self.dir.to_array(), self.inv.to_array());
+        let zero = d.map(|d| d == 0.0);
+        let (first, end) = (first, first + out.len());
+        let (min, max) = (boxes.min.each_ref().map(|m| &m[first..end]), boxes.max.each_ref().map(|m| &m[first..end]));
+        let unbounded = &boxes.unbounded[first..end];
+        for (i, met) in out.iter_mut().enumerate() {
+            let (mut t0, mut t1, mut inside) = (f64::MIN, f64::MAX, true);
+            for a in 0..3 {
+                let (lo_b, hi_b) = (min[a][i], max[a][i]);
+                inside &= !zero[a] || !(o[a] < lo_b || o[a] > hi_b);
+                let (near, far) = ((lo_b - o[a]) * inv[a], (hi_b - o[a]) * inv[a]);
+                let (lo, hi) = if near > far { (far, near) } else { (near, far) };
+                t0 = if !zero[a] && lo > t0 { lo } else { t0 };
+                t1 = if !zero[a] && hi < t1 { hi } else { t1 };
             }
-            let (near, far) = ((min - o) * inv, (max - o) * inv);
-            let (lo, hi) = if near > far { (far, near) } else { (near, far) };
-            t.0 = if lo > t.0 { lo } else { t.0 };
-            t.1 = if hi < t.1 { hi } else { t.1 };
-            true
-        };
-        let (o, d, inv) = (self.origin, self.dir, self.inv);
-        axis(o.x, d.x, inv.x, b.min.x, b.max.x)
-            && axis(o.y, d.y, inv.y, b.min.y, b.max.y)
-            && axis(o.z, d.z, inv.z, b.min.z, b.max.z)
-            && t.0 <= t.1
+            // Neither is NaN: `<=` is `!(t0 > t1)`.
+            *met = unbounded[i] || (inside && t0 <= t1);
+        }
     }
 }
 
@@ -136,11 +167,11 @@ mod tests {
         assert_eq!(t0, -0.25);
         assert!(intersect_box(DVec3::new(2.0, 2.0, -1.0), DVec3::Z, &b).is_none());
     }
-    /// `meets` is `intersect(..).is_some()`: rays from inside, outside and on the faces,
+    /// `meets_each` is `intersect(..).is_some()`: rays from inside, outside and on the faces,
     /// along the axes and diagonals, with zero, subnormal, huge, infinite and NaN
     /// components, against boxes thin, flat, inverted and unbounded.
     #[test]
-    fn meets_is_whether_the_slabs_intersect() {
+    fn meets_each_is_whether_the_slabs_intersect() {
         let mut rng = Rand48::new(21);
         let specials = [0.0, -0.0, 1.0, -1.0, 0.5, 1e-310, -1e-310, 1e300, f64::INFINITY, f64::NEG_INFINITY, f64::NAN];
         let mut pick = || {
@@ -157,7 +188,12 @@ mod tests {
             let b = if case % 5 != 0 { BBox { min: a.min(c), max: a.max(c) } } else { BBox { min: a, max: c } };
             let slabs = Slabs::new(o, d);
             let want = slabs.intersect(&b).is_some();
-            assert_eq!(slabs.meets(&b), want, "ray {o} {d}, box {b:?}");
+            // Among others (and none, which every ray meets), at an offset.
+            let flipped = BBox { min: c, max: a };
+            let set = BoxSet::new(&[None, Some(b), Some(flipped), None]);
+            let mut each = [false; 3];
+            slabs.meets_each(&set, 1, &mut each);
+            assert_eq!(each, [want, slabs.intersect(&flipped).is_some(), true], "ray {o} {d}, box {b:?}");
             if want {
                 met += 1;
             } else {
