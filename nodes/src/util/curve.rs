@@ -367,18 +367,20 @@ mod tests {
         Ok(ColorCurve { samples: out })
     }
 
+    /// A `fixed_sample` result as its Ok-ness and its samples' bits.
+    fn bits(r: Result<ColorCurve, ColorCurve>) -> (bool, Vec<(u32, [u32; 3])>) {
+        let (ok, c) = match r {
+            Ok(c) => (true, c),
+            Err(c) => (false, c),
+        };
+        (ok, c.samples.iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect())
+    }
+
     /// `fixed_sample` gives the reference's bits: falling and rising curves, grey and
     /// coloured, with flat stretches, repeated positions, ±0, NaN, a rise, constants.
     #[test]
     fn fixed_samples_are_the_references() {
         let mut rng = crate::util::rand::Rand48::new(12);
-        let bits = |r: Result<ColorCurve, ColorCurve>| {
-            let (ok, c) = match r {
-                Ok(c) => (true, c),
-                Err(c) => (false, c),
-            };
-            (ok, c.samples.iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect::<Vec<_>>())
-        };
         let (mut resampled, mut failed) = (0, 0);
         for case in 0..3000 {
             let len = 1 + (rng.nextf() * 120.0) as usize;
@@ -586,13 +588,6 @@ mod tests {
     #[test]
     fn fixed_samples_pass_over_duplicates() {
         let mut rng = crate::util::rand::Rand48::new(41);
-        let bits = |r: Result<ColorCurve, ColorCurve>| {
-            let (ok, c) = match r {
-                Ok(c) => (true, c),
-                Err(c) => (false, c),
-            };
-            (ok, c.samples.iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect::<Vec<_>>())
-        };
         let (mut shorter, mut emptied) = (0, 0);
         for case in 0..6000 {
             let len = (rng.nextf() * 40.0) as usize;
