@@ -215,9 +215,7 @@ impl CompositeRay<'_> {
         };
         v.weighted_phases(weights, ws_p, time, cos_theta, out);
     }
-}
 
-impl CompositeRay<'_> {
     /// `phase_at_each` where every child's phase is the isotropic constant p: each
     /// angle's Σ p·wᵢ / Σ wᵢ is the same, so it is found once, without asking the
     /// children for their phases.
