@@ -43,9 +43,6 @@ pub struct CompositeVolume {
     binds: bool,
     /// Every child is still (`Volume::still`).
     still: bool,
-    /// The composite binds rays and every child's phase is isotropic: each child's
-    /// `phase_at` is the one constant (cubes take their phase's).
-    isotropic_cubes: bool,
 }
 
 /// The most angles `CompositeVolume::weighted_phases` weighs at once.
@@ -100,8 +97,7 @@ impl CompositeVolume {
         let probe = RayState::primary(DVec3::ZERO, DVec3::X, 0.0);
         let binds = children.iter().all(|c| matches!(c.bind_ray(&probe, false, false), Some(RaySampler::Constant(_))));
         let still = children.iter().all(|c| c.still());
-        let isotropic_cubes = binds && children.iter().all(|c| matches!(c.phase(), Phase::Isotropic));
-        CompositeVolume { children, has, bounds, boxes, ignores_angle, has_any, binds, still, isotropic_cubes }
+        CompositeVolume { children, has, bounds, boxes, ignores_angle, has_any, binds, still }
     }
 
     /// `f` of each child a ray may meet, with its index, in child order, until `f`
@@ -200,7 +196,9 @@ impl CompositeRay<'_> {
     /// `phase_at_each` at ray distance `t` (`ws_p` = `ray.at(t)`): the children's phase
     /// functions weighted by their scattering there.
     pub fn phase_at_each(&self, t: f64, ws_p: DVec3, time: f64, cos_theta: &[f32], out: &mut [f32]) {
-        if self.composite.isotropic_cubes {
+        // A bound composite's children are cubes, whose phase ignores the angle only
+        // where it is isotropic.
+        if self.composite.ignores_angle {
             self.isotropic_phase_at_each(t, cos_theta, out)
         } else {
             self.weighted_phase_at_each(t, ws_p, time, cos_theta, out)
@@ -774,7 +772,7 @@ mod tests {
                 })
                 .collect();
             let v = CompositeVolume::new(children);
-            assert!(v.isotropic_cubes);
+            assert!(v.ignores_angle);
             let ray = RayState::primary(DVec3::new(rng.nextf_range(0.2, 0.45), 0.1, 5.0), DVec3::NEG_Z, 0.0);
             let Some(RaySampler::Composite(bound)) = v.bind_ray(&ray, true, true) else { panic!("cubes bind") };
             let cos: Vec<f32> = (0..1 + case % 20).map(|_| rng.nextf_range(-1.0, 1.0) as f32).collect();

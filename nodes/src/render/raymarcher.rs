@@ -137,8 +137,10 @@ impl DeepCurves {
         }
     }
     pub fn finish(mut self, luminance: [f32; 3], transmittance: [f32; 3]) -> IntegrationResult {
-        for c in [self.t.as_mut(), self.l.as_mut()].into_iter().flatten().filter(|_| !self.duplicates) {
-            c.remove_duplicates();
+        if !self.duplicates {
+            for c in [self.t.as_mut(), self.l.as_mut()].into_iter().flatten() {
+                c.remove_duplicates();
+            }
         }
         IntegrationResult { luminance, transmittance, deep_t: self.t, deep_l: self.l }
     }

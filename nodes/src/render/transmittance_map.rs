@@ -121,11 +121,12 @@ impl MapSetup {
         &self,
         x: usize,
         y: usize,
-        times: impl Iterator<Item = f64>,
+        times: impl ExactSizeIterator<Item = f64>,
         scratch: &mut Scratch,
     ) -> (LookupCurve, bool) {
-        let n2 = self.pixel_samples * self.pixel_samples;
-        let mut curves: Vec<ColorCurve> = Vec::with_capacity(n2);
+        // A lone ray's curve goes to `fixed_sample` as it is, which reads past duplicates.
+        let duplicates = times.len() == 1;
+        let mut curves: Vec<ColorCurve> = Vec::with_capacity(times.len());
         // Through a still volume, a ray the same as the last one but for its time (a
         // still light's) marches the same way: its curve is the last one's (`last`: the
         // last ray marched, and where its curve went, if it had one).
@@ -138,8 +139,7 @@ impl MapSetup {
             ray.depth = 1;
             ray.transmittance_only = true;
             ray.deep_transmittance = true;
-            // One ray's curve goes to `fixed_sample` as it is, which reads past duplicates.
-            ray.deep_duplicates = n2 == 1;
+            ray.deep_duplicates = duplicates;
             let key = still.then(|| bits_of(ray.origin, ray.dir));
             match (key, last) {
                 (Some(k), Some((same, at))) if k == same => {
@@ -158,17 +158,11 @@ impl MapSetup {
         let mut curve = match curves.len() {
             0 => ColorCurve::constant([1.0; 3]),
             1 => curves.pop().unwrap_or_default(),
-            _ => {
-                // More rays than the one asked for: their curves as the average wants them.
-                if n2 == 1 {
-                    curves.iter_mut().for_each(ColorCurve::remove_duplicates);
-                }
-                ColorCurve::average(&curves)
-            }
+            _ => ColorCurve::average(&curves),
         };
         // Duplicates change `fixed_sample`'s result only where dropping them empties the
         // curve, which needs its first two samples the same.
-        if n2 == 1 && matches!(&curve.samples[..], [a, b, ..] if a == b) {
+        if duplicates && matches!(&curve.samples[..], [a, b, ..] if a == b) {
             curve.remove_duplicates();
         }
         match LookupCurve::fixed_sample_of(&curve, self.samples) {

@@ -134,7 +134,7 @@ impl Slabs {
     pub fn meets_each(&self, boxes: &BoxSet, first: usize, out: &mut [bool]) {
         let (o, d, inv) = (self.origin.to_array(), self.dir.to_array(), self.inv.to_array());
         let zero = d.map(|d| d == 0.0);
-        let (first, end) = (first, first + out.len());
+        let end = first + out.len();
         let (min, max) = (boxes.min.each_ref().map(|m| &m[first..end]), boxes.max.each_ref().map(|m| &m[first..end]));
         let unbounded = &boxes.unbounded[first..end];
         for (i, met) in out.iter_mut().enumerate() {

@@ -582,6 +582,7 @@ mod tests {
         assert!(f.samples.iter().all(|s| s.1 == grey(1.0)));
         assert!(ColorCurve { samples: vec![(0.0, grey(0.5)), (1.0, grey(0.9))] }.fixed_sample(4).is_err());
     }
+
     /// `fixed_sample` reads past the samples `remove_duplicates` drops: the same bits with
     /// or without them, for curves full of flat runs (±0, NaN, repeated positions), unless
     /// the first two samples are the same (only then can dropping empty the curve).
