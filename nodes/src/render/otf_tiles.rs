@@ -133,10 +133,10 @@ impl TileCache {
         &self,
         x: usize,
         y: usize,
-        trace: impl FnOnce() -> LookupCurve,
+        trace: impl Fn(usize, usize) -> LookupCurve,
         f: impl FnOnce(&LookupCurve, &mut u16) -> R,
     ) -> R {
-        self.lookups(|l| l.with_pixel(x, y, trace, f))
+        self.lookups(|l| l.with_pixel(x, y, &trace, f))
     }
 }
 
@@ -154,7 +154,7 @@ impl Lookups<'_> {
         &mut self,
         x: usize,
         y: usize,
-        trace: impl FnOnce() -> LookupCurve,
+        trace: &impl Fn(usize, usize) -> LookupCurve,
         f: impl FnOnce(&LookupCurve, &mut u16) -> R,
     ) -> R {
         let c = self.cache;
@@ -162,9 +162,9 @@ impl Lookups<'_> {
         match self.recent.as_deref_mut() {
             Some(recent) => {
                 let e = c.at_hand(recent, t);
-                f(c.pixel_in(held(&recent.tiles, e), p, trace), &mut recent.hints[e][p])
+                f(c.pixel_in(held(&recent.tiles, e), x, y, trace), &mut recent.hints[e][p])
             }
-            None => f(c.pixel_in(&c.shared(t), p, trace), &mut 0),
+            None => f(c.pixel_in(&c.shared(t), x, y, trace), &mut 0),
         }
     }
 
@@ -186,7 +186,7 @@ impl Lookups<'_> {
         let one_or_two = t == t1 || t_x1 == t || t_y1 == t;
         let Some(recent) = self.recent.as_deref_mut().filter(|_| one_or_two) else {
             // No table at hand, or at a tile's corner (four tiles): pixel by pixel.
-            let mut at = |x, y| self.with_pixel(x, y, || trace(x, y), &value);
+            let mut at = |x, y| self.with_pixel(x, y, &trace, &value);
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         };
         if t == t1 {
@@ -194,7 +194,7 @@ impl Lookups<'_> {
             let (tile, hints) = (held(&recent.tiles, e), &mut recent.hints[e]);
             let mut at = |x: usize, y: usize| {
                 let p = pixel_of(x, y);
-                value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[p])
+                value(c.pixel_in(tile, x, y, &trace), &mut hints[p])
             };
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         }
@@ -203,14 +203,14 @@ impl Lookups<'_> {
         let (e, e_next) = (c.at_hand(recent, t), c.at_hand(recent, if vertical { t_x1 } else { t_y1 }));
         if recent.keys[e] != (c.id, t) {
             // The second tile put the first out of their shared entry: pixel by pixel.
-            let mut at = |x, y| self.with_pixel(x, y, || trace(x, y), &value);
+            let mut at = |x, y| self.with_pixel(x, y, &trace, &value);
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         }
         let Recent { tiles, hints, .. } = recent;
         let (tile, tile_next) = (held(tiles, e), held(tiles, e_next));
         let mut at = |tile: &Tile, e: usize, x: usize, y: usize| {
             let p = pixel_of(x, y);
-            value(c.pixel_in(tile, p, || trace(x, y)), &mut hints[e][p])
+            value(c.pixel_in(tile, x, y, &trace), &mut hints[e][p])
         };
         if vertical {
             // Column x0 in one tile, x1 in the next.
@@ -261,9 +261,35 @@ impl TileCache {
         e
     }
 
-    fn pixel_in<'t>(&self, tile: &'t Tile, p: usize, trace: impl FnOnce() -> LookupCurve) -> &'t LookupCurve {
-        tile.pixels[p].get_or_init(|| {
-            let curve = trace();
+    /// Pixel (x, y)'s curve in `tile`, traced with `trace` first if it is not yet.
+    #[inline(always)]
+    fn pixel_in<'t>(
+        &self,
+        tile: &'t Tile,
+        x: usize,
+        y: usize,
+        trace: &impl Fn(usize, usize) -> LookupCurve,
+    ) -> &'t LookupCurve {
+        // The traced case first, alone, and the untraced one given plain arguments: a
+        // closure's captures would be stored before the test, by every lookup.
+        match tile.pixels[pixel_of(x, y)].get() {
+            Some(curve) => curve,
+            None => self.trace_into(tile, x, y, trace),
+        }
+    }
+
+    /// `pixel_in` for a pixel not traced yet (or being traced by another thread).
+    #[cold]
+    #[inline(never)]
+    fn trace_into<'t>(
+        &self,
+        tile: &'t Tile,
+        x: usize,
+        y: usize,
+        trace: &impl Fn(usize, usize) -> LookupCurve,
+    ) -> &'t LookupCurve {
+        tile.pixels[pixel_of(x, y)].get_or_init(|| {
+            let curve = trace(x, y);
             self.traced.fetch_add(1, Ordering::Relaxed);
             if tile.counts.resident.load(Ordering::Acquire) {
                 tile.counts.bytes.fetch_add(curve.bytes(), Ordering::Relaxed);
@@ -338,7 +364,7 @@ mod tests {
     }
 
     fn read(cache: &TileCache, x: usize, y: usize) -> f32 {
-        cache.with_pixel(x, y, || curve(x, y), |c, hint| c.interpolate_hinted(2.0, hint)[0])
+        cache.with_pixel(x, y, curve, |c, hint| c.interpolate_hinted(2.0, hint)[0])
     }
 
     #[test]
