@@ -19,6 +19,9 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::util::lookup_curve::LookupCurve;
 
+/// How a pixel is traced: its curve from its position.
+type Trace<'a> = dyn Fn(usize, usize) -> LookupCurve + 'a;
+
 /// Tile side, in pixels.
 pub const TILE: usize = 8;
 /// Tiles each thread keeps at hand (direct-mapped by map and tile).
@@ -263,13 +266,7 @@ impl TileCache {
 
     /// Pixel (x, y)'s curve in `tile`, traced with `trace` first if it is not yet.
     #[inline(always)]
-    fn pixel_in<'t>(
-        &self,
-        tile: &'t Tile,
-        x: usize,
-        y: usize,
-        trace: &impl Fn(usize, usize) -> LookupCurve,
-    ) -> &'t LookupCurve {
+    fn pixel_in<'t>(&self, tile: &'t Tile, x: usize, y: usize, trace: &Trace) -> &'t LookupCurve {
         // The traced case first, alone, and the untraced one given plain arguments: a
         // closure's captures would be stored before the test, by every lookup.
         match tile.pixels[pixel_of(x, y)].get() {
@@ -281,13 +278,7 @@ impl TileCache {
     /// `pixel_in` for a pixel not traced yet (or being traced by another thread).
     #[cold]
     #[inline(never)]
-    fn trace_into<'t>(
-        &self,
-        tile: &'t Tile,
-        x: usize,
-        y: usize,
-        trace: &impl Fn(usize, usize) -> LookupCurve,
-    ) -> &'t LookupCurve {
+    fn trace_into<'t>(&self, tile: &'t Tile, x: usize, y: usize, trace: &Trace) -> &'t LookupCurve {
         tile.pixels[pixel_of(x, y)].get_or_init(|| {
             let curve = trace(x, y);
             self.traced.fetch_add(1, Ordering::Relaxed);
