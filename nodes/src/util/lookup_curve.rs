@@ -129,24 +129,25 @@ fn append_guide(data: &mut Vec<f32>, n: usize) -> bool {
     if !(span > 0.0 && scale.is_finite()) {
         return false;
     }
-    // guide[b] for b ≤ n: sample i is the first whose bucket is ≥ b for each b up to its
-    // bucket (buckets rise with the positions), and n is past the last (no bucket is n).
+    // guide[b] for b ≤ n, the first sample whose bucket is ≥ b: as the buckets rise with
+    // the positions, the count of samples in the buckets below b (n for b = n, past the
+    // last: no bucket is n). Each bucket counted one byte up, then summed along; bytes
+    // past n stay 0. Counts and sums are at most n ≤ 255.
     let mut guide = [0u8; (MAX_GUIDED + 1).div_ceil(4) * 4];
-    let mut b = 0;
-    for (i, &t) in ts.iter().enumerate() {
-        let bucket_i = bucket(t, ts[0], scale, n);
-        while b <= bucket_i {
-            guide[b] = i as u8;
-            b += 1;
-        }
+    let counts = &mut guide[..=n];
+    for &t in ts {
+        counts[bucket(t, ts[0], scale, n) + 1] += 1;
     }
-    guide[b..=n].fill(n as u8);
+    let mut sum = 0;
+    for g in counts {
+        sum += *g;
+        *g = sum;
+    }
     data.push(scale);
     // Four to a word, byte b at bits 8 · (b % 4); the last word's unused bytes 0 (the
     // array has room for them past n).
-    for w in guide[..(n + 1).div_ceil(4) * 4].chunks_exact(4) {
-        data.push(f32::from_bits(u32::from_le_bytes([w[0], w[1], w[2], w[3]])));
-    }
+    let words = guide[..(n + 1).div_ceil(4) * 4].chunks_exact(4);
+    data.extend(words.map(|w| f32::from_bits(u32::from_le_bytes([w[0], w[1], w[2], w[3]]))));
     true
 }
 
@@ -377,6 +378,10 @@ mod tests {
             for b in 0..=n {
                 let want = (0..n).position(|i| bucket(ts[i], ts[0], scale, n) >= b).unwrap_or(n);
                 assert_eq!(l.guide(b), want, "byte {b} of {n}");
+            }
+            // The last word's bytes past n are 0.
+            for b in n + 1..(n + 1).div_ceil(4) * 4 {
+                assert_eq!(l.guide(b), 0, "byte {b} of {n}");
             }
         }
     }
