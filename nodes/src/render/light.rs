@@ -84,9 +84,22 @@ pub struct Cone {
     pub camera: Camera,
     pub cos_width: f32,
     pub cos_start: f32,
+    /// `term_certain`'s bounds, found once: the squared cosines moved out, and whether
+    /// each test applies (NaN for a test that does not, which every compare fails).
+    w_lo2: f64,
+    s_hi2: f64,
 }
 
 impl Cone {
+    /// The cone of `camera` between the cosines of its width and of its start angle.
+    pub fn new(camera: Camera, cos_width: f32, cos_start: f32) -> Cone {
+        let (w, s) = (cos_width as f64, cos_start as f64);
+        let (w_lo, s_hi) = (w * (1.0 - 1e-6), s * (1.0 + 1e-6));
+        let w_lo2 = if w > 0.0 { w_lo * w_lo } else { f64::NAN };
+        let s_hi2 = if s >= w && s > 0.0 { s_hi * s_hi } else { f64::NAN };
+        Cone { camera, cos_width, cos_start, w_lo2, s_hi2 }
+    }
+
     #[inline]
     fn term(&self, ws_p: DVec3, time: f64) -> f32 {
         self.term_cs(self.camera.world_to_camera(ws_p, time))
@@ -122,11 +135,12 @@ impl Cone {
     #[inline(always)]
     fn term_certain(&self, cs: DVec3) -> Option<f32> {
         let (z, l2) = (cs.z, cs.length_squared());
-        let (w, s) = (self.cos_width as f64, self.cos_start as f64);
-        let (w_lo, s_hi) = (w * (1.0 - 1e-6), s * (1.0 + 1e-6));
-        if w > 0.0 && (z <= 0.0 || z * z < l2 * (w_lo * w_lo)) {
+        // `w > 0 && (..)` and `s ≥ w && s > 0 && ..`, their first terms folded into the
+        // bounds: a NaN bound fails `w_lo2 == w_lo2` and the product's compare alike.
+        let w_lo2 = self.w_lo2;
+        if w_lo2 == w_lo2 && (z <= 0.0 || z * z < l2 * w_lo2) {
             Some(0.0)
-        } else if s >= w && s > 0.0 && z > 0.0 && z * z > l2 * (s_hi * s_hi) {
+        } else if z > 0.0 && z * z > l2 * self.s_hi2 {
             Some(1.0)
         } else {
             None
@@ -352,7 +366,7 @@ impl NodeType for SpotLightNode {
         Ok(light_value(Light {
             kind: "SpotLight",
             position,
-            cone: Some(Cone { camera, cos_width: cos(p.f64("cone_width")), cos_start: cos(p.f64("cone_start")) }),
+            cone: Some(Cone::new(camera, cos(p.f64("cone_width")), cos(p.f64("cone_start")))),
             intensity: stored_intensity(c),
             falloff: p.bool("falloff"),
             direction: None,
@@ -457,11 +471,7 @@ mod tests {
             2,
         );
         let cos = |d: f64| d.to_radians().cos() as f32;
-        Light {
-            kind: "SpotLight",
-            cone: Some(Cone { camera, cos_width: cos(40.0), cos_start: cos(20.0) }),
-            ..light(false)
-        }
+        Light { kind: "SpotLight", cone: Some(Cone::new(camera, cos(40.0), cos(20.0))), ..light(false) }
     }
 
     /// Transmittance 0.5, counting its lookups.
@@ -516,8 +526,7 @@ mod tests {
         let mut rng = crate::util::rand::Rand48::new(21);
         let (mut asked, mut certain) = (0, 0);
         for (width, start) in [(40.0, 20.0), (90.0, 90.0), (10.0, 5.0), (120.0, 60.0), (30.0, 50.0), (89.9, 0.0)] {
-            let cone =
-                Cone { camera: spot().cone.unwrap().camera, cos_width: cos_f32(width), cos_start: cos_f32(start) };
+            let cone = Cone::new(spot().cone.unwrap().camera, cos_f32(width), cos_f32(start));
             let edges = [width, start].map(|d: f64| d.to_radians());
             let check = |cs: DVec3| {
                 let (got, want) = (cone.term_cs(cs), cone.term_exact(cs));
