@@ -136,9 +136,9 @@ impl Cone {
     fn term_certain(&self, cs: DVec3) -> Option<f32> {
         let (z, l2) = (cs.z, cs.length_squared());
         // `w > 0 && (..)` and `s ≥ w && s > 0 && ..`, their first terms folded into the
-        // bounds: a NaN bound fails `w_lo2 == w_lo2` and the product's compare alike.
+        // bounds: a NaN bound fails the NaN test and the product's compare alike.
         let w_lo2 = self.w_lo2;
-        if w_lo2 == w_lo2 && (z <= 0.0 || z * z < l2 * w_lo2) {
+        if !w_lo2.is_nan() && (z <= 0.0 || z * z < l2 * w_lo2) {
             Some(0.0)
         } else if z > 0.0 && z * z > l2 * self.s_hi2 {
             Some(1.0)
