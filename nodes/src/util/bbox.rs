@@ -115,14 +115,6 @@ impl BoxSet {
             unbounded: boxes.iter().map(Option::is_none).collect(),
         }
     }
-
-    pub fn len(&self) -> usize {
-        self.min[0].len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
 }
 
 impl Slabs {

@@ -184,22 +184,19 @@ impl ColorCurve {
     /// (PVR indexes `samples[-1]` for a constant curve: that bug is not copied); a
     /// non-monotonic curve gives 0 with a warning (returned as `Err`).
     pub fn fixed_sample(&self, n: usize) -> Result<ColorCurve, ColorCurve> {
-        let mut out = Vec::new();
-        match self.fixed_sample_each(n, |i, t, v| {
-            if i == 0 {
-                out.reserve_exact(n.max(2));
-            }
-            out.push((t, v))
-        }) {
-            Fixed::Resampled => Ok(ColorCurve { samples: out }),
+        let mut out = Vec::with_capacity(n.max(2));
+        let monotonic = match self.fixed_sample_each(n, |_, t, v| out.push((t, v))) {
+            Fixed::Resampled => true,
             Fixed::Constant { value, monotonic } => {
-                let c = ColorCurve { samples: vec![(0.0, value); n.max(2)] };
-                if monotonic {
-                    Ok(c)
-                } else {
-                    Err(c)
-                }
+                out.resize(n.max(2), (0.0, value));
+                monotonic
             }
+        };
+        let c = ColorCurve { samples: out };
+        if monotonic {
+            Ok(c)
+        } else {
+            Err(c)
         }
     }
 

@@ -65,9 +65,7 @@ impl LookupCurve {
         let guided = append_guide(&mut data, n);
         LookupCurve { data: data.into_boxed_slice(), n: n as u32, grey, guided }
     }
-}
 
-impl LookupCurve {
     /// `LookupCurve::from(&c.fixed_sample(n))`, bit for bit (`Err` as there), without the
     /// curve between them: the resampled samples go straight into the layout.
     pub fn fixed_sample_of(c: &ColorCurve, n: usize) -> Result<LookupCurve, LookupCurve> {
