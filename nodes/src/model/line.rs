@@ -32,8 +32,8 @@ pub struct LinePoints {
     pub density: Vec<[f32; 3]>,
     /// Per-point displacement padding (0 for plain lines).
     pub displ: Vec<f32>,
-    /// Padded segment boxes, for candidate selection.
-    boxes: Vec<BBox>,
+    /// Segment i, from point i to i + 1, as `closest` reads it.
+    segments: Vec<SegmentGeom>,
     /// The segments each cell of a world grid may accept (`with_candidates`).
     grid: Option<CandidateGrid>,
 }
@@ -53,8 +53,9 @@ struct CandidateGrid {
     segments: Vec<u32>,
 }
 
-/// Cells along the longest axis.
-const GRID_CELLS: f64 = 32.0;
+/// Cells along the longest axis: four per segment (a quarter of a segment each, on a
+/// straight polyline), at most this many.
+const MAX_GRID_CELLS: usize = 64;
 
 impl CandidateGrid {
     fn new(boxes: &[BBox], max_reach: f64) -> Option<CandidateGrid> {
@@ -66,8 +67,9 @@ impl CandidateGrid {
         if !(size.is_finite() && size.max_element() > 0.0) {
             return None;
         }
-        let cell = size.max_element() / GRID_CELLS;
-        let dims = [size.x, size.y, size.z].map(|s| ((s / cell).ceil() as usize).clamp(1, GRID_CELLS as usize));
+        let cells = (4 * boxes.len()).clamp(1, MAX_GRID_CELLS);
+        let cell = size.max_element() / cells as f64;
+        let dims = [size.x, size.y, size.z].map(|s| ((s / cell).ceil() as usize).clamp(1, cells));
         let scale = DVec3::new(
             dims[0] as f64 / size.x.max(cell),
             dims[1] as f64 / size.y.max(cell),
@@ -116,6 +118,19 @@ impl CandidateGrid {
     }
 }
 
+/// What `closest` reads of a segment, found once: its padded box (for candidate
+/// selection), its start and direction, its end radii and its displacement padding. Each
+/// is the value the search computed per voxel from the points, to the bit.
+#[derive(Clone, Copy)]
+struct SegmentGeom {
+    bounds: BBox,
+    p0: DVec3,
+    d: DVec3,
+    len2: f64,
+    radius: [f64; 2],
+    displacement: f64,
+}
+
 /// The closest segment (PVR `SegmentInfo`).
 #[derive(Clone, Copy, Debug)]
 pub struct Segment {
@@ -150,21 +165,31 @@ impl LinePoints {
             radius: range.clone().map(|i| rl.at(i)).collect(),
             density: range.clone().map(|i| dl.at(i)).collect(),
             displ: (0..poly.count).map(displ).collect(),
-            boxes: vec![],
+            segments: vec![],
             grid: None,
         };
-        lp.boxes = (0..lp.p.len().saturating_sub(1))
-            .map(|i| {
-                let pad = (lp.radius[i].max(lp.radius[i + 1]) * (1.0 + lp.displ[i].max(lp.displ[i + 1]))) as f64;
-                let mut b = BBox::EMPTY;
-                for c in [lp.p[i], lp.p[i + 1]] {
-                    b.extend(c - DVec3::splat(pad));
-                    b.extend(c + DVec3::splat(pad));
-                }
-                b
-            })
-            .collect();
+        lp.segments = (0..lp.p.len().saturating_sub(1)).map(|i| lp.segment_geom(i)).collect();
         lp
+    }
+
+    fn segment_geom(&self, i: usize) -> SegmentGeom {
+        let (p0, p1) = (self.p[i], self.p[i + 1]);
+        let displacement = self.displ[i].max(self.displ[i + 1]);
+        let pad = (self.radius[i].max(self.radius[i + 1]) * (1.0 + displacement)) as f64;
+        let mut bounds = BBox::EMPTY;
+        for c in [p0, p1] {
+            bounds.extend(c - DVec3::splat(pad));
+            bounds.extend(c + DVec3::splat(pad));
+        }
+        let d = p1 - p0;
+        SegmentGeom {
+            bounds,
+            p0,
+            d,
+            len2: d.length_squared(),
+            radius: [self.radius[i] as f64, self.radius[i + 1] as f64],
+            displacement: displacement as f64,
+        }
     }
 
     /// Voxel-space bounds: the union of each point's sphere (PVR `LineBase::execute`).
@@ -180,49 +205,51 @@ impl LinePoints {
     /// that of `buf`'s largest (PVR's uniform grid of segments).
     pub fn with_candidates(mut self, buf: &VoxelBuffer) -> LinePoints {
         let max_reach = (0..buf.res()[2]).map(|k| buf.mapping.ws_voxel_size(k).length() * 0.5).fold(0.0f64, f64::max);
-        self.grid = CandidateGrid::new(&self.boxes, max_reach);
+        let boxes: Vec<BBox> = self.segments.iter().map(|s| s.bounds).collect();
+        self.grid = CandidateGrid::new(&boxes, max_reach);
         self
     }
 
-    /// PVR `findClosestSegment`.
+    /// PVR `findClosestSegment`: of the segments whose padded box reaches `ws_p`, the
+    /// first with the least distance/radius, if `ws_p` is within its padded radius.
     pub fn closest(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> Option<Segment> {
-        let n = self.p.len();
         let half_diag = ws_voxel_diagonal * 0.5;
-        let mut best: Option<Segment> = None;
+        let reach = DVec3::splat(half_diag);
+        let mut best: Option<(usize, f64, f64, f64)> = None;
         let mut min_rel = f64::MAX;
         let mut consider = |i: usize| {
-            let b = &self.boxes[i];
-            let reach = DVec3::splat(half_diag);
-            if ws_p.cmplt(b.min - reach).any() || ws_p.cmpgt(b.max + reach).any() {
+            let g = &self.segments[i];
+            if ws_p.cmplt(g.bounds.min - reach).any() || ws_p.cmpgt(g.bounds.max + reach).any() {
                 return;
             }
-            let (p0, p1) = (self.p[i], self.p[i + 1]);
-            let d = p1 - p0;
-            let len2 = d.length_squared();
-            let t = if len2 > 0.0 { (ws_p - p0).dot(d) / len2 } else { 0.0 };
-            let on_line = p0 + d * t.clamp(0.0, 1.0);
+            let t = if g.len2 > 0.0 { (ws_p - g.p0).dot(g.d) / g.len2 } else { 0.0 };
             let tc = t.clamp(0.0, 1.0);
-            let radius = self.radius[i] as f64 * (1.0 - tc) + self.radius[i + 1] as f64 * tc;
+            let on_line = g.p0 + g.d * tc;
+            let radius = g.radius[0] * (1.0 - tc) + g.radius[1] * tc;
             let dist = (ws_p - on_line).length();
             let rel = dist / radius;
             if rel < min_rel {
                 min_rel = rel;
-                let ends = (i == 0 && t < 0.0) || (i == n - 2 && t > 1.0);
-                best = Some(Segment {
-                    index: i,
-                    t: if ends { t } else { t.clamp(0.0, 1.0) },
-                    radius,
-                    distance: dist,
-                    displacement: self.displ[i].max(self.displ[i + 1]) as f64,
-                });
+                best = Some((i, t, radius, dist));
             }
         };
         // Segments in index order, the grid's candidates or all of them.
         match &self.grid {
-            Some(g) => g.candidates(ws_p).iter().for_each(|&i| consider(i as usize)),
-            None => (0..n.saturating_sub(1)).for_each(consider),
+            Some(grid) => grid.candidates(ws_p).iter().for_each(|&i| consider(i as usize)),
+            None => (0..self.segments.len()).for_each(consider),
         }
-        best.filter(|s| s.distance < s.radius * (1.0 + s.displacement) + half_diag)
+        let (index, t, radius, distance) = best?;
+        let displacement = self.segments[index].displacement;
+        // At the polyline's two ends the parameter is not clamped (attributes extrapolate).
+        let ends = (index == 0 && t < 0.0) || (index + 1 == self.segments.len() && t > 1.0);
+        let t = if ends { t } else { t.clamp(0.0, 1.0) };
+        (distance < radius * (1.0 + displacement) + half_diag).then_some(Segment {
+            index,
+            t,
+            radius,
+            distance,
+            displacement,
+        })
     }
 
     pub fn lerp_density(&self, s: &Segment) -> [f32; 3] {
@@ -490,6 +517,19 @@ mod tests {
             }
         }
         assert!(hits > 5000, "{hits}");
+    }
+
+    /// Four cells a segment along the longest axis, at most `MAX_GRID_CELLS`.
+    #[test]
+    fn the_grid_has_four_cells_a_segment() {
+        let boxes = |n: usize| -> Vec<BBox> {
+            (0..n)
+                .map(|i| BBox { min: DVec3::new(i as f64, 0.0, 0.0), max: DVec3::new(i as f64 + 1.0, 0.5, 0.25) })
+                .collect()
+        };
+        assert_eq!(CandidateGrid::new(&boxes(3), 0.0).unwrap().dims, [12, 2, 1]);
+        assert_eq!(CandidateGrid::new(&boxes(1), 0.0).unwrap().dims, [4, 2, 1]);
+        assert_eq!(CandidateGrid::new(&boxes(100), 0.0).unwrap().dims, [64, 1, 1]);
     }
 
     #[test]
