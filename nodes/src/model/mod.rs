@@ -8,3 +8,4 @@ pub mod primitive;
 pub mod pyroclastic_line;
 pub mod pyroclastic_point;
 pub mod raster;
+pub mod splat;

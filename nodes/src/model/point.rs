@@ -17,12 +17,14 @@ use std::sync::Arc;
 
 use glam::DVec3;
 use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
+use rayon::prelude::*;
 use serde_json::json;
 
 use super::primitive::{Primitive, Rasterizer};
-use super::raster::{rasterize, write_antialiased_point, write_line_with, write_point, Sample};
-use crate::field::VoxelBuffer;
-use crate::geo::attr::{AttrTable, AttrType};
+use super::raster::{rasterize, Sample};
+use super::splat::{write_splats, Splat};
+use crate::field::{Mapping, VoxelBuffer};
+use crate::geo::attr::{AttrTable, AttrType, Lookup};
 use crate::geo::Geometry;
 use crate::util::bbox::BBox;
 use crate::util::math::{fit64, max3};
@@ -84,18 +86,77 @@ impl Point {
         w
     }
 
-    fn point(&self, t: &AttrTable, i: usize) -> PointState {
-        PointState {
-            center: to_d(t.lookup_vector("P", [0.0; 3]).at(i)),
-            velocity: to_d(t.lookup_vector("v", self.v).at(i)),
-            radius: t.lookup_float("radius", self.radius).at(i) as f64,
-            density: t.lookup_vector("density", self.density).at(i),
-            antialiased: t.lookup_int("antialiased", self.antialiased).at(i) != 0,
+    /// The points' attributes, each found by name once (not once a point).
+    fn attrs<'a>(&self, t: &'a AttrTable) -> PointAttrs<'a> {
+        PointAttrs {
+            p: t.lookup_vector("P", [0.0; 3]),
+            v: t.lookup_vector("v", self.v),
+            radius: t.lookup_float("radius", self.radius),
+            density: t.lookup_vector("density", self.density),
+            antialiased: t.lookup_int("antialiased", self.antialiased),
         }
     }
 }
 
+/// A point table's attributes, or the params standing in for them.
+struct PointAttrs<'a> {
+    p: Lookup<'a, [f32; 3]>,
+    v: Lookup<'a, [f32; 3]>,
+    radius: Lookup<'a, f32>,
+    density: Lookup<'a, [f32; 3]>,
+    antialiased: Lookup<'a, i32>,
+}
+
+impl PointAttrs<'_> {
+    fn point(&self, i: usize) -> PointState {
+        PointState {
+            center: to_d(self.p.at(i)),
+            velocity: to_d(self.v.at(i)),
+            radius: self.radius.at(i) as f64,
+            density: self.density.at(i),
+            antialiased: self.antialiased.at(i) != 0,
+        }
+    }
+}
+
+/// Points handled per batch (their writes are held until the batch is written).
+const BATCH: usize = 1 << 16;
+
+/// What one point writes.
+enum PointWrite {
+    /// No density.
+    Nothing,
+    /// A splat: the point is no larger than a voxel.
+    Splat(Splat),
+    /// A rasterized sphere, and the world size of the voxel its centre lies in.
+    Sphere(PointState, DVec3),
+}
+
 impl PointState {
+    /// PVR `Point::execute` for one point: a sphere larger than a voxel is rasterized;
+    /// a smaller one is splatted with density · sphere volume / voxel volume, smeared
+    /// along v·dt when it moves.
+    fn write(self, m: &Mapping, dt: f64) -> PointWrite {
+        if max3(self.density) <= 0.0 {
+            return PointWrite::Nothing;
+        }
+        let vs_p = m.world_to_voxel(self.center);
+        let vsize = m.ws_voxel_size(vs_p.z.floor().max(0.0) as usize);
+        if self.radius / vsize.min_element() > 1.0 {
+            return PointWrite::Sphere(self, vsize);
+        }
+        let voxel_volume = (vsize.x * vsize.y * vsize.z) as f32;
+        let vol = sphere_volume(self.radius) as f32;
+        let value = self.density.map(|d| d / voxel_volume * vol);
+        let antialiased = self.antialiased;
+        PointWrite::Splat(if self.velocity.length() == 0.0 {
+            Splat::Point { vs_p, value, antialiased }
+        } else {
+            let end = m.world_to_voxel(self.center + self.velocity * dt);
+            Splat::Line { start: vs_p, end, value, antialiased }
+        })
+    }
+
     /// PVR `Point::getSample`: a linear cone `fit(d, f·R, R, 1, 0)` (unclamped, so it
     /// exceeds 1 inside and is negative outside R), R = r + h, f = (r - h)/r, scaled by
     /// 1/(1 + (h/r)³) with h half the voxel diagonal.
@@ -119,8 +180,9 @@ impl Rasterizer for Point {
     fn ws_bounds(&self, geo: &Geometry, dt: f64) -> BBox {
         let mut b = BBox::EMPTY;
         let Some(t) = &geo.particles else { return b };
+        let attrs = self.attrs(t);
         for i in 0..t.len {
-            let s = self.point(t, i);
+            let s = attrs.point(i);
             let r = DVec3::splat(s.radius);
             for c in [s.center, s.center + s.velocity * dt] {
                 b.extend(c + r);
@@ -130,40 +192,35 @@ impl Rasterizer for Point {
         b
     }
 
+    /// Points in batches: each batch's writes are found in parallel, then its splats
+    /// are written in parallel in point order (`write_splats`), and a point larger than
+    /// a voxel is rasterized in its turn.
     fn rasterize(&self, geo: &Geometry, buf: &mut VoxelBuffer, dt: f64, ctx: &ComputeCtx) -> Result<(), NodeError> {
         let Some(t) = &geo.particles else { return Ok(()) };
-        let n = t.len;
-        for i in 0..n {
-            if i % 4096 == 0 {
-                ctx.check_cancel()?;
-                ctx.progress(i as u64, n as u64);
-            }
-            let s = self.point(t, i);
-            if max3(s.density) <= 0.0 {
-                continue;
-            }
+        let (n, attrs) = (t.len, self.attrs(t));
+        // Both reused from batch to batch: no fresh pages to fault in each time.
+        let (mut writes, mut splats) = (Vec::with_capacity(BATCH.min(n)), Vec::with_capacity(BATCH.min(n)));
+        for start in (0..n).step_by(BATCH) {
+            ctx.check_cancel()?;
+            ctx.progress(start as u64, n as u64);
             let m = &buf.mapping;
-            let vs_p = m.world_to_voxel(s.center);
-            let vsize = m.ws_voxel_size(vs_p.z.floor().max(0.0) as usize);
-            if s.radius / vsize.min_element() > 1.0 {
-                let filter_width = vsize.length() as f32;
-                let bounds = m.vs_sphere_bounds(s.center, (s.radius as f32 + filter_width * 0.5) as f64);
-                rasterize(buf, &bounds, dt, ctx, |ws_p, vsize| s.sample(ws_p, vsize))?;
-                continue;
-            }
-            let voxel_volume = (vsize.x * vsize.y * vsize.z) as f32;
-            let vol = sphere_volume(s.radius) as f32;
-            let value = s.density.map(|d| d / voxel_volume * vol);
-            if s.velocity.length() == 0.0 {
-                if s.antialiased {
-                    write_antialiased_point(buf, vs_p, value);
-                } else {
-                    write_point(buf, vs_p, value);
+            writes.par_extend((start..(start + BATCH).min(n)).into_par_iter().map(|i| attrs.point(i).write(m, dt)));
+            for w in writes.drain(..) {
+                match w {
+                    PointWrite::Nothing => {}
+                    PointWrite::Splat(s) => splats.push(s),
+                    PointWrite::Sphere(s, vsize) => {
+                        write_splats(buf, &splats);
+                        splats.clear();
+                        let filter_width = vsize.length() as f32;
+                        let bounds =
+                            buf.mapping.vs_sphere_bounds(s.center, (s.radius as f32 + filter_width * 0.5) as f64);
+                        rasterize(buf, &bounds, dt, ctx, |ws_p, vsize| s.sample(ws_p, vsize))?;
+                    }
                 }
-            } else {
-                let vs_end = m.world_to_voxel(s.center + s.velocity * dt);
-                write_line_with(buf, vs_p, vs_end, value, s.antialiased);
             }
+            write_splats(buf, &splats);
+            splats.clear();
         }
         Ok(())
     }

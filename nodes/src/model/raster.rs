@@ -117,9 +117,25 @@ where
     Ok(())
 }
 
+/// What the splat writers add to: a whole buffer, or the part of it one thread owns
+/// (`splat::write_splats`). `add` is the buffer's: value + v per channel, in float32.
+pub trait VoxelSink {
+    fn res(&self) -> [usize; 3];
+    fn add(&mut self, i: usize, j: usize, k: usize, v: V3f);
+}
+
+impl VoxelSink for VoxelBuffer {
+    fn res(&self) -> [usize; 3] {
+        VoxelBuffer::res(self)
+    }
+    fn add(&mut self, i: usize, j: usize, k: usize, v: V3f) {
+        VoxelBuffer::add(self, i, j, k, v)
+    }
+}
+
 /// Antialiased splat (PVR `writeAntialiasedPoint`): trilinear weights over the eight
 /// voxels around `vs_p`; every in-bounds neighbour is written, even with weight 0.
-pub fn write_antialiased_point(buf: &mut VoxelBuffer, vs_p: DVec3, value: V3f) {
+pub fn write_antialiased_point(buf: &mut impl VoxelSink, vs_p: DVec3, value: V3f) {
     let res = buf.res();
     let p = vs_p - DVec3::splat(0.5);
     let c = p.floor();
@@ -147,7 +163,7 @@ pub fn write_antialiased_point(buf: &mut VoxelBuffer, vs_p: DVec3, value: V3f) {
 }
 
 /// Non-antialiased splat (PVR `writePoint`): the whole value into voxel floor(vsP).
-pub fn write_point(buf: &mut VoxelBuffer, vs_p: DVec3, value: V3f) {
+pub fn write_point(buf: &mut impl VoxelSink, vs_p: DVec3, value: V3f) {
     let r = buf.res();
     let c = vs_p.floor();
     if c.min_element() >= 0.0 && (c.x as usize) < r[0] && (c.y as usize) < r[1] && (c.z as usize) < r[2] {
@@ -156,12 +172,12 @@ pub fn write_point(buf: &mut VoxelBuffer, vs_p: DVec3, value: V3f) {
 }
 
 /// Motion smear (PVR `writeLine<true>`): n = max(2, ceil(length)) splats of value / n.
-pub fn write_line(buf: &mut VoxelBuffer, start: DVec3, end: DVec3, value: V3f) {
+pub fn write_line(buf: &mut impl VoxelSink, start: DVec3, end: DVec3, value: V3f) {
     write_line_with(buf, start, end, value, true);
 }
 
 /// PVR `writeLine<Antialiased>`.
-pub fn write_line_with(buf: &mut VoxelBuffer, start: DVec3, end: DVec3, value: V3f, antialiased: bool) {
+pub fn write_line_with(buf: &mut impl VoxelSink, start: DVec3, end: DVec3, value: V3f, antialiased: bool) {
     let n = ((end - start).length().ceil() as usize).max(2);
     let v = [value[0] / n as f32, value[1] / n as f32, value[2] / n as f32];
     for i in 0..n {
