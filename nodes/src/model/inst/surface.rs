@@ -15,7 +15,7 @@ use serde_json::json;
 
 use super::sphere::Columns;
 use super::{f3, noise_params, to_d};
-use crate::geo::attr::AttrTable;
+use crate::geo::attr::{AttrTable, Lookup};
 use crate::geo::geometry::{Mesh, Meshes};
 use crate::geo::Geometry;
 use crate::model::primitive::{Chunks, Instancer};
@@ -23,6 +23,7 @@ use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::math::{fit32, lerp32};
 use crate::util::rand::Rand48;
+use crate::util::zeroed::zeroed;
 use rayon::prelude::*;
 
 #[derive(Clone, Debug)]
@@ -174,62 +175,56 @@ impl Surface {
             let y = (t.floor() as usize + dy).min(rows - 1);
             mesh.start + x + y * cols
         };
-        // The random stream is sequential; the per-point work (noise) runs in parallel,
-        // collected in stream order.
-        let mut rng = Rand48::new(st.seed as u32 as u64);
-        let ls: Vec<[f32; 3]> =
-            (0..st.num_points).map(|_| [rng.nextf() as f32, rng.nextf() as f32, rng.nextf() as f32]).collect();
-        let points: Vec<([f32; 3], [f32; 3], [f32; 3])> = ls
-            .par_iter()
-            .map(|&l| {
-                let (s, t) = (l[0] * (cols - 1) as f32, l[1] * (rows - 1) as f32);
-                let (fs, ft) = (s - s.floor(), t - t.floor());
-                let bil3 = |a: &dyn Fn(usize) -> [f32; 3]| {
-                    lerp3(
-                        lerp3(a(idx(s, t, 0, 0)), a(idx(s, t, 1, 0)), fs),
-                        lerp3(a(idx(s, t, 0, 1)), a(idx(s, t, 1, 1)), fs),
-                        ft,
-                    )
-                };
-                let density0 = bil3(&|i| dens.at(i));
-                let mut wp = bil3(&|i| pos.at(i));
-                let v = bil3(&|i| vel.at(i));
-                let n = normalized(bil3(&|i| nrm.at(i)));
-                let th = lerp32(
-                    lerp32(thick.at(idx(s, t, 0, 0)), thick.at(idx(s, t, 1, 0)), fs),
-                    lerp32(thick.at(idx(s, t, 0, 1)), thick.at(idx(s, t, 1, 1)), fs),
-                    ft,
-                );
-                let off = lerp32(-1.0, 1.0, l[2]) * th;
+        let instance = |l: [f32; 3]| {
+            let (s, t) = (l[0] * (cols - 1) as f32, l[1] * (rows - 1) as f32);
+            let (fs, ft) = (s - s.floor(), t - t.floor());
+            let c = [idx(s, t, 0, 0), idx(s, t, 1, 0), idx(s, t, 0, 1), idx(s, t, 1, 1)];
+            let bil3 =
+                |a: &Lookup<[f32; 3]>| lerp3(lerp3(a.at(c[0]), a.at(c[1]), fs), lerp3(a.at(c[2]), a.at(c[3]), fs), ft);
+            let density0 = bil3(&dens);
+            let mut wp = bil3(&pos);
+            let v = bil3(&vel);
+            let n = normalized(bil3(&nrm));
+            let th = lerp32(lerp32(thick.at(c[0]), thick.at(c[1]), fs), lerp32(thick.at(c[2]), thick.at(c[3]), fs), ft);
+            let off = lerp32(-1.0, 1.0, l[2]) * th;
+            for a in 0..3 {
+                wp[a] += off * n[a];
+            }
+            let mut d = density0;
+            if let Some((f, scale)) = &st.dens {
+                let ns = [l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]];
+                let k = f.eval(ns) + Self::edge_fade(st.fade, l);
+                d = d.map(|x| x * k);
+            }
+            if let Some((f, scale, amp)) = &st.disp {
+                let disp = f.eval_vec([l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]]);
+                let (ds, dt_) = (normalized(bil3(&dpds)), normalized(bil3(&dpdt)));
                 for a in 0..3 {
-                    wp[a] += off * n[a];
+                    wp[a] += (disp[0] * ds[a] + disp[1] * dt_[a] + disp[2] * n[a]) * th * amp;
                 }
-                let mut d = density0;
-                if let Some((f, scale)) = &st.dens {
-                    let ns = [l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]];
-                    let k = f.eval(ns) + Self::edge_fade(st.fade, l);
-                    d = d.map(|x| x * k);
-                }
-                if let Some((f, scale, amp)) = &st.disp {
-                    let disp = f.eval_vec([l[0] / scale[0], l[1] / scale[1], l[2] / scale[2]]);
-                    let (ds, dt_) = (normalized(bil3(&|i| dpds.at(i))), normalized(bil3(&|i| dpdt.at(i))));
-                    for a in 0..3 {
-                        wp[a] += (disp[0] * ds[a] + disp[1] * dt_[a] + disp[2] * n[a]) * th * amp;
-                    }
-                }
-                (wp, v, d)
-            })
-            .collect();
-        let mut out = Columns::default();
-        for (wp, v, d) in points {
-            out.p.push(wp);
-            out.v.push(v);
-            out.density.push(d);
-            out.radius.push(st.instance_radius);
-        }
+            }
+            (wp, v, d)
+        };
+        // Instance i takes draws 3i..3i + 3 of the mesh's stream. Runs of `STREAM_RUN`
+        // instances are made in parallel, each run's stream skipped to its first draw,
+        // straight into the columns.
+        let n = st.num_points;
+        let mut out = Columns { p: zeroed(n), v: zeroed(n), radius: vec![st.instance_radius; n], density: zeroed(n) };
+        let runs = out.p.par_chunks_mut(STREAM_RUN).zip(out.v.par_chunks_mut(STREAM_RUN));
+        runs.zip(out.density.par_chunks_mut(STREAM_RUN)).enumerate().for_each(|(r, ((p, v), d))| {
+            let mut rng = Rand48::new(st.seed as u32 as u64);
+            rng.skip((3 * r * STREAM_RUN) as u64);
+            for i in 0..p.len() {
+                let l = [rng.nextf() as f32, rng.nextf() as f32, rng.nextf() as f32];
+                (p[i], v[i], d[i]) = instance(l);
+            }
+        });
         out
     }
 }
+
+/// Instances made per parallel run of a mesh's random stream.
+const STREAM_RUN: usize = 4096;
 
 pub struct SurfaceInstancerNode;
 
@@ -280,6 +275,32 @@ impl NodeType for SurfaceInstancerNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geo::inline::meshes_from;
+
+    /// Instance i is placed by draws 3i..3i + 3 of the mesh's one stream, across the
+    /// parallel runs: on a flat unit square with no thickness, at (draw 3i, draw 3i + 1).
+    #[test]
+    fn instances_follow_the_sequential_stream_across_runs() {
+        let ms = meshes_from(
+            &json!({"points": {"P": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]}, "meshes": [{"rows": 2, "cols": 2}]}),
+        )
+        .unwrap();
+        let n = 2 * STREAM_RUN + 5;
+        let p = crate::testing::params(
+            &SurfaceInstancerNode.decl(),
+            json!({"num_points": n, "thickness": 0.0, "seed": 7, "instance_radius": 0.5}),
+        );
+        let surface = Surface { p };
+        let st = surface.mesh_state(&ms.mesh_attrs, 0);
+        let out = surface.mesh_instances(&ms, &ms.meshes[0], &st);
+        assert_eq!((out.p.len(), out.v.len(), out.density.len()), (n, n, n));
+        assert!(out.radius.iter().all(|&r| r == 0.5));
+        let mut rng = Rand48::new(7);
+        for (i, p) in out.p.iter().enumerate() {
+            let l = [rng.nextf() as f32, rng.nextf() as f32, rng.nextf() as f32];
+            assert!((p[0] - l[0]).abs() < 1e-6 && (p[1] - l[1]).abs() < 1e-6 && p[2] == 0.0, "{i}: {p:?} vs {l:?}");
+        }
+    }
 
     #[test]
     fn edge_fade_mirrors_fits_and_clamps() {
