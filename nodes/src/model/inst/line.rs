@@ -12,7 +12,7 @@ use glam::{DVec3, Vec3};
 use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
-use super::sphere::Columns;
+use super::columns::{Columns, ColumnsMut};
 use super::{f3, noise_params};
 use crate::geo::attr::AttrTable;
 use crate::geo::Geometry;
@@ -118,12 +118,19 @@ impl LineInst {
         }
     }
 
-    fn instance(st: &PolyState, pts: &Pts, out: &mut Columns) {
+    /// One polyline's instances. The random stream is sequential (a disk draw is rejected
+    /// at random); the rest of each instance, noise included, is made in parallel.
+    fn instance(st: &PolyState, pts: &Pts, out: ColumnsMut) {
         let n = pts.p.len();
         let mut rng = Rand48::new(st.seed as u32 as u64);
-        for _ in 0..st.num_points {
-            let disk = if st.fill { solid_disk(&mut rng) } else { hollow_disk(&mut rng) };
-            let z = rng.nextf() as f32;
+        let draws: Vec<([f32; 2], f32)> = (0..st.num_points)
+            .map(|_| {
+                let disk = if st.fill { solid_disk(&mut rng) } else { hollow_disk(&mut rng) };
+                (disk, rng.nextf() as f32)
+            })
+            .collect();
+        out.par_fill(|i| {
+            let (disk, z) = draws[i];
             let t = z * (n - 1) as f32;
             let (i0, i1) = ((t.floor() as usize).min(n - 1), (t.ceil() as usize).min(n - 1));
             let f = t - t.floor();
@@ -141,11 +148,8 @@ impl LineInst {
                 let d = fbm.eval_vec([ns[0] / scale[0], ns[1] / scale[1], ns[2] / scale[2]]);
                 p += (side * d[0] + nrm * d[1] + tan * d[2]) * r * *amp;
             }
-            out.p.push(p.to_array());
-            out.v.push(lerp(&pts.v).to_array());
-            out.radius.push(st.instance_radius);
-            out.density.push(density.to_array());
-        }
+            (p.to_array(), lerp(&pts.v).to_array(), st.instance_radius, density.to_array())
+        });
     }
 }
 
@@ -182,27 +186,21 @@ impl Instancer for LineInst {
             return Ok(Geometry::default());
         };
         use rayon::prelude::*;
-        let parts: Vec<Columns> = polys
-            .polys
-            .par_iter()
-            .enumerate()
+        // Each polyline's instances straight into its part of the columns, in parallel.
+        let states: Vec<(PolyState, Pts)> = (polys.polys.iter().enumerate())
+            .filter(|(_, poly)| poly.count >= 1)
             .map(|(pi, poly)| {
-                let mut c = Columns::default();
-                if poly.count >= 1 && !ctx.cancelled() {
-                    Self::instance(
-                        &self.poly_state(&polys.poly_attrs, pi),
-                        &self.points(&polys.points, poly.start, poly.count),
-                        &mut c,
-                    );
-                }
-                c
+                (self.poly_state(&polys.poly_attrs, pi), self.points(&polys.points, poly.start, poly.count))
             })
             .collect();
+        let mut out = Columns::zeroed(states.iter().map(|(st, _)| st.num_points).sum());
+        let runs = out.runs_mut(states.iter().map(|(st, _)| st.num_points));
+        runs.into_par_iter().zip(&states).for_each(|(run, (st, pts))| {
+            if !ctx.cancelled() {
+                Self::instance(st, pts, run);
+            }
+        });
         ctx.check_cancel()?;
-        let mut out = Columns::default();
-        for c in parts {
-            out.append(c);
-        }
         Ok(out.into_geometry())
     }
 

@@ -2,6 +2,7 @@
 //! with PVR's exact random streams; the Modeler rasterizes those points with a default
 //! `Point` into the same buffer.
 
+pub mod columns;
 pub mod line;
 pub mod sphere;
 pub mod surface;

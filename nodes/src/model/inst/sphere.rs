@@ -12,8 +12,9 @@ use glam::DVec3;
 use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
+use super::columns::{Columns, ColumnsMut};
 use super::{f3, noise_params, to_d};
-use crate::geo::attr::{AttrData, AttrTable};
+use crate::geo::attr::AttrTable;
 use crate::geo::Geometry;
 use crate::model::primitive::{Chunks, Instancer};
 use crate::noise::{Fbm, NoiseKind};
@@ -93,102 +94,52 @@ impl Sphere {
         }
     }
 
-    /// The instances of one input point, appended to the output columns.
     /// The instances of `states`, in order: each input point's are independent, so they
-    /// are made in parallel.
+    /// are made in parallel, straight into their part of the columns.
     fn instances(states: &[PointState], ctx: &ComputeCtx) -> Result<Columns, NodeError> {
-        use rayon::prelude::*;
-        let parts: Vec<Columns> = states
-            .par_iter()
-            .map(|st| {
-                let mut c = Columns::default();
-                if !ctx.cancelled() {
-                    Self::instance(st, &mut c);
-                }
-                c
-            })
-            .collect();
+        let mut out = Columns::zeroed(states.iter().map(|st| st.num_points).sum());
+        let runs = out.runs_mut(states.iter().map(|st| st.num_points));
+        runs.into_par_iter().zip(states).for_each(|(run, st)| {
+            if !ctx.cancelled() {
+                Self::instance(st, run);
+            }
+        });
         ctx.check_cancel()?;
-        let mut out = Columns::default();
-        for c in parts {
-            out.append(c);
-        }
         Ok(out)
     }
 
-    fn instance(st: &PointState, out: &mut Columns) {
+    /// One input point's instances.
+    fn instance(st: &PointState, out: ColumnsMut) {
         let mut rng = Rand48::new(st.seed as u32 as u64);
         let offset = [
             rng.nextf_range(-100.0, 100.0) as f32,
             rng.nextf_range(-100.0, 100.0) as f32,
             rng.nextf_range(-100.0, 100.0) as f32,
         ];
-        // The random stream is sequential; the noise per instance runs in parallel,
-        // collected in stream order.
+        // The random stream is sequential (a draw is rejected at random); the noise per
+        // instance runs in parallel.
         let ls: Vec<[f32; 3]> = (0..st.num_points)
             .map(|_| if st.fill { solid_sphere_rand(&mut rng) } else { hollow_sphere_rand(&mut rng) })
             .collect();
-        let instances: Vec<([f32; 3], [f32; 3])> = ls
-            .par_iter()
-            .map(|&ls| {
-                let ns = [ls[0] + offset[0], ls[1] + offset[1], ls[2] + offset[2]];
-                let mut p = [
-                    st.center[0] + ls[0] * st.radius,
-                    st.center[1] + ls[1] * st.radius,
-                    st.center[2] + ls[2] * st.radius,
-                ];
-                if let Some((f, amp)) = &st.disp {
-                    let d = f.eval_vec(ns);
-                    let k = amp / st.radius;
-                    for a in 0..3 {
-                        p[a] += d[a] * k;
-                    }
+        out.par_fill(|i| {
+            let ls = ls[i];
+            let ns = [ls[0] + offset[0], ls[1] + offset[1], ls[2] + offset[2]];
+            let mut p =
+                [st.center[0] + ls[0] * st.radius, st.center[1] + ls[1] * st.radius, st.center[2] + ls[2] * st.radius];
+            if let Some((f, amp)) = &st.disp {
+                let d = f.eval_vec(ns);
+                let k = amp / st.radius;
+                for a in 0..3 {
+                    p[a] += d[a] * k;
                 }
-                let mut density = st.density;
-                if let Some(f) = &st.dens {
-                    let n = f.eval(ns);
-                    density = density.map(|x| x * n);
-                }
-                (p, density)
-            })
-            .collect();
-        for (p, density) in instances {
-            out.p.push(p);
-            out.v.push(st.v);
-            out.radius.push(st.instance_radius);
-            out.density.push(density);
-        }
-    }
-}
-
-/// Output point columns of an instancer.
-#[derive(Default)]
-pub struct Columns {
-    pub p: Vec<[f32; 3]>,
-    pub v: Vec<[f32; 3]>,
-    pub radius: Vec<f32>,
-    pub density: Vec<[f32; 3]>,
-}
-
-impl Columns {
-    /// `c`'s instances after these.
-    pub fn append(&mut self, c: Columns) {
-        self.p.extend(c.p);
-        self.v.extend(c.v);
-        self.radius.extend(c.radius);
-        self.density.extend(c.density);
-    }
-
-    pub fn into_geometry(self) -> Geometry {
-        Geometry::particles_only(AttrTable {
-            len: self.p.len(),
-            attrs: vec![
-                ("P".into(), AttrData::Vector(self.p)),
-                ("v".into(), AttrData::Vector(self.v)),
-                ("radius".into(), AttrData::Float { size: 1, values: self.radius }),
-                ("density".into(), AttrData::Vector(self.density)),
-            ],
-        })
+            }
+            let mut density = st.density;
+            if let Some(f) = &st.dens {
+                let n = f.eval(ns);
+                density = density.map(|x| x * n);
+            }
+            (p, st.v, st.instance_radius, density)
+        });
     }
 }
 
@@ -296,6 +247,7 @@ impl NodeType for SphereInstancerNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geo::attr::AttrData;
     use pvr_engine::events::NullSink;
     use pvr_engine::{Globals, NodeType};
 

@@ -13,7 +13,7 @@ use std::sync::Arc;
 use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
-use super::sphere::Columns;
+use super::columns::Columns;
 use super::{f3, noise_params, to_d};
 use crate::geo::attr::{AttrTable, Lookup};
 use crate::geo::geometry::{Mesh, Meshes};
