@@ -330,6 +330,66 @@ mod tests {
         assert_eq!(touched, 8);
     }
 
+    /// Many points, small (splatted, antialiased or not, some moving) and large
+    /// (rasterized) in turn, over more than one batch: the same bits on one thread and
+    /// on three, and the splats' whole density lands.
+    #[test]
+    fn many_points_give_the_same_bits_on_any_thread_count() {
+        let n = BATCH + 3000;
+        let mut rng = crate::util::rand::Rand48::new(5);
+        let mut p = || [0, 1, 2].map(|_| rng.nextf_range(-0.9, 0.9) as f32);
+        let pts: Vec<[f32; 3]> = (0..n).map(|_| p()).collect();
+        let radius: Vec<f32> = (0..n).map(|i| if i % 997 == 0 { 0.25 } else { 0.01 }).collect();
+        let v: Vec<[f32; 3]> = (0..n).map(|i| if i % 7 == 0 { [0.3, 0.0, -0.2] } else { [0.0; 3] }).collect();
+        let aa: Vec<i32> = (0..n).map(|i| (i % 5 != 0) as i32).collect();
+        let attrs = |with_big: bool| {
+            let radius = if with_big { radius.clone() } else { vec![0.01; n] };
+            Geometry::particles_only(AttrTable {
+                len: n,
+                attrs: vec![
+                    ("P".into(), AttrData::Vector(pts.clone())),
+                    ("radius".into(), AttrData::Float { size: 1, values: radius }),
+                    ("v".into(), AttrData::Vector(v.clone())),
+                    ("antialiased".into(), AttrData::Int { size: 1, values: aa.clone() }),
+                ],
+            })
+        };
+        let in_pool = |threads: usize, geo: &Geometry| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let buf = pool.install(|| run(geo, &Point::default(), 24));
+            let mut bits = vec![];
+            buf.for_each(|_, _, _, v| bits.push(v[0].to_bits()));
+            bits
+        };
+        let mixed = attrs(true);
+        assert!(in_pool(1, &mixed) == in_pool(3, &mixed));
+        // And the bits of writing each point in turn.
+        let mut serial = run(&Geometry::default(), &Point::default(), 24);
+        let (params, g) = (pvr_engine::Params::new(Default::default(), ".".into()), Globals::default());
+        let ctx = ComputeCtx::for_test(&params, vec![], &g, &NullSink);
+        let table = mixed.particles.as_ref().unwrap();
+        let point_attrs = Point::default().attrs(table);
+        for i in 0..n {
+            match point_attrs.point(i).write(&serial.mapping.clone(), 0.0) {
+                PointWrite::Nothing => {}
+                PointWrite::Splat(s) => s.write(&mut serial),
+                PointWrite::Sphere(s, vsize) => {
+                    let r = (s.radius as f32 + vsize.length() as f32 * 0.5) as f64;
+                    let bounds = serial.mapping.vs_sphere_bounds(s.center, r);
+                    rasterize(&mut serial, &bounds, 0.0, &ctx, |ws_p, vsize| s.sample(ws_p, vsize)).unwrap();
+                }
+            }
+        }
+        let mut bits = vec![];
+        serial.for_each(|_, _, _, v| bits.push(v[0].to_bits()));
+        assert!(bits == in_pool(3, &mixed), "the serial loop's bits");
+        // Splats only, none moving past the buffer: density · sphere volume each.
+        let small = attrs(false);
+        let sum: f64 = in_pool(3, &small).iter().map(|&b| f32::from_bits(b) as f64).sum();
+        let expect = n as f64 * sphere_volume(0.01) / (2.0f64 / 24.0).powi(3);
+        assert!((sum - expect).abs() < 1e-3 * expect, "{sum} vs {expect}");
+    }
+
     #[test]
     fn non_antialiased_splat_lands_in_one_voxel() {
         let prim = Point { antialiased: 0, ..Point::default() };

@@ -31,6 +31,8 @@ pub enum Splat {
 
 /// Splats bucketed per group.
 const GROUP: usize = 4096;
+/// Fewer splats than this are written in turn: not worth a task per slab.
+const PARALLEL_FROM: usize = 256;
 
 impl Splat {
     pub fn write(&self, buf: &mut impl VoxelSink) {
@@ -128,7 +130,11 @@ impl VoxelSink for Owned<'_> {
 /// `splats.iter().for_each(|s| s.write(buf))`.
 pub fn write_splats(buf: &mut VoxelBuffer, splats: &[Splat]) {
     let res = buf.res();
-    if splats.is_empty() || res.contains(&0) {
+    if splats.len() < PARALLEL_FROM {
+        splats.iter().for_each(|s| s.write(buf));
+        return;
+    }
+    if res.contains(&0) {
         return;
     }
     let grid = SlabGrid::of(buf);
