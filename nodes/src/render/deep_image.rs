@@ -1,10 +1,10 @@
 //! Deep images (PVR 15.6, `DeepImage`): one fixed-sample transmittance curve per pixel.
 
+use glam::Vec3A;
 use pvr_engine::{Compressed, Decoder, Encoder};
 
 use crate::util::curve::ColorCurve;
 use crate::util::lookup_curve::LookupCurve;
-use crate::util::math::lerp32;
 use crate::util::unpack_once::{decompress_on_threads, UnpackOnce};
 use crate::util::zeroed::zeroed;
 
@@ -268,14 +268,17 @@ impl Quad {
     /// (x0, y1) and (x1, y1) in that order.
     #[inline(always)]
     pub fn blend(&self, [a, b, c, d]: [[f32; 3]; 4]) -> [f32; 3] {
-        let (fx, fy) = (self.fx, self.fy);
-        std::array::from_fn(|k| lerp32(lerp32(a[k], b[k], fx), lerp32(c[k], d[k], fx), fy))
+        // `lerp32` per channel, the three in one vector: the same operations per lane.
+        let lerp = |a: Vec3A, b: Vec3A, t: f32| a * (1.0 - t) + b * t;
+        let v = Vec3A::from_array;
+        lerp(lerp(v(a), v(b), self.fx), lerp(v(c), v(d), self.fx), self.fy).to_array()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::util::math::lerp32;
 
     #[test]
     fn bilinear_corners_are_the_floor_and_ceil_of_the_position() {
@@ -291,6 +294,26 @@ mod tests {
             let fx = v - lo as f32;
             let want = lerp32(lerp32(lo as f32, hi as f32, fx), lerp32(lo as f32, hi as f32, fx), 0.0);
             assert_eq!(got.to_bits(), want.to_bits(), "at {v}");
+        }
+    }
+
+    /// The blend is `lerp32` channel by channel, bit for bit, over random corners and
+    /// fractions (channels apart, and 0, 1 and the ends among the fractions).
+    #[test]
+    fn blend_is_lerp_per_channel() {
+        let mut rng = crate::util::rand::Rand48::new(9);
+        let mut f = || rng.nextf_range(-0.5, 2.0) as f32;
+        for i in 0..20_000 {
+            let corners: [[f32; 3]; 4] = std::array::from_fn(|_| [f(), f() * 1e-3, f() * 7.0]);
+            let (fx, fy) = match i % 4 {
+                0 => (0.0, 1.0),
+                1 => (1.0, 0.0),
+                _ => (f().clamp(0.0, 1.0), f().clamp(0.0, 1.0)),
+            };
+            let q = Quad { xs: [0, 1], ys: [0, 1], fx, fy };
+            let [a, b, c, d] = corners;
+            let want: [f32; 3] = std::array::from_fn(|k| lerp32(lerp32(a[k], b[k], fx), lerp32(c[k], d[k], fx), fy));
+            assert_eq!(q.blend(corners).map(f32::to_bits), want.map(f32::to_bits), "{corners:?} at ({fx}, {fy})");
         }
     }
 
