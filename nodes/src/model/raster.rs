@@ -7,12 +7,13 @@
 //! blocks): each voxel is written by exactly one sample per primitive, so the sum is the
 //! same for any thread count. Samples that move (velocity · dt) are smeared with
 //! antialiased splats; those writes cross voxels, so they are gathered in parallel and
-//! applied in voxel order.
+//! applied in voxel order (in parallel too, each voxel's in that order: `splat.rs`).
 
 use glam::DVec3;
 use pvr_engine::{ComputeCtx, NodeError};
 use rayon::prelude::*;
 
+use super::splat::{write_splats, Splat};
 use crate::field::buffer::V3f;
 use crate::field::VoxelBuffer;
 use crate::util::bbox::BBox;
@@ -70,7 +71,7 @@ where
     let total = slabs.len() as u64;
     // One job per slab (`with_max_len`): slabs differ widely in work, and rayon would
     // otherwise hand a thread a run of slabs that no idle thread can take a part of.
-    let moving: Vec<Vec<(DVec3, DVec3, V3f)>> = slabs
+    let moving: Vec<Vec<Splat>> = slabs
         .into_par_iter()
         .with_max_len(1)
         .map(|mut slab| {
@@ -95,8 +96,8 @@ where
                         if s.ws_velocity.length_squared() == 0.0 {
                             slab.add(i, j, k, s.value);
                         } else {
-                            let vs_end = mapping.world_to_voxel(ws_p + s.ws_velocity * dt);
-                            moves.push((vs_p, vs_end, s.value));
+                            let end = mapping.world_to_voxel(ws_p + s.ws_velocity * dt);
+                            moves.push(Splat::Line { start: vs_p, end, value: s.value, antialiased: true });
                         }
                     }
                 }
@@ -109,11 +110,10 @@ where
     ctx.check_cancel()?;
     // Smears go in voxel order (z, y, x), as one slab per z-layer gathered them: rows of
     // blocks list each layer's slices row by row, and the stable sort by z interleaves them.
-    let mut moving: Vec<_> = moving.into_iter().flatten().collect();
-    moving.sort_by(|a, b| a.0.z.total_cmp(&b.0.z));
-    for (start, end, value) in moving {
-        write_line(buf, start, end, value);
-    }
+    // They are written in parallel, in that order (`write_splats`).
+    let mut moving: Vec<Splat> = moving.into_iter().flatten().collect();
+    moving.sort_by(|a, b| a.start_z().total_cmp(&b.start_z()));
+    write_splats(buf, &moving);
     Ok(())
 }
 
@@ -194,6 +194,58 @@ pub fn write_line_with(buf: &mut impl VoxelSink, start: DVec3, end: DVec3, value
 mod tests {
     use super::*;
     use crate::field::Mapping;
+    use pvr_engine::events::NullSink;
+    use pvr_engine::Globals;
+
+    /// Samples that move are smeared in voxel order after the still ones are added: the
+    /// parallel smears give the bits of that serial loop, on dense and sparse buffers.
+    #[test]
+    fn moving_samples_are_smeared_as_one_after_another() {
+        let res = [20, 18, 22];
+        let sample = |ws_p: DVec3, _: f64| {
+            let value = [(ws_p.x * 3.0 + ws_p.y) as f32, 0.5, (ws_p.z * ws_p.z) as f32];
+            let still = ((ws_p.x * 40.0) as i64 + (ws_p.y * 40.0) as i64) % 3 == 0;
+            let ws_velocity = if still { DVec3::ZERO } else { DVec3::new(0.13, -0.07, 0.05) * ws_p.z };
+            Sample { value, ws_velocity }
+        };
+        let vs_bounds = BBox { min: DVec3::new(2.3, 1.0, 0.5), max: DVec3::new(17.2, 16.0, 21.0) };
+        let (params, g) = (pvr_engine::Params::new(Default::default(), ".".into()), Globals::default());
+        let ctx = ComputeCtx::for_test(&params, vec![], &g, &NullSink);
+        for sparse in [false, true] {
+            let mapping = Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::ONE }, res);
+            let new =
+                || if sparse { VoxelBuffer::sparse(mapping.clone(), 8) } else { VoxelBuffer::dense(mapping.clone()) };
+            let mut parallel = new();
+            rasterize(&mut parallel, &vs_bounds, 1.0, &ctx, sample).unwrap();
+            // The serial loop: still samples added, then the smears in (z, y, x) order.
+            let mut serial = new();
+            let (lo, hi) = discrete_bounds(&vs_bounds, res).unwrap();
+            let mut smears = vec![];
+            for k in lo[2]..=hi[2] {
+                for j in lo[1]..=hi[1] {
+                    for i in lo[0]..=hi[0] {
+                        let ls = |v: usize, a: usize| (v as f64 + 0.5) / mapping.res_f()[a];
+                        let ws_p = mapping.local_to_world(DVec3::new(ls(i, 0), ls(j, 1), ls(k, 2)));
+                        let s = sample(ws_p, 0.0);
+                        let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);
+                        if s.ws_velocity == DVec3::ZERO {
+                            serial.add(i, j, k, s.value);
+                        } else {
+                            smears.push((vs_p, mapping.world_to_voxel(ws_p + s.ws_velocity), s.value));
+                        }
+                    }
+                }
+            }
+            assert!(smears.len() > 1000, "{} smears", smears.len());
+            smears.into_iter().for_each(|(start, end, value)| write_line(&mut serial, start, end, value));
+            let bits = |b: &VoxelBuffer| {
+                let mut out = vec![];
+                b.for_each(|_, _, _, v| out.extend(v.map(f32::to_bits)));
+                out
+            };
+            assert!(bits(&parallel) == bits(&serial), "sparse {sparse}");
+        }
+    }
 
     fn buffer(n: usize) -> VoxelBuffer {
         VoxelBuffer::dense(Mapping::from_bounds(&BBox { min: DVec3::ZERO, max: DVec3::splat(n as f64) }, [n, n, n]))

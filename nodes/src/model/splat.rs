@@ -43,6 +43,14 @@ impl Splat {
         }
     }
 
+    /// Where it starts in z (voxel space), the order smears are written in.
+    pub fn start_z(&self) -> f64 {
+        match self {
+            Splat::Point { vs_p, .. } => vs_p.z,
+            Splat::Line { start, .. } => start.z,
+        }
+    }
+
     /// The voxel-space box of the positions it splats at, padded past their rounding
     /// (for a line, a lerp lies within a few ulps of its ends' box).
     fn vs_extent(&self) -> (DVec3, DVec3) {
