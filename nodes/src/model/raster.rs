@@ -122,6 +122,11 @@ where
 pub trait VoxelSink {
     fn res(&self) -> [usize; 3];
     fn add(&mut self, i: usize, j: usize, k: usize, v: V3f);
+    /// The rows (inclusive j and k ranges) whose writes it keeps, where it keeps only
+    /// some: a smear then skips its steps that cannot reach them.
+    fn rows(&self) -> Option<[(usize, usize); 2]> {
+        None
+    }
 }
 
 impl VoxelSink for VoxelBuffer {
@@ -180,7 +185,8 @@ pub fn write_line(buf: &mut impl VoxelSink, start: DVec3, end: DVec3, value: V3f
 pub fn write_line_with(buf: &mut impl VoxelSink, start: DVec3, end: DVec3, value: V3f, antialiased: bool) {
     let n = ((end - start).length().ceil() as usize).max(2);
     let v = [value[0] / n as f32, value[1] / n as f32, value[2] / n as f32];
-    for i in 0..n {
+    let steps = buf.rows().map_or(0..n, |rows| steps_reaching(start, end, n, rows));
+    for i in steps {
         let p = start.lerp(end, i as f64 / (n - 1) as f64);
         if antialiased {
             write_antialiased_point(buf, p, v);
@@ -190,12 +196,81 @@ pub fn write_line_with(buf: &mut impl VoxelSink, start: DVec3, end: DVec3, value
     }
 }
 
+/// The steps i of an n-step smear from `start` to `end` (at start + (end − start) ·
+/// i/(n − 1)) that may write to the rows `[(j0, j1), (k0, k1)]`, widened: a step writes
+/// rows within 1.5 of its position, and the window is 2 past that, plus a step at each
+/// end against the rounding of the lerp and of the division here. All of them where a
+/// position is not finite.
+fn steps_reaching(start: DVec3, end: DVec3, n: usize, rows: [(usize, usize); 2]) -> std::ops::Range<usize> {
+    let last = (n - 1) as f64;
+    let mut range = (0.0f64, last);
+    for (a, (lo, hi)) in [(1, rows[0]), (2, rows[1])] {
+        let (s, d) = (start[a], end[a] - start[a]);
+        let (w_lo, w_hi) = (lo as f64 - 3.5, hi as f64 + 4.5);
+        if !(s.is_finite() && d.is_finite()) {
+            return 0..n;
+        }
+        if d == 0.0 {
+            if s < w_lo || s > w_hi {
+                return 0..0;
+            }
+            continue;
+        }
+        let (t0, t1) = ((w_lo - s) / d * last, (w_hi - s) / d * last);
+        let (t0, t1) = if d > 0.0 { (t0, t1) } else { (t1, t0) };
+        range = (range.0.max(t0.floor() - 1.0), range.1.min(t1.ceil() + 1.0));
+    }
+    if range.0 > range.1 {
+        return 0..0;
+    }
+    range.0.max(0.0) as usize..(range.1.min(last) as usize + 1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::field::Mapping;
     use pvr_engine::events::NullSink;
     use pvr_engine::Globals;
+
+    /// Every step of a smear that writes into a window of rows is among `steps_reaching`,
+    /// and the steps are fewer than all where the smear crosses many rows.
+    #[test]
+    fn a_smear_skips_only_steps_that_miss_the_rows() {
+        struct Rows(Vec<[usize; 3]>);
+        impl VoxelSink for Rows {
+            fn res(&self) -> [usize; 3] {
+                [64; 3]
+            }
+            fn add(&mut self, i: usize, j: usize, k: usize, _: V3f) {
+                self.0.push([i, j, k]);
+            }
+        }
+        let mut rng = crate::util::rand::Rand48::new(17);
+        let (mut skipped, mut total) = (0, 0);
+        for _ in 0..3000 {
+            let mut p = || DVec3::new(rng.nextf(), rng.nextf(), rng.nextf()) * 70.0 - DVec3::splat(3.0);
+            let (start, end) = (p(), p());
+            let (j0, k0) = ((rng.nextf() * 60.0) as usize, (rng.nextf() * 60.0) as usize);
+            let rows = [(j0, j0 + (rng.nextf() * 4.0) as usize), (k0, k0 + 7)];
+            let n = ((end - start).length().ceil() as usize).max(2);
+            let steps = steps_reaching(start, end, n, rows);
+            for i in 0..n {
+                let mut rec = Rows(vec![]);
+                write_antialiased_point(&mut rec, start.lerp(end, i as f64 / (n - 1) as f64), [1.0; 3]);
+                let reaches = rec
+                    .0
+                    .iter()
+                    .any(|v| (rows[0].0..=rows[0].1).contains(&v[1]) && (rows[1].0..=rows[1].1).contains(&v[2]));
+                assert!(
+                    !reaches || steps.contains(&i),
+                    "step {i} of {n} from {start} to {end} reaches {rows:?}, not in {steps:?}"
+                );
+            }
+            (skipped, total) = (skipped + n - steps.len(), total + n);
+        }
+        assert!(skipped * 2 > total, "{skipped} of {total} steps skipped");
+    }
 
     /// Samples that move are smeared in voxel order after the still ones are added: the
     /// parallel smears give the bits of that serial loop, on dense and sparse buffers.

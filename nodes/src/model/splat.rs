@@ -132,6 +132,9 @@ impl VoxelSink for Owned<'_> {
             self.slab.add(i, j, k, v);
         }
     }
+    fn rows(&self) -> Option<[(usize, usize); 2]> {
+        Some([self.j, self.k])
+    }
 }
 
 /// Writes `splats` into `buf` in parallel, with the same bits as
