@@ -22,12 +22,23 @@ use crate::util::bbox::BBox;
 use crate::util::rand::Rand48;
 use rayon::prelude::*;
 
+/// One try of Imath's `solidSphereRand<V3f>` (`fill`) or `hollowSphereRand<V3f>`: three
+/// draws in [-1, 1], kept if inside the unit ball (hollow: and not at its centre, then
+/// pushed to the sphere). Every try takes three draws, kept or not.
+fn sphere_try(rng: &mut Rand48, fill: bool) -> Option<[f32; 3]> {
+    let v = [rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32];
+    let l2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    if fill {
+        return (l2 <= 1.0).then_some(v);
+    }
+    let l = l2.sqrt();
+    (l <= 1.0 && l != 0.0).then(|| [v[0] / l, v[1] / l, v[2] / l])
+}
+
 /// Imath `solidSphereRand<V3f>`: components in [-1, 1] until inside the unit ball.
 pub fn solid_sphere_rand(rng: &mut Rand48) -> [f32; 3] {
     loop {
-        let v =
-            [rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32];
-        if v[0] * v[0] + v[1] * v[1] + v[2] * v[2] <= 1.0 {
+        if let Some(v) = sphere_try(rng, true) {
             return v;
         }
     }
@@ -36,13 +47,42 @@ pub fn solid_sphere_rand(rng: &mut Rand48) -> [f32; 3] {
 /// Imath `hollowSphereRand<V3f>`: a point in the ball, pushed to the unit sphere.
 pub fn hollow_sphere_rand(rng: &mut Rand48) -> [f32; 3] {
     loop {
-        let v =
-            [rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32, rng.nextf_range(-1.0, 1.0) as f32];
-        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        if l <= 1.0 && l != 0.0 {
-            return [v[0] / l, v[1] / l, v[2] / l];
+        if let Some(v) = sphere_try(rng, false) {
+            return v;
         }
     }
+}
+
+/// Tries per parallel block of `sphere_draws`.
+const TRY_BLOCK: usize = 4096;
+
+/// The first `n` points `solid_sphere_rand` (`fill`) or `hollow_sphere_rand` gives on
+/// `seed`'s stream after its first `skip` draws. Try t takes draws skip + 3t..+3 however
+/// the tries before it went, so blocks of tries run in parallel, each block's stream
+/// skipped to its start, and their kept points are joined in order.
+fn sphere_draws(seed: u64, skip: u64, n: usize, fill: bool) -> Vec<[f32; 3]> {
+    let mut out = Vec::with_capacity(n);
+    let mut first_try = 0;
+    while out.len() < n {
+        // More than half the tries are kept (π/6 of them); ask for twice the rest.
+        let blocks = (2 * (n - out.len())).div_ceil(TRY_BLOCK);
+        let kept: Vec<Vec<[f32; 3]>> = (0..blocks)
+            .into_par_iter()
+            .map(|b| {
+                let mut rng = Rand48::new(seed);
+                rng.skip(skip + 3 * (first_try + b * TRY_BLOCK) as u64);
+                (0..TRY_BLOCK).filter_map(|_| sphere_try(&mut rng, fill)).collect()
+            })
+            .collect();
+        first_try += blocks * TRY_BLOCK;
+        for v in kept.into_iter().flatten() {
+            if out.len() == n {
+                break;
+            }
+            out.push(v);
+        }
+    }
+    out
 }
 
 #[derive(Clone, Debug)]
@@ -110,17 +150,15 @@ impl Sphere {
 
     /// One input point's instances.
     fn instance(st: &PointState, out: ColumnsMut) {
-        let mut rng = Rand48::new(st.seed as u32 as u64);
+        let seed = st.seed as u32 as u64;
+        let mut rng = Rand48::new(seed);
         let offset = [
             rng.nextf_range(-100.0, 100.0) as f32,
             rng.nextf_range(-100.0, 100.0) as f32,
             rng.nextf_range(-100.0, 100.0) as f32,
         ];
-        // The random stream is sequential (a draw is rejected at random); the noise per
-        // instance runs in parallel.
-        let ls: Vec<[f32; 3]> = (0..st.num_points)
-            .map(|_| if st.fill { solid_sphere_rand(&mut rng) } else { hollow_sphere_rand(&mut rng) })
-            .collect();
+        // The stream goes on past the offset's three draws, its tries found in parallel.
+        let ls = sphere_draws(seed, 3, st.num_points, st.fill);
         out.par_fill(|i| {
             let ls = ls[i];
             let ns = [ls[0] + offset[0], ls[1] + offset[1], ls[2] + offset[2]];
@@ -323,6 +361,21 @@ mod tests {
         for name in ["P", "v", "density"] {
             let joined: Vec<[f32; 3]> = chunks.iter().flat_map(|c| c.vector(name).unwrap().to_vec()).collect();
             assert_eq!(joined, all.vector(name).unwrap().to_vec(), "{name}");
+        }
+    }
+
+    /// The parallel tries give the sequential stream's points, filled and hollow, over
+    /// several rounds of blocks.
+    #[test]
+    fn sphere_draws_are_the_sequential_stream() {
+        for fill in [true, false] {
+            let n = 5 * TRY_BLOCK + 17;
+            let mut rng = Rand48::new(9);
+            rng.skip(3);
+            let want: Vec<[f32; 3]> =
+                (0..n).map(|_| if fill { solid_sphere_rand(&mut rng) } else { hollow_sphere_rand(&mut rng) }).collect();
+            assert!(sphere_draws(9, 3, n, fill) == want, "fill {fill}");
+            assert!(sphere_draws(9, 3, 0, fill).is_empty());
         }
     }
 
