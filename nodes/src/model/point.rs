@@ -157,6 +157,20 @@ impl PointState {
         })
     }
 
+    /// A sphere larger than a voxel, rasterized with its antialiased edge (`sample`),
+    /// `vsize` the world size of the voxel its centre lies in.
+    fn rasterize_sphere(
+        &self,
+        buf: &mut VoxelBuffer,
+        vsize: DVec3,
+        dt: f64,
+        ctx: &ComputeCtx,
+    ) -> Result<(), NodeError> {
+        let filter_width = vsize.length() as f32;
+        let bounds = buf.mapping.vs_sphere_bounds(self.center, (self.radius as f32 + filter_width * 0.5) as f64);
+        rasterize(buf, &bounds, dt, ctx, |ws_p, vsize| self.sample(ws_p, vsize))
+    }
+
     /// PVR `Point::getSample`: a linear cone `fit(d, f·R, R, 1, 0)` (unclamped, so it
     /// exceeds 1 inside and is negative outside R), R = r + h, f = (r - h)/r, scaled by
     /// 1/(1 + (h/r)³) with h half the voxel diagonal.
@@ -212,10 +226,7 @@ impl Rasterizer for Point {
                     PointWrite::Sphere(s, vsize) => {
                         write_splats(buf, &splats);
                         splats.clear();
-                        let filter_width = vsize.length() as f32;
-                        let bounds =
-                            buf.mapping.vs_sphere_bounds(s.center, (s.radius as f32 + filter_width * 0.5) as f64);
-                        rasterize(buf, &bounds, dt, ctx, |ws_p, vsize| s.sample(ws_p, vsize))?;
+                        s.rasterize_sphere(buf, vsize, dt, ctx)?;
                     }
                 }
             }
@@ -373,11 +384,7 @@ mod tests {
             match point_attrs.point(i).write(&serial.mapping.clone(), 0.0) {
                 PointWrite::Nothing => {}
                 PointWrite::Splat(s) => s.write(&mut serial),
-                PointWrite::Sphere(s, vsize) => {
-                    let r = (s.radius as f32 + vsize.length() as f32 * 0.5) as f64;
-                    let bounds = serial.mapping.vs_sphere_bounds(s.center, r);
-                    rasterize(&mut serial, &bounds, 0.0, &ctx, |ws_p, vsize| s.sample(ws_p, vsize)).unwrap();
-                }
+                PointWrite::Sphere(s, vsize) => s.rasterize_sphere(&mut serial, vsize, 0.0, &ctx).unwrap(),
             }
         }
         let mut bits = vec![];

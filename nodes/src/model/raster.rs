@@ -176,12 +176,8 @@ pub fn write_point(buf: &mut impl VoxelSink, vs_p: DVec3, value: V3f) {
     }
 }
 
-/// Motion smear (PVR `writeLine<true>`): n = max(2, ceil(length)) splats of value / n.
-pub fn write_line(buf: &mut impl VoxelSink, start: DVec3, end: DVec3, value: V3f) {
-    write_line_with(buf, start, end, value, true);
-}
-
-/// PVR `writeLine<Antialiased>`.
+/// Motion smear (PVR `writeLine<Antialiased>`): n = max(2, ceil(length)) splats of
+/// value / n.
 pub fn write_line_with(buf: &mut impl VoxelSink, start: DVec3, end: DVec3, value: V3f, antialiased: bool) {
     let n = ((end - start).length().ceil() as usize).max(2);
     let v = [value[0] / n as f32, value[1] / n as f32, value[2] / n as f32];
@@ -312,7 +308,7 @@ mod tests {
                 }
             }
             assert!(smears.len() > 1000, "{} smears", smears.len());
-            smears.into_iter().for_each(|(start, end, value)| write_line(&mut serial, start, end, value));
+            smears.into_iter().for_each(|(start, end, value)| write_line_with(&mut serial, start, end, value, true));
             let bits = |b: &VoxelBuffer| {
                 let mut out = vec![];
                 b.for_each(|_, _, _, v| out.extend(v.map(f32::to_bits)));
@@ -342,7 +338,7 @@ mod tests {
     #[test]
     fn smear_spreads_value_along_the_motion() {
         let mut b = buffer(8);
-        write_line(&mut b, DVec3::new(1.5, 1.5, 1.5), DVec3::new(5.5, 1.5, 1.5), [5.0; 3]);
+        write_line_with(&mut b, DVec3::new(1.5, 1.5, 1.5), DVec3::new(5.5, 1.5, 1.5), [5.0; 3], true);
         // n = 4 splats of 1.25 at x = 1.5, 2.83, 4.17, 5.5.
         let mut sum = 0.0f32;
         b.for_each(|_, _, _, v| sum += v[0]);

@@ -23,8 +23,6 @@ use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::math::{fit32, lerp32};
 use crate::util::rand::Rand48;
-use crate::util::zeroed::zeroed;
-use rayon::prelude::*;
 
 #[derive(Clone, Debug)]
 pub struct Surface {
@@ -203,20 +201,18 @@ impl Surface {
                     wp[a] += (disp[0] * ds[a] + disp[1] * dt_[a] + disp[2] * n[a]) * th * amp;
                 }
             }
-            (wp, v, d)
+            (wp, v, st.instance_radius, d)
         };
         // Instance i takes draws 3i..3i + 3 of the mesh's stream. Runs of `STREAM_RUN`
         // instances are made in parallel, each run's stream skipped to its first draw,
         // straight into the columns.
-        let n = st.num_points;
-        let mut out = Columns { p: zeroed(n), v: zeroed(n), radius: vec![st.instance_radius; n], density: zeroed(n) };
-        let runs = out.p.par_chunks_mut(STREAM_RUN).zip(out.v.par_chunks_mut(STREAM_RUN));
-        runs.zip(out.density.par_chunks_mut(STREAM_RUN)).enumerate().for_each(|(r, ((p, v), d))| {
+        let mut out = Columns::zeroed(st.num_points);
+        out.as_mut().par_runs(STREAM_RUN, |r, mut run| {
             let mut rng = Rand48::new(st.seed as u32 as u64);
             rng.skip((3 * r * STREAM_RUN) as u64);
-            for i in 0..p.len() {
+            for k in 0..run.len() {
                 let l = [rng.nextf() as f32, rng.nextf() as f32, rng.nextf() as f32];
-                (p[i], v[i], d[i]) = instance(l);
+                run.set(k, instance(l));
             }
         });
         out
