@@ -18,37 +18,71 @@ fn lerp_color(a: Color, b: Color, t: f32) -> Color {
     [lerp32(a[0], b[0], t), lerp32(a[1], b[1], t), lerp32(a[2], b[2], t)]
 }
 
-/// The lerp from sample i − 1 to sample i of a curve (`ColorCurve::add_to`), a sample
-/// being one vector (t, r, g, b), with what `lerpfactor32` finds per segment found once.
+/// The lerp from sample i − 1 to sample i of a curve (`ColorCurve::add_to`), with what
+/// `lerpfactor32` finds per segment found once.
 struct Segment {
     t0: f32,
     d: f32,
     /// `lerpfactor32`'s guard: |d| > 1, or |t − t0| below this.
     always: bool,
     limit: f32,
-    v0: Vec4,
-    v1: Vec4,
-}
-
-/// A sample as one vector (t, r, g, b).
-#[inline(always)]
-fn vec4((t, [r, g, b]): (f32, Color)) -> Vec4 {
-    Vec4::new(t, r, g, b)
+    v0: Color,
+    v1: Color,
 }
 
 impl Segment {
     #[inline]
     fn new(a: (f32, Color), b: (f32, Color)) -> Segment {
         let d = b.0 - a.0;
-        Segment { t0: a.0, d, always: d.abs() > 1.0, limit: f32::MAX * d.abs(), v0: vec4(a), v1: vec4(b) }
+        Segment { t0: a.0, d, always: d.abs() > 1.0, limit: f32::MAX * d.abs(), v0: a.1, v1: b.1 }
     }
 
-    /// `lerp32` per lane at `lerpfactor32(t, t0, t1)`, the same operations.
+    /// `lerpfactor32(t, t0, t1)`, the same operations.
     #[inline(always)]
-    fn value(&self, t: f32) -> Vec4 {
+    fn factor(&self, t: f32) -> f32 {
         let n = t - self.t0;
-        let f = if self.always || n.abs() < self.limit { n / self.d } else { 0.0 };
-        self.v0 * (1.0 - f) + self.v1 * f
+        if self.always || n.abs() < self.limit {
+            n / self.d
+        } else {
+            0.0
+        }
+    }
+
+    /// `factor` at four positions, lane by lane the same operations.
+    #[inline(always)]
+    fn factors(&self, t: Vec4) -> Vec4 {
+        let n = t - Vec4::splat(self.t0);
+        let q = n / Vec4::splat(self.d);
+        if self.always {
+            q
+        } else {
+            Vec4::select(n.abs().cmplt(Vec4::splat(self.limit)), q, Vec4::ZERO)
+        }
+    }
+
+    /// Adds channel k of `lerp32`'s value at each of `ts` to `sums[k]` (as long), four
+    /// positions a vector step, each lane's operations those of `v0 · (1 − f) + v1 · f`
+    /// at its position.
+    #[inline(always)]
+    fn add_lerps<const C: usize>(&self, ts: &[f32], sums: [&mut [f32]; C]) {
+        let whole = ts.len() / 4 * 4;
+        let (v0, v1) = (self.v0.map(Vec4::splat), self.v1.map(Vec4::splat));
+        let mut i = 0;
+        while i < whole {
+            let f = self.factors(Vec4::from_slice(&ts[i..i + 4]));
+            let g = Vec4::ONE - f;
+            for k in 0..C {
+                let a = &mut sums[k][i..i + 4];
+                (Vec4::from_slice(a) + (v0[k] * g + v1[k] * f)).write_to_slice(a);
+            }
+            i += 4;
+        }
+        for i in whole..ts.len() {
+            let f = self.factor(ts[i]);
+            for k in 0..C {
+                sums[k][i] += self.v0[k] * (1.0 - f) + self.v1[k] * f;
+            }
+        }
     }
 }
 
@@ -118,22 +152,21 @@ impl ColorCurve {
             0 => ColorCurve::default(),
             1 => curves[0].clone(),
             n => {
-                let ts = union_of_positions(curves);
-                // Curve by curve, each adding its value at every t to that t's sum: per t
+                let positions = union_of_positions(curves);
+                let ts = &positions.ts;
+                // Curve by curve, each adding its value at every t to that t's sums: per t
                 // the same additions in the same order (curve 0 first) as summing across
                 // the curves. Grey curves (the usual white scattering) take channel 0's
-                // sum for all three, as summing one channel would.
-                let mut acc = vec![Vec4::ZERO; ts.len()];
-                for c in curves {
-                    c.add_to(&ts, &mut acc);
-                }
+                // sum for all three, as summing one channel would, and sum only it.
                 let nf = n as f32;
-                let mean: fn(Vec4, f32) -> Color = if curves.iter().all(ColorCurve::is_grey) {
-                    |a, nf| [a.y / nf; 3]
+                let samples = if curves.iter().all(ColorCurve::is_grey) {
+                    let [r] = sums_at::<1>(curves, &positions);
+                    ts.iter().zip(r).map(|(&t, r)| (t, [r / nf; 3])).collect()
                 } else {
-                    |a, nf| [a.y / nf, a.z / nf, a.w / nf]
+                    let [r, g, b] = sums_at::<3>(curves, &positions);
+                    ts.iter().zip(r).zip(g).zip(b).map(|(((&t, r), g), b)| (t, [r / nf, g / nf, b / nf])).collect()
                 };
-                ColorCurve { samples: ts.iter().zip(acc).map(|(&t, a)| (t, mean(a, nf))).collect() }
+                ColorCurve { samples }
             }
         }
     }
@@ -143,11 +176,12 @@ impl ColorCurve {
         self.samples.iter().all(|(_, v)| v[0] == v[1] && v[1] == v[2])
     }
 
-    /// Adds `interpolate(t)` at each of the sorted positions `ts` to `acc` (lanes y, z,
-    /// w; x is scratch). One forward sweep: a cursor (the first sample past t) only
-    /// moves on, and each stretch of t it stays on is one loop, a lerp being one vector
-    /// operation per t.
-    fn add_to(&self, ts: &[f32], acc: &mut [Vec4]) {
+    /// Adds channel k of `interpolate(t)` at each of the sorted positions `ts` to
+    /// `sums[k]`, for the first C channels (C = 1: the grey curves' channel 0). One
+    /// forward sweep: a cursor (the first sample
+    /// past t) only moves on, and each stretch of t it stays on is one loop over
+    /// `Segment::add_lerps`.
+    fn add_to<const C: usize>(&self, ts: &[f32], sums: &mut [Vec<f32>; C]) {
         let s = &self.samples;
         let (mut cursor, mut u) = (0, 0);
         while u < ts.len() {
@@ -158,25 +192,48 @@ impl ColorCurve {
             let next = s.get(cursor).map_or(f32::NAN, |x| x.0);
             // `!(next <= t)`: NaN compares unordered, so a NaN sample stops the cursor.
             let stays = |t: f32| next.partial_cmp(&t).is_none_or(|o| o.is_gt());
-            let stretch = ts[u..].iter().zip(&mut acc[u..]).take_while(|(&t, _)| stays(t));
-            let before = u;
+            let end = u + ts[u..].iter().take_while(|&&t| stays(t)).count();
+            debug_assert!(end > u);
             if cursor == 0 || cursor == s.len() {
                 // Constant beyond the ends; an empty curve reads 0, added like any value
                 // (so −0 sums become +0).
-                let c = s.get(cursor.saturating_sub(1)).map_or(Vec4::ZERO, |&x| vec4(x));
-                stretch.for_each(|(_, a)| {
-                    *a += c;
-                    u += 1;
-                });
+                let c = s.get(cursor.saturating_sub(1)).map_or([0.0; 3], |x| x.1);
+                for k in 0..C {
+                    sums[k][u..end].iter_mut().for_each(|a| *a += c[k]);
+                }
             } else {
-                let seg = Segment::new(s[cursor - 1], s[cursor]);
-                stretch.for_each(|(&t, a)| {
-                    *a += seg.value(t);
-                    u += 1;
-                });
+                let stretch = sums.each_mut().map(|v| &mut v[u..end]);
+                Segment::new(s[cursor - 1], s[cursor]).add_lerps::<C>(&ts[u..end], stretch);
             }
-            debug_assert!(u > before || u == ts.len());
+            u = end;
         }
+    }
+
+    /// `add_to` from the ranks of this curve's samples in the union `ts` (`Positions`),
+    /// for positions in order by `<=` and none NaN. The cursor at t then counts the
+    /// samples ranked at or below t's index, so each segment's stretch runs from its
+    /// first sample's rank to its second's, with no search.
+    fn add_ranked<const C: usize>(&self, ts: &[f32], ranks: &[u32], sums: &mut [Vec<f32>; C]) {
+        let s = &self.samples;
+        let add_constant = |sums: &mut [Vec<f32>; C], v: Color, from: usize, to: usize| {
+            for k in 0..C {
+                sums[k][from..to].iter_mut().for_each(|a| *a += v[k]);
+            }
+        };
+        let (Some(first), Some(last)) = (s.first(), s.last()) else {
+            // An empty curve reads 0, added like any value (so −0 sums become +0).
+            return add_constant(sums, [0.0; 3], 0, ts.len());
+        };
+        let rank = |j: usize| ranks[j] as usize;
+        add_constant(sums, first.1, 0, rank(0));
+        for j in 1..s.len() {
+            let (a, b) = (rank(j - 1), rank(j));
+            if a < b {
+                let stretch = sums.each_mut().map(|v| &mut v[a..b]);
+                Segment::new(s[j - 1], s[j]).add_lerps::<C>(&ts[a..b], stretch);
+            }
+        }
+        add_constant(sums, last.1, rank(s.len() - 1), ts.len());
     }
 
     /// Resamples into `n` samples evenly spaced in transmittance (`makeFixedSample`).
@@ -261,12 +318,44 @@ fn below_or_at(s: &[(f32, Color)], bound: Color) -> bool {
     !(top[0] > bound[0] || top[1] > bound[1] || top[2] > bound[2])
 }
 
-/// Every curve's sample positions, sorted by `f32::total_cmp` and deduplicated by `==`.
-/// Each curve's positions are already sorted (almost always: ±0 compare equal), so they
-/// are merged, not sorted: as integers that order as `total_cmp` does (the usual bit
-/// trick), in a merge sort's passes over whole curves. Positions equal under
-/// `total_cmp` have the same bits, so any sort gives the same list.
-fn union_of_positions(curves: &[ColorCurve]) -> Vec<f32> {
+/// Per position of the union, the sums of the curves' first C channels there, one array
+/// a channel, curve by curve: from each sample's rank where the positions allow it
+/// (`add_ranked`), else by sweeping the union (`add_to`).
+fn sums_at<const C: usize>(curves: &[ColorCurve], positions: &Positions) -> [Vec<f32>; C] {
+    let ts = &positions.ts;
+    let mut sums = std::array::from_fn(|_| vec![0.0; ts.len()]);
+    // Ranks say where the cursor stands when no position is NaN and each curve's are
+    // in order by `<=` (which NaN fails).
+    let ordered = curves.iter().all(|c| {
+        let s = &c.samples;
+        s.windows(2).all(|w| w[0].0 <= w[1].0) && s.first().is_none_or(|x| !x.0.is_nan())
+    });
+    let mut ranks = &positions.ranks[..];
+    for c in curves {
+        let (mine, rest) = ranks.split_at(c.samples.len());
+        if ordered {
+            c.add_ranked(ts, mine, &mut sums);
+        } else {
+            c.add_to(ts, &mut sums);
+        }
+        ranks = rest;
+    }
+    sums
+}
+
+/// The union of curves' sample positions and where each sample's lies in it.
+struct Positions {
+    /// Sorted by `f32::total_cmp`, deduplicated by `==`.
+    ts: Vec<f32>,
+    /// For each sample, curve by curve: the index in `ts` of the position it equals.
+    ranks: Vec<u32>,
+}
+
+/// Every curve's sample positions, sorted by `f32::total_cmp` and deduplicated by `==`,
+/// with each sample's rank. Each curve's positions are already sorted (almost always:
+/// ±0 compare equal), so they are merged as sorted runs, two by two. A position is
+/// keyed by its bits made to order as `total_cmp` does, above the sample's index.
+fn union_of_positions(curves: &[ColorCurve]) -> Positions {
     // Negative floats: all bits but the sign flipped, so that larger magnitudes order
     // lower; then the sign flipped, so that they sort below the positive ones.
     let key = |t: f32| {
@@ -277,24 +366,33 @@ fn union_of_positions(curves: &[ColorCurve]) -> Vec<f32> {
         let b = k ^ 0x8000_0000;
         f32::from_bits(b ^ ((((b as i32) >> 31) as u32) >> 1))
     };
-    let mut keys = Vec::with_capacity(curves.iter().map(|c| c.samples.len()).sum());
+    let mut keys: Vec<u64> = Vec::with_capacity(curves.iter().map(|c| c.samples.len()).sum());
     let mut runs = vec![0];
     for c in curves {
         let start = keys.len();
-        keys.extend(c.samples.iter().map(|s| key(s.0)));
+        keys.extend(c.samples.iter().enumerate().map(|(j, s)| (key(s.0) as u64) << 32 | (start + j) as u64));
         if !keys[start..].is_sorted() {
             keys[start..].sort_unstable();
         }
         runs.push(keys.len());
     }
-    let mut ts: Vec<f32> = merge_runs(keys, runs).into_iter().map(unkey).collect();
-    ts.dedup();
-    ts
+    let merged = merge_runs(keys, runs);
+    let mut ts: Vec<f32> = Vec::with_capacity(merged.len());
+    let mut ranks = vec![0u32; merged.len()];
+    for k in merged {
+        let t = unkey((k >> 32) as u32);
+        // `Vec::dedup`'s rule: a position equal to the last one kept goes (NaN stays).
+        if ts.last() != Some(&t) {
+            ts.push(t);
+        }
+        ranks[k as u32 as usize] = (ts.len() - 1) as u32;
+    }
+    Positions { ts, ranks }
 }
 
 /// Merges the sorted runs `keys[runs[i]..runs[i + 1]]` into one sorted list, two by two.
-fn merge_runs(mut keys: Vec<u32>, mut runs: Vec<usize>) -> Vec<u32> {
-    let mut out = vec![0u32; keys.len()];
+fn merge_runs(mut keys: Vec<u64>, mut runs: Vec<usize>) -> Vec<u64> {
+    let mut out = vec![0u64; keys.len()];
     while runs.len() > 2 {
         for pair in runs.windows(3).step_by(2) {
             let (a, b) = keys[pair[0]..pair[2]].split_at(pair[1] - pair[0]);
@@ -312,21 +410,21 @@ fn merge_runs(mut keys: Vec<u32>, mut runs: Vec<usize>) -> Vec<u32> {
     keys
 }
 
-/// The sorted `a` and `b` merged into `out` (as long as both).
+/// The sorted `a` and `b` merged into `out` (as long as both), without a branch on
+/// which run gives the next key (the runs interleave at random).
 #[inline]
-fn merge_two(a: &[u32], b: &[u32], out: &mut [u32]) {
+fn merge_two(a: &[u64], b: &[u64], out: &mut [u64]) {
     let (mut i, mut j) = (0, 0);
-    for o in out.iter_mut() {
-        // Past either end, the other run's rest.
-        let take_a = j == b.len() || (i < a.len() && a[i] <= b[j]);
-        if take_a {
-            *o = a[i];
-            i += 1;
-        } else {
-            *o = b[j];
-            j += 1;
-        }
+    while i < a.len() && j < b.len() {
+        let (x, y) = (a[i], b[j]);
+        let take_a = x <= y;
+        out[i + j] = if take_a { x } else { y };
+        i += take_a as usize;
+        j += !take_a as usize;
     }
+    // Past either end, the other run's rest.
+    out[i + j..i + j + a.len() - i].copy_from_slice(&a[i..]);
+    out[a.len() + j..].copy_from_slice(&b[j..]);
 }
 
 #[cfg(test)]
@@ -413,9 +511,10 @@ mod tests {
         assert!(resampled > 5000 && failed > 1000, "{resampled} resampled, {failed} not monotonic");
     }
 
-    /// The merge gives `sort_by(total_cmp)` then `dedup`'s list, bit for bit: for 1 to 17
-    /// curves built by `add` (sorted, ±0 in either order), with repeats, and with a curve
-    /// of ±0, NaNs of both signs, ±∞ and subnormals out of order.
+    /// The merge gives `sort_by(total_cmp)` then `dedup`'s list, bit for bit, and each
+    /// sample's rank in it: for 1 to 17 curves built by `add` (sorted, ±0 in either
+    /// order), with repeats, and with a curve of ±0, NaNs of both signs, ±∞ and
+    /// subnormals out of order.
     #[test]
     fn positions_union_as_the_total_order_sort() {
         let specials = [
@@ -453,11 +552,79 @@ mod tests {
             let mut want: Vec<f32> = curves.iter().flat_map(|c| c.samples.iter().map(|s| s.0)).collect();
             want.sort_by(f32::total_cmp);
             want.dedup();
-            let got = union_of_positions(&curves);
+            let Positions { ts: got, ranks } = union_of_positions(&curves);
             let bits = |v: &[f32]| v.iter().map(|t| t.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&got), bits(&want), "{n} curves");
+            // Each sample's rank is the first position equal to it (its own, for a NaN).
+            let samples = curves.iter().flat_map(|c| &c.samples);
+            for (&r, &(t, _)) in ranks.iter().zip(samples) {
+                let r = r as usize;
+                let own = if t.is_nan() { got[r].to_bits() == t.to_bits() } else { got[r] == t };
+                assert!(own && (r == 0 || t.is_nan() || got[r - 1] != t), "{t} at {r} ({n} curves)");
+            }
             // Repeats went (65 positions and -0; the NaNs, never equal, kept).
             assert!(got.len() < 66 + 2 * specials.len(), "{}", got.len());
+        }
+    }
+
+    /// A curve's sums from its ranks are the sweep's, bit for bit: 2 to 17 curves with
+    /// repeated positions, ±0 in either order, ±∞, an empty curve, and values of every
+    /// kind (NaN and ±∞ among them), in one channel and in three.
+    #[test]
+    fn ranked_sums_equal_the_sweep() {
+        let mut rng = crate::util::rand::Rand48::new(23);
+        let odd_t = [0.0f32, -0.0, f32::INFINITY, f32::NEG_INFINITY, 1e-40];
+        let odd_v = [0.0f32, -0.0, 1.0, f32::NAN, f32::INFINITY, -2.5];
+        for case in 0..300 {
+            let curves: Vec<ColorCurve> = (0..2 + case % 16)
+                .map(|_| {
+                    let mut ts: Vec<f32> = (0..(rng.nextf() * 40.0) as usize)
+                        .map(|_| match (rng.nextf() * 8.0) as usize {
+                            0 => odd_t[(rng.nextf() * 5.0) as usize],
+                            1..=2 => (rng.nextf() * 8.0).round() as f32 / 4.0,
+                            _ => rng.nextf_range(-2.0, 3.0) as f32,
+                        })
+                        .collect();
+                    // In order by `<=`, the ±0 left as they came.
+                    ts.sort_by(|a, b| a.partial_cmp(b).unwrap());
+                    let mut v =
+                        || if rng.nextf() < 0.2 { odd_v[(rng.nextf() * 6.0) as usize] } else { rng.nextf() as f32 };
+                    ColorCurve { samples: ts.into_iter().map(|t| (t, [v(), v(), v()])).collect() }
+                })
+                .collect();
+            let p = union_of_positions(&curves);
+            let mut ranks = &p.ranks[..];
+            for c in &curves {
+                let (mine, rest) = ranks.split_at(c.samples.len());
+                ranks = rest;
+                let bits = |v: &[Vec<f32>]| v.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+                let n = p.ts.len();
+                let (mut swept, mut ranked) =
+                    ([vec![0.5f32; n], vec![-1.0; n], vec![0.0; n]], [vec![0.5; n], vec![-1.0; n], vec![0.0; n]]);
+                c.add_to(&p.ts, &mut swept);
+                c.add_ranked(&p.ts, mine, &mut ranked);
+                assert_eq!(bits(&swept), bits(&ranked), "case {case}, three channels");
+                let (mut swept, mut ranked) = ([vec![0.25f32; n]], [vec![0.25f32; n]]);
+                c.add_to(&p.ts, &mut swept);
+                c.add_ranked(&p.ts, mine, &mut ranked);
+                assert_eq!(bits(&swept), bits(&ranked), "case {case}, one channel");
+            }
+        }
+    }
+
+    /// Where a position is NaN, or a curve's are out of order, the sums are the sweep's.
+    #[test]
+    fn sums_sweep_past_a_nan_or_out_of_order_position() {
+        let c = |ts: &[f32]| ColorCurve {
+            samples: ts.iter().enumerate().map(|(i, &t)| (t, [1.0 / (1 + i) as f32; 3])).collect(),
+        };
+        for odd in [c(&[0.5, f32::NAN, 1.5]), c(&[f32::NAN]), c(&[2.0, 0.25, 1.0])] {
+            let curves = [c(&[0.0, 1.0, 2.0, 3.0]), odd, c(&[0.1, 0.2, 2.5])];
+            let p = union_of_positions(&curves);
+            let mut swept = [vec![0.0f32; p.ts.len()]];
+            curves.iter().for_each(|c| c.add_to(&p.ts, &mut swept));
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&sums_at::<1>(&curves, &p)[0]), bits(&swept[0]), "{:?}", curves[1]);
         }
     }
 
