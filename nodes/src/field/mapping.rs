@@ -173,6 +173,29 @@ impl Mapping {
         }
     }
 
+    /// `local_to_world` at (x, `ls_y`, `ls_z`) for each x of `ls_xs`, appended to `out`,
+    /// bit for bit: the products with y and z, the same along the row, found once, and
+    /// the sums in the matrix product's order.
+    pub fn local_to_world_row(&self, ls_xs: &[f64], ls_y: f64, ls_z: f64, out: &mut Vec<DVec3>) {
+        let (m, perspective) = match &self.kind {
+            Kind::Uniform { local_to_world, .. } => (local_to_world, false),
+            Kind::Frustum { lps_to_ws, .. } => (&lps_to_ws[0], true),
+        };
+        let (y, z, w) = (m.y_axis * ls_y, m.z_axis * ls_z, m.w_axis);
+        // DMat4's product: ((x_axis·x + y_axis·y) + z_axis·z) + w_axis, each sum with the
+        // new term first, as glam adds it.
+        let h = |ls_x: f64| w + (z + (y + m.x_axis * ls_x));
+        if perspective {
+            // `project_point3`: the divide by w.
+            out.extend(ls_xs.iter().map(|&ls_x| {
+                let h = h(ls_x);
+                DVec3::new(h.x / h.w, h.y / h.w, h.z / h.w)
+            }));
+        } else {
+            out.extend(ls_xs.iter().map(|&ls_x| h(ls_x).truncate()));
+        }
+    }
+
     /// A frustum mapping's local-perspective → world matrix at `time` (a still
     /// camera's samples interpolated as a moving one's are); None for uniform mappings.
     pub fn lps_to_ws_at(&self, time: f64) -> Option<DMat4> {
@@ -304,6 +327,37 @@ impl Mapping {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A row's points are `local_to_world`'s, bit for bit, for uniform and frustum
+    /// mappings (a perspective camera's, skewed), and with NaN and ±∞ among the x's.
+    #[test]
+    fn a_row_maps_as_each_point_does() {
+        let cam = DMat4::perspective_rh(0.7, 1.3, 0.5, 40.0).inverse()
+            * DMat4::from_euler(glam::EulerRot::XYZ, 0.3, -0.7, 1.1)
+            * DMat4::from_translation(DVec3::new(0.2, -1.0, 3.0));
+        let mut rng = crate::util::rand::Rand48::new(3);
+        // A dense affine matrix: every product counts in every sum.
+        let mut col = || {
+            glam::DVec4::new(rng.nextf_range(-2.0, 2.0), rng.nextf_range(-2.0, 2.0), rng.nextf_range(-2.0, 2.0), 0.0)
+        };
+        let (cx, cy, cz, mut cw) = (col(), col(), col(), col());
+        cw.w = 1.0;
+        let uniform = Mapping::uniform(DMat4::from_cols(cx, cy, cz, cw), [30, 17, 9]);
+        let frustum = Mapping::frustum(&[cam], &[DMat4::IDENTITY], 0.5, 40.0, [16, 12, 10]);
+        let mut xs: Vec<f64> = (0..200).map(|_| rng.nextf_range(-0.2, 1.2)).collect();
+        xs.extend([f64::NAN, f64::INFINITY, -0.0, 1e-300]);
+        for m in [uniform, frustum] {
+            for _ in 0..50 {
+                let (y, z) = (rng.nextf(), rng.nextf());
+                let mut row = Vec::new();
+                m.local_to_world_row(&xs, y, z, &mut row);
+                for (&x, p) in xs.iter().zip(&row) {
+                    let want = m.local_to_world(DVec3::new(x, y, z));
+                    assert_eq!(p.to_array().map(f64::to_bits), want.to_array().map(f64::to_bits), "x {x}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn voxel_centres_are_at_half_integers() {

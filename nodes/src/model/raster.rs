@@ -57,6 +57,25 @@ pub fn rasterize<F>(
 where
     F: Fn(DVec3, f64) -> Sample + Sync,
 {
+    rasterize_rows(buf, vs_bounds, dt, ctx, |ws_ps: &[DVec3], ws_voxel_diagonal, _: &mut (), out| {
+        out.extend(ws_ps.iter().map(|&ws_p| sample(ws_p, ws_voxel_diagonal)));
+    })
+}
+
+/// `rasterize` with the samples of a row of voxels (along x) found at once:
+/// `sample_row(ws_ps, |wsVoxelSize|, scratch, out)` appends the sample at each of
+/// `ws_ps` to `out`, with a scratch of each slab's own.
+pub fn rasterize_rows<S, F>(
+    buf: &mut VoxelBuffer,
+    vs_bounds: &BBox,
+    dt: f64,
+    ctx: &ComputeCtx,
+    sample_row: F,
+) -> Result<(), NodeError>
+where
+    S: Default,
+    F: Fn(&[DVec3], f64, &mut S, &mut Vec<Sample>) + Sync,
+{
     let res = buf.res();
     let Some((lo, hi)) = discrete_bounds(vs_bounds, res) else {
         return Ok(());
@@ -79,23 +98,26 @@ where
             if ctx.cancelled() {
                 return moves;
             }
+            let (mut scratch, mut ws_ps, mut samples) = (S::default(), Vec::new(), Vec::new());
             let ((k0, k1), (j0, j1)) = (slab.k_range(), slab.j_range());
             for k in k0.max(lo[2])..=k1.min(hi[2]) {
                 let ws_voxel_diagonal = mapping.ws_voxel_size(k).length();
                 let ls_z = ls(k, 2);
                 for j in j0.max(lo[1])..=j1.min(hi[1]) {
                     let ls_y = ls(j, 1);
-                    for (i, &ls_x) in (lo[0]..=hi[0]).zip(&ls_xs) {
-                        let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);
-                        // `mapping.voxel_to_world(vs_p)`, its divisions found above.
-                        let ws_p = mapping.local_to_world(DVec3::new(ls_x, ls_y, ls_z));
-                        let s = sample(ws_p, ws_voxel_diagonal);
+                    // `mapping.voxel_to_world(vs_p)`, its divisions found above.
+                    ws_ps.clear();
+                    mapping.local_to_world_row(&ls_xs, ls_y, ls_z, &mut ws_ps);
+                    samples.clear();
+                    sample_row(&ws_ps, ws_voxel_diagonal, &mut scratch, &mut samples);
+                    for ((i, &ws_p), s) in (lo[0]..=hi[0]).zip(&ws_ps).zip(&samples) {
                         if max3(s.value) <= 0.0 {
                             continue;
                         }
                         if s.ws_velocity.length_squared() == 0.0 {
                             slab.add(i, j, k, s.value);
                         } else {
+                            let vs_p = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5);
                             let end = mapping.world_to_voxel(ws_p + s.ws_velocity * dt);
                             moves.push(Splat::Line { start: vs_p, end, value: s.value, antialiased: true });
                         }
