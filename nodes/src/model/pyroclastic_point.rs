@@ -24,11 +24,12 @@ use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, Par
 use serde_json::json;
 
 use super::primitive::{Primitive, Rasterizer};
-use super::raster::{rasterize, Sample};
+use super::raster::{rasterize_rows, Sample};
 use crate::field::VoxelBuffer;
 use crate::geo::attr::{AttrTable, AttrType};
 use crate::geo::Geometry;
 use crate::noise::fbm::{Bounded, BoundedFbm};
+use crate::noise::fbm_batch::FbmBatch;
 use crate::noise::{Fbm, NoiseKind};
 use crate::util::bbox::BBox;
 use crate::util::math::{div_exact32, div_exact64, gamma64, pyroclastic};
@@ -289,25 +290,13 @@ impl PyroclasticPoint {
 /// only found where the noise is evaluated.
 pub fn pyroclastic_density(
     fbm: &BoundedFbm,
-    ns: impl FnOnce() -> [f32; 3],
+    ns: impl Fn() -> [f32; 3],
     sphere: f32,
     filter_width: f32,
     gamma: f64,
     amplitude: f64,
 ) -> f32 {
-    let full = |n: f32| pyroclastic(sphere, (gamma64(n as f64, gamma) * amplitude) as f32, filter_width);
-    if gamma != 1.0 || amplitude <= 0.0 {
-        return full(fbm.fbm.eval(ns()));
-    }
-    // d = clamp(fit(sphere - fractal, -w, w, 1, 0)): 0 beyond +w, 1 below -w.
-    let w = filter_width * 0.5;
-    let margin = 1e-4 * (1.0 + sphere.abs()) + 1e-3 * w;
-    let amp = amplitude as f32;
-    match fbm.eval(ns, div_exact32(sphere - w - margin, amp), div_exact32(sphere + w + margin, amp)) {
-        Bounded::Below => 0.0,
-        Bounded::Above => 1.0,
-        Bounded::Value(n) => full(n),
-    }
+    Displaced::Pyroclastic { sphere, filter_width }.density(fbm, ns, gamma, amplitude)
 }
 
 /// The non-pyroclastic density `max(0, sphere + gamma(fBm(ns))·amplitude)` (PVR 7.5.1,
@@ -315,17 +304,76 @@ pub fn pyroclastic_density(
 /// to the full evaluation; the early-out needs gamma 1 and a positive amplitude. `ns` as
 /// in `pyroclastic_density`.
 pub fn eroded_density(fbm: &BoundedFbm, ns: impl Fn() -> [f32; 3], sphere: f64, gamma: f64, amplitude: f64) -> f32 {
-    let full = |n: f32| (sphere + gamma64(n as f64, gamma) * amplitude).max(0.0) as f32;
-    if gamma != 1.0 || amplitude <= 0.0 {
-        return full(fbm.fbm.eval(ns()));
+    Displaced::Eroded { sphere }.density(fbm, ns, gamma, amplitude)
+}
+
+/// A density displaced by fBm (PVR 7.5), in the steps a bounded evaluation takes: the
+/// fBm values past which the density is settled (`bounds`), then the density from what
+/// the fBm gave (`settled`). A batch of voxels (`PointState::sample_row`) takes the
+/// steps apart; one voxel (`density`) takes them in turn.
+#[derive(Clone, Copy, Debug)]
+pub enum Displaced {
+    /// `pyroclastic(sphere, fractal, filter_width)`, `sphere` = |P| − 1.
+    Pyroclastic { sphere: f32, filter_width: f32 },
+    /// `max(0, sphere + fractal)`, `sphere` = 1 − |P|.
+    Eroded { sphere: f64 },
+}
+
+impl Displaced {
+    /// Whether the fBm may stop early: gamma 1 and a positive amplitude, where the
+    /// fractal grows with it.
+    pub fn bounded(gamma: f64, amplitude: f64) -> bool {
+        gamma == 1.0 && amplitude > 0.0
     }
-    // 0 wherever n·amplitude ≤ −sphere; the margin is far above the rounding of both.
-    let lo = -sphere / amplitude;
-    let margin = 1e-4 * (1.0 + lo.abs());
-    match fbm.eval(&ns, (lo - margin) as f32, f32::INFINITY) {
-        Bounded::Below => 0.0,
-        Bounded::Value(n) => full(n),
-        Bounded::Above => full(fbm.fbm.eval(ns())),
+
+    /// The density for fBm value n, in full.
+    pub fn full(&self, n: f32, gamma: f64, amplitude: f64) -> f32 {
+        match *self {
+            Displaced::Pyroclastic { sphere, filter_width } => {
+                pyroclastic(sphere, (gamma64(n as f64, gamma) * amplitude) as f32, filter_width)
+            }
+            Displaced::Eroded { sphere } => (sphere + gamma64(n as f64, gamma) * amplitude).max(0.0) as f32,
+        }
+    }
+
+    /// The fBm values below which, and above which, the density is settled (`bounded`
+    /// only).
+    pub fn bounds(&self, amplitude: f64) -> (f32, f32) {
+        match *self {
+            Displaced::Pyroclastic { sphere, filter_width } => {
+                // d = clamp(fit(sphere - fractal, -w, w, 1, 0)): 0 beyond +w, 1 below -w.
+                let w = filter_width * 0.5;
+                let margin = 1e-4 * (1.0 + sphere.abs()) + 1e-3 * w;
+                let amp = amplitude as f32;
+                (div_exact32(sphere - w - margin, amp), div_exact32(sphere + w + margin, amp))
+            }
+            Displaced::Eroded { sphere } => {
+                // 0 wherever n·amplitude ≤ −sphere; the margin is far above the rounding of both.
+                let lo = -sphere / amplitude;
+                let margin = 1e-4 * (1.0 + lo.abs());
+                ((lo - margin) as f32, f32::INFINITY)
+            }
+        }
+    }
+
+    /// The density from the bounded fBm's result (`bounded` only); `full_fbm` gives the
+    /// whole fBm where the result does not settle it.
+    pub fn settled(&self, b: Bounded, gamma: f64, amplitude: f64, full_fbm: impl FnOnce() -> f32) -> f32 {
+        match (b, self) {
+            (Bounded::Below, _) => 0.0,
+            (Bounded::Above, Displaced::Pyroclastic { .. }) => 1.0,
+            (Bounded::Above, Displaced::Eroded { .. }) => self.full(full_fbm(), gamma, amplitude),
+            (Bounded::Value(n), _) => self.full(n, gamma, amplitude),
+        }
+    }
+
+    /// The density at noise position `ns()`, bit-identical to the full evaluation.
+    pub fn density(&self, fbm: &BoundedFbm, ns: impl Fn() -> [f32; 3], gamma: f64, amplitude: f64) -> f32 {
+        if !Displaced::bounded(gamma, amplitude) {
+            return self.full(fbm.fbm.eval(ns()), gamma, amplitude);
+        }
+        let (below, above) = self.bounds(amplitude);
+        self.settled(fbm.eval(&ns, below, above), gamma, amplitude, || fbm.fbm.eval(ns()))
     }
 }
 
@@ -338,9 +386,50 @@ impl PointState {
 
     /// PVR `PyroclasticPoint::getSample`.
     fn sample(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> Sample {
+        let Some(v) = self.voxel(ws_p, ws_voxel_diagonal) else {
+            return self.sample_of(0.0);
+        };
+        // The noise position is found only where the noise is evaluated.
+        self.sample_of(v.displaced.density(&self.fbm, || self.ns(&v), self.gamma, self.amplitude))
+    }
+
+    /// `sample` at each of a row's `ws_ps`, appended to `out`: the voxels' fBm
+    /// evaluated as one batch (`BoundedFbm::eval_batch`), where it may stop early.
+    fn sample_row(&self, ws_ps: &[DVec3], ws_voxel_diagonal: f64, scratch: &mut RowScratch, out: &mut Vec<Sample>) {
+        let (gamma, amplitude) = (self.gamma, self.amplitude);
+        if !Displaced::bounded(gamma, amplitude) {
+            out.extend(ws_ps.iter().map(|&ws_p| self.sample(ws_p, ws_voxel_diagonal)));
+            return;
+        }
+        let RowScratch { batch, pending } = scratch;
+        batch.clear();
+        pending.clear();
+        for &ws_p in ws_ps {
+            if let Some(v) = self.voxel(ws_p, ws_voxel_diagonal) {
+                let ((below, above), ns) = (v.displaced.bounds(amplitude), self.ns(&v));
+                batch.push(ns, below, above);
+                pending.push((out.len(), v.displaced, ns));
+            }
+            out.push(self.sample_of(0.0));
+        }
+        self.fbm.eval_batch(batch);
+        for (k, &(at, displaced, ns)) in pending.iter().enumerate() {
+            let d = displaced.settled(batch.result(k), gamma, amplitude, || self.fbm.fbm.eval(ns));
+            out[at] = self.sample_of(d);
+        }
+    }
+
+    /// The sample of density factor d: `density` × d, moving with the point.
+    fn sample_of(&self, d: f32) -> Sample {
+        Sample { value: self.density.map(|c| c * d), ws_velocity: self.velocity }
+    }
+
+    /// Where `ws_p` lies in the point's space, and how its density follows from the
+    /// fBm; None beyond the early-out's reach (`Far`), where the density is 0.
+    #[inline(always)]
+    fn voxel(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> Option<Voxel> {
         if self.far.is_some_and(|f| f.beyond(ws_p - self.center, self.radius, ws_voxel_diagonal)) {
-            // What the early-out gives there: density × 0.
-            return Sample { value: self.density.map(|c| c * 0.0), ws_velocity: self.velocity };
+            return None;
         }
         let ws_offset = ws_p - self.center;
         let r = self.radius;
@@ -349,26 +438,40 @@ impl PointState {
         let ls_p = self.inv_rotation * ls_unrot;
         // |ls_p|, found once for the projection onto the sphere and the distance to it.
         let ls_len = ls_p.length();
-        // The noise position, found only where the noise is evaluated.
-        let ns = || {
-            let mut ns_p = ls_p;
-            if self.pyro && self.pyro_2d && ls_len != 0.0 {
-                ns_p /= ls_len;
-            }
-            ns_p += self.offset;
-            [ns_p.x as f32, ns_p.y as f32, ns_p.z as f32]
-        };
-        let value = if self.pyro {
-            let sphere = ls_len - 1.0;
+        let displaced = if self.pyro {
             let filter_width = div_exact64(ws_voxel_diagonal, r) as f32;
-            let d = pyroclastic_density(&self.fbm, ns, sphere as f32, filter_width, self.gamma, self.amplitude);
-            [self.density[0] * d, self.density[1] * d, self.density[2] * d]
+            Displaced::Pyroclastic { sphere: (ls_len - 1.0) as f32, filter_width }
         } else {
-            let d = eroded_density(&self.fbm, ns, 1.0 - ls_len, self.gamma, self.amplitude);
-            [self.density[0] * d, self.density[1] * d, self.density[2] * d]
+            Displaced::Eroded { sphere: 1.0 - ls_len }
         };
-        Sample { value, ws_velocity: self.velocity }
+        Some(Voxel { ls_p, ls_len, displaced })
     }
+
+    /// The noise position of a voxel: on the unit sphere in 2D mode, then offset.
+    #[inline(always)]
+    fn ns(&self, v: &Voxel) -> [f32; 3] {
+        let mut ns_p = v.ls_p;
+        if self.pyro && self.pyro_2d && v.ls_len != 0.0 {
+            ns_p /= v.ls_len;
+        }
+        ns_p += self.offset;
+        [ns_p.x as f32, ns_p.y as f32, ns_p.z as f32]
+    }
+}
+
+/// A voxel in a point's local space (`PointState::voxel`).
+struct Voxel {
+    ls_p: DVec3,
+    ls_len: f64,
+    displaced: Displaced,
+}
+
+/// A slab's reusable vectors for `PointState::sample_row`: the row's fBm batch, and per
+/// evaluation the sample it goes to, its density rule and its noise position.
+#[derive(Default)]
+struct RowScratch {
+    batch: FbmBatch,
+    pending: Vec<(usize, Displaced, [f32; 3])>,
 }
 
 impl Rasterizer for PyroclasticPoint {
@@ -399,7 +502,9 @@ impl Rasterizer for PyroclasticPoint {
             ctx.check_cancel()?;
             let s = self.point(t, i);
             let vs_bounds = buf.mapping.vs_sphere_bounds(s.center, s.total_radius());
-            rasterize(buf, &vs_bounds, dt, ctx, |ws_p, vsize| s.sample(ws_p, vsize))?;
+            rasterize_rows(buf, &vs_bounds, dt, ctx, |ws_ps: &[DVec3], vsize, scratch: &mut RowScratch, out| {
+                s.sample_row(ws_ps, vsize, scratch, out)
+            })?;
         }
         Ok(())
     }
@@ -496,6 +601,38 @@ mod tests {
                 }
             }
             assert!(decided > 48 * 48 * 48 / 2, "most voxels are empty or full: {decided}");
+        }
+    }
+
+    /// A row's samples are `sample`'s, bit for bit: pyroclastic (2D and 3D) and eroded
+    /// points, signed and absolute noise, gamma 1 and not, rows through the centre, the
+    /// surface and past the reach, of every length around the batches' eight.
+    #[test]
+    fn a_rows_samples_are_each_voxels() {
+        let kinds =
+            [(1, 1, 1, 1.0, 1.0), (1, 0, 0, 0.6, 1.0), (0, 0, 1, 1.0, 1.0), (0, 0, 0, 0.4, 1.0), (1, 1, 1, 1.0, 1.7)];
+        let mut rng = crate::util::rand::Rand48::new(13);
+        let mut scratch = RowScratch::default();
+        for (pyro, pyro_2d, abs, amplitude, gamma) in kinds {
+            let p = PyroclasticPoint { pyroclastic: pyro, pyro_2d, abs_noise: abs, amplitude, gamma, ..defaults() };
+            let s = p.point(origin().particles.as_ref().unwrap(), 0);
+            let r = s.total_radius();
+            let mut nonzero = 0;
+            for n in 0..60 {
+                let (y, z) = (rng.nextf_range(-1.0, 1.0) * r * 0.8, rng.nextf_range(-1.0, 1.0) * r * 0.8);
+                let ws_ps: Vec<DVec3> = (0..n).map(|i| DVec3::new((i as f64 / 30.0 - 1.0) * r * 1.2, y, z)).collect();
+                let diag = rng.nextf_range(0.0, 0.1);
+                let mut row = Vec::new();
+                s.sample_row(&ws_ps, diag, &mut scratch, &mut row);
+                assert_eq!(row.len(), ws_ps.len());
+                for (&ws_p, got) in ws_ps.iter().zip(&row) {
+                    let want = s.sample(ws_p, diag);
+                    assert_eq!(got.value.map(f32::to_bits), want.value.map(f32::to_bits), "at {ws_p}");
+                    assert_eq!(got.ws_velocity, want.ws_velocity);
+                    nonzero += (want.value[0] > 0.0) as usize;
+                }
+            }
+            assert!(nonzero > 50, "{nonzero} voxels with density");
         }
     }
 

@@ -213,7 +213,7 @@ impl Fbm {
 /// Whether the sum `r` so far, with at most `rest` still to come, is certain to end below
 /// `below` or above `above` (`signed`: the rest may also subtract).
 #[inline(always)]
-fn decided(signed: bool, r: f32, rest: f32, below: f32, above: f32) -> Option<Bounded> {
+pub(super) fn decided(signed: bool, r: f32, rest: f32, below: f32, above: f32) -> Option<Bounded> {
     if r + rest < below {
         Some(Bounded::Below)
     } else if r - if signed { rest } else { 0.0 } > above {

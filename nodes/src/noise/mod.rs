@@ -1,6 +1,7 @@
 //! Noise (PVR chapter 4): OSL gradient noise and fractional-octave fBm.
 
 pub mod fbm;
+pub mod fbm_batch;
 pub mod perlin;
 #[cfg(target_arch = "x86_64")]
 mod perlin_avx2;
