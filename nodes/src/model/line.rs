@@ -226,7 +226,15 @@ impl LinePoints {
             let tc = t.clamp(0.0, 1.0);
             let on_line = g.p0 + g.d * tc;
             let radius = g.radius[0] * (1.0 - tc) + g.radius[1] * tc;
-            let dist = (ws_p - on_line).length();
+            let dist2 = (ws_p - on_line).length_squared();
+            // Certainly farther than the best so far (rel > min_rel, by a margin far
+            // above the rounding of the root and the quotients): the root and the
+            // division are not needed. NaN and a first candidate fail the test.
+            let bar = min_rel * radius;
+            if radius > 0.0 && dist2 > bar * bar * (1.0 + 1e-9) {
+                return;
+            }
+            let dist = dist2.sqrt();
             let rel = dist / radius;
             if rel < min_rel {
                 min_rel = rel;
@@ -479,8 +487,9 @@ mod tests {
         assert_eq!(buf.value(20, 35, 20)[0], 0.0, "nothing beyond the radius");
     }
 
-    /// The candidate grid changes no answer: a helix of 120 segments, every point of a
-    /// grid around it and voxel sizes up to the buffer's, with and without the grid.
+    /// The candidate grid and the skipping of clearly farther segments change no answer:
+    /// a helix of 120 segments, every point of a grid around it and voxel sizes up to the
+    /// buffer's, with and without the grid, against the search as PVR writes it.
     #[test]
     fn the_candidate_grid_finds_what_the_full_search_finds() {
         let pts: Vec<serde_json::Value> = (0..121)
@@ -511,12 +520,47 @@ mod tests {
                     for v in [vsize, vsize * 0.25] {
                         let (a, b) = (full.closest(p, v), gridded.closest(p, v));
                         assert_eq!(format!("{a:?}"), format!("{b:?}"), "at {p}");
+                        assert_eq!(format!("{a:?}"), format!("{:?}", closest_by_definition(&full, p, v)), "at {p}");
                         hits += a.is_some() as usize;
                     }
                 }
             }
         }
         assert!(hits > 5000, "{hits}");
+    }
+
+    /// PVR's `findClosestSegment` as written: every segment in order, each with its root
+    /// and division (no grid, no skipping of the clearly farther).
+    fn closest_by_definition(lp: &LinePoints, ws_p: DVec3, diag: f64) -> Option<Segment> {
+        let half_diag = diag * 0.5;
+        let mut best: Option<(usize, f64, f64, f64)> = None;
+        let mut min_rel = f64::MAX;
+        for (i, g) in lp.segments.iter().enumerate() {
+            if ws_p.cmplt(g.bounds.min - DVec3::splat(half_diag)).any()
+                || ws_p.cmpgt(g.bounds.max + DVec3::splat(half_diag)).any()
+            {
+                continue;
+            }
+            let t = if g.len2 > 0.0 { (ws_p - g.p0).dot(g.d) / g.len2 } else { 0.0 };
+            let tc = t.clamp(0.0, 1.0);
+            let radius = g.radius[0] * (1.0 - tc) + g.radius[1] * tc;
+            let dist = (ws_p - (g.p0 + g.d * tc)).length();
+            if dist / radius < min_rel {
+                min_rel = dist / radius;
+                best = Some((i, t, radius, dist));
+            }
+        }
+        let (index, t, radius, distance) = best?;
+        let displacement = lp.segments[index].displacement;
+        let ends = (index == 0 && t < 0.0) || (index + 1 == lp.segments.len() && t > 1.0);
+        let t = if ends { t } else { t.clamp(0.0, 1.0) };
+        (distance < radius * (1.0 + displacement) + half_diag).then_some(Segment {
+            index,
+            t,
+            radius,
+            distance,
+            displacement,
+        })
     }
 
     /// Four cells a segment along the longest axis, at most `MAX_GRID_CELLS`.
