@@ -386,11 +386,13 @@ impl PointState {
 
     /// PVR `PyroclasticPoint::getSample`.
     fn sample(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> Sample {
-        let Some(v) = self.voxel(ws_p, ws_voxel_diagonal) else {
+        if self.is_far(ws_p, ws_voxel_diagonal) {
             return self.sample_of(0.0);
-        };
+        }
+        let (ls_p, ls_len) = self.local(ws_p);
+        let displaced = self.displaced(ls_len, self.filter_width(ws_voxel_diagonal));
         // The noise position is found only where the noise is evaluated.
-        self.sample_of(v.displaced.density(&self.fbm, || self.ns(&v), self.gamma, self.amplitude))
+        self.sample_of(displaced.density(&self.fbm, || self.ns(ls_p, ls_len), self.gamma, self.amplitude))
     }
 
     /// `sample` at each of a row's `ws_ps`, appended to `out`: the voxels' fBm
@@ -404,11 +406,14 @@ impl PointState {
         let RowScratch { batch, pending } = scratch;
         batch.clear();
         pending.clear();
+        let filter_width = self.filter_width(ws_voxel_diagonal);
         for &ws_p in ws_ps {
-            if let Some(v) = self.voxel(ws_p, ws_voxel_diagonal) {
-                let ((below, above), ns) = (v.displaced.bounds(amplitude), self.ns(&v));
+            if !self.is_far(ws_p, ws_voxel_diagonal) {
+                let (ls_p, ls_len) = self.local(ws_p);
+                let displaced = self.displaced(ls_len, filter_width);
+                let ((below, above), ns) = (displaced.bounds(amplitude), self.ns(ls_p, ls_len));
                 batch.push(ns, below, above);
-                pending.push((out.len(), v.displaced, ns));
+                pending.push((out.len(), displaced, ns));
             }
             out.push(self.sample_of(0.0));
         }
@@ -424,46 +429,49 @@ impl PointState {
         Sample { value: self.density.map(|c| c * d), ws_velocity: self.velocity }
     }
 
-    /// Where `ws_p` lies in the point's space, and how its density follows from the
-    /// fBm; None beyond the early-out's reach (`Far`), where the density is 0.
+    /// Beyond the early-out's reach (`Far`), where the density is 0.
     #[inline(always)]
-    fn voxel(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> Option<Voxel> {
-        if self.far.is_some_and(|f| f.beyond(ws_p - self.center, self.radius, ws_voxel_diagonal)) {
-            return None;
-        }
+    fn is_far(&self, ws_p: DVec3, ws_voxel_diagonal: f64) -> bool {
+        self.far.is_some_and(|f| f.beyond(ws_p - self.center, self.radius, ws_voxel_diagonal))
+    }
+
+    /// `ws_p` in the point's space, and its length.
+    #[inline(always)]
+    fn local(&self, ws_p: DVec3) -> (DVec3, f64) {
         let ws_offset = ws_p - self.center;
         let r = self.radius;
         let ls_unrot =
             DVec3::new(div_exact64(ws_offset.x, r), div_exact64(ws_offset.y, r), div_exact64(ws_offset.z, r));
         let ls_p = self.inv_rotation * ls_unrot;
         // |ls_p|, found once for the projection onto the sphere and the distance to it.
-        let ls_len = ls_p.length();
-        let displaced = if self.pyro {
-            let filter_width = div_exact64(ws_voxel_diagonal, r) as f32;
+        (ls_p, ls_p.length())
+    }
+
+    /// The filter width of voxels of that diagonal, in the point's units.
+    fn filter_width(&self, ws_voxel_diagonal: f64) -> f32 {
+        div_exact64(ws_voxel_diagonal, self.radius) as f32
+    }
+
+    /// How the density at local distance `ls_len` follows from the fBm.
+    #[inline(always)]
+    fn displaced(&self, ls_len: f64, filter_width: f32) -> Displaced {
+        if self.pyro {
             Displaced::Pyroclastic { sphere: (ls_len - 1.0) as f32, filter_width }
         } else {
             Displaced::Eroded { sphere: 1.0 - ls_len }
-        };
-        Some(Voxel { ls_p, ls_len, displaced })
+        }
     }
 
     /// The noise position of a voxel: on the unit sphere in 2D mode, then offset.
     #[inline(always)]
-    fn ns(&self, v: &Voxel) -> [f32; 3] {
-        let mut ns_p = v.ls_p;
-        if self.pyro && self.pyro_2d && v.ls_len != 0.0 {
-            ns_p /= v.ls_len;
+    fn ns(&self, ls_p: DVec3, ls_len: f64) -> [f32; 3] {
+        let mut ns_p = ls_p;
+        if self.pyro && self.pyro_2d && ls_len != 0.0 {
+            ns_p /= ls_len;
         }
         ns_p += self.offset;
         [ns_p.x as f32, ns_p.y as f32, ns_p.z as f32]
     }
-}
-
-/// A voxel in a point's local space (`PointState::voxel`).
-struct Voxel {
-    ls_p: DVec3,
-    ls_len: f64,
-    displaced: Displaced,
 }
 
 /// A slab's reusable vectors for `PointState::sample_row`: the row's fBm batch, and per
