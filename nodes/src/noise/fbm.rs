@@ -154,23 +154,27 @@ impl Fbm {
     fn octaves_by_eight(&self, p: [f32; 3], mut f: impl FnMut(&[[f32; 3]; 8], &[Weight])) {
         let mut p = [p[0] / self.scale, p[1] / self.scale, p[2] / self.scale];
         let (mut amp, mut o) = (1.0f32, self.octaves);
+        // Written out, not as a closure that pushes: the closure, left out of line, kept
+        // its lane count in memory and stalled every octave on it.
         let (mut ps, mut ws, mut m) = ([[0.0f32; 3]; 8], [Weight::Full(0.0); 8], 0);
-        let mut push = |p: [f32; 3], w: Weight| {
-            (ps[m], ws[m]) = (p, w);
+        while o > 1.0 {
+            (ps[m], ws[m]) = (p, Weight::Full(amp));
             m += 1;
             if m == 8 {
                 f(&ps, &ws);
                 m = 0;
             }
-        };
-        while o > 1.0 {
-            push(p, Weight::Full(amp));
             amp *= self.gain;
             p = [p[0] * self.lacunarity, p[1] * self.lacunarity, p[2] * self.lacunarity];
             o -= 1.0;
         }
         if o > 0.0 {
-            push(p, Weight::Last(amp, o));
+            (ps[m], ws[m]) = (p, Weight::Last(amp, o));
+            m += 1;
+            if m == 8 {
+                f(&ps, &ws);
+                m = 0;
+            }
         }
         if m > 0 {
             ps[m..].fill([0.0; 3]);
