@@ -98,28 +98,28 @@ impl BoundedFbm {
         while o > 1.0 && !b.active.is_empty() {
             noise_at::<K>(fbm.noise, &b.ps, &b.active, &mut b.noise);
             rest -= amp.abs() * PERLIN_BOUND;
-            for (&i, &v) in b.active.iter().zip(&b.noise) {
-                let i = i as usize;
-                b.sums[i] += v * amp;
-                let p = b.ps[i];
-                b.ps[i] = [p[0] * fbm.lacunarity, p[1] * fbm.lacunarity, p[2] * fbm.lacunarity];
+            // Another octave follows (full or the fractional last) where o is still
+            // above 0: then each point's sum is tested as it is made, and the undecided
+            // are kept in order.
+            let test = o - 1.0 > 0.0;
+            let FbmBatch { ps, below, above, sums, out, active, noise } = b;
+            let mut kept = 0;
+            for k in 0..active.len() {
+                let i = active[k] as usize;
+                sums[i] += noise[k] * amp;
+                let p = ps[i];
+                ps[i] = [p[0] * fbm.lacunarity, p[1] * fbm.lacunarity, p[2] * fbm.lacunarity];
+                match test.then(|| decided(signed, sums[i], rest, below[i], above[i])).flatten() {
+                    Some(d) => out[i] = d,
+                    None => {
+                        active[kept] = i as u32;
+                        kept += 1;
+                    }
+                }
             }
+            active.truncate(kept);
             amp *= fbm.gain;
             o -= 1.0;
-            // Another octave follows, full or the fractional last.
-            if o > 0.0 {
-                let FbmBatch { below, above, sums, out, active, .. } = b;
-                active.retain(|&i| {
-                    let i = i as usize;
-                    match decided(signed, sums[i], rest, below[i], above[i]) {
-                        Some(d) => {
-                            out[i] = d;
-                            false
-                        }
-                        None => true,
-                    }
-                });
-            }
         }
         if o > 0.0 && !b.active.is_empty() {
             noise_at::<K>(fbm.noise, &b.ps, &b.active, &mut b.noise);
