@@ -532,35 +532,35 @@ mod tests {
     /// PVR's `findClosestSegment` as written: every segment in order, each with its root
     /// and division (no grid, no skipping of the clearly farther).
     fn closest_by_definition(lp: &LinePoints, ws_p: DVec3, diag: f64) -> Option<Segment> {
-        let half_diag = diag * 0.5;
-        let mut best: Option<(usize, f64, f64, f64)> = None;
-        let mut min_rel = f64::MAX;
-        for (i, g) in lp.segments.iter().enumerate() {
-            if ws_p.cmplt(g.bounds.min - DVec3::splat(half_diag)).any()
-                || ws_p.cmpgt(g.bounds.max + DVec3::splat(half_diag)).any()
-            {
-                continue;
-            }
-            let t = if g.len2 > 0.0 { (ws_p - g.p0).dot(g.d) / g.len2 } else { 0.0 };
-            let tc = t.clamp(0.0, 1.0);
-            let radius = g.radius[0] * (1.0 - tc) + g.radius[1] * tc;
-            let dist = (ws_p - (g.p0 + g.d * tc)).length();
-            if dist / radius < min_rel {
-                min_rel = dist / radius;
-                best = Some((i, t, radius, dist));
-            }
-        }
-        let (index, t, radius, distance) = best?;
+        let h = diag * 0.5;
+        // (index, t, radius, distance, distance / radius) of every segment whose padded
+        // box holds the point, then the first of the least ratio.
+        let (index, t, radius, distance, _) = lp
+            .segments
+            .iter()
+            .enumerate()
+            .filter(|(_, g)| (0..3).all(|a| !(ws_p[a] < g.bounds.min[a] - h || ws_p[a] > g.bounds.max[a] + h)))
+            .map(|(i, g)| {
+                let t = if g.len2 > 0.0 { (ws_p - g.p0).dot(g.d) / g.len2 } else { 0.0 };
+                let tc = t.clamp(0.0, 1.0);
+                let r = g.radius[0] * (1.0 - tc) + g.radius[1] * tc;
+                let d = (ws_p - (g.p0 + g.d * tc)).length();
+                (i, t, r, d, d / r)
+            })
+            .fold(
+                None,
+                |best: Option<(usize, f64, f64, f64, f64)>, c| {
+                    if c.4 < best.map_or(f64::MAX, |b| b.4) {
+                        Some(c)
+                    } else {
+                        best
+                    }
+                },
+            )?;
         let displacement = lp.segments[index].displacement;
         let ends = (index == 0 && t < 0.0) || (index + 1 == lp.segments.len() && t > 1.0);
         let t = if ends { t } else { t.clamp(0.0, 1.0) };
-        (distance < radius * (1.0 + displacement) + half_diag).then_some(Segment {
-            index,
-            t,
-            radius,
-            distance,
-            displacement,
-        })
+        (distance < radius * (1.0 + displacement) + h).then_some(Segment { index, t, radius, distance, displacement })
     }
 
     /// Four cells a segment along the longest axis, at most `MAX_GRID_CELLS`.
