@@ -110,6 +110,7 @@ where
                     mapping.local_to_world_row(&ls_xs, ls_y, ls_z, &mut ws_ps);
                     samples.clear();
                     sample_row(&ws_ps, ws_voxel_diagonal, &mut scratch, &mut samples);
+                    debug_assert_eq!(samples.len(), ws_ps.len(), "a sample for every voxel of the row");
                     for ((i, &ws_p), s) in (lo[0]..=hi[0]).zip(&ws_ps).zip(&samples) {
                         if max3(s.value) <= 0.0 {
                             continue;
