@@ -1,10 +1,12 @@
 //! Noise kernels: Perlin, vector Perlin and 8-octave fBm (scalar, vector, and bounded to
-//! [-0.2, 0.2] as pyroclastic modelling asks) evaluations per second.
+//! [-0.2, 0.2] as pyroclastic modelling asks, one point at a time and in batches of a
+//! row's 512) evaluations per second.
 //!
 //! `cargo bench -p pvr-nodes --bench noise`
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughput};
-use pvr_nodes::noise::fbm::{Bounded, Fbm};
+use pvr_nodes::noise::fbm::{Bounded, BoundedFbm, Fbm};
+use pvr_nodes::noise::fbm_batch::FbmBatch;
 use pvr_nodes::noise::perlin::{perlin3, perlin3_vec, NoiseKind};
 use pvr_nodes::util::rand::Rand48;
 
@@ -29,6 +31,19 @@ fn noise(c: &mut Criterion) {
     g.bench_function("fbm_bounded_8_octaves", |b| {
         b.iter(|| {
             pts.iter().filter(|p| matches!(fbm.eval_bounded(black_box(**p), -0.2, 0.2), Bounded::Value(_))).count()
+        })
+    });
+    let (bounded, mut batch) = (BoundedFbm::new(fbm), FbmBatch::default());
+    g.bench_function("fbm_bounded_8_octaves_batch_512", |b| {
+        b.iter(|| {
+            let mut valued = 0;
+            for row in pts.chunks(512) {
+                batch.clear();
+                row.iter().for_each(|&p| batch.push(black_box(p), -0.2, 0.2));
+                bounded.eval_batch(&mut batch);
+                valued += (0..row.len()).filter(|&i| matches!(batch.result(i), Bounded::Value(_))).count();
+            }
+            valued
         })
     });
     g.finish();
