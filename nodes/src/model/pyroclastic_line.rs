@@ -15,7 +15,7 @@ use serde_json::json;
 
 use super::line::{line_type_warnings, LinePoints};
 use super::primitive::{Primitive, Rasterizer};
-use super::pyroclastic_point::{eroded_density, pyroclastic_density};
+use super::pyroclastic_point::Displaced;
 use super::raster::{rasterize, Sample};
 use crate::field::VoxelBuffer;
 use crate::geo::attr::AttrTable;
@@ -161,13 +161,13 @@ impl Rasterizer for PyroclasticLine {
                         (ls_p.z / st.scale[2] as f64) as f32,
                     ]
                 };
-                let k = if st.pyro {
+                let displaced = if st.pyro {
                     let filter_width = (vsize / s.radius) as f32;
-                    let sphere = (s.distance / s.radius - 1.0) as f32;
-                    pyroclastic_density(&st.fbm, ns, sphere, filter_width, gamma as f64, amp as f64)
+                    Displaced::Pyroclastic { sphere: (s.distance / s.radius - 1.0) as f32, filter_width }
                 } else {
-                    eroded_density(&st.fbm, ns, 1.0 - s.distance / s.radius, gamma as f64, amp as f64)
+                    Displaced::Eroded { sphere: 1.0 - s.distance / s.radius }
                 };
+                let k = displaced.density(&st.fbm, ns, gamma as f64, amp as f64);
                 Sample { value: density.map(|d| d * k), ws_velocity: lp.lerp_velocity(&s) }
             })?;
         }

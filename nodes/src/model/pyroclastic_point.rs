@@ -164,8 +164,8 @@ struct PointState {
 }
 
 /// Beyond `radius · (1 + base + per_diagonal · |voxel diagonal|)` from its centre a
-/// point's density is 0 before any octave: `pyroclastic_density`'s (or
-/// `eroded_density`'s) bound decides `Below` there, with a margin of a thousandth. One
+/// point's density is 0 before any octave: `Displaced::bounds` decides `Below` there,
+/// for either kind of point, with a margin of a thousandth. One
 /// compare of squared lengths then stands for the transform, the noise position and the
 /// bound's divisions: most voxels of a point's bounds lie beyond it.
 #[derive(Clone, Copy, Debug)]
@@ -282,40 +282,21 @@ impl PyroclasticPoint {
     }
 }
 
-/// `pyroclastic(sphere, gamma(fBm(ns))·amplitude, filter_width)`, without the fBm octaves
-/// that cannot change it: 0 where even the largest displacement the remaining octaves
-/// allow cannot reach the point, 1 where the smallest already covers it (the filter's
-/// clamp). Bit-identical to the full evaluation. The early-out needs gamma 1 and a
-/// positive amplitude, where the fractal grows with fBm. `ns`, the noise position, is
-/// only found where the noise is evaluated.
-pub fn pyroclastic_density(
-    fbm: &BoundedFbm,
-    ns: impl Fn() -> [f32; 3],
-    sphere: f32,
-    filter_width: f32,
-    gamma: f64,
-    amplitude: f64,
-) -> f32 {
-    Displaced::Pyroclastic { sphere, filter_width }.density(fbm, ns, gamma, amplitude)
-}
-
-/// The non-pyroclastic density `max(0, sphere + gamma(fBm(ns))·amplitude)` (PVR 7.5.1,
-/// `sphere` = 1 − |P|), without the fBm octaves that cannot lift it off 0. Bit-identical
-/// to the full evaluation; the early-out needs gamma 1 and a positive amplitude. `ns` as
-/// in `pyroclastic_density`.
-pub fn eroded_density(fbm: &BoundedFbm, ns: impl Fn() -> [f32; 3], sphere: f64, gamma: f64, amplitude: f64) -> f32 {
-    Displaced::Eroded { sphere }.density(fbm, ns, gamma, amplitude)
-}
-
-/// A density displaced by fBm (PVR 7.5), in the steps a bounded evaluation takes: the
-/// fBm values past which the density is settled (`bounds`), then the density from what
-/// the fBm gave (`settled`). A batch of voxels (`PointState::sample_row`) takes the
-/// steps apart; one voxel (`density`) takes them in turn.
+/// A density displaced by fBm (PVR 7.5), the fractal being gamma(fBm(ns))·amplitude,
+/// in the steps a bounded evaluation takes: the fBm values past which the density is
+/// settled (`bounds`), then the density from what the fBm gave (`settled`), without
+/// the octaves that cannot change it and bit-identical to the full evaluation. The
+/// early-out needs gamma 1 and a positive amplitude, where the fractal grows with the
+/// fBm. A batch of voxels (`PointState::sample_row`) takes the steps apart; one voxel
+/// (`density`) takes them in turn.
 #[derive(Clone, Copy, Debug)]
 pub enum Displaced {
-    /// `pyroclastic(sphere, fractal, filter_width)`, `sphere` = |P| − 1.
+    /// `pyroclastic(sphere, fractal, filter_width)`, `sphere` = |P| − 1: 0 where even
+    /// the largest displacement the remaining octaves allow cannot reach the point, 1
+    /// where the smallest already covers it (the filter's clamp).
     Pyroclastic { sphere: f32, filter_width: f32 },
-    /// `max(0, sphere + fractal)`, `sphere` = 1 − |P|.
+    /// `max(0, sphere + fractal)` (PVR 7.5.1), `sphere` = 1 − |P|: 0 where the remaining
+    /// octaves cannot lift it off 0.
     Eroded { sphere: f64 },
 }
 
@@ -367,7 +348,8 @@ impl Displaced {
         }
     }
 
-    /// The density at noise position `ns()`, bit-identical to the full evaluation.
+    /// The density at noise position `ns()`, bit-identical to the full evaluation; `ns`
+    /// is only called where the noise is evaluated.
     pub fn density(&self, fbm: &BoundedFbm, ns: impl Fn() -> [f32; 3], gamma: f64, amplitude: f64) -> f32 {
         if !Displaced::bounded(gamma, amplitude) {
             return self.full(fbm.fbm.eval(ns()), gamma, amplitude);
