@@ -178,9 +178,8 @@ impl ColorCurve {
 
     /// Adds channel k of `interpolate(t)` at each of the sorted positions `ts` to
     /// `sums[k]`, for the first C channels (C = 1: the grey curves' channel 0). One
-    /// forward sweep: a cursor (the first sample
-    /// past t) only moves on, and each stretch of t it stays on is one loop over
-    /// `Segment::add_lerps`.
+    /// forward sweep: a cursor (the first sample past t) only moves on, and each stretch
+    /// of t it stays on is one loop over `Segment::add_lerps`.
     fn add_to<const C: usize>(&self, ts: &[f32], sums: &mut [Vec<f32>; C]) {
         let s = &self.samples;
         let (mut cursor, mut u) = (0, 0);
@@ -197,10 +196,7 @@ impl ColorCurve {
             if cursor == 0 || cursor == s.len() {
                 // Constant beyond the ends; an empty curve reads 0, added like any value
                 // (so −0 sums become +0).
-                let c = s.get(cursor.saturating_sub(1)).map_or([0.0; 3], |x| x.1);
-                for k in 0..C {
-                    sums[k][u..end].iter_mut().for_each(|a| *a += c[k]);
-                }
+                add_constant(sums, s.get(cursor.saturating_sub(1)).map_or([0.0; 3], |x| x.1), u..end);
             } else {
                 let stretch = sums.each_mut().map(|v| &mut v[u..end]);
                 Segment::new(s[cursor - 1], s[cursor]).add_lerps::<C>(&ts[u..end], stretch);
@@ -215,17 +211,12 @@ impl ColorCurve {
     /// first sample's rank to its second's, with no search.
     fn add_ranked<const C: usize>(&self, ts: &[f32], ranks: &[u32], sums: &mut [Vec<f32>; C]) {
         let s = &self.samples;
-        let add_constant = |sums: &mut [Vec<f32>; C], v: Color, from: usize, to: usize| {
-            for k in 0..C {
-                sums[k][from..to].iter_mut().for_each(|a| *a += v[k]);
-            }
-        };
         let (Some(first), Some(last)) = (s.first(), s.last()) else {
             // An empty curve reads 0, added like any value (so −0 sums become +0).
-            return add_constant(sums, [0.0; 3], 0, ts.len());
+            return add_constant(sums, [0.0; 3], 0..ts.len());
         };
         let rank = |j: usize| ranks[j] as usize;
-        add_constant(sums, first.1, 0, rank(0));
+        add_constant(sums, first.1, 0..rank(0));
         for j in 1..s.len() {
             let (a, b) = (rank(j - 1), rank(j));
             if a < b {
@@ -233,7 +224,7 @@ impl ColorCurve {
                 Segment::new(s[j - 1], s[j]).add_lerps::<C>(&ts[a..b], stretch);
             }
         }
-        add_constant(sums, last.1, rank(s.len() - 1), ts.len());
+        add_constant(sums, last.1, rank(s.len() - 1)..ts.len());
     }
 
     /// Resamples into `n` samples evenly spaced in transmittance (`makeFixedSample`).
@@ -316,6 +307,15 @@ fn below_or_at(s: &[(f32, Color)], bound: Color) -> bool {
         }
     }
     !(top[0] > bound[0] || top[1] > bound[1] || top[2] > bound[2])
+}
+
+/// Adds channel k of the constant `v` to `sums[k][at]`, for the first C channels (a
+/// curve beyond its ends).
+#[inline(always)]
+fn add_constant<const C: usize>(sums: &mut [Vec<f32>; C], v: Color, at: std::ops::Range<usize>) {
+    for (sum, v) in sums.iter_mut().zip(v) {
+        sum[at.clone()].iter_mut().for_each(|a| *a += v);
+    }
 }
 
 /// Per position of the union, the sums of the curves' first C channels there, one array
