@@ -90,9 +90,8 @@ impl Fbm {
     fn eval_in<K: Kernel>(&self, p: [f32; 3]) -> f32 {
         let mut r = 0.0f32;
         self.octaves_by_eight(p, |ps, ws| {
-            let n = K::perlin3_x8(ps);
+            let n = self.noise.eval8_with::<K>(ps);
             for (&n, w) in n.iter().zip(ws) {
-                let n = if self.noise == NoiseKind::AbsPerlin { n.abs() } else { n };
                 r += match *w {
                     Weight::Full(amp) => n * amp,
                     Weight::Last(amp, o) => n * amp * o,

@@ -134,15 +134,14 @@ impl BoundedFbm {
 }
 
 /// `noise.eval_with::<K>(ps[i])` for each i of `active`, into `out`, eight at a time
-/// (the last eight padded with copies of a point, whose results go unused).
+/// (`NoiseKind::eval8_with`; the last eight padded with copies of a point, whose
+/// results go unused).
 #[inline(always)]
 fn noise_at<K: Kernel>(noise: NoiseKind, ps: &[[f32; 3]], active: &[u32], out: &mut Vec<f32>) {
     out.clear();
     for group in active.chunks(8) {
         let eight: [[f32; 3]; 8] = std::array::from_fn(|j| ps[group[j.min(group.len() - 1)] as usize]);
-        let n = K::perlin3_x8(&eight);
-        let n = if noise == NoiseKind::AbsPerlin { n.map(f32::abs) } else { n };
-        out.extend_from_slice(&n[..group.len()]);
+        out.extend_from_slice(&noise.eval8_with::<K>(&eight)[..group.len()]);
     }
 }
 

@@ -22,6 +22,15 @@ impl NoiseKind {
             NoiseKind::AbsPerlin => perlin3_with::<K>(p).abs(),
         }
     }
+    /// `eval_with` at eight points (`Kernel::perlin3_x8`, lane j for point j).
+    #[inline(always)]
+    pub(crate) fn eval8_with<K: Kernel>(self, ps: &[[f32; 3]; 8]) -> [f32; 8] {
+        let n = K::perlin3_x8(ps);
+        match self {
+            NoiseKind::Perlin => n,
+            NoiseKind::AbsPerlin => n.map(f32::abs),
+        }
+    }
     /// Nominal range of one octave.
     pub fn range(self) -> (f32, f32) {
         match self {
