@@ -245,16 +245,21 @@ impl Quad {
         Quad { xs: [x0, x1], ys: [y0, y1], fx, fy }
     }
 
-    /// `of` for a position inside the image, 0 ≤ rs ≤ size on both axes (what the map
-    /// lookups test first, so NaN is not there): the same quad, without the clamps below
-    /// zero and the saturating conversions that other positions need.
+    /// `of` for a position inside the image (what the map lookups test first): the same
+    /// quad, without the clamps below zero and the saturating conversions that other
+    /// positions need (a saturating `as` is six instructions an axis, 2% of a lookup's).
+    ///
+    /// # Safety
+    /// 0 ≤ rs_x ≤ width and 0 ≤ rs_y ≤ height (so neither is NaN), width and height
+    /// below 2^63.
     #[inline(always)]
-    pub fn inside(width: usize, height: usize, rs_x: f32, rs_y: f32) -> Self {
+    pub unsafe fn inside(width: usize, height: usize, rs_x: f32, rs_y: f32) -> Self {
         debug_assert!((0.0..=width as f32).contains(&rs_x) && (0.0..=height as f32).contains(&rs_y));
         // For v ≥ 0 the truncation is the floor, and the ceiling one more where that is
         // below v. Conversions through i64, single instructions (as `of`'s).
         let axis = |v: f32, n: usize| {
-            let i = v as i64;
+            // SAFETY: 0 ≤ v ≤ n < 2^63 (the caller's promise): the truncation fits an i64.
+            let i = unsafe { v.to_int_unchecked::<i64>() };
             let lo = (i as usize).min(n - 1);
             let hi = (i as usize).wrapping_add(((i as f32) < v) as usize).min(n - 1);
             (lo, hi, v - lo as i64 as f32)
@@ -333,7 +338,9 @@ mod tests {
                 edges(h).into_iter().chain((0..50).map(|_| rng.nextf_range(0.0, h as f64) as f32)).collect();
             for &x in xs.iter().filter(|x| (0.0..=w as f32).contains(*x)) {
                 for &y in ys.iter().filter(|y| (0.0..=h as f32).contains(*y)) {
-                    assert_eq!(Quad::inside(w, h, x, y), Quad::of(w, h, x, y), "{w}x{h} at ({x}, {y})");
+                    // SAFETY: the filters keep x in [0, w] and y in [0, h].
+                    let inside = unsafe { Quad::inside(w, h, x, y) };
+                    assert_eq!(inside, Quad::of(w, h, x, y), "{w}x{h} at ({x}, {y})");
                 }
             }
         }

@@ -462,7 +462,9 @@ impl OtfMapOccluder {
         let [w, h] = self.setup.camera.resolution;
         map_lookup(&self.setup.camera, at, ws_p, ray, false, |rs_x, rs_y, depth| {
             // updateCoordinate: make sure the 2x2 neighbourhood is traced, then blend.
-            let q = Quad::inside(w, h, rs_x, rs_y);
+            // SAFETY: `map_lookup` gives positions it found in [0, w) × [0, h) as f64;
+            // rounded to f32 they may reach w or h, which `inside` allows.
+            let q = unsafe { Quad::inside(w, h, rs_x, rs_y) };
             self.tiles.lookups(|l| {
                 q.blend(l.quad(q.xs, q.ys, |x, y| self.trace(x, y), |c, hint| c.interpolate_hinted(depth, hint)))
             })
