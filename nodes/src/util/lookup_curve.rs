@@ -27,7 +27,9 @@ const WALK: usize = 4;
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LookupCurve {
     /// n positions, the values (n grey or 3n RGB), then, when guided, `scale` and the
-    /// n + 1 guide bytes packed four to a word.
+    /// n + 1 guide bytes packed four to a word. At least the positions and values always
+    /// (`from_parts` checks it; the default has none of either), which `positions` and
+    /// `values` rely on.
     data: Box<[f32]>,
     n: u32,
     grey: bool,
@@ -61,7 +63,8 @@ impl LookupCurve {
     /// interleaved), as `data_for` made it. Grey curves must have equal channels in every
     /// sample, as `From<&ColorCurve>` finds them.
     pub fn from_parts(mut data: Vec<f32>, n: usize, grey: bool) -> Self {
-        debug_assert_eq!(data.len(), n * if grey { 2 } else { 4 });
+        // The layout `positions` and `values` rely on (a real check: once a curve).
+        assert_eq!(data.len(), n * if grey { 2 } else { 4 }, "a curve's data is its positions and values");
         let guided = append_guide(&mut data, n);
         LookupCurve { data: data.into_boxed_slice(), n: n as u32, grey, guided }
     }
@@ -175,9 +178,26 @@ impl LookupCurve {
         self.data.len() * 4
     }
 
+    /// The n positions. Without the bounds check of `&data[..n]`, which every curve read
+    /// paid (with `values`', 29 instructions of a map lookup's 600).
+    #[inline(always)]
+    fn positions(&self) -> &[f32] {
+        // SAFETY: `data` holds at least the n positions (the field's invariant).
+        unsafe { self.data.get_unchecked(..self.n as usize) }
+    }
+
+    /// The values: n for a grey curve, 3n (RGB interleaved) otherwise.
+    #[inline(always)]
+    fn values(&self) -> &[f32] {
+        let n = self.n as usize;
+        let len = if self.grey { n } else { 3 * n };
+        // SAFETY: `data` holds the n positions and then these values (the invariant).
+        unsafe { self.data.get_unchecked(n..n + len) }
+    }
+
     #[inline(always)]
     fn value(&self, i: usize) -> Color {
-        let vs = &self.data[self.n as usize..];
+        let vs = self.values();
         if self.grey {
             [vs[i]; 3]
         } else {
@@ -232,7 +252,7 @@ impl LookupCurve {
         // Guided curves have n ≥ 2 and sorted positions, which the tests below need.
         if let (true, Some(h)) = (self.guided, (*hint as usize).checked_sub(1)) {
             // The positions as a slice of their own: the tests need no bounds checks.
-            let ts = &self.data[..self.n as usize];
+            let ts = self.positions();
             if first_after_is(ts, h, t) {
                 return self.value_in_segment(h, t);
             }
@@ -281,9 +301,9 @@ impl LookupCurve {
     #[inline(always)]
     fn value_with(&self, i: usize, factor: impl FnOnce(f32, f32) -> f32) -> Color {
         let n = self.n as usize;
-        let (ts, rest) = self.data.split_at(n);
+        let (ts, rest) = (self.positions(), self.values());
         if self.grey {
-            let vs = &rest[..n];
+            let vs = rest;
             return match i {
                 0 => [vs[0]; 3],
                 _ if i >= n => [vs[n - 1]; 3],
