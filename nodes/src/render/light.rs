@@ -176,8 +176,10 @@ impl Light {
 
     /// `sample` and the occluder's transmittance at `ws_p` = `ray.at(t)`, through the
     /// ray's `LightRay` where there is one. Outside the cone the light adds nothing and
-    /// the occluder is not asked.
-    #[inline]
+    /// the occluder is not asked. Inlined into the raymarcher's light loop: as a call,
+    /// its arguments, saved registers and the two colours returned through memory took
+    /// a tenth of an OTF-shadowed sample's instructions.
+    #[inline(always)]
     pub fn sample_and_occlusion(
         &self,
         lr: Option<&LightRay>,
