@@ -178,7 +178,7 @@ impl Light {
     /// ray's `LightRay` where there is one. Outside the cone the light adds nothing and
     /// the occluder is not asked. Inlined into the raymarcher's light loop: as a call,
     /// its arguments, saved registers and the two colours returned through memory took
-    /// a tenth of an OTF-shadowed sample's instructions.
+    /// 29 of its 70 instructions a sample.
     #[inline(always)]
     pub fn sample_and_occlusion(
         &self,
