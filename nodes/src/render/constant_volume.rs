@@ -128,15 +128,44 @@ impl ConstantVolume {
 /// A constant cube bound to one ray: its local-space ray (the transform at the ray's
 /// time, found once) and the values asked for. Local points differ from `inside`'s in
 /// rounding only.
+#[derive(Debug)]
 pub struct ConstantRay {
     ls_o: DVec3,
     ls_d: DVec3,
     values: [[f32; 3]; 3],
     /// The holdout value, 0 where the cube has none.
     holdout: [f32; 3],
+    /// Where the ray is certainly inside (`certainly_inside`), empty where that is not
+    /// known.
+    inside: (f64, f64),
+}
+
+/// How far inside the unit cube the certain span keeps (`certainly_inside`).
+const CERTAIN_MARGIN: f64 = 1e-6;
+
+/// The span of t where the local point `ls_o + ls_d · t` is certainly in the unit cube,
+/// whatever its rounding: the ray's span through the cube shrunk by `CERTAIN_MARGIN` on
+/// every side. Its slabs and the point's sum round by under 1e-15 of the coordinates'
+/// size, so where that size is below 1e3, a point the span holds is inside by a
+/// million times more than its rounding. Empty (never true) elsewhere.
+fn certainly_inside(ls_o: DVec3, ls_d: DVec3) -> (f64, f64) {
+    let shrunk = BBox { min: DVec3::splat(CERTAIN_MARGIN), max: DVec3::splat(1.0 - CERTAIN_MARGIN) };
+    match intersect_box(ls_o, ls_d, &shrunk) {
+        Some((t0, t1)) if ls_o.abs().max_element() + ls_d.abs().max_element() * t0.abs().max(t1.abs()) < 1e3 => {
+            (t0, t1)
+        }
+        _ => (f64::INFINITY, f64::NEG_INFINITY),
+    }
 }
 
 impl ConstantRay {
+    /// Whether the local point at t is in the closed unit cube (`in_unit_cube`), from
+    /// two compares of t inside the certain span (which NaN fails).
+    #[inline(always)]
+    fn holds(&self, t: f64) -> bool {
+        (t >= self.inside.0 && t <= self.inside.1) || in_unit_cube(self.ls_o + self.ls_d * t)
+    }
+
     /// The ray's span through the cube, padded by far more than rounding: the ray is
     /// outside the cube at every other t. `None`: it misses.
     pub fn span(&self) -> Option<(f64, f64)> {
@@ -148,7 +177,7 @@ impl ConstantRay {
     /// Absorption, emission and scattering at ray distance `t` (`sample_physical`).
     #[inline]
     pub fn sample(&self, t: f64) -> [[f32; 3]; 3] {
-        if in_unit_cube(self.ls_o + self.ls_d * t) {
+        if self.holds(t) {
             self.values
         } else {
             [[0.0; 3]; 3]
@@ -159,7 +188,7 @@ impl ConstantRay {
     /// the cube.
     #[inline]
     pub fn sample_with_holdout(&self, t: f64) -> ([[f32; 3]; 3], [f32; 3]) {
-        if in_unit_cube(self.ls_o + self.ls_d * t) {
+        if self.holds(t) {
             (self.values, self.holdout)
         } else {
             ([[0.0; 3]; 3], [0.0; 3])
@@ -204,7 +233,8 @@ impl Volume for ConstantVolume {
         let m = self.world_to_local(ray.time);
         let values = wanted_attrs(&self.physical, absorption, emission).map(|v| v.unwrap_or([0.0; 3]));
         let (ls_o, ls_d) = (m.transform_point3(ray.origin), m.transform_vector3(ray.dir));
-        Some(RaySampler::Constant(ConstantRay { ls_o, ls_d, values, holdout: self.holdout }))
+        let inside = certainly_inside(ls_o, ls_d);
+        Some(RaySampler::Constant(ConstantRay { ls_o, ls_d, values, holdout: self.holdout, inside }))
     }
 
     fn has(&self, attr: Attr) -> bool {
@@ -320,6 +350,50 @@ mod tests {
         // Five values of the twelve are in [0, 1]; NaN, passed over, makes six, less the
         // all-NaN point.
         assert_eq!(inside, 6 * 6 * 6 - 1);
+    }
+
+    /// A bound ray's cube test from its certain span is the point's own test, at t
+    /// inside, near and outside the span, for rays through the middle, grazing faces
+    /// and edges, nearly parallel to a face, far away and huge, and at NaN.
+    #[test]
+    fn the_certain_span_only_holds_points_inside() {
+        let mut rng = crate::util::rand::Rand48::new(17);
+        let mut r = |lo: f64, hi: f64| rng.nextf_range(lo, hi);
+        let (mut spans, mut tests) = (0, 0);
+        for case in 0..4000 {
+            let ls_o = match case % 4 {
+                0 => DVec3::new(r(-3.0, 4.0), r(-3.0, 4.0), r(-3.0, 4.0)),
+                1 => DVec3::new(r(0.0, 1.0), 1.0, r(0.0, 1.0)),
+                2 => DVec3::new(r(-1e4, 1e4), r(-1e4, 1e4), r(-1e4, 1e4)),
+                _ => DVec3::new(r(-1.0, 2.0), r(0.0, 1.0), r(-1.0, 2.0)),
+            };
+            let mut ls_d = DVec3::new(r(-1.0, 1.0), r(-1.0, 1.0), r(-1.0, 1.0));
+            if case % 3 == 0 {
+                ls_d.y *= 1e-12;
+            }
+            let ray = ConstantRay {
+                ls_o,
+                ls_d,
+                values: [[1.0; 3]; 3],
+                holdout: [0.0; 3],
+                inside: certainly_inside(ls_o, ls_d),
+            };
+            let (t0, t1) = ray.inside;
+            if t0 <= t1 {
+                spans += 1;
+            }
+            let Some((c0, c1)) = intersect_box(ls_o, ls_d, &BBox::UNIT) else { continue };
+            for k in 0..=40 {
+                // Across the cube's own span and a little beyond, and the span's ends.
+                let t = c0 + (c1 - c0) * (k as f64 / 40.0 * 1.2 - 0.1);
+                for t in [t, t0, t1, t0.next_down(), t1.next_up()] {
+                    assert_eq!(ray.holds(t), in_unit_cube(ls_o + ls_d * t), "case {case} at {t}: {ray:?}");
+                    tests += 1;
+                }
+            }
+            assert_eq!(ray.holds(f64::NAN), in_unit_cube(ls_o + ls_d * f64::NAN));
+        }
+        assert!(spans > 1000 && tests > 100_000, "{spans} spans, {tests} tests");
     }
 
     #[test]
