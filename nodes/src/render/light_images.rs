@@ -18,7 +18,7 @@ use pvr_engine::{downcast, ComputeCtx, Key, NodeError, Value};
 use rayon::prelude::*;
 
 use super::light::Light;
-use super::raymarcher::{PerLight, Raymarcher, Scratch, UniformRaymarcher};
+use super::raymarcher::{PerLight, PerLightFew, Raymarcher, Scratch, UniformRaymarcher, FEW_GROUPS};
 use super::render_node::{Image, Shot};
 use super::volume::{Attr, RayState};
 use crate::util::zeroed::zeroed;
@@ -91,14 +91,15 @@ fn march(
                     sums[1][c] += r.luminance[c];
                 }
                 r
+            } else if groups <= FEW_GROUPS {
+                let mut sink = PerLightFew::new(groups);
+                let r = rm.integrate_into(&ray, shot.volume, lights, &mut row.scratch, &mut sink);
+                add_groups(sums, sink.groups());
+                r
             } else {
                 let mut sink = PerLight::new(&mut row.sink);
                 let r = rm.integrate_into(&ray, shot.volume, lights, &mut row.scratch, &mut sink);
-                for (s, g) in sums.iter_mut().zip(sink.groups()) {
-                    for c in 0..3 {
-                        s[c] += g[c];
-                    }
-                }
+                add_groups(sums, sink.groups());
                 r
             };
             for c in 0..3 {
@@ -121,6 +122,15 @@ fn march(
         }
     }
     Ok(images)
+}
+
+/// A ray's luminance per group added to its pixel's sums.
+fn add_groups(sums: &mut [[f32; 3]], groups: &[[f32; 3]]) {
+    for (s, g) in sums.iter_mut().zip(groups) {
+        for c in 0..3 {
+            s[c] += g[c];
+        }
+    }
 }
 
 /// One row of a light-image march.
