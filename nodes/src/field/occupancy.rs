@@ -81,18 +81,8 @@ impl Occupancy {
                 }
             })
             .collect();
-        let is_zero = |x: i64, y: i64, z: i64| {
-            let out = |v: i64, a: usize| v < 0 || v >= tres[a] as i64;
-            // Beyond the grid, reads clamp to the edge voxels, which are in the grid.
-            out(x, 0) || out(y, 1) || out(z, 2) || zero[flat([x, y, z].map(|v| v as usize), tres)]
-        };
-        let clear: Vec<bool> = (0..n)
-            .into_par_iter()
-            .map(|t| {
-                let c = coords(t, tres).map(|v| v as i64);
-                (-1..=1).all(|dz| (-1..=1).all(|dy| (-1..=1).all(|dx| is_zero(c[0] + dx, c[1] + dy, c[2] + dz))))
-            })
-            .collect();
+        // Clear: zero with all 26 neighbours, the 3³ box's AND taken one axis at a time.
+        let clear = (0..3).fold(zero, |v, a| zero_with_neighbours_along(&v, tres, a));
         let (gres, groups) = groups_of(tres, &clear);
         Occupancy { tres, clear, gres, groups }
     }
@@ -120,6 +110,23 @@ impl Occupancy {
     pub fn clear_tiles(&self) -> usize {
         self.clear.iter().filter(|c| **c).count()
     }
+}
+
+/// `zero` AND its two neighbours along axis `a`, cell by cell. Beyond the grid counts as
+/// zero: reads clamp to the edge voxels, which are in the grid. Three of these make the
+/// 3³ box's AND in 9 reads a tile, not 27.
+fn zero_with_neighbours_along(zero: &[bool], tres: [usize; 3], a: usize) -> Vec<bool> {
+    let stride = [1, tres[0], tres[0] * tres[1]][a];
+    let mut out = Vec::with_capacity(zero.len());
+    for z in 0..tres[2] {
+        for y in 0..tres[1] {
+            for x in 0..tres[0] {
+                let (t, c) = (flat([x, y, z], tres), [x, y, z][a]);
+                out.push(zero[t] && (c == 0 || zero[t - stride]) && (c + 1 == tres[a] || zero[t + stride]));
+            }
+        }
+    }
+    out
 }
 
 /// Cell (x, y, z)'s flat index x + res[0] · (y + res[1] · z) in a grid of `res` cells.
@@ -198,6 +205,31 @@ mod tests {
         crate::field::buffer::fill(&mut b, |_| [1.0; 3]);
         let o = Occupancy::of(&b);
         assert!((0..12).all(|g| o.group_at(g) == Group::NoneClear));
+    }
+
+    /// The three one-axis passes are the 3³ box's AND as written out, 27 reads a tile
+    /// (past the grid counting as zero), on grids thin and thick in every axis.
+    #[test]
+    fn axis_passes_are_the_box_and() {
+        let mut rng = crate::util::rand::Rand48::new(8);
+        for tres in [[1, 1, 1], [5, 3, 7], [10, 1, 4], [2, 9, 1], [8, 8, 8]] {
+            for density in [0.02, 0.2, 0.6] {
+                let n = tres.iter().product::<usize>();
+                let zero: Vec<bool> = (0..n).map(|_| rng.nextf() > density).collect();
+                let is_zero = |c: [i64; 3]| {
+                    (0..3).any(|a| c[a] < 0 || c[a] >= tres[a] as i64) || zero[flat(c.map(|v| v as usize), tres)]
+                };
+                let want: Vec<bool> = (0..n)
+                    .map(|t| {
+                        let c = coords(t, tres).map(|v| v as i64);
+                        (-1..=1)
+                            .all(|dz| (-1..=1).all(|dy| (-1..=1).all(|dx| is_zero([c[0] + dx, c[1] + dy, c[2] + dz]))))
+                    })
+                    .collect();
+                let got = (0..3).fold(zero.clone(), |v, a| zero_with_neighbours_along(&v, tres, a));
+                assert_eq!(got, want, "{tres:?} at {density}");
+            }
+        }
     }
 
     #[test]
