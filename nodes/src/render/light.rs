@@ -40,6 +40,12 @@ pub trait Occluder: Send + Sync {
     fn line(&self, _ray: &RayState) -> Option<CameraLine> {
         None
     }
+    /// Whether `line` is always the line of the cone camera of the light this occluder
+    /// shadows (a map rendered from the spot light's own camera): `LightRay::of` then
+    /// finds one line for both.
+    fn line_is_cones(&self) -> bool {
+        false
+    }
     /// `sample` at `ws_p` = `ray.at(t)`, through this occluder's `line` of the ray.
     fn sample_on(&self, _line: &CameraLine, _t: f64, ws_p: DVec3, light_pos: DVec3, ray: &RayState) -> [f32; 3] {
         self.sample(ws_p, light_pos, ray)
@@ -57,7 +63,9 @@ impl LightRay {
     /// Once per ray, out of line: inlined, it crowds the raymarcher's step loop.
     #[inline(never)]
     pub fn of(light: &Light, ray: &RayState) -> Self {
-        LightRay { cone: light.cone.as_ref().and_then(|c| c.camera.line(ray)), occluder: light.occluder.line(ray) }
+        let cone = light.cone.as_ref().and_then(|c| c.camera.line(ray));
+        let same = light.cone.is_some() && light.occluder.line_is_cones();
+        LightRay { cone, occluder: if same { cone } else { light.occluder.line(ray) } }
     }
 
     /// Binds nothing: the light samples point by point.
@@ -487,6 +495,48 @@ mod tests {
         fn name(&self) -> &'static str {
             "Half"
         }
+    }
+
+    /// An occluder seeing through its light's cone camera, with a line of its own that
+    /// is the cone camera's line (as a spot light's own map's is), or none at all.
+    struct ConeSeen {
+        camera: Camera,
+        shares: bool,
+    }
+
+    impl Occluder for ConeSeen {
+        fn sample(&self, _: DVec3, _: DVec3, _: &RayState) -> [f32; 3] {
+            [1.0; 3]
+        }
+        fn name(&self) -> &'static str {
+            "ConeSeen"
+        }
+        fn line_is_cones(&self) -> bool {
+            self.shares
+        }
+        fn line(&self, ray: &RayState) -> Option<CameraLine> {
+            assert!(!self.shares, "a shared line is the cone's, not found again");
+            self.camera.line(ray)
+        }
+    }
+
+    /// A ray's occluder line is the cone's, the same bits as the occluder's own, where the
+    /// occluder says they are one; its own where not; none without a cone.
+    #[test]
+    fn an_occluder_seeing_through_the_cone_shares_its_line() {
+        let ray = RayState::primary(DVec3::new(-8.0, 0.3, -5.0), DVec3::new(1.0, 0.1, 0.2).normalize(), 0.0);
+        let camera = spot().cone.unwrap().camera;
+        let bits = |l: Option<CameraLine>| format!("{l:?}");
+        let own = bits(camera.line(&ray));
+        for shares in [true, false] {
+            let l = Light { occluder: Arc::new(ConeSeen { camera: camera.clone(), shares }), ..spot() };
+            let lr = LightRay::of(&l, &ray);
+            assert_eq!((bits(lr.cone), bits(lr.occluder)), (own.clone(), own.clone()), "shares {shares}");
+        }
+        // A point light has no cone: its occluder finds its own line.
+        let l = Light { occluder: Arc::new(ConeSeen { camera: camera.clone(), shares: false }), ..light(false) };
+        let lr = LightRay::of(&l, &ray);
+        assert_eq!((bits(lr.cone), bits(lr.occluder)), (bits(None), own));
     }
 
     #[test]

@@ -372,6 +372,14 @@ impl NodeType for TransmittanceMapNode {
 /// Shadows from a precomputed map.
 struct MapOccluder {
     map: Arc<TransmittanceMapValue>,
+    /// The map's camera is its light's cone's (`is_cone_camera`).
+    line_is_cones: bool,
+}
+
+/// Whether `camera` is `light`'s cone's (a map rendered from the spot light itself): its
+/// line of a ray is then the cone's (`Occluder::line_is_cones`).
+fn is_cone_camera(light: &Light, camera: &Camera) -> bool {
+    light.cone.as_ref().is_some_and(|c| c.camera == *camera)
 }
 
 impl MapOccluder {
@@ -386,6 +394,9 @@ impl Occluder for MapOccluder {
     }
     fn name(&self) -> &'static str {
         "TransmittanceMapOccluder"
+    }
+    fn line_is_cones(&self) -> bool {
+        self.line_is_cones
     }
     fn line(&self, ray: &RayState) -> Option<CameraLine> {
         self.map.camera.line(ray)
@@ -415,7 +426,8 @@ impl NodeType for TransmittanceMapOccluderNode {
     fn compute(&self, ctx: &ComputeCtx) -> Result<Value, NodeError> {
         let light = input_light(ctx)?;
         let map: Arc<TransmittanceMapValue> = ctx.input("map")?;
-        Ok(light_value(light.with_occluder(Arc::new(MapOccluder { map }))))
+        let line_is_cones = is_cone_camera(&light, &map.camera);
+        Ok(light_value(light.with_occluder(Arc::new(MapOccluder { map, line_is_cones }))))
     }
 }
 
@@ -425,12 +437,14 @@ impl NodeType for TransmittanceMapOccluderNode {
 struct OtfMapOccluder {
     setup: MapSetup,
     tiles: TileCache,
+    /// The map's camera is its light's cone's (`is_cone_camera`).
+    line_is_cones: bool,
 }
 
 impl OtfMapOccluder {
-    fn new(setup: MapSetup, budget: usize) -> Self {
+    fn new(setup: MapSetup, budget: usize, line_is_cones: bool) -> Self {
         let [w, h] = setup.camera.resolution;
-        OtfMapOccluder { setup, tiles: TileCache::new(w, h, budget) }
+        OtfMapOccluder { setup, tiles: TileCache::new(w, h, budget), line_is_cones }
     }
 
     fn trace(&self, x: usize, y: usize) -> LookupCurve {
@@ -448,6 +462,9 @@ impl Occluder for OtfMapOccluder {
     }
     fn name(&self) -> &'static str {
         "OtfTransmittanceMapOccluder"
+    }
+    fn line_is_cones(&self) -> bool {
+        self.line_is_cones
     }
     fn line(&self, ray: &RayState) -> Option<CameraLine> {
         self.setup.camera.line(ray)
@@ -493,7 +510,8 @@ impl NodeType for OtfTransmittanceMapOccluderNode {
         let light = input_light(ctx)?;
         let setup = MapSetup::from_ctx(ctx, &light)?;
         let budget = (ctx.params.f64("memory_mb") * 1e6) as usize;
-        Ok(light_value(light.with_occluder(Arc::new(OtfMapOccluder::new(setup, budget)))))
+        let line_is_cones = is_cone_camera(&light, &setup.camera);
+        Ok(light_value(light.with_occluder(Arc::new(OtfMapOccluder::new(setup, budget, line_is_cones)))))
     }
 }
 
@@ -550,10 +568,38 @@ mod tests {
         super::tests_support::spherical_at(DVec3::new(0.0, 0.0, 10.0), resolution)
     }
 
+    /// A spot light's own map camera (no camera given) is its cone's, so the two share
+    /// a ray's line; a map camera given apart, or a point light's, is not.
+    #[test]
+    fn a_spot_lights_own_map_camera_is_its_cones() {
+        use crate::render::light::{Cone, NullOccluder};
+        let camera = Camera::new(
+            Projection::Perspective { fov_degrees: 20.0, near: 1.0, far: 100.0 },
+            Curve::constant(DVec3::new(-10.0, 10.0, 10.0)),
+            Curve::constant(DQuat::from_rotation_y(-0.7)),
+            [32, 32],
+            2,
+        );
+        let point = Light {
+            kind: "PointLight",
+            position: DVec3::new(-10.0, 10.0, 10.0),
+            cone: None,
+            intensity: [1.0; 3],
+            falloff: true,
+            direction: None,
+            occluder: Arc::new(NullOccluder),
+        };
+        let spot = Light { kind: "SpotLight", cone: Some(Cone::new(camera.clone(), 0.9, 0.95)), ..point.clone() };
+        let params = Params::new(serde_json::Map::new(), ".".into());
+        assert!(is_cone_camera(&spot, &default_camera(&spot, &params)));
+        assert!(!is_cone_camera(&spot, &spherical_camera([4, 2])));
+        assert!(!is_cone_camera(&point, &camera));
+    }
+
     #[test]
     fn otf_map_transmittance_follows_beer_lambert() {
         let setup = slab_setup(spherical_camera([64, 32]));
-        let occ = OtfMapOccluder::new(setup, usize::MAX);
+        let occ = OtfMapOccluder::new(setup, usize::MAX, false);
         // Behind the slab: 8 one-voxel steps sampled at midpoints, of which the first
         // falls in the cut-off last half-voxel (reads 0), so T = exp(-σ · 7 · 0.25).
         let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
@@ -669,10 +715,10 @@ mod equality_tests {
         let mut scratch = Scratch::default();
         let pixels = (0..32 * 48).map(|i| s.pixel(i % 48, i / 48, std::iter::once(0.5), &mut scratch).0).collect();
         let map = LookupDeepImage { width: 48, height: 32, num_samples: s.samples, pixels };
-        let eager = MapOccluder { map: Arc::new(TransmittanceMapValue::new(cam.clone(), map)) };
-        let otf = OtfMapOccluder::new(setup(), usize::MAX);
+        let eager = MapOccluder { map: Arc::new(TransmittanceMapValue::new(cam.clone(), map)), line_is_cones: false };
+        let otf = OtfMapOccluder::new(setup(), usize::MAX, false);
         // No room for even one tile in the shared table (threads keep a few at hand).
-        let starved = OtfMapOccluder::new(setup(), 0);
+        let starved = OtfMapOccluder::new(setup(), 0, false);
         let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
         let mut rng = crate::util::rand::Rand48::new(7);
         for _ in 0..200 {
