@@ -817,6 +817,11 @@ impl UniformRaymarcher {
         let primary = ray.depth == 0;
         let (mut t_e, mut t_h, mut t_m, mut t_alpha) = ([1.0f32; 3], [1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
         let (mut holdout_exp, mut extinction_exp) = (ExpMemo::default(), ExpMemo::default());
+        // Until a holdout is met or T_e leaves the finite numbers, T_m is +0 and T_alpha
+        // is T_e, bit for bit: lerp3(T_alpha, +0, 1) is +0 and lerp3(+0, T_alpha, e_e) is
+        // T_alpha · e_e for T_alpha ≥ 0 and e_e finite (a zero plus the product). So
+        // neither is kept, and their lerps are not made, until then.
+        let mut alpha_is_e = primary;
         self.walk(ray, intervals, empty, |step| {
             let (t_mid, dt, t1) = match step {
                 // Exactly zero here (Volume::empty_ranges): the sample would change
@@ -830,20 +835,25 @@ impl UniformRaymarcher {
             let (mut se, hold) = sample(t_mid, sink);
             // PVR updateTransmittance.
             let mut e_h = [1.0f32; 3];
+            let held = primary && any_positive(hold);
             if !primary {
                 for c in 0..3 {
                     se[c] += hold[c];
                 }
-            } else if any_positive(hold) {
+            } else if held {
                 e_h = holdout_exp.exp_neg(hold, dt);
                 t_h = mul(t_h, e_h);
             }
-            let mut e_e = [1.0f32; 3];
+            let (mut e_e, t_e_before) = ([1.0f32; 3], t_e);
             if any_positive(se) {
                 e_e = extinction_exp.exp_neg(se, dt);
                 t_e = mul(t_e, e_e);
             }
-            if primary {
+            if alpha_is_e && (held || !all_finite(t_e)) {
+                // The two leave T_e here: they are what they have been all along.
+                (t_m, t_alpha, alpha_is_e) = ([0.0; 3], t_e_before, false);
+            }
+            if primary && !alpha_is_e {
                 // PVR 10.8: T_m and T_alpha tend toward each other. Both are updated from
                 // the previous step's values (PVR's code updates T_m first and feeds the
                 // new value to T_alpha, which biases overlapping holdout passes so they
@@ -864,8 +874,14 @@ impl UniformRaymarcher {
             deep.push_with(t1, t_e, || sink.total());
             terminate
         });
-        (sink.total(), if primary { t_alpha } else { t_e })
+        (sink.total(), if primary && !alpha_is_e { t_alpha } else { t_e })
     }
+}
+
+/// Whether no channel is infinite or NaN.
+#[inline(always)]
+fn all_finite(v: [f32; 3]) -> bool {
+    v[0].is_finite() & v[1].is_finite() & v[2].is_finite()
 }
 
 /// A lit march's ray and where its samples go (`UniformRaymarcher::march_lit`), for a
@@ -1225,6 +1241,78 @@ mod tests {
         }
         fn info(&self) -> Vec<String> {
             vec![]
+        }
+    }
+
+    /// A box of absorption σ with a holdout of h where x > 0.3 (PVR 10.8's updates).
+    struct HeldSlab {
+        sigma: f32,
+        hold: f32,
+    }
+
+    impl Volume for HeldSlab {
+        fn type_name(&self) -> &'static str {
+            "HeldSlab"
+        }
+        fn sample(&self, attr: Attr, p: DVec3, _: f64) -> [f32; 3] {
+            let inside = p.abs().max_element() <= 1.0;
+            match attr {
+                Attr::Absorption if inside => [self.sigma; 3],
+                Attr::Holdout if inside && p.x > 0.3 => [self.hold; 3],
+                _ => [0.0; 3],
+            }
+        }
+        fn has(&self, a: Attr) -> bool {
+            matches!(a, Attr::Absorption | Attr::Holdout)
+        }
+        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
+            if let Some((t0, t1)) = intersect_box(ray.origin, ray.dir, &self.ws_bounds()) {
+                out.push(Interval { t0, t1, step: 0.05 });
+            }
+        }
+        fn ws_bounds(&self) -> BBox {
+            BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) }
+        }
+        fn phase(&self) -> &Phase {
+            &Phase::Isotropic
+        }
+        fn info(&self) -> Vec<String> {
+            vec![]
+        }
+    }
+
+    /// A primary ray's T_alpha is PVR 10.8's recursion, step by step as written (T_m and
+    /// T_alpha lerped at every step, from the previous step's values), bit for bit:
+    /// without holdouts (where the march keeps T_alpha as T_e), with a holdout met
+    /// part way (where it starts keeping both), and ending early or not.
+    #[test]
+    fn t_alpha_is_the_recursion_as_written() {
+        for (sigma, hold) in [(0.8, 0.0), (0.8, 2.0), (0.0, 1.5), (3.0, 0.5), (40.0, 0.0)] {
+            for early_termination in [false, true] {
+                let v = HeldSlab { sigma, hold };
+                let ray = RayState::primary(DVec3::new(-5.0, 0.1, 0.05), DVec3::new(1.0, 0.02, 0.01).normalize(), 0.0);
+                let rm = UniformRaymarcher { early_termination, ..Default::default() };
+                let got = rm.integrate(&ray, &v, &[], &mut Scratch::default()).transmittance;
+                let mut ivs = Vec::new();
+                v.intersect(&ray, &mut ivs);
+                let (mut t_e, mut t_m, mut t_alpha) = ([1.0f32; 3], [0.0f32; 3], [1.0f32; 3]);
+                rm.walk(&ray, &ivs, &[], |step| {
+                    let Step::Sample { t_mid, dt, .. } = step else { return false };
+                    let p = ray.at(t_mid);
+                    let (sa, h) = (v.sample(Attr::Absorption, p, 0.0), v.sample(Attr::Holdout, p, 0.0));
+                    let e_h = if any_positive(h) { exp_neg(h, dt) } else { [1.0; 3] };
+                    let e_e = if any_positive(sa) { exp_neg(sa, dt) } else { [1.0; 3] };
+                    t_e = mul(t_e, e_e);
+                    (t_m, t_alpha) = (lerp3(t_alpha, t_m, e_h), lerp3(t_m, t_alpha, e_e));
+                    let stop = rm.terminates(t_e);
+                    if stop {
+                        (t_e, t_alpha) = ([0.0; 3], t_m);
+                    }
+                    stop
+                });
+                let want = t_alpha.map(f32::to_bits);
+                assert_eq!(got.map(f32::to_bits), want, "σ {sigma}, holdout {hold}, early {early_termination}");
+            }
         }
     }
 
