@@ -1206,11 +1206,13 @@ mod tests {
     use crate::render::phase::Phase;
     use crate::util::bbox::{intersect_box, BBox};
 
-    /// A homogeneous box of scattering σ (for analytic checks).
+    /// A homogeneous box of absorption σ and emission (for analytic checks), with a
+    /// holdout `hold` where x > 0.3 (for PVR 10.8's updates).
     struct Slab {
         sigma: f32,
         emission: f32,
         step: f64,
+        hold: f32,
     }
 
     impl Volume for Slab {
@@ -1222,52 +1224,16 @@ mod tests {
             match attr {
                 Attr::Absorption if inside => [self.sigma; 3],
                 Attr::Emission if inside => [self.emission; 3],
-                _ => [0.0; 3],
-            }
-        }
-        fn has(&self, a: Attr) -> bool {
-            matches!(a, Attr::Absorption | Attr::Emission)
-        }
-        fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
-            if let Some((t0, t1)) = intersect_box(ray.origin, ray.dir, &self.ws_bounds()) {
-                out.push(Interval { t0, t1, step: self.step });
-            }
-        }
-        fn ws_bounds(&self) -> BBox {
-            BBox { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) }
-        }
-        fn phase(&self) -> &Phase {
-            &Phase::Isotropic
-        }
-        fn info(&self) -> Vec<String> {
-            vec![]
-        }
-    }
-
-    /// A box of absorption σ with a holdout of h where x > 0.3 (PVR 10.8's updates).
-    struct HeldSlab {
-        sigma: f32,
-        hold: f32,
-    }
-
-    impl Volume for HeldSlab {
-        fn type_name(&self) -> &'static str {
-            "HeldSlab"
-        }
-        fn sample(&self, attr: Attr, p: DVec3, _: f64) -> [f32; 3] {
-            let inside = p.abs().max_element() <= 1.0;
-            match attr {
-                Attr::Absorption if inside => [self.sigma; 3],
                 Attr::Holdout if inside && p.x > 0.3 => [self.hold; 3],
                 _ => [0.0; 3],
             }
         }
         fn has(&self, a: Attr) -> bool {
-            matches!(a, Attr::Absorption | Attr::Holdout)
+            matches!(a, Attr::Absorption | Attr::Emission) || (a == Attr::Holdout && self.hold != 0.0)
         }
         fn intersect(&self, ray: &RayState, out: &mut Vec<Interval>) {
             if let Some((t0, t1)) = intersect_box(ray.origin, ray.dir, &self.ws_bounds()) {
-                out.push(Interval { t0, t1, step: 0.05 });
+                out.push(Interval { t0, t1, step: self.step });
             }
         }
         fn ws_bounds(&self) -> BBox {
@@ -1289,7 +1255,7 @@ mod tests {
     fn t_alpha_is_the_recursion_as_written() {
         for (sigma, hold) in [(0.8, 0.0), (0.8, 2.0), (0.0, 1.5), (3.0, 0.5), (40.0, 0.0)] {
             for early_termination in [false, true] {
-                let v = HeldSlab { sigma, hold };
+                let v = Slab { sigma, emission: 0.0, step: 0.05, hold };
                 let ray = RayState::primary(DVec3::new(-5.0, 0.1, 0.05), DVec3::new(1.0, 0.02, 0.01).normalize(), 0.0);
                 let rm = UniformRaymarcher { early_termination, ..Default::default() };
                 let got = rm.integrate(&ray, &v, &[], &mut Scratch::default()).transmittance;
@@ -1351,7 +1317,7 @@ mod tests {
             &crate::render::constant_volume::ConstantVolumeNode.decl(),
             json!({"transform": {"scale": 10.0}, "phase": {"type": "HenyeyGreenstein", "g": 0.7}}),
         ));
-        let slab = Slab { sigma: 0.5, emission: 0.0, step: 0.1 };
+        let slab = Slab { sigma: 0.5, emission: 0.0, step: 0.1, hold: 0.0 };
         assert!(slab.phase_ignores_angle() && !hg.phase_ignores_angle());
         in_scatter_adds_every_light_in_order_in(&slab);
         in_scatter_adds_every_light_in_order_in(&hg);
@@ -1480,7 +1446,7 @@ mod tests {
     #[test]
     fn transmittance_follows_beer_lambert() {
         for step in [0.5, 0.1, 0.013] {
-            let r = march(&Slab { sigma: 0.7, emission: 0.0, step }, 1);
+            let r = march(&Slab { sigma: 0.7, emission: 0.0, step, hold: 0.0 }, 1);
             let expect = (-0.7f32 * 2.0).exp();
             assert!(((r.transmittance[0] - expect) / expect).abs() < 1e-4, "step {step}: {:?}", r.transmittance);
         }
@@ -1489,7 +1455,7 @@ mod tests {
     #[test]
     fn emission_matches_pvrs_discrete_sum() {
         let (sigma, le, step) = (0.5f32, 2.0f32, 0.25);
-        let r = march(&Slab { sigma, emission: le, step }, 0);
+        let r = march(&Slab { sigma, emission: le, step, hold: 0.0 }, 0);
         let n = (2.0 / step) as i32;
         let expect: f32 = (0..n).map(|k| le * (-sigma * (k + 1) as f32 * step as f32).exp() * step as f32).sum();
         assert!((r.luminance[0] - expect).abs() < 1e-6, "{} vs {expect}", r.luminance[0]);
