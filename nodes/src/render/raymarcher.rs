@@ -501,6 +501,8 @@ pub const FEW_GROUPS: usize = 4;
 /// `PerLight` for up to `FEW_GROUPS` groups, in arrays of its own: loops of a known
 /// length, where the slices' iterators took 13% of a three-light holdout's instructions.
 /// It always works all its groups: those past the render's stay zero and are not read.
+/// A type of its own: one `PerLight` generic over slices or arrays (`AsMut`) took the
+/// arrays' loops back to slice iterators (a three-light holdout 3.972 → 4.029 G).
 pub struct PerLightFew {
     sample: [[f32; 3]; FEW_GROUPS],
     total: [[f32; 3]; FEW_GROUPS],
