@@ -7,8 +7,9 @@ use std::borrow::Cow;
 use crate::data::{value_addr, Value};
 use crate::key::Key;
 
-/// Bytes per independently compressed chunk of [`Encoder::compressed`].
-pub const CHUNK: usize = 1 << 20;
+/// Bytes per independently compressed chunk of [`Encoder::compressed`]: LZ4's window,
+/// so little ratio is lost, and small enough that empty space is whole chunks.
+pub const CHUNK: usize = 1 << 16;
 
 /// A compressed block's chunks, borrowed from the payload ([`Decoder::compressed`]) or,
 /// after [`Compressed::into_owned`], held apart from it to decompress later.
@@ -33,10 +34,11 @@ impl Compressed<'_> {
         Ok(out.chunks_mut(CHUNK).zip(self.chunks.iter().map(|c| &c[..])).collect())
     }
 
-    /// The decompressed size, checked: LZ4 expands at most 255-fold, so a larger size is
-    /// damage, not an allocation to try.
+    /// The decompressed size, checked: LZ4 expands at most 255-fold and an empty chunk is
+    /// one of zeros, so a larger size is damage, not an allocation to try.
     pub fn checked_len(&self) -> Result<usize, String> {
-        if self.len / 255 > self.chunks.iter().map(|x| x.len()).sum::<usize>() + 8 * self.chunks.len() {
+        let most: usize = self.chunks.iter().map(|c| if c.is_empty() { CHUNK } else { 255 * c.len() + 16 }).sum();
+        if self.len > most {
             return Err(format!("implausible compressed size {}", self.len));
         }
         Ok(self.len)
@@ -60,11 +62,22 @@ pub type Piece<'o, 'i> = (&'o mut [u8], &'i [u8]);
 
 /// Decompresses one chunk of [`Compressed::pieces`] into its piece of the output.
 pub fn decompress_piece(out: &mut [u8], input: &[u8]) -> Result<(), String> {
+    if input.is_empty() {
+        out.fill(0);
+        return Ok(());
+    }
     match lz4_flex::block::decompress_into(input, out) {
         Ok(m) if m == out.len() => Ok(()),
         Ok(m) => Err(format!("a compressed chunk holds {m} bytes, {} expected", out.len())),
         Err(e) => Err(format!("corrupt compressed chunk: {e}")),
     }
+}
+
+/// Whether `bytes` are all zero: words OR-ed together without an early exit, which
+/// vectorises.
+fn all_zero(bytes: &[u8]) -> bool {
+    let (words, tail) = bytes.as_chunks::<8>();
+    tail.iter().all(|&b| b == 0) && words.iter().fold(0, |a, w| a | u64::from_ne_bytes(*w)) == 0
 }
 
 /// Writes a payload. Bulk data goes through [`Encoder::raw`] as one copy, or through
@@ -126,12 +139,17 @@ impl<'a> Encoder<'a> {
     pub fn raw(&mut self, data: &[u8]) {
         self.bytes.extend_from_slice(data);
     }
-    /// Appends bulk data LZ4-compressed, in chunks of [`CHUNK`] compressed on all cores.
-    /// Voxel buffers and images are mostly empty space: a sixteenth of the bytes to hash
-    /// and read back. Read back with [`Decoder::compressed_into`].
+    /// Appends bulk data LZ4-compressed, in chunks of [`CHUNK`] compressed on all cores;
+    /// a chunk of zeros is written as no bytes at all. Voxel buffers and images are mostly
+    /// empty space: a sixteenth of the bytes to hash and read back, and zeros filled in
+    /// rather than decompressed (LZ4 copies a run of zeros byte by byte). Read back with
+    /// [`Decoder::compressed_into`].
     pub fn compressed(&mut self, data: &[u8]) {
         use rayon::prelude::*;
-        let chunks: Vec<Vec<u8>> = data.par_chunks(CHUNK).map(lz4_flex::block::compress).collect();
+        let chunks: Vec<Vec<u8>> = data
+            .par_chunks(CHUNK)
+            .map(|c| if all_zero(c) { Vec::new() } else { lz4_flex::block::compress(c) })
+            .collect();
         self.u64(data.len() as u64);
         for c in &chunks {
             self.u64(c.len() as u64);
@@ -280,5 +298,30 @@ mod tests {
         let huge = huge.into_bytes();
         assert!(Decoder::new(&huge, vec![]).compressed().is_err());
         assert!(Decoder::new(&huge, vec![]).compressed().and_then(|c| c.to_vec()).is_err());
+    }
+
+    /// A chunk of zeros is stored as no bytes and read back as zeros over whatever the
+    /// output held; a block of zeros alone is plausible at any size.
+    #[test]
+    fn chunks_of_zeros_take_no_bytes() {
+        let mut data = vec![0u8; 3 * CHUNK + 7];
+        data[5] = 1;
+        data[2 * CHUNK + 3] = 9;
+        let mut enc = Encoder::standalone();
+        enc.compressed(&data);
+        let bytes = enc.into_bytes();
+        let block = Decoder::new(&bytes, vec![]).compressed().unwrap();
+        let empty: Vec<bool> = (0..4).map(|i| block.chunks[i].is_empty()).collect();
+        assert_eq!(empty, [false, true, false, true]);
+        let mut out = vec![1u8; data.len()];
+        block.decompress_into(&mut out).unwrap();
+        assert!(out == data);
+        let mut zeros = Encoder::standalone();
+        zeros.compressed(&vec![0u8; 64 * CHUNK]);
+        let zeros = zeros.into_bytes();
+        assert!(zeros.len() < 64 * 8 + 16);
+        assert_eq!(Decoder::new(&zeros, vec![]).compressed().unwrap().to_vec().unwrap(), vec![0u8; 64 * CHUNK]);
+        assert!(all_zero(&[0; 17]) && !all_zero(&[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1]));
+        assert!(!all_zero(&[0, 0, 0, 0, 0, 0, 0, 0, 2, 0]) && all_zero(&[]));
     }
 }

@@ -20,7 +20,8 @@ use memmap2::Mmap;
 use crate::key::Key;
 
 const MAGIC: &[u8; 8] = b"PVRGCACH";
-const FORMAT: u32 = 1;
+/// 2: payloads' compressed chunks are 64 KB, a chunk of zeros empty (`crate::codec`).
+const FORMAT: u32 = 2;
 /// Temporary files older than this belong to a dead writer.
 const STALE_TMP: Duration = Duration::from_secs(3600);
 
