@@ -51,6 +51,27 @@ impl Compressed<'_> {
         Ok(out)
     }
 
+    /// The compressed size, in bytes.
+    pub fn compressed_bytes(&self) -> usize {
+        self.chunks.iter().map(|c| c.len()).sum()
+    }
+
+    /// How many chunks the block has: chunk `i` holds bytes `i·CHUNK..` of it.
+    pub fn chunk_count(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// Decompresses chunk `i` alone into `out`, which must be that chunk's size (`CHUNK`,
+    /// the last one less), so that a reader can stream a block through a small buffer.
+    pub fn decompress_chunk(&self, i: usize, out: &mut [u8]) -> Result<(), String> {
+        let size = self.len.saturating_sub(i * CHUNK).min(CHUNK);
+        match self.chunks.get(i) {
+            Some(c) if out.len() == size => decompress_piece(out, c),
+            Some(_) => Err(format!("chunk {i} holds {size} bytes, {} expected", out.len())),
+            None => Err(format!("no chunk {i} in a block of {}", self.chunks.len())),
+        }
+    }
+
     /// The same chunks, copied out of the payload.
     pub fn into_owned(self) -> Compressed<'static> {
         Compressed { len: self.len, chunks: self.chunks.into_iter().map(|c| Cow::Owned(c.into_owned())).collect() }
@@ -298,6 +319,28 @@ mod tests {
         let huge = huge.into_bytes();
         assert!(Decoder::new(&huge, vec![]).compressed().is_err());
         assert!(Decoder::new(&huge, vec![]).compressed().and_then(|c| c.to_vec()).is_err());
+    }
+
+    /// Chunk by chunk, a block reads back as the whole does; a wrong size or a chunk past
+    /// the end is an error.
+    #[test]
+    fn chunks_decompress_one_at_a_time() {
+        let data: Vec<u8> = (0..(2 * CHUNK + 999)).map(|i| (i % 13 * (i % 3)) as u8).collect();
+        let mut enc = Encoder::standalone();
+        enc.compressed(&data);
+        let bytes = enc.into_bytes();
+        let block = Decoder::new(&bytes, vec![]).compressed().unwrap().into_owned();
+        assert_eq!(block.chunk_count(), 3);
+        let mut out = Vec::new();
+        for i in 0..3 {
+            let mut chunk = vec![0u8; if i < 2 { CHUNK } else { 999 }];
+            block.decompress_chunk(i, &mut chunk).unwrap();
+            out.extend(chunk);
+        }
+        assert!(out == data);
+        assert!(block.decompress_chunk(2, &mut vec![0u8; CHUNK]).is_err());
+        assert!(block.decompress_chunk(0, &mut vec![0u8; 999]).is_err());
+        assert!(block.decompress_chunk(3, &mut []).is_err());
     }
 
     /// A chunk of zeros is stored as no bytes and read back as zeros over whatever the

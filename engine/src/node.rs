@@ -12,7 +12,7 @@ use crate::events::{Event, EventSink};
 use crate::graph::Globals;
 use crate::key::Key;
 use crate::param::{ParamSpec, Params};
-use crate::sub_result::{sub_key, Unlit};
+use crate::sub_result::{sub_key, DecodeFn, Unlit};
 
 #[derive(Clone, Debug)]
 pub struct PortSpec {
@@ -167,7 +167,14 @@ impl<'a> ComputeCtx<'a> {
 
     /// A cached sub-result (memory, then disk).
     pub fn sub_result(&self, key: &Key) -> Option<Value> {
-        self.unlit.as_ref()?.store.get(key)
+        self.unlit.as_ref()?.store.get(key, None)
+    }
+
+    /// A cached sub-result, read from disk by `decode` rather than the node type's
+    /// decoder (a lazy form that keeps bulk data compressed, say). From memory it is
+    /// whatever was stored or read before, so the caller takes either form.
+    pub fn sub_result_decoded(&self, key: &Key, decode: &DecodeFn) -> Option<Value> {
+        self.unlit.as_ref()?.store.get(key, Some(decode))
     }
 
     /// Caches a sub-result (a value of this node's output type).

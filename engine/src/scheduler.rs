@@ -43,7 +43,7 @@ use crate::key::{canonical_json, hash_file, Key};
 use crate::node::ComputeCtx;
 use crate::param::ParamKind;
 use crate::registry::Registry;
-use crate::sub_result::{SubStore, Unlit};
+use crate::sub_result::{DecodeFn, SubStore, Unlit};
 use crate::validate::ValidGraph;
 
 pub struct EngineOptions {
@@ -361,15 +361,16 @@ impl Engine {
         if !vg.nodes[i].decl.disk_cache {
             return None;
         }
-        let v = self.load_key(key, Some(&vg.nodes[i].id), 0)?;
+        let v = self.load_key(key, Some(&vg.nodes[i].id), 0, None)?;
         if vg.nodes[i].decl.sink && !downcast::<FileRecord>(&v).is_some_and(|r| r.is_current()) {
             return None;
         }
         Some((v, Tier::Disk))
     }
 
-    /// Loads and decodes a disk entry (and the entries it references).
-    fn load_key(&self, key: &Key, id: Option<&str>, depth: usize) -> Option<Value> {
+    /// Loads and decodes a disk entry (and the entries it references), with `decode` in
+    /// place of its node type's decoder if given.
+    fn load_key(&self, key: &Key, id: Option<&str>, depth: usize, decode: Option<&DecodeFn>) -> Option<Value> {
         if let Some(v) = self.memory.get(key) {
             return Some(v);
         }
@@ -386,11 +387,13 @@ impl Engine {
         if depth > 16 {
             return None;
         }
-        let refs: Option<Vec<Value>> = entry.refs.iter().map(|k| self.load_key(k, id, depth + 1)).collect();
+        let refs: Option<Vec<Value>> = entry.refs.iter().map(|k| self.load_key(k, id, depth + 1, None)).collect();
         let refs = refs?;
         let mut dec = Decoder::new(entry.payload(), refs);
         let decoded = if entry.node_type == FILE_RECORD {
             FileRecord::decode(&mut dec).map(|r| Arc::new(r) as Value)
+        } else if let Some(decode) = decode {
+            decode(&mut dec)
         } else {
             match self.registry.get(&entry.node_type) {
                 Some(e) => e.node.decode(&mut dec),
@@ -679,9 +682,9 @@ struct SubResults<'e> {
 }
 
 impl SubStore for SubResults<'_> {
-    fn get(&self, key: &Key) -> Option<Value> {
+    fn get(&self, key: &Key, decode: Option<&DecodeFn>) -> Option<Value> {
         if self.stores.is_some() {
-            self.engine.load_key(key, Some(self.id), 0)
+            self.engine.load_key(key, Some(self.id), 0, decode)
         } else {
             self.engine.memory.get(key)
         }

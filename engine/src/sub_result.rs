@@ -22,16 +22,23 @@
 //! * **Storage.** A sub-result is a value of the node's own output type, so it is
 //!   decoded like the node's outputs. It lives in the memory tier and, for disk-cached
 //!   node types, on disk, with the same verification, eviction and atomic writes as any
-//!   entry. Keys are domain-separated from node keys.
+//!   entry. Keys are domain-separated from node keys. A node may read one with a decoder
+//!   of its own (`ComputeCtx::sub_result_decoded`), to keep bulk data compressed until
+//!   it is used; the memory tier then holds what that decoder gave.
 //! * **Outside an engine** (unit tests of nodes) there are no sub-keys, and nodes
 //!   compute everything themselves.
 
+use crate::codec::Decoder;
 use crate::data::Value;
 use crate::key::Key;
 
+/// Decodes a disk entry's payload in place of the node type's decoder.
+pub type DecodeFn = dyn Fn(&mut Decoder) -> Result<Value, String> + Sync;
+
 /// The engine side of sub-results, for one node being computed.
 pub(crate) trait SubStore: Sync {
-    fn get(&self, key: &Key) -> Option<Value>;
+    /// From memory, or from disk read by `decode` (the node type's decoder if `None`).
+    fn get(&self, key: &Key, decode: Option<&DecodeFn>) -> Option<Value>;
     fn put(&self, key: &Key, value: &Value);
 }
 

@@ -32,6 +32,24 @@ use common::{decode_num, Num};
 
 static SHADES: AtomicUsize = AtomicUsize::new(0);
 static PARTS: AtomicUsize = AtomicUsize::new(0);
+static REMIX_PARTS: AtomicUsize = AtomicUsize::new(0);
+
+/// A part as `Remix` reads it back from disk, with its own decoder (as a render keeps
+/// its light images compressed).
+struct Packed(f64);
+
+impl Data for Packed {
+    fn summary(&self) -> String {
+        format!("packed {}", self.0)
+    }
+    fn size_bytes(&self) -> usize {
+        8
+    }
+}
+
+fn decode_packed(dec: &mut Decoder) -> Result<Value, String> {
+    Ok(Arc::new(Packed(dec.f64()?)))
+}
 
 struct Toy(&'static str);
 
@@ -50,6 +68,7 @@ impl NodeType for Toy {
                 false,
             ),
             "Shade" => (vec![PortSpec::one("lamp", "Lamp", "lamp")], vec![], "Num", true),
+            "Remix" => (vec![PortSpec::list("lamps", "Lamp", "lamps")], vec![], "Lamp", true),
             _ => (vec![PortSpec::list("lamps", "Lamp", "lamps")], vec![], "Num", true),
         };
         NodeDecl {
@@ -76,6 +95,28 @@ impl NodeType for Toy {
                 SHADES.fetch_add(1, Ordering::SeqCst);
                 Ok(Arc::new(Num(ctx.input::<Lamp>("lamp")?.pos * 10.0)))
             }
+            "Remix" => {
+                // Σ gain × part(pos), parts read back packed, and how many were: a lamp
+                // with pos = the sum, gain = the count packed.
+                let lamps = ctx.list::<Lamp>("lamps")?;
+                let (mut sum, mut packed) = (0.0, 0.0);
+                for (lamp, key) in lamps.iter().zip(ctx.input_unlit_keys("lamps")) {
+                    let key = ctx.sub_key("part", &[*key]).unwrap();
+                    let part = ctx.sub_result_decoded(&key, &decode_packed).unwrap_or_else(|| {
+                        REMIX_PARTS.fetch_add(1, Ordering::SeqCst);
+                        let v: Value = Arc::new(Num(lamp.pos * lamp.pos));
+                        ctx.store_sub_result(&key, &v);
+                        v
+                    });
+                    let (v, p) = match downcast::<Packed>(&part) {
+                        Some(p) => (p.0, 1.0),
+                        None => (downcast::<Num>(&part).unwrap().0, 0.0),
+                    };
+                    sum += lamp.gain * v;
+                    packed += p;
+                }
+                Ok(Arc::new(Lamp { pos: sum, gain: packed }))
+            }
             _ => {
                 // Σ gain × part(pos), each part a sub-result keyed by its lamp alone.
                 let lamps = ctx.list::<Lamp>("lamps")?;
@@ -99,7 +140,7 @@ impl NodeType for Toy {
 
 fn registry() -> Registry {
     let mut r = Registry::new();
-    for t in ["Lamp", "Shade", "Mix"] {
+    for t in ["Lamp", "Shade", "Mix", "Remix"] {
         r.register(Toy(t));
     }
     r
@@ -200,4 +241,36 @@ fn without_an_engine_sub_results_are_computed() {
     assert!(ctx.sub_key("part", &[]).is_none());
     let v = ctx.cached_sub("part", &[], || Ok(Arc::new(Num(7.0)))).unwrap();
     assert_eq!(downcast::<Num>(&v).unwrap().0, 7.0);
+}
+
+/// A sub-result read with the node's own decoder: from disk it comes in that decoder's
+/// form, from memory in whatever form was stored there; either way it is not recomputed.
+#[test]
+fn a_sub_result_is_read_with_the_nodes_own_decoder() {
+    let dir = tempfile::tempdir().unwrap();
+    let graph = |gain: f64| {
+        let v = json!({"format": "pvr-graph/1", "nodes": {
+            "l0": {"type": "Lamp", "params": {"pos": 2.0, "gain": gain}},
+            "l1": {"type": "Lamp", "params": {"pos": 3.0}},
+            "remix": {"type": "Remix", "inputs": {"lamps": ["l0", "l1"]}}
+        }});
+        validate(&GraphDoc::from_json(&v, std::env::temp_dir()).unwrap(), &registry(), &ValidateOptions::default())
+            .unwrap()
+    };
+    let opts = || EngineOptions { cache_dir: Some(dir.path().to_path_buf()), threads: 2, ..EngineOptions::default() };
+    let remix = |e: &Engine, gain: f64| {
+        let r = e.evaluate(&graph(gain), &["remix".to_string()]).unwrap();
+        let lamp = downcast::<Lamp>(&r.outputs["remix"]).unwrap();
+        (lamp.pos, lamp.gain)
+    };
+    let first = Engine::new(registry(), opts(), Arc::new(CollectSink::default())).unwrap();
+    let before = REMIX_PARTS.load(Ordering::SeqCst);
+    // Computed: both parts as stored.
+    assert_eq!(remix(&first, 1.0), (4.0 + 9.0, 0.0));
+    // The same engine, a new gain: from memory, in the stored form.
+    assert_eq!(remix(&first, 2.0), (8.0 + 9.0, 0.0));
+    // A fresh engine: from disk, both read by the node's decoder.
+    let second = Engine::new(registry(), opts(), Arc::new(CollectSink::default())).unwrap();
+    assert_eq!(remix(&second, 3.0), (12.0 + 9.0, 2.0));
+    assert_eq!(REMIX_PARTS.load(Ordering::SeqCst), before + 2);
 }

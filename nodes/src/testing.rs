@@ -34,24 +34,37 @@ pub fn params(decl: &pvr_engine::NodeDecl, given: serde_json::Value) -> pvr_engi
 /// Evaluates `target` of several graphs in turn in one engine (memory cache only, as an
 /// artist's session edits a scene); returns each value and the engine's detail lines.
 pub fn eval_session(graphs: &[serde_json::Value], target: &str) -> Vec<(Value, Vec<String>)> {
+    let engine = |sink| Engine::new(crate::registry(), EngineOptions::default(), sink).expect("engine");
     let sink = Arc::new(CollectSink::default());
-    let engine = Engine::new(crate::registry(), EngineOptions::default(), sink.clone()).expect("engine");
-    let mut out = Vec::new();
-    for g in graphs {
-        let doc = GraphDoc::from_json(g, std::env::temp_dir()).expect("graph parses");
-        let vg = pvr_engine::validate(&doc, &crate::registry(), &ValidateOptions::default()).expect("graph is valid");
-        let seen = sink.events().len();
-        let report = engine.evaluate(&vg, &[target.to_string()]).expect("evaluation succeeds");
-        let details = sink.events()[seen..]
-            .iter()
-            .filter_map(|e| match e {
-                pvr_engine::Event::Detail { message, .. } => Some(message.clone()),
-                _ => None,
-            })
-            .collect();
-        out.push((report.outputs[target].clone(), details));
-    }
-    out
+    let session = engine(sink.clone());
+    graphs.iter().map(|g| eval_in(&session, &sink, g, target)).collect()
+}
+
+/// The same, each graph in a fresh engine over the disk cache in `dir`, as one CLI run
+/// after another.
+pub fn eval_runs(graphs: &[serde_json::Value], target: &str, dir: &std::path::Path) -> Vec<(Value, Vec<String>)> {
+    let opts = || EngineOptions { cache_dir: Some(dir.to_path_buf()), ..EngineOptions::default() };
+    let run = |g| {
+        let sink = Arc::new(CollectSink::default());
+        let engine = Engine::new(crate::registry(), opts(), sink.clone()).expect("engine");
+        eval_in(&engine, &sink, g, target)
+    };
+    graphs.iter().map(run).collect()
+}
+
+fn eval_in(engine: &Engine, sink: &CollectSink, graph: &serde_json::Value, target: &str) -> (Value, Vec<String>) {
+    let doc = GraphDoc::from_json(graph, std::env::temp_dir()).expect("graph parses");
+    let vg = pvr_engine::validate(&doc, &crate::registry(), &ValidateOptions::default()).expect("graph is valid");
+    let seen = sink.events().len();
+    let report = engine.evaluate(&vg, &[target.to_string()]).expect("evaluation succeeds");
+    let details = sink.events()[seen..]
+        .iter()
+        .filter_map(|e| match e {
+            pvr_engine::Event::Detail { message, .. } => Some(message.clone()),
+            _ => None,
+        })
+        .collect();
+    (report.outputs[target].clone(), details)
 }
 
 /// A volume through only its required methods: every optional shortcut a volume may take

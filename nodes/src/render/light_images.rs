@@ -7,19 +7,22 @@
 //! on the lights. `Render` caches L_emission (with alpha) and each L_j under sub-keys that
 //! name the camera, the volume, the raymarcher and, for L_j, that light's unlit key
 //! (everything about it and its occluder but intensity), then mixes. Editing intensities
-//! finds every image cached; moving one light re-marches for that light alone.
+//! finds every image cached; moving one light re-marches for that light alone. Images
+//! read from disk stay compressed (`PackedImage`) and are mixed a chunk at a time, so an
+//! edit faults in the output's memory alone.
 //!
 //! Deep outputs and the AdaptiveRaymarcher (whose trapezoid rule keeps the previous
 //! sample's luminance) render directly, as does a render outside an engine.
 
 use std::sync::Arc;
 
-use pvr_engine::{downcast, ComputeCtx, Key, NodeError, Value};
+use pvr_engine::codec::CHUNK;
+use pvr_engine::{downcast, ComputeCtx, Decoder, Key, NodeError, Value};
 use rayon::prelude::*;
 
 use super::light::Light;
 use super::raymarcher::{PerLight, PerLightFew, Raymarcher, Scratch, UniformRaymarcher, FEW_GROUPS};
-use super::render_node::{Image, Shot};
+use super::render_node::{Image, PackedImage, Shot};
 use super::volume::{Attr, RayState};
 use crate::util::zeroed::zeroed;
 
@@ -36,9 +39,10 @@ pub(crate) fn render(ctx: &ComputeCtx, shot: &Shot, lights: &[Arc<Light>]) -> Re
     let Some(base_key) = ctx.sub_key("emission", &shared) else { return Ok(None) };
     let keys: Vec<Key> =
         light_keys.iter().filter_map(|k| ctx.sub_key("light", &[shared.as_slice(), &[*k]].concat())).collect();
-    // Read (and decompressed) side by side.
-    let cached = |k: &Key| ctx.sub_result(k).and_then(|v| downcast::<Image>(&v));
-    let (mut base, mut images): (Option<Arc<Image>>, Vec<Option<Arc<Image>>>) =
+    // Read side by side, their pixels left compressed for the mix.
+    let size @ [w, h] = shot.camera.resolution;
+    let cached = |k: &Key| ctx.sub_result_decoded(k, &decode_packed).and_then(|v| Pixels::of(&v, w, h));
+    let (mut base, mut images): (Option<Pixels>, Vec<Option<Pixels>>) =
         rayon::join(|| cached(&base_key), || keys.par_iter().map(cached).collect());
     let missing: Vec<usize> = (0..lights.len()).filter(|&j| images[j].is_none()).collect();
     ctx.detail(format!("Light images: {} of {} cached", lights.len() - missing.len(), lights.len()));
@@ -51,13 +55,57 @@ pub(crate) fn render(ctx: &ComputeCtx, shot: &Shot, lights: &[Arc<Light>]) -> Re
         for (&j, image) in missing.iter().zip(marched) {
             let image = Arc::new(image);
             ctx.store_sub_result(&keys[j], &(image.clone() as Value));
-            images[j] = Some(image);
+            images[j] = Some(Pixels::Decoded(image));
         }
-        base = Some(emission);
+        base = Some(Pixels::Decoded(emission));
     }
-    let images: Vec<Arc<Image>> = images.into_iter().flatten().collect();
-    Ok(base.map(|b| mix(&b, &images, lights)))
+    let images: Vec<Pixels> = images.into_iter().flatten().collect();
+    match base {
+        Some(b) => {
+            mix(&b, &images, lights, size).map(Some).map_err(|e| NodeError::msg(format!("a cached light image: {e}")))
+        }
+        None => Ok(None),
+    }
 }
+
+fn decode_packed(dec: &mut Decoder) -> Result<Value, String> {
+    Ok(Arc::new(PackedImage::decode(dec)?))
+}
+
+/// A light image's pixels: decoded (just marched, or an image in the memory tier), or
+/// packed (read from disk).
+enum Pixels {
+    Decoded(Arc<Image>),
+    Packed(Arc<PackedImage>),
+}
+
+impl Pixels {
+    /// Either form of a cached value, if it is an image of `width`×`height`.
+    fn of(v: &Value, width: usize, height: usize) -> Option<Pixels> {
+        if let Some(i) = downcast::<Image>(v) {
+            let fits = i.width == width && i.height == height && i.rgba.len() == width * height;
+            return fits.then_some(Pixels::Decoded(i));
+        }
+        let i = downcast::<PackedImage>(v)?;
+        (i.width == width && i.height == height).then_some(Pixels::Packed(i))
+    }
+
+    /// Chunk `c` (`MIX_PIXELS` pixels, the last fewer): the decoded slice, or the packed
+    /// chunk decompressed into `scratch`.
+    fn chunk<'a>(&'a self, c: usize, len: usize, scratch: &'a mut Vec<[f32; 4]>) -> Result<&'a [[f32; 4]], String> {
+        match self {
+            Pixels::Decoded(i) => Ok(&i.rgba[c * MIX_PIXELS..c * MIX_PIXELS + len]),
+            Pixels::Packed(i) => {
+                scratch.resize(len, [0.0; 4]);
+                i.rgba.decompress_chunk(c, bytemuck::cast_slice_mut(&mut scratch[..len]))?;
+                Ok(&scratch[..len])
+            }
+        }
+    }
+}
+
+/// Pixels per chunk of the mix: a compressed chunk's.
+const MIX_PIXELS: usize = CHUNK / 16;
 
 /// One march with `lights` (at unit intensity): the emission image (with alpha), then
 /// one image per light.
@@ -142,21 +190,26 @@ struct Row {
 }
 
 /// L_emission + Σ_j I_j ⊙ L_j per pixel, in light order; alpha from the emission image.
-fn mix(base: &Image, images: &[Arc<Image>], lights: &[Arc<Light>]) -> Image {
-    const PIXELS: usize = 4096;
-    let mut rgba = zeroed::<[f32; 4]>(base.rgba.len());
-    rgba.par_chunks_mut(PIXELS).zip(base.rgba.par_chunks(PIXELS)).enumerate().for_each(|(chunk, (out, base))| {
-        for (i, (px, b)) in (chunk * PIXELS..).zip(out.iter_mut().zip(base)) {
-            *px = *b;
-            for (image, light) in images.iter().zip(lights) {
-                let l = image.rgba[i];
+/// A chunk at a time: the emission chunk straight into the output, each light's through
+/// one scratch chunk per task, so that packed images never need memory of their own.
+fn mix(base: &Pixels, images: &[Pixels], lights: &[Arc<Light>], [width, height]: [usize; 2]) -> Result<Image, String> {
+    let mut rgba = zeroed::<[f32; 4]>(width * height);
+    rgba.par_chunks_mut(MIX_PIXELS).enumerate().try_for_each_init(Vec::new, |scratch, (c, out)| {
+        match base {
+            Pixels::Packed(b) => b.rgba.decompress_chunk(c, bytemuck::cast_slice_mut(out))?,
+            Pixels::Decoded(_) => out.copy_from_slice(base.chunk(c, out.len(), scratch)?),
+        }
+        for (image, light) in images.iter().zip(lights) {
+            let l = image.chunk(c, out.len(), scratch)?;
+            for (px, l) in out.iter_mut().zip(l) {
                 for c in 0..3 {
                     px[c] += light.intensity[c] * l[c];
                 }
             }
         }
-    });
-    Image { width: base.width, height: base.height, rgba, deep_t: base.deep_t.clone(), deep_l: base.deep_l.clone() }
+        Ok::<(), String>(())
+    })?;
+    Ok(Image { width, height, rgba, deep_t: None, deep_l: None })
 }
 
 #[cfg(test)]
@@ -164,7 +217,7 @@ mod tests {
     use serde_json::{json, Value as J};
 
     use super::*;
-    use crate::testing::{eval_graph, eval_session};
+    use crate::testing::{eval_graph, eval_runs, eval_session};
 
     /// An emissive, coloured ball lit by a shadowed point light and an unshadowed spot.
     fn scene(key: J, deep: bool) -> J {
@@ -214,5 +267,25 @@ mod tests {
         assert_ne!(*image(&session[0].0), *fresh);
         // ...and going back gives the first image again (from the node cache).
         assert_eq!(*image(&session[2].0), *image(&session[0].0));
+    }
+
+    /// Run after run over one disk cache, the light images are read packed and mixed a
+    /// chunk at a time (three here, the last partial): exactly the image a fresh render
+    /// with the new intensity gives.
+    #[test]
+    fn an_intensity_edit_from_disk_mixes_packed_images() {
+        let big = |key: J| {
+            let mut g = scene(key, false);
+            g["nodes"]["camera"]["params"]["resolution"] = json!([120, 100]);
+            g
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let runs = eval_runs(&[big(json!(1.5)), big(json!([0.3, 2.0, 1.0]))], "render", dir.path());
+        assert!(runs[0].1.iter().any(|d| d == "Light images: 0 of 2 cached"), "{:?}", runs[0].1);
+        assert!(runs[1].1.iter().any(|d| d == "Light images: 2 of 2 cached"), "{:?}", runs[1].1);
+        let fresh = image(&eval_graph(big(json!([0.3, 2.0, 1.0])), &["render"])[0]);
+        assert_eq!(*image(&runs[1].0), *fresh);
+        assert!(fresh.rgba.len() > 2 * MIX_PIXELS && !fresh.rgba.len().is_multiple_of(MIX_PIXELS));
+        assert!(fresh.rgba.iter().filter(|p| p[0] > 0.05).count() > 1000);
     }
 }

@@ -17,7 +17,8 @@ use std::sync::Arc;
 
 use glam::DVec3;
 use pvr_engine::{
-    ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, PortSpec, Value,
+    Compressed, ComputeCtx, Data, Decoder, Encoder, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, PortSpec,
+    Value,
 };
 use rayon::prelude::*;
 use serde_json::json;
@@ -77,18 +78,61 @@ impl Data for Image {
 }
 
 fn decode_image(dec: &mut Decoder) -> Result<Image, String> {
-    let (w, h) = (dec.u64()? as usize, dec.u64()? as usize);
-    let n = w.checked_mul(h).filter(|&n| n <= 1 << 30).ok_or("implausible image size")?;
-    let mut rgba = crate::util::zeroed::zeroed::<[f32; 4]>(n);
+    let (width, height) = decode_size(dec)?;
+    let mut rgba = crate::util::zeroed::zeroed::<[f32; 4]>(width * height);
     dec.compressed_into(bytemuck::cast_slice_mut(&mut rgba))?;
+    let [deep_t, deep_l] = decode_deep(dec)?;
+    Ok(Image { width, height, rgba, deep_t, deep_l })
+}
+
+fn decode_size(dec: &mut Decoder) -> Result<(usize, usize), String> {
+    let (w, h) = (dec.u64()? as usize, dec.u64()? as usize);
+    w.checked_mul(h).filter(|&n| n <= 1 << 30).ok_or("implausible image size")?;
+    Ok((w, h))
+}
+
+fn decode_deep(dec: &mut Decoder) -> Result<[Option<DeepImage>; 2], String> {
     let mut deep = [None, None];
     for d in deep.iter_mut() {
         if dec.u8()? == 1 {
             *d = Some(DeepImage::decode_from(dec)?);
         }
     }
-    let [deep_t, deep_l] = deep;
-    Ok(Image { width: w, height: h, rgba, deep_t, deep_l })
+    Ok(deep)
+}
+
+/// An image read from the cache with its pixels left compressed, to be streamed a chunk
+/// at a time (the light images a render mixes: decoding each whole would fault in its
+/// megabytes of fresh memory, only to be read once). It has no deep curves.
+pub(super) struct PackedImage {
+    pub width: usize,
+    pub height: usize,
+    /// `[f32; 4]` RGBA in raster order, LZ4 in chunks of [`pvr_engine::codec::CHUNK`] bytes.
+    pub rgba: Compressed<'static>,
+}
+
+impl PackedImage {
+    /// An [`Image`]'s encoding, its pixels kept compressed.
+    pub(super) fn decode(dec: &mut Decoder) -> Result<PackedImage, String> {
+        let (width, height) = decode_size(dec)?;
+        let rgba = dec.compressed()?.into_owned();
+        if rgba.checked_len()? != width * height * 16 {
+            return Err(format!("an image of {width}x{height} holds {} bytes of pixels", rgba.checked_len()?));
+        }
+        if decode_deep(dec)?.iter().any(Option::is_some) {
+            return Err("a packed image has no deep curves".into());
+        }
+        Ok(PackedImage { width, height, rgba })
+    }
+}
+
+impl Data for PackedImage {
+    fn summary(&self) -> String {
+        format!("packed image {}x{}", self.width, self.height)
+    }
+    fn size_bytes(&self) -> usize {
+        self.rgba.compressed_bytes()
+    }
 }
 
 pub struct RenderNode;
