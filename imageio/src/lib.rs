@@ -2,6 +2,7 @@
 //! codec dependencies compile once. Images are passed top row first.
 
 pub mod compare;
+mod exr_blocks;
 
 use std::io::Cursor;
 
@@ -15,8 +16,8 @@ pub enum ImageError {
 
 /// Encodes linear float RGBA as a ZIP-compressed EXR, pixel (x, y) (y = 0 the top row)
 /// being `pixel(x, y)`, so that callers need not copy their pixels into that order. With
-/// `parallel`, the blocks are compressed on one thread per core (the bytes are the same
-/// either way).
+/// `parallel`, the blocks are compressed on the rayon pool (the bytes are the same
+/// either way). Blocks of zeros share one compression (see `exr_blocks`).
 pub fn encode_exr(
     width: usize,
     height: usize,
@@ -31,9 +32,10 @@ pub fn encode_exr(
     let encoding =
         Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
     let image = Image::from_encoded_channels((width, height), encoding, channels);
+    let headers = image.write().infer_meta_data();
     let mut bytes = Vec::new();
-    let write = if parallel { image.write() } else { image.write().non_parallel() };
-    write.to_buffered(Cursor::new(&mut bytes)).map_err(|e| ImageError::Exr(e.to_string()))?;
+    exr_blocks::write(Cursor::new(&mut bytes), headers, &image.layer_data, parallel)
+        .map_err(|e| ImageError::Exr(e.to_string()))?;
     Ok(bytes)
 }
 
