@@ -8,6 +8,9 @@
 //! | ref count u32 + refs [32]... | payload len u64 | zero padding to 64
 //! | payload | blake3 of everything before [32]
 //! ```
+//!
+//! An entry of another format (another build's) is a miss, left in place until this
+//! build writes the key; anything else that fails to verify is damage, deleted.
 
 use std::fs;
 use std::io::Write;
@@ -109,8 +112,13 @@ impl DiskCache {
         self.objects().join(&hex[..2]).join(hex)
     }
 
+    /// Whether an entry of this build's format is stored under `key` (from its first
+    /// bytes; `read` verifies the rest).
     pub fn contains(&self, key: &Key) -> bool {
-        self.entry_path(key).is_file()
+        use std::io::Read;
+        let mut head = [0u8; 12];
+        let read = fs::File::open(self.entry_path(key)).and_then(|mut f| f.read_exact(&mut head));
+        read.is_ok() && entry_format(&head) == Some(FORMAT)
     }
 
     /// Writes an entry atomically (temporary file, then rename).
@@ -143,6 +151,11 @@ impl DiskCache {
         // SAFETY: entries are immutable once renamed into place; writers never modify a
         // published file (they replace it by rename, which keeps our mapping valid).
         let map = unsafe { Mmap::map(&file) }.map_err(|e| io_err(&path, e))?;
+        // Another build's entry (an older format, or a newer one sharing the store) is a
+        // miss, not damage: left for that build, replaced when this one writes the key.
+        if entry_format(&map).is_some_and(|f| f != FORMAT) {
+            return Ok(None);
+        }
         match verify(&map, key) {
             Ok((node_type, refs, payload)) => {
                 let _ = file.set_modified(SystemTime::now());
@@ -302,6 +315,13 @@ impl<'a> Reader<'a> {
     }
 }
 
+/// The format an entry says it has, if it starts like an entry.
+fn entry_format(d: &[u8]) -> Option<u32> {
+    let (magic, rest) = d.split_first_chunk::<8>()?;
+    let (format, _) = rest.split_first_chunk::<4>()?;
+    (magic == MAGIC).then(|| u32::from_le_bytes(*format))
+}
+
 fn parse_header(d: &[u8]) -> Result<(String, Key, Vec<Key>, u64, usize), String> {
     let mut r = Reader { d, p: 0 };
     if r.take(8)? != MAGIC {
@@ -425,6 +445,24 @@ mod tests {
         c.write(&Key([9; 32]), "X", &[], b"abc").unwrap();
         fs::copy(c.entry_path(&Key([9; 32])), &p).unwrap();
         assert!(c.read(&K).unwrap_err().to_string().contains("entry holds key"));
+    }
+
+    /// An entry of another format (an older build's) is a miss, not a corrupt entry: it
+    /// is left in place, and this build's next write of the key replaces it.
+    #[test]
+    fn another_formats_entry_is_a_quiet_miss() {
+        let (_d, c) = store();
+        c.write(&K, "Modeler", &[], b"old payload").unwrap();
+        let p = c.entry_path(&K);
+        let mut bytes = fs::read(&p).unwrap();
+        bytes[8..12].copy_from_slice(&(FORMAT - 1).to_le_bytes());
+        fs::write(&p, &bytes).unwrap();
+        assert!(c.read(&K).unwrap().is_none());
+        assert!(p.exists(), "left for the build that wrote it");
+        assert!(!c.contains(&K), "and not counted as cached");
+        c.write(&K, "Modeler", &[], b"new payload").unwrap();
+        assert_eq!(c.read(&K).unwrap().unwrap().payload(), b"new payload");
+        assert!(c.contains(&K));
     }
 
     #[test]
