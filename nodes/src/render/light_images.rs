@@ -104,8 +104,9 @@ impl Pixels {
     }
 }
 
-/// Pixels per chunk of the mix: a compressed chunk's.
+/// Pixels per chunk of the mix: a compressed chunk's (whole pixels of 16 bytes).
 const MIX_PIXELS: usize = CHUNK / 16;
+const _: () = assert!(CHUNK.is_multiple_of(16));
 
 /// One march with `lights` (at unit intensity): the emission image (with alpha), then
 /// one image per light.
