@@ -264,6 +264,10 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             let start = std::time::Instant::now();
             let result = engine.evaluate(&vg, &opts.nodes);
             printer.finish();
+            // The process ends here, and the OS takes its memory back at once: dropping
+            // the memory tier's values (a map's many thousand curves, say) would take
+            // tens of milliseconds. Every entry is on disk when evaluate returns.
+            std::mem::forget(engine);
             let report = result?;
             if !quiet && !json_events {
                 let computed =
