@@ -1,6 +1,7 @@
 //! Disk tier: a content-addressed store of immutable entry files.
 //!
-//! Layout: `<root>/v1/objects/<2 hex>/<64 hex>` and `<root>/v1/tmp/`.
+//! Layout: `<root>/v1/objects/<2 hex>/<64 hex>`, `<root>/v1/tmp/`, and the ledger of the
+//! store's size, `<root>/v1/size`.
 //!
 //! Entry file:
 //! ```text
@@ -67,15 +68,49 @@ pub struct CacheStats {
 pub struct DiskCache {
     root: PathBuf,
     limit: u64,
-    /// The store's bytes when last listed, plus what this process has written since:
-    /// the store is listed once per process (and after each collection), not per write.
-    /// Other processes' writes show at the next listing.
-    size: Mutex<Option<u64>>,
+    /// One of this process's writers at a time keeps the ledger.
+    ledger: Mutex<()>,
+}
+
+/// The ledger's file under the store's root: the store's bytes, and when they were last
+/// counted by listing it. Listing a store of 20 000 entries took 60 ms, twice a light
+/// edit's own time, so writers add their bytes to the ledger (under a file lock, which
+/// also orders other processes' writers) rather than list the store. A listing resets it
+/// after a collection, when it is missing or unreadable, and when it was counted more
+/// than `RECOUNT` ago: that bounds what it misses (an entry whose writer died before
+/// counting it, one deleted by hand, one an older build wrote).
+const LEDGER: &str = "size";
+const RECOUNT: Duration = Duration::from_secs(3600);
+
+/// The ledger's contents: bytes, and the Unix second they were counted at.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Ledger {
+    bytes: u64,
+    counted: u64,
+}
+
+impl Ledger {
+    fn parse(text: &str) -> Option<Ledger> {
+        let mut words = text.strip_prefix("pvr-graph store size\n")?.split_whitespace();
+        let (bytes, counted) = (words.next()?.parse().ok()?, words.next()?.parse().ok()?);
+        words.next().is_none().then_some(Ledger { bytes, counted })
+    }
+    fn text(&self) -> String {
+        format!("pvr-graph store size\n{} {}\n", self.bytes, self.counted)
+    }
+    /// Counted within `RECOUNT` of `now`, either way (a clock set back counts as stale).
+    fn fresh(&self, now: u64) -> bool {
+        now.abs_diff(self.counted) < RECOUNT.as_secs()
+    }
+}
+
+fn unix_now() -> u64 {
+    SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_secs())
 }
 
 impl DiskCache {
     pub fn open(root: &Path, limit_bytes: u64) -> Result<DiskCache, EntryError> {
-        let c = DiskCache { root: root.join("v1"), limit: limit_bytes, size: Mutex::new(None) };
+        let c = DiskCache { root: root.join("v1"), limit: limit_bytes, ledger: Mutex::new(()) };
         for d in [c.objects(), c.tmp()] {
             fs::create_dir_all(&d).map_err(|e| io_err(&d, e))?;
         }
@@ -213,6 +248,17 @@ impl DiskCache {
     /// Removes stale temporary files, then the least recently used entries until the
     /// store is within `limit`. Returns (entries removed, bytes freed).
     pub fn gc(&self, limit: u64) -> (u64, u64) {
+        let _one = self.ledger.lock().unwrap_or_else(|e| e.into_inner());
+        let mut file = self.open_ledger();
+        let (n, freed, left) = self.collect(limit);
+        if let Some(f) = file.as_mut() {
+            write_ledger(f, Ledger { bytes: left, counted: unix_now() });
+        }
+        (n, freed)
+    }
+
+    /// `gc`'s work: (entries removed, bytes freed, bytes left).
+    fn collect(&self, limit: u64) -> (u64, u64, u64) {
         if let Ok(d) = fs::read_dir(self.tmp()) {
             let now = SystemTime::now();
             for f in d.flatten() {
@@ -239,25 +285,44 @@ impl DiskCache {
                 freed += len;
             }
         }
-        (n, freed)
+        (n, freed, total)
     }
 
-    /// Collects when the store, with the `written` bytes just added, is over the limit.
+    /// Adds the `written` bytes to the ledger, and collects when the store is then over
+    /// the limit. Without a ledger (it cannot be opened or locked) the store is listed.
     fn enforce_limit(&self, written: u64) {
-        let listed = || self.entries().iter().map(|e| e.1).sum::<u64>();
-        let mut size = self.size.lock().unwrap_or_else(|e| e.into_inner());
-        // A first listing already holds the entry just written.
-        let total = size.map_or_else(listed, |s| s + written);
-        *size = Some(if total > self.limit {
-            self.gc(self.limit);
-            listed()
-        } else {
-            total
-        });
+        let _one = self.ledger.lock().unwrap_or_else(|e| e.into_inner());
+        let mut file = self.open_ledger();
+        let now = unix_now();
+        let ledger = match file.as_mut().and_then(read_ledger) {
+            Some(l) if l.fresh(now) => Ledger { bytes: l.bytes + written, counted: l.counted },
+            // A listing holds the entry just written.
+            _ => Ledger { bytes: self.entries().iter().map(|e| e.1).sum(), counted: now },
+        };
+        let ledger =
+            if ledger.bytes > self.limit { Ledger { bytes: self.collect(self.limit).2, counted: now } } else { ledger };
+        if let Some(f) = file.as_mut() {
+            write_ledger(f, ledger);
+        }
+    }
+
+    fn ledger_path(&self) -> PathBuf {
+        self.root.join(LEDGER)
+    }
+
+    /// The ledger's file, locked against other processes until it is dropped. Where
+    /// the file system has no locks it is kept unlocked: racing writers can then lose
+    /// each other's bytes, which the next recount finds.
+    fn open_ledger(&self) -> Option<fs::File> {
+        let f = fs::File::options().read(true).write(true).create(true).truncate(false).open(self.ledger_path());
+        f.ok().inspect(|f| {
+            let _ = f.lock();
+        })
     }
 
     /// Removes every entry and temporary file.
     pub fn clear(&self) -> Result<(), EntryError> {
+        let _ = fs::remove_file(self.ledger_path());
         for d in [self.objects(), self.tmp(), self.runs_dir()] {
             if d.exists() {
                 fs::remove_dir_all(&d).map_err(|e| io_err(&d, e))?;
@@ -266,6 +331,21 @@ impl DiskCache {
         fs::create_dir_all(self.objects()).map_err(|e| io_err(&self.objects(), e))?;
         fs::create_dir_all(self.tmp()).map_err(|e| io_err(&self.tmp(), e))
     }
+}
+
+fn read_ledger(f: &mut fs::File) -> Option<Ledger> {
+    use std::io::{Read, Seek};
+    let mut text = String::new();
+    f.seek(std::io::SeekFrom::Start(0)).ok()?;
+    f.take(256).read_to_string(&mut text).ok()?;
+    Ledger::parse(&text)
+}
+
+/// Rewrites the ledger in place (a failure leaves it unreadable or stale, so recounted).
+fn write_ledger(f: &mut fs::File, l: Ledger) {
+    use std::io::Seek;
+    let _ =
+        f.set_len(0).and_then(|_| f.seek(std::io::SeekFrom::Start(0))).and_then(|_| f.write_all(l.text().as_bytes()));
 }
 
 fn io_err(path: &Path, e: std::io::Error) -> EntryError {
@@ -514,5 +594,65 @@ mod tests {
         }
         let kept: Vec<u8> = (0..5u8).filter(|&i| c.contains(&Key([i; 32]))).collect();
         assert_eq!(kept, vec![3, 4]);
+    }
+
+    /// The bytes the ledger holds.
+    fn ledger_bytes(c: &DiskCache) -> u64 {
+        Ledger::parse(&fs::read_to_string(c.ledger_path()).unwrap()).unwrap().bytes
+    }
+
+    fn set_ledger(c: &DiskCache, bytes: u64, counted: u64) {
+        fs::write(c.ledger_path(), Ledger { bytes, counted }.text()).unwrap();
+    }
+
+    /// Writers in several processes (here, instances) keep one ledger, equal to a
+    /// listing; a fresh ledger is added to, not recounted; a stale, future or unreadable
+    /// one is recounted; a clear starts it again.
+    #[test]
+    fn the_ledger_counts_every_writer() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (DiskCache::open(dir.path(), u64::MAX).unwrap(), DiskCache::open(dir.path(), u64::MAX).unwrap());
+        a.write(&Key([1; 32]), "T", &[], &[1u8; 500]).unwrap();
+        b.write(&Key([2; 32]), "T", &[], &[2u8; 700]).unwrap();
+        a.write(&Key([3; 32]), "T", &[], &[3u8; 900]).unwrap();
+        let listed = a.stats().bytes;
+        assert_eq!(ledger_bytes(&a), listed);
+        let entry = |k: u8| fs::metadata(a.entry_path(&Key([k; 32]))).unwrap().len();
+        // Fresh: added to (a listing would give the true total instead).
+        set_ledger(&a, 5, unix_now());
+        b.write(&Key([4; 32]), "T", &[], &[4u8; 100]).unwrap();
+        assert_eq!(ledger_bytes(&a), 5 + entry(4));
+        // Counted two hours ago, or an hour ahead, or unreadable: recounted.
+        for counted in [unix_now() - 7200, unix_now() + 7200] {
+            set_ledger(&a, 5, counted);
+            a.write(&Key([5; 32]), "T", &[], &[5u8; 100]).unwrap();
+            assert_eq!(ledger_bytes(&a), a.stats().bytes, "counted at {counted}");
+        }
+        fs::write(a.ledger_path(), "garbage").unwrap();
+        a.write(&Key([6; 32]), "T", &[], &[6u8; 100]).unwrap();
+        assert_eq!(ledger_bytes(&a), a.stats().bytes);
+        a.clear().unwrap();
+        assert!(!a.ledger_path().exists());
+        b.write(&Key([7; 32]), "T", &[], &[7u8; 100]).unwrap();
+        assert_eq!(ledger_bytes(&b), entry(7));
+    }
+
+    /// A ledger near the limit makes the next writer collect, whichever process counted
+    /// the bytes before it; the collection leaves the ledger at what is left.
+    #[test]
+    fn another_writers_bytes_bring_a_collection() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = DiskCache::open(dir.path(), u64::MAX).unwrap();
+        a.write(&Key([1; 32]), "T", &[], &[1u8; 1000]).unwrap();
+        let entry = a.stats().bytes;
+        let old = SystemTime::now() - Duration::from_secs(100);
+        fs::File::options().write(true).open(a.entry_path(&Key([1; 32]))).unwrap().set_modified(old).unwrap();
+        let b = DiskCache::open(dir.path(), entry + entry / 2).unwrap();
+        b.write(&Key([2; 32]), "T", &[], &[2u8; 1000]).unwrap();
+        assert!(!b.contains(&Key([1; 32])) && b.contains(&Key([2; 32])), "the older entry goes");
+        assert_eq!(ledger_bytes(&b), entry);
+        set_ledger(&b, 12345, unix_now());
+        b.gc(0);
+        assert_eq!((b.stats().entries, ledger_bytes(&b)), (0, 0));
     }
 }
