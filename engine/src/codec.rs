@@ -56,12 +56,7 @@ impl Compressed<'_> {
         self.chunks.iter().map(|c| c.len()).sum()
     }
 
-    /// How many chunks the block has: chunk `i` holds bytes `i·CHUNK..` of it.
-    pub fn chunk_count(&self) -> usize {
-        self.chunks.len()
-    }
-
-    /// Decompresses chunk `i` alone into `out`, which must be that chunk's size (`CHUNK`,
+    /// Decompresses chunk `i` (bytes `i·CHUNK..` of the block) alone into `out`, which must be that chunk's size (`CHUNK`,
     /// the last one less), so that a reader can stream a block through a small buffer.
     pub fn decompress_chunk(&self, i: usize, out: &mut [u8]) -> Result<(), String> {
         let size = self.len.saturating_sub(i * CHUNK).min(CHUNK);
@@ -330,7 +325,7 @@ mod tests {
         enc.compressed(&data);
         let bytes = enc.into_bytes();
         let block = Decoder::new(&bytes, vec![]).compressed().unwrap().into_owned();
-        assert_eq!(block.chunk_count(), 3);
+        assert_eq!(block.chunks.len(), 3);
         let mut out = Vec::new();
         for i in 0..3 {
             let mut chunk = vec![0u8; if i < 2 { CHUNK } else { 999 }];

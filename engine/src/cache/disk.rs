@@ -289,7 +289,7 @@ impl DiskCache {
     }
 
     /// Adds the `written` bytes to the ledger, and collects when the store is then over
-    /// the limit. Without a ledger (it cannot be opened or locked) the store is listed.
+    /// the limit. Without a ledger (it cannot be opened) the store is listed.
     fn enforce_limit(&self, written: u64) {
         let _one = self.ledger.lock().unwrap_or_else(|e| e.into_inner());
         let mut file = self.open_ledger();
@@ -403,14 +403,11 @@ fn entry_format(d: &[u8]) -> Option<u32> {
 }
 
 fn parse_header(d: &[u8]) -> Result<(String, Key, Vec<Key>, u64, usize), String> {
-    let mut r = Reader { d, p: 0 };
-    if r.take(8)? != MAGIC {
-        return Err("not a pvr-graph cache entry (bad magic)".into());
-    }
-    let fmt = r.u32()?;
+    let fmt = entry_format(d).ok_or("not a pvr-graph cache entry (bad magic, or shorter than one)")?;
     if fmt != FORMAT {
         return Err(format!("entry format {fmt}, this build reads {FORMAT}"));
     }
+    let mut r = Reader { d, p: MAGIC.len() + 4 };
     let tlen = r.u32()? as usize;
     if tlen > 256 {
         return Err("implausible node type length".into());
