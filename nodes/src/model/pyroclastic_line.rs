@@ -9,7 +9,7 @@
 
 use std::sync::Arc;
 
-use glam::{DMat4, DVec3, DVec4};
+use glam::DVec3;
 use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, PortSpec, Value};
 use serde_json::json;
 
@@ -139,14 +139,9 @@ impl Rasterizer for PyroclasticLine {
                 let ns = || {
                     let (n, tan) = (lerp3(frame.n[i], frame.n[i + 1], t), lerp3(frame.t[i], frame.t[i + 1], t));
                     let (n, tan) = (to_d(n), to_d(tan));
-                    // PVR Math::coordinateSystem: rows e1 = N×T, e2 = N, e3 = T, origin (row vectors).
-                    let ls_to_ws = DMat4::from_cols(
-                        n.cross(tan).extend(0.0),
-                        n.extend(0.0),
-                        tan.extend(0.0),
-                        DVec4::new(center.x, center.y, center.z, 1.0),
-                    );
-                    let ls = ls_to_ws.inverse().project_point3(ws_p);
+                    // PVR Math::coordinateSystem: rows e1 = N×T, e2 = N, e3 = T, origin (row
+                    // vectors); the local point solves [e1 e2 e3]·ls = ws_p − origin.
+                    let ls = solve3([n.cross(tan), n, tan], ws_p - center);
                     let mut ls_p = DVec3::new(ls.x / s.radius, ls.y / s.radius, lerp1(&frame.u) as f64);
                     if st.pyro && st.pyro_2d {
                         let l = (ls_p.x * ls_p.x + ls_p.y * ls_p.y).sqrt();
@@ -178,6 +173,15 @@ impl Rasterizer for PyroclasticLine {
         let (np, npts) = geo.polygons.as_ref().map_or((0, 0), |p| (p.polys.len(), p.points.len));
         format!("Line primitive processing {np} input polys, {npts} points")
     }
+}
+
+/// x with [a b c]·x = d (a, b, c the columns), by Cramer's rule: the rows of the inverse
+/// are b×c, c×a and a×b over the determinant a·(b×c). The 4×4 inverse of the affine
+/// frame it replaces cost a twentieth of a pyroclastic line's render.
+#[inline]
+fn solve3([a, b, c]: [DVec3; 3], d: DVec3) -> DVec3 {
+    let (bc, ca, ab) = (b.cross(c), c.cross(a), a.cross(b));
+    DVec3::new(d.dot(bc), d.dot(ca), d.dot(ab)) / a.dot(bc)
 }
 
 pub struct PyroclasticLineNode;
@@ -243,6 +247,26 @@ mod tests {
     use crate::geo::inline::polygons_from;
     use pvr_engine::events::NullSink;
     use pvr_engine::{Globals, NodeType};
+
+    /// A frame's local point: by hand for a skewed frame, and as the inverse of the 4×4
+    /// frame matrix gives it for lerped (not orthonormal) frames.
+    #[test]
+    fn a_local_point_solves_the_frame() {
+        // Columns (1 0 0), (1 2 0), (0 0 4): ls = (1, 1, 0.5) maps to (2, 2, 2).
+        let frame = [DVec3::X, DVec3::new(1.0, 2.0, 0.0), DVec3::new(0.0, 0.0, 4.0)];
+        assert_eq!(solve3(frame, DVec3::new(2.0, 2.0, 2.0)), DVec3::new(1.0, 1.0, 0.5));
+        for k in 0..50 {
+            let f = k as f64 * 0.37;
+            let n = DVec3::new(f.cos(), 0.3 + f.sin() * 0.2, 0.1 * f).normalize() * (1.0 + 0.01 * f);
+            let tan = DVec3::new(-f.sin(), f.cos(), 0.5);
+            let (center, ws_p) = (DVec3::new(0.2, -0.1, f), DVec3::new(f.sin(), 0.7, 1.0 - f));
+            let m =
+                glam::DMat4::from_cols(n.cross(tan).extend(0.0), n.extend(0.0), tan.extend(0.0), center.extend(1.0));
+            let by_inverse = m.inverse().project_point3(ws_p);
+            let ls = solve3([n.cross(tan), n, tan], ws_p - center);
+            assert!((ls - by_inverse).length() <= 1e-12 * (1.0 + by_inverse.length()), "{ls} {by_inverse}");
+        }
+    }
 
     #[test]
     fn zero_amplitude_line_is_a_thresholded_tube() {
