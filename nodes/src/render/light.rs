@@ -50,6 +50,11 @@ pub trait Occluder: Send + Sync {
     fn sample_on(&self, _line: &CameraLine, _t: f64, ws_p: DVec3, light_pos: DVec3, ray: &RayState) -> [f32; 3] {
         self.sample(ws_p, light_pos, ray)
     }
+    /// A line of statistics for the log (what the occluder has done so far), for those
+    /// that keep counters.
+    fn stats(&self) -> Option<String> {
+        None
+    }
 }
 
 /// A light's and its occluder's views of one ray (`Camera::line`), found once per ray.

@@ -109,6 +109,11 @@ impl TileCache {
         }
     }
 
+    /// The bytes its traced pixels may hold before tiles are let go.
+    pub fn budget(&self) -> usize {
+        self.budget
+    }
+
     pub fn stats(&self) -> TileStats {
         TileStats {
             traced: self.traced.load(Ordering::Relaxed),

@@ -210,6 +210,7 @@ impl NodeType for RenderNode {
         ctx.detail(format!("Rendering image ({w} {h}) ({n} x {n})", n = shot.n));
         if !want_t && !want_l {
             if let Some(image) = super::light_images::render(ctx, &shot, &lights)? {
+                log_occluders(ctx, &lights);
                 return Ok(Arc::new(image));
             }
         }
@@ -231,6 +232,7 @@ impl NodeType for RenderNode {
             let avg = |c: Vec<ColorCurve>| (!c.is_empty()).then(|| ColorCurve::average(&c));
             ([l[0], l[1], l[2], alpha], avg(tfs), avg(lfs))
         })?;
+        log_occluders(ctx, &lights);
         Ok(Arc::new(assemble(w, h, rows, want_t, want_l)))
     }
 
@@ -400,6 +402,16 @@ fn log_scene(ctx: &ComputeCtx, volume: &dyn super::volume::Volume, lights: &[Arc
         ctx.detail(format!("  ({})", l.kind));
         for line in l.info() {
             ctx.detail(format!("    {line}"));
+        }
+    }
+}
+
+/// Each light's occluder statistics (`Occluder::stats`: an on-the-fly map's traced
+/// pixels and let-go tiles), after the render, for tuning `memory_mb`.
+fn log_occluders(ctx: &ComputeCtx, lights: &[Arc<Light>]) {
+    for (i, l) in lights.iter().enumerate() {
+        if let Some(stats) = l.occluder.stats() {
+            ctx.detail(format!("Light {i} ({}, {}): {stats}", l.kind, l.occluder.name()));
         }
     }
 }

@@ -472,6 +472,19 @@ impl Occluder for OtfMapOccluder {
     fn sample_on(&self, line: &CameraLine, t: f64, ws_p: DVec3, _light: DVec3, ray: &RayState) -> [f32; 3] {
         self.lookup(MapPoint::On(line, t), ws_p, ray)
     }
+    fn stats(&self) -> Option<String> {
+        let s = self.tiles.stats();
+        let mb = |b: usize| b as f64 / 1e6;
+        (s.traced > 0).then(|| {
+            format!(
+                "{} map pixels traced, {} tiles let go, at most {:.1} MB held (memory_mb {:.1})",
+                s.traced,
+                s.evicted,
+                mb(s.peak_bytes),
+                mb(self.tiles.budget())
+            )
+        })
+    }
 }
 
 impl OtfMapOccluder {
@@ -608,6 +621,19 @@ mod tests {
         assert!((t[0] - expect).abs() < 1e-2, "{t:?} vs {expect}");
         let front = occ.sample(DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 10.0), &ray);
         assert!((front[0] - 1.0).abs() < 1e-6);
+    }
+
+    /// The log's statistics line: none before a lookup, then the four pixels one lookup
+    /// traced, and the budget.
+    #[test]
+    fn an_otf_map_says_what_it_traced() {
+        let occ = OtfMapOccluder::new(slab_setup(spherical_camera([64, 32])), 5_000_000, false);
+        assert_eq!(occ.stats(), None);
+        let ray = RayState::primary(DVec3::ZERO, DVec3::Z, 0.0);
+        occ.sample(DVec3::new(0.3, 0.2, -1.5), DVec3::new(0.0, 0.0, 10.0), &ray);
+        let stats = occ.stats().expect("a lookup traced pixels");
+        assert!(stats.starts_with("4 map pixels traced, 0 tiles let go"), "{stats}");
+        assert!(stats.ends_with("(memory_mb 5.0)"), "{stats}");
     }
 }
 
