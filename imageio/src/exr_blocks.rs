@@ -4,7 +4,7 @@
 //!
 //! exr's ZIP deflates at miniz's level 4: a render's 512×389 RGBA float image took
 //! 12–25 ms, most of a small scene's writing. Level 1 (miniz's greedy parse) takes a
-//! third to a quarter of that for files 2–6% larger, and any ZIP reader reads them: the
+//! third to a quarter of that for files 3–7% larger, and any ZIP reader reads them: the
 //! format fixes the block's layout and predictor, not the deflate's effort. Renders are
 //! mostly empty space, and a block's compressed bytes depend on its bytes and size
 //! alone, so every zero block of a size gets the first one's bytes. Everything else is
@@ -146,8 +146,8 @@ mod tests {
 
     /// Blocks of zeros (full and the last, shorter one), a block of -0.0, blocks of
     /// content and one of noise that deflating cannot shrink: exr reads back every
-    /// pixel bit for bit, serial and parallel give the same file, and it has exr's own
-    /// writer's headers and block count.
+    /// pixel bit for bit, serial and parallel give the same file, and its headers are
+    /// those exr's own writer gives.
     #[test]
     fn exr_reads_back_every_pixel_bit_for_bit() {
         let (w, h) = (40, 16 * 6 + 7);
