@@ -93,13 +93,22 @@ impl Pixels {
     /// Chunk `c` (`MIX_PIXELS` pixels, the last fewer): the decoded slice, or the packed
     /// chunk decompressed into `scratch`.
     fn chunk<'a>(&'a self, c: usize, len: usize, scratch: &'a mut Vec<[f32; 4]>) -> Result<&'a [[f32; 4]], String> {
+        if let Pixels::Decoded(i) = self {
+            return Ok(&i.rgba[c * MIX_PIXELS..c * MIX_PIXELS + len]);
+        }
+        scratch.resize(len, [0.0; 4]);
+        self.chunk_into(c, &mut scratch[..len])?;
+        Ok(&scratch[..len])
+    }
+
+    /// Chunk `c` written into `out` (its size): copied, or decompressed straight in.
+    fn chunk_into(&self, c: usize, out: &mut [[f32; 4]]) -> Result<(), String> {
         match self {
-            Pixels::Decoded(i) => Ok(&i.rgba[c * MIX_PIXELS..c * MIX_PIXELS + len]),
-            Pixels::Packed(i) => {
-                scratch.resize(len, [0.0; 4]);
-                i.rgba.decompress_chunk(c, bytemuck::cast_slice_mut(&mut scratch[..len]))?;
-                Ok(&scratch[..len])
+            Pixels::Decoded(i) => {
+                out.copy_from_slice(&i.rgba[c * MIX_PIXELS..c * MIX_PIXELS + out.len()]);
+                Ok(())
             }
+            Pixels::Packed(i) => i.rgba.decompress_chunk(c, bytemuck::cast_slice_mut(out)),
         }
     }
 }
@@ -196,10 +205,7 @@ struct Row {
 fn mix(base: &Pixels, images: &[Pixels], lights: &[Arc<Light>], [width, height]: [usize; 2]) -> Result<Image, String> {
     let mut rgba = zeroed::<[f32; 4]>(width * height);
     rgba.par_chunks_mut(MIX_PIXELS).enumerate().try_for_each_init(Vec::new, |scratch, (c, out)| {
-        match base {
-            Pixels::Packed(b) => b.rgba.decompress_chunk(c, bytemuck::cast_slice_mut(out))?,
-            Pixels::Decoded(_) => out.copy_from_slice(base.chunk(c, out.len(), scratch)?),
-        }
+        base.chunk_into(c, out)?;
         for (image, light) in images.iter().zip(lights) {
             let l = image.chunk(c, out.len(), scratch)?;
             for (px, l) in out.iter_mut().zip(l) {
