@@ -14,10 +14,9 @@ use std::sync::Arc;
 use pvr_engine::{ComputeCtx, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, Value};
 use serde_json::json;
 
+use super::deep_curves::DeepCurves;
 use super::light::Light;
-use super::raymarcher::{
-    exp_neg, BoundSampler, DeepCurves, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch,
-};
+use super::raymarcher::{exp_neg, BoundSampler, IntegrationResult, Raymarcher, RaymarcherValue, SamplerKind, Scratch};
 use super::volume::{RayState, Volume};
 use crate::util::math::max3;
 

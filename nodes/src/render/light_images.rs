@@ -21,7 +21,8 @@ use pvr_engine::{downcast, ComputeCtx, Decoder, Key, NodeError, Value};
 use rayon::prelude::*;
 
 use super::light::Light;
-use super::raymarcher::{PerLight, PerLightFew, Raymarcher, Scratch, UniformRaymarcher, FEW_GROUPS};
+use super::lum_sink::{PerLight, PerLightFew, FEW_GROUPS};
+use super::raymarcher::{Raymarcher, Scratch, UniformRaymarcher};
 use super::render_node::{Image, PackedImage, Shot};
 use super::volume::{Attr, RayState};
 use crate::util::zeroed::zeroed;

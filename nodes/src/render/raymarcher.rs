@@ -19,7 +19,11 @@ use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, Par
 use serde_json::json;
 
 use super::adaptive_raymarcher::AdaptiveRaymarcher;
+use super::deep_curves::DeepCurves;
+use super::intervals::Intervals;
 use super::light::{Light, LightRay};
+use super::lum_sink::{LumSink, Summed};
+use super::march_steps::Step;
 use super::phase::Phase;
 use super::volume::{Attr, Interval, RaySampler, RayState, Volume};
 use super::voxel_ray::SampleUser;
@@ -79,96 +83,6 @@ impl IntegrationResult {
     /// A ray that meets no volume (PVR's `IntegrationResult()`).
     pub fn empty() -> Self {
         IntegrationResult { luminance: [0.0; 3], transmittance: [1.0; 3], deep_t: None, deep_l: None }
-    }
-}
-
-/// The deep T and L curves a ray records when asked: they start at (t0, T=1 / L=0), get a
-/// point per step end and lose duplicates at the end (PVR `removeDuplicates`), unless the
-/// ray keeps them.
-pub struct DeepCurves {
-    t: Option<ColorCurve>,
-    l: Option<ColorCurve>,
-    /// `RayState::deep_duplicates`.
-    duplicates: bool,
-}
-
-impl DeepCurves {
-    /// Curves starting at the first interval, with room for a point per step of
-    /// `step(interval)` through the intervals, so that a ray's curve does not grow by
-    /// reallocation, copy after copy.
-    pub fn start(ray: &RayState, intervals: &[Interval], step: impl Fn(&Interval) -> f64) -> Self {
-        let t0 = intervals.first().map_or(0.0, |iv| iv.t0) as f32;
-        let steps = || -> f64 {
-            let span = |iv: &Interval| iv.t1.min(ray.t_max) - iv.t0.max(ray.t_min);
-            intervals.iter().map(|iv| (span(iv) / step(iv)).max(0.0)).sum()
-        };
-        // At most 4096 points (64 KB, from the heap, not a mapping of its own): a ray
-        // ending early does not pay for the length it might have had.
-        let room =
-            (ray.deep_transmittance || ray.deep_luminance).then(|| (steps() as usize).saturating_add(2).min(1 << 12));
-        let curve = |v: [f32; 3]| {
-            let mut samples = Vec::with_capacity(room.unwrap_or(1));
-            samples.push((t0, v));
-            ColorCurve { samples }
-        };
-        DeepCurves {
-            t: ray.deep_transmittance.then(|| curve([1.0; 3])),
-            l: ray.deep_luminance.then(|| curve([0.0; 3])),
-            duplicates: ray.deep_duplicates,
-        }
-    }
-    /// Whether any curve is recorded (else `push` does nothing).
-    #[inline]
-    pub fn records(&self) -> bool {
-        self.t.is_some() || self.l.is_some()
-    }
-    #[inline]
-    pub fn push(&mut self, t: f64, transmittance: [f32; 3], luminance: [f32; 3]) {
-        self.push_with(t, transmittance, || luminance);
-    }
-    /// `push`, with the luminance computed only when a luminance curve is recorded.
-    #[inline]
-    pub fn push_with(&mut self, t: f64, transmittance: [f32; 3], luminance: impl FnOnce() -> [f32; 3]) {
-        if let Some(c) = self.t.as_mut() {
-            c.samples.push((t as f32, transmittance));
-        }
-        if let Some(c) = self.l.as_mut() {
-            c.samples.push((t as f32, luminance()));
-        }
-    }
-    pub fn finish(mut self, luminance: [f32; 3], transmittance: [f32; 3]) -> IntegrationResult {
-        if !self.duplicates {
-            for c in [self.t.as_mut(), self.l.as_mut()].into_iter().flatten() {
-                c.remove_duplicates();
-            }
-        }
-        IntegrationResult { luminance, transmittance, deep_t: self.t, deep_l: self.l }
-    }
-}
-
-/// PVR `splitIntervals`: non-overlapping sub-intervals, each with the minimum step of
-/// the inputs that cover it.
-pub fn split_intervals(input: &[Interval], out: &mut Vec<Interval>) {
-    out.clear();
-    if input.len() == 1 {
-        out.push(input[0]);
-        return;
-    }
-    // Sorted, non-overlapping intervals (one volume's empty-space runs) split into
-    // themselves; the general sweep below would give exactly these, minus empty ones.
-    if input.windows(2).all(|w| w[0].t0 <= w[0].t1 && w[0].t1 <= w[1].t0) && input.iter().all(|i| i.t0 <= i.t1) {
-        out.extend(input.iter().filter(|i| i.t0 < i.t1 && i.step.is_finite()));
-        return;
-    }
-    let mut ts: Vec<f64> = input.iter().flat_map(|i| [i.t0, i.t1]).collect();
-    ts.sort_by(f64::total_cmp);
-    ts.dedup();
-    for w in ts.windows(2) {
-        let (a, b) = (w[0], w[1]);
-        let step = input.iter().filter(|i| i.t0 <= a && i.t1 >= b).map(|i| i.step).fold(f64::INFINITY, f64::min);
-        if step.is_finite() {
-            out.push(Interval { t0: a, t1: b, step });
-        }
     }
 }
 
@@ -253,7 +167,7 @@ impl BoundSampler {
     ) -> ([f32; 3], [f32; 3]) {
         let mut sum = Summed::default();
         let se = self.sample_into(ray, ws_p, volume, lights, &mut sum);
-        (sum.sample, se)
+        (sum.current(), se)
     }
 
     /// Starts a sample in `sink` with its emission and each light's in-scattering;
@@ -403,154 +317,6 @@ pub(super) fn extinction(sa: [f32; 3], ss: [f32; 3]) -> [f32; 3] {
     [ss[0] + sa[0], ss[1] + sa[1], ss[2] + sa[2]]
 }
 
-/// Where a ray's luminance goes, sample by sample: summed ([`Summed`]), or kept apart
-/// per light ([`PerLight`], the light images a render re-mixes after an intensity edit).
-pub trait LumSink {
-    /// Starts a sample with its emission.
-    fn begin(&mut self, emission: [f32; 3]);
-    /// Adds light `j`'s single scattering at this sample.
-    fn light(&mut self, j: usize, c: [f32; 3]);
-    /// Adds this sample, attenuated by `att` over `dt`, to the ray's totals.
-    fn accumulate(&mut self, att: [f32; 3], dt: f32);
-    /// The ray's luminance so far, summed.
-    fn total(&self) -> [f32; 3];
-}
-
-/// All luminance summed (the image itself).
-#[derive(Default)]
-pub struct Summed {
-    sample: [f32; 3],
-    total: [f32; 3],
-}
-
-impl LumSink for Summed {
-    #[inline(always)]
-    fn begin(&mut self, emission: [f32; 3]) {
-        self.sample = emission;
-    }
-    #[inline(always)]
-    fn light(&mut self, _: usize, c: [f32; 3]) {
-        for k in 0..3 {
-            self.sample[k] += c[k];
-        }
-    }
-    #[inline(always)]
-    fn accumulate(&mut self, att: [f32; 3], dt: f32) {
-        for k in 0..3 {
-            self.total[k] += self.sample[k] * att[k] * dt;
-        }
-    }
-    #[inline(always)]
-    fn total(&self) -> [f32; 3] {
-        self.total
-    }
-}
-
-/// Luminance kept apart: group 0 is emission, group j + 1 light j. Sized by the caller
-/// (`2 × (lights + 1)` values, reused across rays).
-pub struct PerLight<'a> {
-    sample: &'a mut [[f32; 3]],
-    total: &'a mut [[f32; 3]],
-}
-
-impl<'a> PerLight<'a> {
-    /// A sink over `buf` (2 × groups values), totals zeroed.
-    pub fn new(buf: &'a mut [[f32; 3]]) -> Self {
-        let (sample, total) = buf.split_at_mut(buf.len() / 2);
-        total.fill([0.0; 3]);
-        PerLight { sample, total }
-    }
-    /// Each group's luminance: emission, then the lights.
-    pub fn groups(&self) -> &[[f32; 3]] {
-        self.total
-    }
-}
-
-impl LumSink for PerLight<'_> {
-    #[inline]
-    fn begin(&mut self, emission: [f32; 3]) {
-        self.sample.fill([0.0; 3]);
-        self.sample[0] = emission;
-    }
-    #[inline]
-    fn light(&mut self, j: usize, c: [f32; 3]) {
-        self.sample[j + 1] = c;
-    }
-    #[inline]
-    fn accumulate(&mut self, att: [f32; 3], dt: f32) {
-        for (t, s) in self.total.iter_mut().zip(self.sample.iter()) {
-            for k in 0..3 {
-                t[k] += s[k] * att[k] * dt;
-            }
-        }
-    }
-    fn total(&self) -> [f32; 3] {
-        let mut sum = [0.0f32; 3];
-        for t in self.total.iter() {
-            for k in 0..3 {
-                sum[k] += t[k];
-            }
-        }
-        sum
-    }
-}
-
-/// Most groups `PerLightFew` holds: emission and three lights.
-pub const FEW_GROUPS: usize = 4;
-
-/// `PerLight` for up to `FEW_GROUPS` groups, in arrays of its own: loops of a known
-/// length, where the slices' iterators took 13% of a three-light holdout's instructions.
-/// It always works all its groups: those past the render's stay zero and are not read.
-/// A type of its own: one `PerLight` generic over slices or arrays (`AsMut`) took the
-/// arrays' loops back to slice iterators (a three-light holdout 3.972 → 4.029 G).
-pub struct PerLightFew {
-    sample: [[f32; 3]; FEW_GROUPS],
-    total: [[f32; 3]; FEW_GROUPS],
-    groups: usize,
-}
-
-impl PerLightFew {
-    /// A sink of `groups` groups (at most `FEW_GROUPS`), totals zeroed.
-    pub fn new(groups: usize) -> Self {
-        assert!(groups <= FEW_GROUPS, "{groups} groups in a sink for {FEW_GROUPS}");
-        PerLightFew { sample: [[0.0; 3]; FEW_GROUPS], total: [[0.0; 3]; FEW_GROUPS], groups }
-    }
-    /// Each group's luminance: emission, then the lights.
-    pub fn groups(&self) -> &[[f32; 3]] {
-        &self.total[..self.groups]
-    }
-}
-
-impl LumSink for PerLightFew {
-    #[inline(always)]
-    fn begin(&mut self, emission: [f32; 3]) {
-        self.sample = [[0.0; 3]; FEW_GROUPS];
-        self.sample[0] = emission;
-    }
-    #[inline(always)]
-    fn light(&mut self, j: usize, c: [f32; 3]) {
-        self.sample[j + 1] = c;
-    }
-    #[inline(always)]
-    fn accumulate(&mut self, att: [f32; 3], dt: f32) {
-        for (t, s) in self.total.iter_mut().zip(&self.sample) {
-            for k in 0..3 {
-                t[k] += s[k] * att[k] * dt;
-            }
-        }
-    }
-    #[inline(always)]
-    fn total(&self) -> [f32; 3] {
-        let mut sum = [0.0f32; 3];
-        for t in self.groups() {
-            for k in 0..3 {
-                sum[k] += t[k];
-            }
-        }
-        sum
-    }
-}
-
 /// Lights per `phase_at_each` call.
 const LIGHT_BATCH: usize = 16;
 
@@ -615,14 +381,6 @@ pub struct Scratch {
     light_rays: Vec<LightRay>,
 }
 
-/// A ray's intervals and empty ranges.
-#[derive(Default)]
-struct Intervals {
-    raw: Vec<Interval>,
-    split: Vec<Interval>,
-    empty: Vec<(f64, f64)>,
-}
-
 impl Scratch {
     /// Runs `f` with this thread's scratch, for callers that march rays one at a time
     /// (occluders) and have no scratch of their own: no allocation per ray. Not reentrant:
@@ -640,24 +398,6 @@ impl Scratch {
     /// `intervals`, and the ranges of the ray where the volume is exactly zero.
     pub fn intervals_and_empty(&mut self, ray: &RayState, volume: &dyn Volume) -> (&[Interval], &[(f64, f64)]) {
         self.march.intervals_and_empty(ray, volume)
-    }
-}
-
-impl Intervals {
-    fn intervals(&mut self, ray: &RayState, volume: &dyn Volume) -> &[Interval] {
-        self.raw.clear();
-        volume.intersect(ray, &mut self.raw);
-        split_intervals(&self.raw, &mut self.split);
-        &self.split
-    }
-
-    fn intervals_and_empty(&mut self, ray: &RayState, volume: &dyn Volume) -> (&[Interval], &[(f64, f64)]) {
-        self.intervals(ray, volume);
-        self.empty.clear();
-        if !self.split.is_empty() {
-            volume.empty_ranges(ray, &self.split, &mut self.empty);
-        }
-        (&self.split, &self.empty)
     }
 }
 
@@ -719,7 +459,7 @@ impl UniformRaymarcher {
 
     /// The step length through interval `iv`.
     #[inline]
-    fn step_of(&self, iv: &Interval) -> f64 {
+    pub(super) fn step_of(&self, iv: &Interval) -> f64 {
         if self.use_volume_step_length {
             iv.step * self.step_multiplier
         } else {
@@ -935,183 +675,7 @@ impl<S: LumSink> SampleUser for Lit<'_, '_, S> {
     }
 }
 
-/// One step of a march (`UniformRaymarcher::walk`).
-#[derive(Clone, Copy)]
-pub(super) enum Step {
-    /// A step whose midpoint lies in an empty range (`Volume::empty_ranges`), ending at t1.
-    Empty { t1: f64 },
-    /// A step to sample at `t_mid`, `dt` long, ending at t1.
-    Sample { t_mid: f64, dt: f64, t1: f64 },
-}
-
-/// What a march does at its steps (`UniformRaymarcher::walk_runs`): `visit` one step, or
-/// `four` samples in a row at once; each answers whether the march stops there.
-pub(super) trait StepVisitor {
-    fn visit(&mut self, step: Step) -> bool;
-
-    /// The samples from t[k] to t[k + 1], k in 0..4, in order; by default `visit`'s four.
-    /// A sample's t_mid and dt are (t[k] + t[k + 1]) · ½ and t[k + 1] − t[k].
-    #[inline(always)]
-    fn four(&mut self, t: [f64; 5]) -> bool {
-        four_by_one(self, t)
-    }
-
-    /// The runs of four from `s` on, while they last (`RunSpan::next_run`), each `four`'s:
-    /// the next step's ends, or None where the march stopped.
-    #[inline(always)]
-    fn runs(&mut self, s: RunSpan) -> Option<(f64, f64)> {
-        runs_by_four(self, s)
-    }
-}
-
-/// Where a walk stands in an interval (`walk_runs`): the next step from t0 to t1, steps
-/// `base` long up to `t_end`, and the next empty range starting at `e0` (NaN past the
-/// last).
-#[derive(Clone, Copy)]
-pub(super) struct RunSpan {
-    pub t0: f64,
-    pub t1: f64,
-    pub base: f64,
-    pub t_end: f64,
-    pub e0: f64,
-}
-
-impl RunSpan {
-    /// The next four steps' five ends where they are all samples: full steps, all before
-    /// t_end, whose last midpoint comes before the next empty range (with the ends the
-    /// steps one at a time would have). The negated test is the one-step test's, NaN
-    /// included, in one compare (`e0.is_nan() || e0 > …` made two, and the march 4%
-    /// slower).
-    #[inline(always)]
-    pub fn next_run(&self) -> Option<[f64; 5]> {
-        let n1 = self.t1 + self.base;
-        let n2 = n1 + self.base;
-        let n3 = n2 + self.base;
-        #[allow(clippy::neg_cmp_op_on_partial_ord)]
-        let before_empty = !(self.e0 <= (n2 + n3) * 0.5);
-        (n3 < self.t_end && before_empty).then_some([self.t0, self.t1, n1, n2, n3])
-    }
-
-    /// Past a run that ended at `n3`: the next step, as one step at a time would take it.
-    #[inline(always)]
-    pub fn after(&mut self, n3: f64) {
-        self.t0 = n3;
-        // t_end.min(n3 + base), in one instruction (t_end is not NaN in a walk).
-        let next = n3 + self.base;
-        self.t1 = if next < self.t_end { next } else { self.t_end };
-    }
-}
-
-/// `StepVisitor::runs` as one `four` a run.
-#[inline(always)]
-pub(super) fn runs_by_four<V: StepVisitor + ?Sized>(v: &mut V, mut s: RunSpan) -> Option<(f64, f64)> {
-    while let Some(t) = s.next_run() {
-        if v.four(t) {
-            return None;
-        }
-        s.after(t[4]);
-    }
-    Some((s.t0, s.t1))
-}
-
-/// `StepVisitor::four` as four `visit`s.
-#[inline(always)]
-pub(super) fn four_by_one<V: StepVisitor + ?Sized>(v: &mut V, t: [f64; 5]) -> bool {
-    (0..4).any(|k| v.visit(Step::Sample { t_mid: (t[k] + t[k + 1]) * 0.5, dt: t[k + 1] - t[k], t1: t[k + 1] }))
-}
-
-/// A closure as a `StepVisitor` that takes its steps one at a time.
-struct OneByOne<F>(F);
-
-impl<F: FnMut(Step) -> bool> StepVisitor for OneByOne<F> {
-    #[inline(always)]
-    fn visit(&mut self, step: Step) -> bool {
-        (self.0)(step)
-    }
-}
-
 impl UniformRaymarcher {
-    /// Walks the steps through `intervals` in order (each interval in equal steps, the
-    /// last shortened to end at tEnd), telling `visit` which lie in the `empty` ranges,
-    /// until `visit` asks to stop (returns true).
-    #[inline(always)]
-    pub(super) fn walk(
-        &self,
-        ray: &RayState,
-        intervals: &[Interval],
-        empty: &[(f64, f64)],
-        visit: impl FnMut(Step) -> bool,
-    ) {
-        self.walk_in::<false>(ray, intervals, empty, &mut OneByOne(visit))
-    }
-
-    /// `walk`, handing `v` each run of four samples in a row at once (`StepVisitor::four`):
-    /// the same steps in the same order.
-    #[inline(always)]
-    pub(super) fn walk_runs(
-        &self,
-        ray: &RayState,
-        intervals: &[Interval],
-        empty: &[(f64, f64)],
-        v: &mut impl StepVisitor,
-    ) {
-        self.walk_in::<true>(ray, intervals, empty, v)
-    }
-
-    #[inline(always)]
-    fn walk_in<const RUNS: bool>(
-        &self,
-        ray: &RayState,
-        intervals: &[Interval],
-        empty: &[(f64, f64)],
-        v: &mut impl StepVisitor,
-    ) {
-        // The first empty range not yet behind the samples, and its ends: NaN past the
-        // last, so that both tests fail there, as running off the list does.
-        let mut next_empty = 0;
-        let range = |i: usize| empty.get(i).copied().unwrap_or((f64::NAN, f64::NAN));
-        let (mut e0, mut e1) = range(0);
-        for iv in intervals {
-            let t_start = iv.t0.max(ray.t_min);
-            let t_end = iv.t1.min(ray.t_max);
-            let step = self.step_of(iv);
-            let base = step.min(t_end - t_start);
-            let (mut t0, mut t1) = (t_start, t_start + base);
-            if t0 == t1 || base.is_nan() || base <= 0.0 {
-                continue;
-            }
-            while t0 < t_end {
-                if RUNS {
-                    // Runs of four while they last (e1 ≥ e0, or both NaN past the last, so
-                    // the runs need only e0), in a loop of their own.
-                    let Some(next) = v.runs(RunSpan { t0, t1, base, t_end, e0 }) else {
-                        return;
-                    };
-                    (t0, t1) = next;
-                    // The loop's own test, NaN included.
-                    #[allow(clippy::neg_cmp_op_on_partial_ord)]
-                    if !(t0 < t_end) {
-                        break;
-                    }
-                }
-                let t_mid = (t0 + t1) * 0.5;
-                while e1 <= t_mid {
-                    next_empty += 1;
-                    (e0, e1) = range(next_empty);
-                }
-                let step = if e0 <= t_mid { Step::Empty { t1 } } else { Step::Sample { t_mid, dt: t1 - t0, t1 } };
-                if v.visit(step) {
-                    return;
-                }
-                t0 = t1;
-                // t_end.min(t1 + base), in one instruction: t_end is not NaN here (t0 <
-                // t_end held), and a NaN sum gives t_end, as min does.
-                let next = t1 + base;
-                t1 = if next < t_end { next } else { t_end };
-            }
-        }
-    }
-
     /// Whether a ray with transmittance `t_e` stops here (early termination).
     #[inline(always)]
     pub(super) fn terminates(&self, t_e: [f32; 3]) -> bool {
@@ -1401,40 +965,7 @@ mod tests {
                     want[c] += ss[c] * p * ls[c] * tr[c];
                 }
             }
-            assert_eq!(sink.sample.map(f32::to_bits), want.map(f32::to_bits), "{n} lights");
-        }
-    }
-
-    /// `PerLightFew` keeps what `PerLight` keeps, group by group and bit for bit, for one
-    /// to four groups, with infinite and NaN steps among the samples (its spare groups
-    /// must not reach the total).
-    #[test]
-    fn few_groups_in_arrays_keep_what_the_slices_keep() {
-        let mut rng = crate::util::rand::Rand48::new(5);
-        let mut v = || rng.nextf_range(-1.0, 2.0) as f32;
-        for groups in 1..=FEW_GROUPS {
-            let mut buf = vec![[0.0f32; 3]; 2 * groups];
-            let (mut slices, mut arrays) = (PerLight::new(&mut buf), PerLightFew::new(groups));
-            for step in 0..200 {
-                let (emission, att) = ([v(), v(), v()], [v(), v(), v()]);
-                let dt = match step % 50 {
-                    7 => f32::INFINITY,
-                    9 => f32::NAN,
-                    _ => v(),
-                };
-                slices.begin(emission);
-                arrays.begin(emission);
-                for j in 0..groups - 1 {
-                    let c = [v(), v(), v()];
-                    slices.light(j, c);
-                    arrays.light(j, c);
-                }
-                slices.accumulate(att, dt);
-                arrays.accumulate(att, dt);
-                let bits = |g: &[[f32; 3]]| g.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(arrays.groups()), bits(slices.groups()), "{groups} groups, step {step}");
-                assert_eq!(arrays.total().map(f32::to_bits), slices.total().map(f32::to_bits));
-            }
+            assert_eq!(sink.current().map(f32::to_bits), want.map(f32::to_bits), "{n} lights");
         }
     }
 
@@ -1461,114 +992,5 @@ mod tests {
         let n = (2.0 / step) as i32;
         let expect: f32 = (0..n).map(|k| le * (-sigma * (k + 1) as f32 * step as f32).exp() * step as f32).sum();
         assert!((r.luminance[0] - expect).abs() < 1e-6, "{} vs {expect}", r.luminance[0]);
-    }
-
-    #[test]
-    fn disjoint_intervals_split_into_themselves_as_the_sweep_would() {
-        let runs = [
-            Interval { t0: 0.0, t1: 1.0, step: 0.1 },
-            Interval { t0: 1.0, t1: 1.0, step: 0.1 },
-            Interval { t0: 1.0, t1: 2.5, step: 0.2 },
-            Interval { t0: 4.0, t1: 5.0, step: 0.3 },
-        ];
-        let mut fast = Vec::new();
-        split_intervals(&runs, &mut fast);
-        // The general sweep, on the same input with one overlap-free extra pass.
-        let mut ts: Vec<f64> = runs.iter().flat_map(|i| [i.t0, i.t1]).collect();
-        ts.sort_by(f64::total_cmp);
-        ts.dedup();
-        let sweep: Vec<Interval> = ts
-            .windows(2)
-            .filter_map(|w| {
-                let step =
-                    runs.iter().filter(|i| i.t0 <= w[0] && i.t1 >= w[1]).map(|i| i.step).fold(f64::INFINITY, f64::min);
-                step.is_finite().then_some(Interval { t0: w[0], t1: w[1], step })
-            })
-            .collect();
-        assert_eq!(fast, sweep);
-        assert_eq!(fast.len(), 3);
-    }
-
-    #[test]
-    fn split_intervals_takes_the_smallest_step() {
-        let mut out = Vec::new();
-        split_intervals(
-            &[Interval { t0: 0.0, t1: 2.0, step: 0.5 }, Interval { t0: 1.0, t1: 3.0, step: 0.1 }],
-            &mut out,
-        );
-        assert_eq!(
-            out,
-            vec![
-                Interval { t0: 0.0, t1: 1.0, step: 0.5 },
-                Interval { t0: 1.0, t1: 2.0, step: 0.1 },
-                Interval { t0: 2.0, t1: 3.0, step: 0.1 }
-            ]
-        );
-    }
-
-    /// A visitor that records each step's bits, taking runs of four at once (counted),
-    /// and stops after `stop_after` steps.
-    struct Recorder {
-        steps: Vec<[u64; 3]>,
-        runs: usize,
-        stop_after: usize,
-    }
-
-    impl Recorder {
-        fn record(&mut self, step: Step) -> bool {
-            self.steps.push(match step {
-                Step::Empty { t1 } => [u64::MAX, 0, t1.to_bits()],
-                Step::Sample { t_mid, dt, t1 } => [t_mid.to_bits(), dt.to_bits(), t1.to_bits()],
-            });
-            self.steps.len() >= self.stop_after
-        }
-    }
-
-    impl StepVisitor for Recorder {
-        fn visit(&mut self, step: Step) -> bool {
-            self.record(step)
-        }
-        fn four(&mut self, t: [f64; 5]) -> bool {
-            self.runs += 1;
-            four_by_one(self, t)
-        }
-    }
-
-    /// `walk_runs` hands out `walk`'s steps, bit for bit and in order, and stops where
-    /// `walk` does: intervals of many steps, steps that do not divide them, ranges of
-    /// empty space of every length (some behind the first sample, some touching), ends
-    /// that rounding puts a hair before t_end, and stops inside runs.
-    #[test]
-    fn walk_runs_gives_walks_steps() {
-        let mut rng = crate::util::rand::Rand48::new(5);
-        let (mut runs, mut total) = (0, 0);
-        for case in 0..400 {
-            let mut t = rng.nextf_range(-1.0, 1.0);
-            let intervals: Vec<Interval> = (0..1 + case % 3)
-                .map(|_| {
-                    let t0 = t + rng.nextf_range(0.0, 0.5);
-                    t = t0 + rng.nextf_range(0.0, 5.0);
-                    Interval { t0, t1: t, step: [0.1, 0.0625, 0.013, 1.0 / 3.0][case % 4] }
-                })
-                .collect();
-            let mut e = -1.5;
-            let empty: Vec<(f64, f64)> = (0..case % 6)
-                .map(|_| {
-                    let e0 = e + rng.nextf_range(0.0, 1.5);
-                    e = e0 + rng.nextf_range(0.0, 0.8);
-                    (e0, e)
-                })
-                .collect();
-            let ray = RayState { t_min: rng.nextf_range(-1.0, 0.5), ..RayState::primary(DVec3::ZERO, DVec3::Z, 0.0) };
-            let rm = UniformRaymarcher::default();
-            let stop_after = if case % 5 == 0 { 1 + case % 37 } else { usize::MAX };
-            let mut one = Recorder { steps: vec![], runs: 0, stop_after };
-            rm.walk(&ray, &intervals, &empty, |step| one.record(step));
-            let mut fours = Recorder { steps: vec![], runs: 0, stop_after };
-            rm.walk_runs(&ray, &intervals, &empty, &mut fours);
-            assert_eq!(fours.steps, one.steps, "case {case}: {intervals:?} {empty:?}");
-            (runs, total) = (runs + fours.runs, total + one.steps.len());
-        }
-        assert!(runs * 4 > total / 2, "{runs} runs of four in {total} steps");
     }
 }

@@ -13,10 +13,9 @@
 
 use glam::DVec3;
 
-use super::raymarcher::{
-    exp_neg, extinction, four_by_one, mul, runs_by_four, DeepCurves, ExpMemo, RunSpan, Step, StepVisitor,
-    UniformRaymarcher,
-};
+use super::deep_curves::DeepCurves;
+use super::march_steps::{four_by_one, runs_by_four, RunSpan, Step, StepVisitor};
+use super::raymarcher::{exp_neg, extinction, mul, ExpMemo, UniformRaymarcher};
 use super::volume::{Interval, RaySampler, RayState};
 use super::voxel_ray::{GreyLine, Lookup, VoxelRay};
 #[cfg(target_arch = "x86_64")]
