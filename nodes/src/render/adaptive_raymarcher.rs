@@ -90,12 +90,13 @@ impl AdaptiveRaymarcher {
         lights: &[Arc<Light>],
         scratch: &mut Scratch,
     ) -> IntegrationResult {
-        let intervals = scratch.intervals(ray, volume);
+        let Scratch { march, deep_spare, .. } = scratch;
+        let intervals = march.intervals(ray, volume);
         if intervals.is_empty() {
             return IntegrationResult::empty();
         }
         // Room for the base steps (adaptive ones may add more).
-        let mut deep = DeepCurves::start(ray, intervals, |iv| iv.step * self.step_multiplier);
+        let mut deep = DeepCurves::start(ray, intervals, |iv| iv.step * self.step_multiplier, deep_spare);
         let sampler = BoundSampler::new(self.sampler, volume);
         let mut m = March { t: [1.0; 3], l: [0.0; 3], prev: ([0.0; 3], [0.0; 3]) };
         'intervals: for iv in intervals.iter() {

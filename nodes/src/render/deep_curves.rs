@@ -4,7 +4,7 @@
 
 use super::raymarcher::IntegrationResult;
 use super::volume::{Interval, RayState};
-use crate::util::curve::ColorCurve;
+use crate::util::curve::{Color, ColorCurve};
 
 /// The deep T and L curves a ray records when asked: they start at (t0, T=1 / L=0), get a
 /// point per step end and lose duplicates at the end (PVR `removeDuplicates`), unless the
@@ -19,9 +19,16 @@ pub struct DeepCurves {
 impl DeepCurves {
     /// Curves starting at the first interval, with room for a point per step of
     /// `step(interval)` through the intervals, so that a ray's curve does not grow by
-    /// reallocation, copy after copy.
+    /// reallocation, copy after copy. The T curve takes `spare`'s buffer (left empty),
+    /// one a map pixel gave back (`Scratch::recycle`), so that tracing a map allocates
+    /// no curve per ray.
     #[inline]
-    pub fn start(ray: &RayState, intervals: &[Interval], step: impl Fn(&Interval) -> f64) -> Self {
+    pub fn start(
+        ray: &RayState,
+        intervals: &[Interval],
+        step: impl Fn(&Interval) -> f64,
+        spare: &mut Vec<(f32, Color)>,
+    ) -> Self {
         let t0 = intervals.first().map_or(0.0, |iv| iv.t0) as f32;
         let steps = || -> f64 {
             let span = |iv: &Interval| iv.t1.min(ray.t_max) - iv.t0.max(ray.t_min);
@@ -31,14 +38,15 @@ impl DeepCurves {
         // ending early does not pay for the length it might have had.
         let room =
             (ray.deep_transmittance || ray.deep_luminance).then(|| (steps() as usize).saturating_add(2).min(1 << 12));
-        let curve = |v: [f32; 3]| {
-            let mut samples = Vec::with_capacity(room.unwrap_or(1));
+        let curve = |mut samples: Vec<(f32, Color)>, v: [f32; 3]| {
+            samples.clear();
+            samples.reserve(room.unwrap_or(1));
             samples.push((t0, v));
             ColorCurve { samples }
         };
         DeepCurves {
-            t: ray.deep_transmittance.then(|| curve([1.0; 3])),
-            l: ray.deep_luminance.then(|| curve([0.0; 3])),
+            t: ray.deep_transmittance.then(|| curve(std::mem::take(spare), [1.0; 3])),
+            l: ray.deep_luminance.then(|| curve(Vec::new(), [0.0; 3])),
             duplicates: ray.deep_duplicates,
         }
     }

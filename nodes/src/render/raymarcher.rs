@@ -27,7 +27,7 @@ use super::march_steps::Step;
 use super::phase::Phase;
 use super::volume::{Attr, Interval, RaySampler, RayState, Volume};
 use super::voxel_ray::SampleUser;
-use crate::util::curve::ColorCurve;
+use crate::util::curve::{Color, ColorCurve};
 use crate::util::expf::exp3;
 use crate::util::math::{any_positive, max3};
 
@@ -377,8 +377,10 @@ fn in_scatter_by<const ROOM: usize, S: LumSink>(
 /// Reusable per-thread buffers, so marching a ray allocates nothing.
 #[derive(Default)]
 pub struct Scratch {
-    march: Intervals,
+    pub(super) march: Intervals,
     light_rays: Vec<LightRay>,
+    /// A deep T curve's buffer given back (`recycle`) for the next ray's.
+    pub(super) deep_spare: Vec<(f32, Color)>,
 }
 
 impl Scratch {
@@ -388,6 +390,14 @@ impl Scratch {
     pub fn with_thread_local<R>(f: impl FnOnce(&mut Scratch) -> R) -> R {
         thread_local!(static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
         SCRATCH.with(|s| f(&mut s.borrow_mut()))
+    }
+
+    /// Keeps `curve`'s buffer for the next ray's deep T curve, where it is larger than
+    /// the one kept (at most a curve's room, 4096 points, unless a ray outgrew it).
+    pub fn recycle(&mut self, curve: ColorCurve) {
+        if curve.samples.capacity() > self.deep_spare.capacity() {
+            self.deep_spare = curve.samples;
+        }
     }
 
     /// The volume's intervals along `ray`, split to the smallest covering step.
@@ -479,7 +489,7 @@ impl UniformRaymarcher {
         // Stepping over empty space pays where steps are short beside the 4³ tiles walked
         // (about 2.4 one-voxel samples per tile crossed); at longer steps the walk costs
         // more than the samples it saves.
-        let Scratch { march, light_rays } = scratch;
+        let Scratch { march, light_rays, deep_spare } = scratch;
         let (intervals, empty) = if self.use_volume_step_length && self.step_multiplier <= 1.5 {
             march.intervals_and_empty(ray, volume)
         } else {
@@ -488,7 +498,7 @@ impl UniformRaymarcher {
         if intervals.is_empty() {
             return IntegrationResult::empty();
         }
-        let mut deep = DeepCurves::start(ray, intervals, |iv| self.step_of(iv));
+        let mut deep = DeepCurves::start(ray, intervals, |iv| self.step_of(iv), deep_spare);
         let sampler = BoundSampler::for_uniform(self.sampler, volume);
         light_rays.clear();
         if !ray.transmittance_only {
@@ -525,7 +535,7 @@ impl UniformRaymarcher {
             match marched {
                 Some(Some(t_e)) => return deep.finish(lum, t_e),
                 // T left the finite numbers: the generic loop marches it again.
-                Some(None) => deep = DeepCurves::start(ray, intervals, |iv| self.step_of(iv)),
+                Some(None) => deep = DeepCurves::start(ray, intervals, |iv| self.step_of(iv), deep_spare),
                 None => {}
             }
         }
@@ -974,6 +984,33 @@ mod tests {
         ray.depth = depth;
         let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
         rm.integrate(&ray, v, &[], &mut Scratch::default())
+    }
+
+    /// A deep T curve given back to the scratch is the next ray's buffer, and the
+    /// curve marched into it is the one a fresh scratch gives, bit for bit.
+    #[test]
+    fn a_recycled_deep_curve_is_the_next_rays_buffer() {
+        let v = Slab { sigma: 0.7, emission: 0.0, step: 0.05, hold: 0.0 };
+        let rm = UniformRaymarcher { early_termination: false, ..Default::default() };
+        let deep_ray = |x: f64| {
+            let mut ray = RayState::primary(DVec3::new(x, 0.0, -5.0), DVec3::Z, 0.0);
+            (ray.depth, ray.transmittance_only, ray.deep_transmittance) = (1, true, true);
+            ray
+        };
+        let bits =
+            |c: &ColorCurve| c.samples.iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect::<Vec<_>>();
+        let mut scratch = Scratch::default();
+        let first = rm.integrate(&deep_ray(0.1), &v, &[], &mut scratch).deep_t.unwrap();
+        let buffer = first.samples.as_ptr();
+        scratch.recycle(first);
+        assert!(scratch.deep_spare.capacity() > 40, "the spare holds the curve's room");
+        let second = rm.integrate(&deep_ray(0.2), &v, &[], &mut scratch).deep_t.unwrap();
+        assert_eq!(second.samples.as_ptr(), buffer, "the second ray's curve is in the first's buffer");
+        assert!(scratch.deep_spare.capacity() == 0, "taken, not copied");
+        let fresh = rm.integrate(&deep_ray(0.2), &v, &[], &mut Scratch::default()).deep_t.unwrap();
+        assert_eq!(bits(&second), bits(&fresh));
+        // The start, and a point at the end of each of the 40 steps through the slab.
+        assert_eq!(second.samples.len(), 41);
     }
 
     #[test]

@@ -165,7 +165,9 @@ impl MapSetup {
         if duplicates && matches!(&curve.samples[..], [a, b, ..] if a == b) {
             curve.remove_duplicates();
         }
-        match LookupCurve::fixed_sample_of(&curve, self.samples) {
+        let fixed = LookupCurve::fixed_sample_of(&curve, self.samples);
+        scratch.recycle(curve);
+        match fixed {
             Ok(c) => (c, true),
             Err(c) => (c, false),
         }
