@@ -6,6 +6,10 @@ use super::raymarcher::IntegrationResult;
 use super::volume::{Interval, RayState};
 use crate::util::curve::{Color, ColorCurve};
 
+/// The most points a curve is given room for at its start (64 KB, from the heap, not a
+/// mapping of its own): a ray ending early does not pay for the length it might have had.
+pub const MAX_ROOM: usize = 1 << 12;
+
 /// The deep T and L curves a ray records when asked: they start at (t0, T=1 / L=0), get a
 /// point per step end and lose duplicates at the end (PVR `removeDuplicates`), unless the
 /// ray keeps them.
@@ -34,10 +38,8 @@ impl DeepCurves {
             let span = |iv: &Interval| iv.t1.min(ray.t_max) - iv.t0.max(ray.t_min);
             intervals.iter().map(|iv| (span(iv) / step(iv)).max(0.0)).sum()
         };
-        // At most 4096 points (64 KB, from the heap, not a mapping of its own): a ray
-        // ending early does not pay for the length it might have had.
         let room =
-            (ray.deep_transmittance || ray.deep_luminance).then(|| (steps() as usize).saturating_add(2).min(1 << 12));
+            (ray.deep_transmittance || ray.deep_luminance).then(|| (steps() as usize).saturating_add(2).min(MAX_ROOM));
         let curve = |mut samples: Vec<(f32, Color)>, v: [f32; 3]| {
             samples.clear();
             samples.reserve(room.unwrap_or(1));

@@ -19,7 +19,7 @@ use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, Par
 use serde_json::json;
 
 use super::adaptive_raymarcher::AdaptiveRaymarcher;
-use super::deep_curves::DeepCurves;
+use super::deep_curves::{DeepCurves, MAX_ROOM};
 use super::intervals::Intervals;
 use super::light::{Light, LightRay};
 use super::lum_sink::{LumSink, Summed};
@@ -393,9 +393,11 @@ impl Scratch {
     }
 
     /// Keeps `curve`'s buffer for the next ray's deep T curve, where it is larger than
-    /// the one kept (at most a curve's room, 4096 points, unless a ray outgrew it).
+    /// the one kept and no larger than a curve's room at its start (a long ray's
+    /// buffer is let go, not held by the thread).
     pub fn recycle(&mut self, curve: ColorCurve) {
-        if curve.samples.capacity() > self.deep_spare.capacity() {
+        let capacity = curve.samples.capacity();
+        if capacity > self.deep_spare.capacity() && capacity <= MAX_ROOM {
             self.deep_spare = curve.samples;
         }
     }
@@ -1011,6 +1013,11 @@ mod tests {
         assert_eq!(bits(&second), bits(&fresh));
         // The start, and a point at the end of each of the 40 steps through the slab.
         assert_eq!(second.samples.len(), 41);
+        // A buffer past a curve's starting room is let go, not held by the thread.
+        scratch.recycle(ColorCurve { samples: Vec::with_capacity(MAX_ROOM + 1) });
+        assert_eq!(scratch.deep_spare.capacity(), 0);
+        scratch.recycle(second);
+        assert_eq!(scratch.deep_spare.as_ptr(), buffer);
     }
 
     #[test]
