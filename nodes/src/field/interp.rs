@@ -1,4 +1,4 @@
-//! Voxel interpolation (PVR 3.6; Field3D `FieldInterp.h`, PVR `CubicInterp.h`,
+//! Voxel interpolation (PVR 3.5–3.6; Field3D `FieldInterp.h`, PVR `CubicInterp.h`,
 //! `GaussianInterp.h`, `MitchellInterp.h`). Sample points sit at voxel centres, so every
 //! scheme works on `p = vsP - 0.5`, and indices are clamped to the data window.
 

@@ -1,4 +1,4 @@
-//! Cameras (PVR 9.3–9.4, `Camera.cpp`). Camera space is left-handed with +Z forward
+//! Cameras (PVR 11.3–11.5, `Camera.cpp`). Camera space is left-handed with +Z forward
 //! (`cameraToWorld = flipZ · R · T`, Imath row-vector order); an unrotated camera looks
 //! down world −Z. Screen space is [-1, 1], NDC [0, 1], raster y = 0 is the bottom row.
 //! Transforms are computed at `time_samples` shutter times; a point is transformed by the

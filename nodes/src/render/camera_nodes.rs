@@ -1,4 +1,4 @@
-//! `PerspectiveCamera` and `SphericalCamera` nodes (PVR 9.3–9.4).
+//! `PerspectiveCamera` and `SphericalCamera` nodes (PVR 11.4–11.5).
 //!
 //! | param | type | default | meaning |
 //! |---|---|---|---|
@@ -174,7 +174,7 @@ impl NodeType for PerspectiveCameraNode {
         );
         NodeDecl {
             type_name: "PerspectiveCamera",
-            doc: "A pinhole camera; unrotated it looks down world -Z (PVR 9.3).",
+            doc: "A pinhole camera; unrotated it looks down world -Z (PVR 11.4).",
             version: 1,
             inputs: vec![],
             output: "Camera",
@@ -208,7 +208,7 @@ impl NodeType for SphericalCameraNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "SphericalCamera",
-            doc: "A latitude/longitude camera seeing all directions; screen z is distance (PVR 9.4).",
+            doc: "A latitude/longitude camera seeing all directions; screen z is distance (PVR 11.5).",
             version: 1,
             inputs: vec![],
             output: "Camera",

@@ -1,12 +1,12 @@
-//! `CompositeVolume` (PVR 10.5): the sum of its child volumes; their intervals are
-//! concatenated (the raymarcher splits them). The phase function is the children's,
-//! weighted per sample by each child's scattering (its largest component), as PVR's
-//! composite phase function is.
+//! `CompositeVolume` (PVR 12.4): the sum of its child volumes; their intervals are
+//! concatenated (the raymarcher splits them, PVR 10.5). The phase function is the
+//! children's, weighted per sample by each child's scattering (its largest component),
+//! as PVR's composite phase function is.
 //!
-//! `FractalCloud` (PVR 10.6): density `(1 - |P| + fBm(P)) · density`, unclamped, inside a
-//! box of ±(1 + range)·√3; step 0.1 / ln(1 + density). Params: `density` (1),
-//! `noise` (perlin | abs_perlin), `scale` (1), `octaves` (8), `octave_gain` (0.5),
-//! `lacunarity` (1.92), `phase`.
+//! `FractalCloud` (PVR's, not in the book; pvr-reference-behaviour.md): density
+//! `(1 - |P| + fBm(P)) · density`, unclamped, inside a box of ±(1 + range)·√3; step
+//! 0.1 / ln(1 + density). Params: `density` (1), `noise` (perlin | abs_perlin), `scale`
+//! (1), `octaves` (8), `octave_gain` (0.5), `lacunarity` (1.92), `phase`.
 
 use std::ops::ControlFlow;
 use std::sync::Arc;
@@ -364,7 +364,7 @@ impl NodeType for CompositeVolumeNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "CompositeVolume",
-            doc: "The sum of several volumes, with scattering-weighted phase functions (PVR 10.5).",
+            doc: "The sum of several volumes, with scattering-weighted phase functions (PVR 12.4).",
             version: 1,
             inputs: vec![PortSpec::list("volumes", "Volume", "child volumes")],
             output: "Volume",
@@ -477,7 +477,7 @@ impl NodeType for FractalCloudNode {
         let any = ParamKind::Float { min: f64::NEG_INFINITY, max: f64::INFINITY };
         NodeDecl {
             type_name: "FractalCloud",
-            doc: "A procedural fBm cloud around the origin (PVR 10.6).",
+            doc: "A procedural fBm cloud around the origin (PVR's FractalCloud).",
             version: 1,
             inputs: vec![],
             output: "Volume",

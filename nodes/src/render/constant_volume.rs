@@ -1,4 +1,4 @@
-//! `ConstantVolume` (PVR 10.3): constant attributes inside a transformed unit cube.
+//! `ConstantVolume` (PVR 12.2): constant attributes inside a transformed unit cube.
 //!
 //! | param | type | default | meaning |
 //! |---|---|---|---|
@@ -284,7 +284,7 @@ impl NodeType for ConstantVolumeNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "ConstantVolume",
-            doc: "Constant attributes inside a transformed unit cube, optionally moving over the shutter (PVR 10.3).",
+            doc: "Constant attributes inside a transformed unit cube, optionally moving over the shutter (PVR 12.2).",
             version: 1,
             inputs: vec![],
             output: "Volume",

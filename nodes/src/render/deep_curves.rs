@@ -1,5 +1,5 @@
-//! The deep transmittance and luminance curves a ray records (PVR 15.4, the deep
-//! shadow samples of a transmittance map's pixels), and how a march ends into its
+//! The deep transmittance and luminance curves a ray records (PVR 13.2.1; the deep
+//! shadows of a transmittance map's pixels, 15.2), and how a march ends into its
 //! `IntegrationResult`.
 
 use super::raymarcher::IntegrationResult;

@@ -1,5 +1,5 @@
 //! A ray's intervals through a volume, split so that every sub-interval has the smallest
-//! step of those covering it (PVR 11.4, `splitIntervals`), and the buffers a march keeps
+//! step of those covering it (PVR 13.4.1, `splitIntervals`), and the buffers a march keeps
 //! them in.
 
 use super::volume::{Interval, RayState, Volume};

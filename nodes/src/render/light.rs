@@ -1,4 +1,4 @@
-//! Lights (PVR 14) and the occluder interface (PVR 15). A shadowed light is a light
+//! Lights (PVR 14.4–14.6) and the occluder interface (PVR 14.8). A shadowed light is a light
 //! passed through an occluder node, which returns the same light with its occluder set.
 //!
 //! `PointLight` params: `position` (vec3, 0), `intensity` (color, 1), `falloff` (bool,
@@ -11,7 +11,7 @@
 //! Shadow rays march toward the light until they leave the volume. Transmittance maps
 //! need a light position, so they refuse it; raymarch and voxel occluders shadow it.
 //!
-//! `SpotLight` (PVR 14.3) has a camera (`position`, `rotation` in degrees, `fov`,
+//! `SpotLight` (PVR 14.6) has a camera (`position`, `rotation` in degrees, `fov`,
 //! `resolution` of its shadow maps) and a cone: `cone_width` and `cone_start` in
 //! degrees (default 90 each: PVR's hemisphere). With cosθ the camera-space z of the
 //! direction to the sample, the cone term is 0 below cos(width), 1 above cos(start), and
@@ -285,7 +285,7 @@ impl NodeType for PointLightNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "PointLight",
-            doc: "An omnidirectional light at a point (PVR 14.2). Unshadowed until passed through an occluder.",
+            doc: "An omnidirectional light at a point (PVR 14.5). Unshadowed until passed through an occluder.",
             version: 1,
             inputs: vec![],
             output: "Light",
@@ -322,7 +322,7 @@ impl NodeType for SpotLightNode {
         let deg = ParamKind::Float { min: 0.0, max: 180.0 };
         NodeDecl {
             type_name: "SpotLight",
-            doc: "A light with a cone, oriented by its own camera, which also renders its shadow maps (PVR 14.3).",
+            doc: "A light with a cone, oriented by its own camera, which also renders its shadow maps (PVR 14.6).",
             version: 1,
             inputs: vec![],
             output: "Light",

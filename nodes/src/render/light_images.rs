@@ -1,7 +1,7 @@
 //! Light images: a render kept apart per light, so that an intensity edit re-mixes
 //! cached images instead of raymarching again (sub-results, `pvr_engine::sub_result`).
 //!
-//! Single scattering is linear in each light's intensity (PVR 12.2):
+//! Single scattering is linear in each light's intensity (PVR 10.2):
 //! L = L_emission + Σ_j I_j ⊙ L_j, where L_j is the image light j gives at unit intensity.
 //! One march gives them all: transmittance, early termination and holdouts do not depend
 //! on the lights. `Render` caches L_emission (with alpha) and each L_j under sub-keys that

@@ -1,4 +1,4 @@
-//! The sinks of a march's luminance (the L sum of PVR 10.6), one for the image and two
+//! The sinks of a march's luminance (the L sum of PVR 13.3.2), one for the image and two
 //! for light images (one per light, in slices or, up to three lights, in arrays).
 
 /// Where a ray's luminance goes, sample by sample: summed ([`Summed`]), or kept apart

@@ -1,4 +1,4 @@
-//! The steps of a uniform march (PVR 11.4): each interval in equal steps, the last one
+//! The steps of a uniform march (PVR 13.3.1): each interval in equal steps, the last one
 //! shortened to end at tEnd, sampled at their midpoints; steps whose midpoints lie in
 //! empty space are marked so. Handed out one at a time or in runs of four samples.
 

@@ -1,4 +1,4 @@
-//! Phase functions (PVR 9.5, `PhaseFunction.cpp`): normalised over the sphere,
+//! Phase functions (PVR 9.5, 14.7, `PhaseFunction.cpp`): normalised over the sphere,
 //! `cosθ = dot(wi, wo)` with wi pointing from the light to the sample and wo toward the
 //! eye, so g > 0 scatters forward toward the eye.
 

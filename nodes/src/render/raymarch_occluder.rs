@@ -1,4 +1,4 @@
-//! `RaymarchOccluder` (PVR 15.2): shadows by marching a transmittance-only ray from the
+//! `RaymarchOccluder` (PVR 14.8.3): shadows by marching a transmittance-only ray from the
 //! sample point to the light through the scene volume, every time.
 
 use std::sync::Arc;
@@ -32,7 +32,7 @@ impl NodeType for RaymarchOccluderNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "RaymarchOccluder",
-            doc: "Shadows a light by raymarching toward it from every sample (PVR 15.2).",
+            doc: "Shadows a light by raymarching toward it from every sample (PVR 14.8.3).",
             version: 1,
             inputs: vec![
                 light_port(),

@@ -1,4 +1,4 @@
-//! The UniformRaymarcher (PVR 11.4, `UniformRaymarcher.cpp`) and its samplers (PVR 12,
+//! The UniformRaymarcher (PVR 13.3, `UniformRaymarcher.cpp`) and its samplers (PVR 14.1–14.3,
 //! `PhysicalSampler`, `DensitySampler`).
 //!
 //! Intervals from the volume are split so every sub-interval has the smallest step of
@@ -556,7 +556,7 @@ impl UniformRaymarcher {
         deep.finish(lum, t)
     }
 
-    /// PVR's raymarch loop (`UniformRaymarcher::integrate`, PVR 10.6–10.8): at each step
+    /// PVR's raymarch loop (`UniformRaymarcher::integrate`, PVR 13.3.1–13.3.2; holdouts, 10.8): at each step
     /// `sample` starts the sample in `sink` and gives the extinction and the holdout;
     /// returns the luminance and the transmittance (T_alpha for primary rays, PVR 10.8).
     #[inline(always)]
@@ -757,7 +757,7 @@ impl NodeType for UniformRaymarcherNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "UniformRaymarcher",
-            doc: "Fixed-step raymarcher with early termination and holdouts (PVR 11.4).",
+            doc: "Fixed-step raymarcher with early termination and holdouts (PVR 13.3).",
             version: 1,
             inputs: vec![],
             output: "Raymarcher",

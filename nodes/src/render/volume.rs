@@ -1,4 +1,4 @@
-//! The Volume interface (PVR 10): attributes sampled at world points, and ray
+//! The Volume interface (PVR 12.1): attributes sampled at world points, and ray
 //! intervals with step lengths. Attribute names are interned to small ids once, so the
 //! raymarcher's inner loop never compares strings.
 

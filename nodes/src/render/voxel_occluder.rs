@@ -1,4 +1,4 @@
-//! Voxelized occlusion (PVR 15.3–15.4).
+//! Voxelized occlusion (PVR 15.1, 15.3–15.5).
 //!
 //! * `VoxelOcclusion` (inputs light, volume, optional raymarcher; param `resolution` of the
 //!   longest edge): a dense buffer over the volume's world bounds holding, at every voxel
@@ -160,7 +160,7 @@ impl NodeType for VoxelOccluderNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "VoxelOccluder",
-            doc: "Shadows a light with a precomputed VoxelOcclusion buffer (PVR 15.3).",
+            doc: "Shadows a light with a precomputed VoxelOcclusion buffer (PVR 15.4).",
             version: 1,
             inputs: vec![light_port(), PortSpec::one("occlusion", "VoxelBuffer", "a VoxelOcclusion")],
             output: "Light",
@@ -207,7 +207,7 @@ impl NodeType for OtfVoxelOccluderNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "OtfVoxelOccluder",
-            doc: "Shadows a light with voxelized transmittance traced on first use (PVR 15.4).",
+            doc: "Shadows a light with voxelized transmittance traced on first use (PVR 15.5).",
             version: 1,
             inputs: occlusion_inputs(),
             output: "Light",

@@ -1,4 +1,4 @@
-//! `VoxelVolume` (PVR 10.4): a voxel buffer as a renderable volume.
+//! `VoxelVolume` (PVR 12.3): a voxel buffer as a renderable volume.
 //!
 //! | param | type | default | meaning |
 //! |---|---|---|---|
@@ -217,7 +217,7 @@ impl NodeType for VoxelVolumeNode {
     fn decl(&self) -> NodeDecl {
         NodeDecl {
             type_name: "VoxelVolume",
-            doc: "A voxel buffer rendered as a volume, each attribute a scaled read of the buffer (PVR 10.4).",
+            doc: "A voxel buffer rendered as a volume, each attribute a scaled read of the buffer (PVR 12.3).",
             version: 1,
             inputs: vec![PortSpec::one("buffer", "VoxelBuffer", "the voxel data")],
             output: "Volume",

@@ -1,7 +1,7 @@
 //! Grids ↔ voxel buffers, with VDB's and PVR's voxel conventions reconciled exactly.
 //!
 //! OpenVDB puts the *centre* of voxel ijk at index point ijk; PVR puts voxel i's centre at
-//! voxel-space i + 0.5 (PVR 3.4). A buffer whose voxel 0 is VDB index `lo` therefore has
+//! voxel-space i + 0.5 (PVR 3.1.4). A buffer whose voxel 0 is VDB index `lo` therefore has
 //! `index = vs - 0.5 + lo`, and its local→world matrix is
 //! `index_to_world · translate(lo - 0.5) · scale(res)` (local = vs / res).
 //!

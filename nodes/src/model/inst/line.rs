@@ -1,4 +1,4 @@
-//! `LineInstancer` (PVR 8.3, `Inst::Line`): points scattered in a tube (fill) or on its
+//! `LineInstancer` (PVR 8.4, `Inst::Line`): points scattered in a tube (fill) or on its
 //! surface around each polyline, with Imath's Rand48 stream seeded per polygon.
 //!
 //! Per-polygon attributes or params: `seed`, `num_points`, `fill`, `instance_radius` and
@@ -224,7 +224,7 @@ impl NodeType for LineInstancerNode {
         ]);
         NodeDecl {
             type_name: "LineInstancer",
-            doc: "Scatters instance points in or on a tube around each polyline (PVR 8.3).",
+            doc: "Scatters instance points in or on a tube around each polyline (PVR 8.4).",
             version: 1,
             inputs: vec![PortSpec::one("geometry", "Geometry", "polygons (polylines)")],
             output: "Primitive",

@@ -1,4 +1,4 @@
-//! `SphereInstancer` (PVR 8.2, `Inst::Sphere`): points scattered inside (fill) or on a
+//! `SphereInstancer` (PVR 8.3, `Inst::Sphere`): points scattered inside (fill) or on a
 //! sphere around each input point, with Imath's Rand48 stream seeded per point.
 //!
 //! Every param is also read per input point from a same-named, same-typed attribute:
@@ -261,7 +261,7 @@ impl NodeType for SphereInstancerNode {
         ]);
         NodeDecl {
             type_name: "SphereInstancer",
-            doc: "Scatters instance points in or on a sphere around each input point (PVR 8.2).",
+            doc: "Scatters instance points in or on a sphere around each input point (PVR 8.3).",
             version: 1,
             inputs: vec![PortSpec::one("geometry", "Geometry", "particles")],
             output: "Primitive",

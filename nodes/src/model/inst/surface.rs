@@ -1,4 +1,4 @@
-//! `SurfaceInstancer` (PVR 8.4, `Inst::Surface`): points scattered through a shell of
+//! `SurfaceInstancer` (PVR 8.5, `Inst::Surface`): points scattered through a shell of
 //! `thickness` around each mesh, with fBm density modulation faded toward the edges and
 //! displacement along the surface frame.
 //!
@@ -247,7 +247,7 @@ impl NodeType for SurfaceInstancerNode {
         ]);
         NodeDecl {
             type_name: "SurfaceInstancer",
-            doc: "Scatters instance points through a shell around each mesh (PVR 8.4).",
+            doc: "Scatters instance points through a shell around each mesh (PVR 8.5).",
             version: 1,
             inputs: vec![PortSpec::one("geometry", "Geometry", "meshes")],
             output: "Primitive",
