@@ -40,7 +40,7 @@ pub fn registry() -> Registry {
     r.register(render::voxel_volume::VoxelVolumeNode);
     r.register(render::constant_volume::ConstantVolumeNode);
     r.register(render::composite_volume::CompositeVolumeNode);
-    r.register(render::composite_volume::FractalCloudNode);
+    r.register(render::fractal_cloud::FractalCloudNode);
     r.register(render::light::PointLightNode);
     r.register(render::light::SpotLightNode);
     r.register(render::light::DistantLightNode);

@@ -8,6 +8,7 @@ pub mod composite_volume;
 pub mod constant_volume;
 pub mod deep_curves;
 pub mod deep_image;
+pub mod fractal_cloud;
 pub mod intervals;
 pub mod light;
 mod light_images;
