@@ -56,8 +56,9 @@ impl Compressed<'_> {
         self.chunks.iter().map(|c| c.len()).sum()
     }
 
-    /// Decompresses chunk `i` (bytes `i·CHUNK..` of the block) alone into `out`, which must be that chunk's size (`CHUNK`,
-    /// the last one less), so that a reader can stream a block through a small buffer.
+    /// Decompresses chunk `i` (bytes `i·CHUNK..` of the block) alone into `out`, which
+    /// must be that chunk's size (`CHUNK`, the last one less), so that a reader can
+    /// stream a block through a small buffer.
     pub fn decompress_chunk(&self, i: usize, out: &mut [u8]) -> Result<(), String> {
         let size = self.len.saturating_sub(i * CHUNK).min(CHUNK);
         match self.chunks.get(i) {

@@ -402,12 +402,8 @@ impl Scratch {
         }
     }
 
-    /// The volume's intervals along `ray`, split to the smallest covering step.
-    pub fn intervals(&mut self, ray: &RayState, volume: &dyn Volume) -> &[Interval] {
-        self.march.intervals(ray, volume)
-    }
-
-    /// `intervals`, and the ranges of the ray where the volume is exactly zero.
+    /// The volume's intervals along `ray`, split to the smallest covering step, and the
+    /// ranges of the ray where the volume is exactly zero.
     pub fn intervals_and_empty(&mut self, ray: &RayState, volume: &dyn Volume) -> (&[Interval], &[(f64, f64)]) {
         self.march.intervals_and_empty(ray, volume)
     }
