@@ -128,8 +128,10 @@ impl MapSetup {
         let duplicates = times.len() == 1;
         let mut curves: Vec<ColorCurve> = Vec::with_capacity(times.len());
         // Through a still volume, a ray the same as the last one but for its time (a
-        // still light's) marches the same way: its curve is the last one's (`last`: the
-        // last ray marched, and where its curve went, if it had one).
+        // still light's) marches the same way: its curve is the last one's again (`last`:
+        // the last ray marched, and where its curve went, if it had one), counted in
+        // `copies` rather than copied.
+        let mut copies: Vec<usize> = Vec::with_capacity(times.len());
         let still = self.volume.still() && self.pixel_samples > 1;
         let mut last: Option<([u64; 6], Option<usize>)> = None;
         for time in times {
@@ -144,21 +146,22 @@ impl MapSetup {
             match (key, last) {
                 (Some(k), Some((same, at))) if k == same => {
                     if let Some(i) = at {
-                        curves.push(curves[i].clone());
+                        copies[i] += 1;
                     }
                 }
                 _ => {
                     let curve = self.raymarcher.integrate(&ray, self.volume.as_ref(), &[], scratch).deep_t;
                     last = key.map(|k| (k, curve.as_ref().map(|_| curves.len())));
+                    copies.extend(curve.as_ref().map(|_| 1));
                     curves.extend(curve);
                 }
             }
         }
         // One ray's curve is its own average (taken, not copied).
-        let mut curve = match curves.len() {
-            0 => ColorCurve::constant([1.0; 3]),
-            1 => curves.pop().unwrap_or_default(),
-            _ => ColorCurve::average(&curves),
+        let mut curve = match (curves.len(), copies.first()) {
+            (0, _) => ColorCurve::constant([1.0; 3]),
+            (1, Some(1)) => curves.pop().unwrap_or_default(),
+            _ => ColorCurve::average_copies(&curves, |i| copies[i]),
         };
         // Duplicates change `fixed_sample`'s result only where dropping them empties the
         // curve, which needs its first two samples the same.

@@ -148,10 +148,20 @@ impl ColorCurve {
 
     /// The mean of several curves, sampled at the union of their sample positions.
     pub fn average(curves: &[ColorCurve]) -> ColorCurve {
-        match curves.len() {
-            0 => ColorCurve::default(),
-            1 => curves[0].clone(),
-            n => {
+        ColorCurve::average_copies(curves, |_| 1)
+    }
+
+    /// `average` of the list in which curve i appears `copies(i)` times in a row, bit for
+    /// bit, without the copies: their positions add nothing to the union, and a curve's
+    /// values are interpolated once and then added once per copy (a still scene's map
+    /// pixel marches one ray for its N² times). Every count is at least 1.
+    pub fn average_copies(curves: &[ColorCurve], copies: impl Fn(usize) -> usize) -> ColorCurve {
+        debug_assert!((0..curves.len()).all(|i| copies(i) > 0), "a curve averaged is there at least once");
+        let n: usize = (0..curves.len()).map(&copies).sum();
+        match (curves.len(), n) {
+            (0, _) => ColorCurve::default(),
+            (1, 1) => curves[0].clone(),
+            _ => {
                 let positions = union_of_positions(curves);
                 let ts = &positions.ts;
                 // Curve by curve, each adding its value at every t to that t's sums: per t
@@ -160,10 +170,10 @@ impl ColorCurve {
                 // sum for all three, as summing one channel would, and sum only it.
                 let nf = n as f32;
                 let samples = if curves.iter().all(ColorCurve::is_grey) {
-                    let [r] = sums_at::<1>(curves, &positions);
+                    let [r] = sums_at::<1>(curves, &copies, &positions);
                     ts.iter().zip(r).map(|(&t, r)| (t, [r / nf; 3])).collect()
                 } else {
-                    let [r, g, b] = sums_at::<3>(curves, &positions);
+                    let [r, g, b] = sums_at::<3>(curves, &copies, &positions);
                     ts.iter().zip(r).zip(g).zip(b).map(|(((&t, r), g), b)| (t, [r / nf, g / nf, b / nf])).collect()
                 };
                 ColorCurve { samples }
@@ -319,9 +329,13 @@ fn add_constant<const C: usize>(sums: &mut [Vec<f32>; C], v: Color, at: std::ops
 }
 
 /// Per position of the union, the sums of the curves' first C channels there, one array
-/// a channel, curve by curve: from each sample's rank where the positions allow it
-/// (`add_ranked`), else by sweeping the union (`add_to`).
-fn sums_at<const C: usize>(curves: &[ColorCurve], positions: &Positions) -> [Vec<f32>; C] {
+/// a channel, curve by curve, curve i `copies(i)` times: from each sample's rank where
+/// the positions allow it (`add_ranked`), else by sweeping the union (`add_to`).
+fn sums_at<const C: usize>(
+    curves: &[ColorCurve],
+    copies: impl Fn(usize) -> usize,
+    positions: &Positions,
+) -> [Vec<f32>; C] {
     let ts = &positions.ts;
     let mut sums = std::array::from_fn(|_| vec![0.0; ts.len()]);
     // Ranks say where the cursor stands when no position is NaN and each curve's are
@@ -330,13 +344,32 @@ fn sums_at<const C: usize>(curves: &[ColorCurve], positions: &Positions) -> [Vec
         let s = &c.samples;
         s.windows(2).all(|w| w[0].0 <= w[1].0) && s.first().is_none_or(|x| !x.0.is_nan())
     });
-    let mut ranks = &positions.ranks[..];
-    for c in curves {
-        let (mine, rest) = ranks.split_at(c.samples.len());
+    let add = |c: &ColorCurve, ranks: &[u32], sums: &mut [Vec<f32>; C]| {
         if ordered {
-            c.add_ranked(ts, mine, &mut sums);
+            c.add_ranked(ts, ranks, sums);
         } else {
-            c.add_to(ts, &mut sums);
+            c.add_to(ts, sums);
+        }
+    };
+    // A copied curve's values, interpolated once (added to 0, as the first copy would be).
+    let mut values: Option<[Vec<f32>; C]> = None;
+    let mut ranks = &positions.ranks[..];
+    for (i, c) in curves.iter().enumerate() {
+        let (mine, rest) = ranks.split_at(c.samples.len());
+        match copies(i) {
+            1 => add(c, mine, &mut sums),
+            k => {
+                let v = values.get_or_insert_with(|| std::array::from_fn(|_| vec![0.0; ts.len()]));
+                v.iter_mut().for_each(|v| v.fill(0.0));
+                add(c, mine, v);
+                // Adding `0 + x` is adding `x`: they differ only for x = −0, and a sum
+                // begun at +0 is never −0 (round to nearest), so either leaves it alike.
+                for _ in 0..k {
+                    for (sum, v) in sums.iter_mut().zip(v.iter()) {
+                        sum.iter_mut().zip(v).for_each(|(a, x)| *a += x);
+                    }
+                }
+            }
         }
         ranks = rest;
     }
@@ -624,7 +657,7 @@ mod tests {
             let mut swept = [vec![0.0f32; p.ts.len()]];
             curves.iter().for_each(|c| c.add_to(&p.ts, &mut swept));
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&sums_at::<1>(&curves, &p)[0]), bits(&swept[0]), "{:?}", curves[1]);
+            assert_eq!(bits(&sums_at::<1>(&curves, |_| 1, &p)[0]), bits(&swept[0]), "{:?}", curves[1]);
         }
     }
 
@@ -666,6 +699,42 @@ mod tests {
 
     fn grey(v: f32) -> Color {
         [v; 3]
+    }
+
+    /// Curves counted several times average as the list with each repeated, bit for
+    /// bit: grey and coloured, with negative values (−0 sums among them) and an empty
+    /// curve counted twice.
+    #[test]
+    fn counted_copies_average_as_the_repeated_list() {
+        let mut rng = crate::util::rand::Rand48::new(17);
+        for grey_curves in [false, true] {
+            let mut curves: Vec<ColorCurve> = (0..5)
+                .map(|_| {
+                    let mut c = ColorCurve::default();
+                    let mut t = rng.nextf_range(-1.0, 1.0) as f32;
+                    for _ in 0..(2 + rng.nextf_range(0.0, 30.0) as usize) {
+                        t += [0.0, 0.25, rng.nextf_range(0.01, 1.0) as f32][(rng.nextf() * 3.0) as usize];
+                        let v = [rng.nextf() as f32 / 3.0, -0.0, -(rng.nextf() as f32)][(rng.nextf() * 3.0) as usize];
+                        c.add(t, if grey_curves { [v; 3] } else { [v, 0.5, rng.nextf() as f32] });
+                    }
+                    c
+                })
+                .collect();
+            curves.insert(1, ColorCurve::default());
+            let counts = [3, 2, 1, 16, 1, 7];
+            let repeated: Vec<ColorCurve> =
+                curves.iter().zip(counts).flat_map(|(c, k)| std::iter::repeat_n(c.clone(), k)).collect();
+            let want = ColorCurve::average(&repeated);
+            let got = ColorCurve::average_copies(&curves, |i| counts[i]);
+            let bits =
+                |c: &ColorCurve| c.samples.iter().map(|(t, v)| (t.to_bits(), v.map(f32::to_bits))).collect::<Vec<_>>();
+            assert!(want.samples.len() > 20, "{}", want.samples.len());
+            assert_eq!(bits(&got), bits(&want), "grey {grey_curves}");
+            // One curve 16 times (a still scene's map pixel).
+            let one = ColorCurve::average_copies(&curves[3..4], |_| 16);
+            assert_eq!(bits(&one), bits(&ColorCurve::average(&vec![curves[3].clone(); 16])));
+            assert_ne!(bits(&one), bits(&curves[3]), "the mean of 16 copies rounds: not the curve itself");
+        }
     }
 
     #[test]
