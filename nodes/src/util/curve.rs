@@ -661,6 +661,24 @@ mod tests {
         }
     }
 
+    /// A random curve of `len` samples from position `t` on, some steps repeating a
+    /// position (a zero step): grey values from `value`, or `value`, 0.5 and a random one.
+    fn random_curve(
+        rng: &mut crate::util::rand::Rand48,
+        mut t: f32,
+        len: usize,
+        grey: bool,
+        value: impl Fn(&mut crate::util::rand::Rand48) -> f32,
+    ) -> ColorCurve {
+        let mut c = ColorCurve::default();
+        for _ in 0..len {
+            t += [0.0, 0.25, rng.nextf_range(0.01, 1.0) as f32][(rng.nextf() * 3.0) as usize];
+            let v = value(rng);
+            c.add(t, if grey { [v; 3] } else { [v, 0.5, rng.nextf() as f32] });
+        }
+        c
+    }
+
     /// Grey curves (summed in one channel) and coloured ones, with repeated positions
     /// and an empty curve among them.
     #[test]
@@ -669,15 +687,8 @@ mod tests {
         for grey_curves in [false, true] {
             let mut curves: Vec<ColorCurve> = (0..6)
                 .map(|_| {
-                    let mut c = ColorCurve::default();
-                    let mut t = 0.0f32;
-                    for _ in 0..(3 + rng.nextf_range(0.0, 20.0) as usize) {
-                        // Some steps repeat a position (a zero step).
-                        t += [0.0, 0.25, rng.nextf_range(0.01, 1.0) as f32][(rng.nextf() * 3.0) as usize];
-                        let v = rng.nextf() as f32;
-                        c.add(t, if grey_curves { [v; 3] } else { [v, 0.5, rng.nextf() as f32] });
-                    }
-                    c
+                    let len = 3 + rng.nextf_range(0.0, 20.0) as usize;
+                    random_curve(&mut rng, 0.0, len, grey_curves, |r| r.nextf() as f32)
                 })
                 .collect();
             curves.insert(2, ColorCurve::default());
@@ -710,14 +721,11 @@ mod tests {
         for grey_curves in [false, true] {
             let mut curves: Vec<ColorCurve> = (0..5)
                 .map(|_| {
-                    let mut c = ColorCurve::default();
-                    let mut t = rng.nextf_range(-1.0, 1.0) as f32;
-                    for _ in 0..(2 + rng.nextf_range(0.0, 30.0) as usize) {
-                        t += [0.0, 0.25, rng.nextf_range(0.01, 1.0) as f32][(rng.nextf() * 3.0) as usize];
-                        let v = [rng.nextf() as f32 / 3.0, -0.0, -(rng.nextf() as f32)][(rng.nextf() * 3.0) as usize];
-                        c.add(t, if grey_curves { [v; 3] } else { [v, 0.5, rng.nextf() as f32] });
-                    }
-                    c
+                    let t = rng.nextf_range(-1.0, 1.0) as f32;
+                    let len = 2 + rng.nextf_range(0.0, 30.0) as usize;
+                    random_curve(&mut rng, t, len, grey_curves, |r| {
+                        [r.nextf() as f32 / 3.0, -0.0, -(r.nextf() as f32)][(r.nextf() * 3.0) as usize]
+                    })
                 })
                 .collect();
             curves.insert(1, ColorCurve::default());
