@@ -189,15 +189,16 @@ impl Lookups<'_> {
         value: impl Fn(&LookupCurve, &mut u16) -> R,
     ) -> [R; 4] {
         let c = self.cache;
-        let (t, t1) = (c.tile_of(x0, y0), c.tile_of(x1, y1));
-        let (t_x1, t_y1) = (c.tile_of(x1, y0), c.tile_of(x0, y1));
-        let one_or_two = t == t1 || t_x1 == t || t_y1 == t;
-        let Some(recent) = self.recent.as_deref_mut().filter(|_| one_or_two) else {
+        // The tiles' columns and rows: the quad crosses a column edge, a row edge or both.
+        let ([tx0, tx1], [ty0, ty1]) = ([x0 / TILE, x1 / TILE], [y0 / TILE, y1 / TILE]);
+        let (across_x, across_y) = (tx0 != tx1, ty0 != ty1);
+        let t = tx0 + ty0 * c.tiles_x;
+        let Some(recent) = self.recent.as_deref_mut().filter(|_| !(across_x && across_y)) else {
             // No table at hand, or at a tile's corner (four tiles): pixel by pixel.
             let mut at = |x, y| self.with_pixel(x, y, &trace, &value);
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         };
-        if t == t1 {
+        if !across_x && !across_y {
             let e = c.at_hand(recent, t);
             let (tile, hints) = (held(&recent.tiles, e), &mut recent.hints[e]);
             let mut at = |x: usize, y: usize| {
@@ -207,8 +208,9 @@ impl Lookups<'_> {
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         }
         // Across one edge: two pixels in each of two tiles, both at hand at once.
-        let vertical = t_y1 == t;
-        let (e, e_next) = (c.at_hand(recent, t), c.at_hand(recent, if vertical { t_x1 } else { t_y1 }));
+        let vertical = across_x;
+        let t_next = if vertical { tx1 + ty0 * c.tiles_x } else { tx0 + ty1 * c.tiles_x };
+        let (e, e_next) = (c.at_hand(recent, t), c.at_hand(recent, t_next));
         if recent.keys[e] != (c.id, t) {
             // The second tile put the first out of their shared entry: pixel by pixel.
             let mut at = |x, y| self.with_pixel(x, y, &trace, &value);
