@@ -1,8 +1,9 @@
 //! A deep pixel laid out for lookups (the shadow lookups of PVR 15.7–15.8).
 //!
 //! One allocation holds the n positions contiguously (a 32-sample pixel's are two cache
-//! lines), then the values: one per sample when every sample is grey (the usual white
-//! scattering), three otherwise; then a guide table. `interpolate` returns exactly
+//! lines) between −∞ and +∞, then the values: one per sample when every sample is grey
+//! (the usual white scattering), three otherwise; then a guide table. The two infinities
+//! make a hint's test two compares: t_{i−1} ≤ t < t_i, with no case for the ends. `interpolate` returns exactly
 //! `ColorCurve::interpolate`'s value, bit for bit.
 //!
 //! The guide replaces the binary search (five dependent loads per lookup, the top cost
@@ -24,16 +25,29 @@ const MAX_GUIDED: usize = 255;
 /// one or two segments, and four in five of four or fewer.
 const WALK: usize = 4;
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct LookupCurve {
-    /// n positions, the values (n grey or 3n RGB), then, when guided, `scale` and the
-    /// n + 1 guide bytes packed four to a word. At least the positions and values always
-    /// (`from_parts` checks it; the default has none of either), which `positions` and
-    /// `values` rely on.
+    /// −∞, the n positions, +∞, the values (n grey or 3n RGB), then, when guided, `scale`
+    /// and the n + 1 guide bytes packed four to a word. At least the infinities, positions
+    /// and values always (`from_parts` makes them; the default has the infinities alone),
+    /// which `bounded`, `positions` and `values` rely on.
     data: Box<[f32]>,
     n: u32,
     grey: bool,
     guided: bool,
+}
+
+/// The empty curve (no samples): the infinities alone.
+impl Default for LookupCurve {
+    fn default() -> Self {
+        LookupCurve { data: Box::new([f32::NEG_INFINITY, f32::INFINITY]), n: 0, grey: false, guided: false }
+    }
+}
+
+/// Words of a curve's data before its values: −∞, the n positions and +∞.
+#[inline(always)]
+const fn before_values(n: usize) -> usize {
+    n + 2
 }
 
 impl From<&ColorCurve> for LookupCurve {
@@ -53,18 +67,28 @@ impl From<&ColorCurve> for LookupCurve {
 }
 
 impl LookupCurve {
-    /// Room for exactly the words a curve of `n` samples holds (positions, values, scale,
-    /// guide): no regrowth and no shrinking copy in `into_boxed_slice`.
+    /// Room for exactly the words a curve of `n` samples holds (the infinities, positions,
+    /// values, scale, guide): no regrowth and no shrinking copy in `into_boxed_slice`.
     pub fn data_for(n: usize, grey: bool) -> Vec<f32> {
-        Vec::with_capacity(n * if grey { 2 } else { 4 } + 1 + (n + 1).div_ceil(4))
+        Vec::with_capacity(2 + n * if grey { 2 } else { 4 } + 1 + (n + 1).div_ceil(4))
     }
 
     /// The curve whose `data` holds its n positions, then its values (n grey, or 3n RGB
     /// interleaved), as `data_for` made it. Grey curves must have equal channels in every
     /// sample, as `From<&ColorCurve>` finds them.
     pub fn from_parts(mut data: Vec<f32>, n: usize, grey: bool) -> Self {
-        // The layout `positions` and `values` rely on (a real check: once a curve).
+        // The layout given (a real check: once a curve); the infinities go in around the
+        // positions, within `data_for`'s room.
         assert_eq!(data.len(), n * if grey { 2 } else { 4 }, "a curve's data is its positions and values");
+        data.insert(0, f32::NEG_INFINITY);
+        data.insert(n + 1, f32::INFINITY);
+        LookupCurve::from_bounded(data, n, grey)
+    }
+
+    /// The curve whose `data` holds −∞, its n positions, +∞, then its values.
+    fn from_bounded(mut data: Vec<f32>, n: usize, grey: bool) -> Self {
+        debug_assert_eq!(data.len(), 2 + n * if grey { 2 } else { 4 });
+        debug_assert!(data[0] == f32::NEG_INFINITY && data[n + 1] == f32::INFINITY);
         let guided = append_guide(&mut data, n);
         LookupCurve { data: data.into_boxed_slice(), n: n as u32, grey, guided }
     }
@@ -73,10 +97,11 @@ impl LookupCurve {
     /// curve between them: the resampled samples go straight into the layout.
     pub fn fixed_sample_of(c: &ColorCurve, n: usize) -> Result<LookupCurve, LookupCurve> {
         let n = n.max(2);
-        // Positions, then values as RGB until all are known to be grey.
+        // −∞, positions, +∞, then values as RGB until all are known to be grey.
         let mut data = LookupCurve::data_for(n, false);
-        data.resize(4 * n, 0.0);
-        let (ts, vs) = data.split_at_mut(n);
+        data.resize(2 + 4 * n, 0.0);
+        (data[0], data[n + 1]) = (f32::NEG_INFINITY, f32::INFINITY);
+        let (ts, vs) = data[1..].split_at_mut(n + 1);
         let mut grey = true;
         let fixed = c.fixed_sample_each(n, |i, t, v| {
             ts[i] = t;
@@ -93,13 +118,14 @@ impl LookupCurve {
             }
         };
         if grey {
-            // One value per sample (forward: sample j's moves down from n + 3j).
+            // One value per sample (forward: sample j's moves down from 3j).
+            let v0 = before_values(n);
             for j in 0..n {
-                data[n + j] = data[n + 3 * j];
+                data[v0 + j] = data[v0 + 3 * j];
             }
-            data.truncate(2 * n);
+            data.truncate(v0 + n);
         }
-        let curve = LookupCurve::from_parts(data, n, grey);
+        let curve = LookupCurve::from_bounded(data, n, grey);
         if monotonic {
             Ok(curve)
         } else {
@@ -116,10 +142,10 @@ fn bucket(x: f32, t0: f32, scale: f32, buckets: usize) -> usize {
     (((x - t0) * scale) as i64).clamp(0, buckets as i64 - 1) as usize
 }
 
-/// Appends `scale` and the guide of `data[..n]` when the positions allow one: sorted,
-/// finite, a positive span and at most `MAX_GUIDED` samples.
+/// Appends `scale` and the guide of the positions `data[1..n + 1]` when they allow one:
+/// sorted, finite, a positive span and at most `MAX_GUIDED` samples.
 fn append_guide(data: &mut Vec<f32>, n: usize) -> bool {
-    let ts = &data[..n];
+    let ts = &data[1..n + 1];
     // Sorted by `<=` (which NaN fails) between finite ends: finite throughout.
     let sorted = || ts.windows(2).fold(true, |ok, w| ok & (w[0] <= w[1]));
     if !((2..=MAX_GUIDED).contains(&n) && ts[0].is_finite() && ts[n - 1].is_finite() && sorted()) {
@@ -170,7 +196,7 @@ impl LookupCurve {
     /// Sample i as (position, value).
     #[inline]
     pub fn sample(&self, i: usize) -> (f32, Color) {
-        (self.data[i], self.value(i))
+        (self.positions()[i], self.value(i))
     }
 
     /// Heap bytes held.
@@ -178,21 +204,35 @@ impl LookupCurve {
         self.data.len() * 4
     }
 
-    /// The n positions. Without the bounds check of `&data[..n]`, which every curve read
-    /// paid (with `values`', 29 instructions of a map lookup's 600).
+    /// The n positions. Without the bounds check of `&data[1..n + 1]`, which every curve
+    /// read paid (with `values`', 29 instructions of a map lookup's 600).
     #[inline(always)]
     fn positions(&self) -> &[f32] {
-        // SAFETY: `data` holds at least the n positions (the field's invariant).
-        unsafe { self.data.get_unchecked(..self.n as usize) }
+        // SAFETY: `data` holds −∞, the n positions and +∞ (the field's invariant).
+        unsafe { self.data.get_unchecked(1..self.n as usize + 1) }
+    }
+
+    /// The positions between −∞ and +∞ (n + 2 words): position i − 1 at index i.
+    #[inline(always)]
+    fn bounded(&self) -> &[f32] {
+        // SAFETY: as `positions`.
+        unsafe { self.data.get_unchecked(..before_values(self.n as usize)) }
     }
 
     /// The values: n for a grey curve, 3n (RGB interleaved) otherwise.
     #[inline(always)]
     fn values(&self) -> &[f32] {
+        let v0 = before_values(self.n as usize);
+        let len = if self.grey { self.n as usize } else { 3 * self.n as usize };
+        // SAFETY: `data` holds −∞, the positions, +∞ and then these values (the invariant).
+        unsafe { self.data.get_unchecked(v0..v0 + len) }
+    }
+
+    /// `scale`'s index (guided curves): after the values.
+    #[inline(always)]
+    fn scale_at(&self) -> usize {
         let n = self.n as usize;
-        let len = if self.grey { n } else { 3 * n };
-        // SAFETY: `data` holds the n positions and then these values (the invariant).
-        unsafe { self.data.get_unchecked(n..n + len) }
+        before_values(n) + if self.grey { n } else { 3 * n }
     }
 
     #[inline(always)]
@@ -207,8 +247,7 @@ impl LookupCurve {
 
     #[inline(always)]
     fn guide(&self, b: usize) -> usize {
-        let n = self.n as usize;
-        let base = n * if self.grey { 2 } else { 4 } + 1;
+        let base = self.scale_at() + 1;
         (self.data[base + b / 4].to_bits() >> (8 * (b % 4)) & 0xff) as usize
     }
 
@@ -216,7 +255,7 @@ impl LookupCurve {
     #[inline(always)]
     fn first_after(&self, t: f32) -> usize {
         let n = self.n as usize;
-        let ts = &self.data[..n];
+        let ts = self.positions();
         if !self.guided {
             return ts.partition_point(|&x| x <= t);
         }
@@ -227,7 +266,7 @@ impl LookupCurve {
         if t >= ts[n - 1] {
             return n;
         }
-        let scale = self.data[n * if self.grey { 2 } else { 4 }];
+        let scale = self.data[self.scale_at()];
         let b = bucket(t, ts[0], scale, n);
         let (lo, hi) = (self.guide(b), self.guide(b + 1));
         lo + ts[lo..hi].partition_point(|&x| x <= t)
@@ -251,9 +290,9 @@ impl LookupCurve {
     pub fn interpolate_hinted(&self, t: f32, hint: &mut u16) -> Color {
         // Guided curves have n ≥ 2 and sorted positions, which the tests below need.
         if let (true, Some(h)) = (self.guided, (*hint as usize).checked_sub(1)) {
-            // The positions as a slice of their own: the tests need no bounds checks.
-            let ts = self.positions();
-            if first_after_is(ts, h, t) {
+            // The positions as slices of their own: the tests need no bounds checks.
+            let (ts, bounded) = (self.positions(), self.bounded());
+            if first_after_is(bounded, h, t) {
                 return self.value_in_segment(h, t);
             }
             // Toward t, a segment at a time: forward where t is at or past sample h (no
@@ -261,7 +300,7 @@ impl LookupCurve {
             let forward = h < ts.len() && ts[h] <= t;
             for k in 1..=WALK {
                 let i = if forward { h + k } else { h.wrapping_sub(k) };
-                if first_after_is(ts, i, t) {
+                if first_after_is(bounded, i, t) {
                     *hint = (i + 1) as u16;
                     return self.value_in_segment(i, t);
                 }
@@ -292,7 +331,7 @@ impl LookupCurve {
     /// positive), so the factor is the division alone.
     #[inline(always)]
     fn value_in_segment(&self, i: usize, t: f32) -> Color {
-        debug_assert!(self.guided && first_after_is(&self.data[..self.n as usize], i, t));
+        debug_assert!(self.guided && first_after_is(self.bounded(), i, t));
         self.value_with(i, |a, b| (t - a) / (b - a))
     }
 
@@ -322,12 +361,13 @@ impl LookupCurve {
     }
 }
 
-/// Whether i is `first_after(t)` in sorted positions `ts` (guided curves have them): t
-/// lies in [t_{i-1}, t_i), with t_{-1} = -∞ and t_n = +∞. NaN never does.
+/// Whether i is `first_after(t)` in sorted positions (guided curves have them), given as
+/// `bounded` (−∞, the positions, +∞: t_{i−1} at index i): t lies in [t_{i−1}, t_i), with
+/// t_{−1} = −∞ and t_n = +∞, as two compares. NaN never does, nor does +∞ (whose i is n:
+/// the search finds it).
 #[inline(always)]
-fn first_after_is(ts: &[f32], i: usize, t: f32) -> bool {
-    let n = ts.len();
-    i <= n && (i == 0 || ts[i - 1] <= t) && (i == n || t < ts[i])
+fn first_after_is(bounded: &[f32], i: usize, t: f32) -> bool {
+    i < bounded.len() - 1 && bounded[i] <= t && t < bounded[i + 1]
 }
 
 #[cfg(test)]
@@ -391,8 +431,8 @@ mod tests {
                 .collect();
             let l = LookupCurve::from(&ColorCurve { samples });
             assert!(l.guided, "{n} samples");
-            let ts = &l.data[..n];
-            let scale = l.data[2 * n];
+            let ts = l.positions();
+            let scale = l.data[l.scale_at()];
             for b in 0..=n {
                 let want = (0..n).position(|i| bucket(ts[i], ts[0], scale, n) >= b).unwrap_or(n);
                 assert_eq!(l.guide(b), want, "byte {b} of {n}");
@@ -505,9 +545,9 @@ mod tests {
         let mut rng = Rand48::new(3);
         let grey = LookupCurve::from(&random_curve(&mut rng, 32, true, false));
         let rgb = LookupCurve::from(&random_curve(&mut rng, 32, false, false));
-        // Positions + values + scale + 33 guide bytes in 9 words.
-        assert_eq!(grey.bytes(), (32 + 32 + 1 + 9) * 4);
-        assert_eq!(rgb.bytes(), (32 + 96 + 1 + 9) * 4);
+        // ±∞ + positions + values + scale + 33 guide bytes in 9 words.
+        assert_eq!(grey.bytes(), (2 + 32 + 32 + 1 + 9) * 4);
+        assert_eq!(rgb.bytes(), (2 + 32 + 96 + 1 + 9) * 4);
     }
     /// `fixed_sample_of` builds `From<&ColorCurve>`'s curve of `fixed_sample`, word for
     /// word: falling curves grey and coloured (all of them through the RGB layout that
