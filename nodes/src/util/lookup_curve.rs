@@ -288,8 +288,10 @@ impl LookupCurve {
     /// lookup to the next, so the search is seldom made.
     #[inline]
     pub fn interpolate_hinted(&self, t: f32, hint: &mut u16) -> Color {
-        // Guided curves have n ≥ 2 and sorted positions, which the tests below need.
-        if let (true, Some(h)) = (self.guided, (*hint as usize).checked_sub(1)) {
+        // Guided curves have n ≥ 2 and sorted positions, which the tests below need. No
+        // hint (0) is index usize::MAX, which the tests fail as any index past n.
+        if self.guided {
+            let h = (*hint as usize).wrapping_sub(1);
             // The positions as slices of their own: the tests need no bounds checks.
             let (ts, bounded) = (self.positions(), self.bounded());
             if first_after_is(bounded, h, t) {
