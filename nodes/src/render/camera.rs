@@ -4,7 +4,7 @@
 //! Transforms are computed at `time_samples` shutter times; a point is transformed by the
 //! two nearest matrices and the results are lerped (`Camera::transformPoint`).
 
-use glam::{DMat4, DQuat, DVec3, DVec4};
+use glam::{DMat4, DQuat, DVec2, DVec3, DVec4};
 
 use super::volume::RayState;
 
@@ -322,15 +322,16 @@ impl CameraLine {
         self.cs_o + self.cs_d * t
     }
 
-    /// The raster position at t; `camera` is the one that made the line.
+    /// The raster position's x and y at t (`Camera::world_to_raster`'s, bit for bit; no
+    /// division for the depth, which no caller reads); `camera` is the one that made the line.
     #[inline]
-    pub fn raster_at(&self, camera: &Camera, t: f64) -> DVec3 {
+    pub fn raster_at(&self, camera: &Camera, t: f64) -> DVec2 {
         match camera.projection {
             Projection::Perspective { .. } => {
                 let h = self.rs_o + self.rs_d * t;
-                h.truncate() / h.w
+                DVec2::new(h.x, h.y) / h.w
             }
-            Projection::Spherical => camera.spherical_raster(self.cs_at(t)),
+            Projection::Spherical => camera.spherical_raster(self.cs_at(t)).truncate(),
         }
     }
 }
@@ -383,7 +384,7 @@ mod tests {
                 let t = i as f64 * 0.4;
                 let (cs, rs) = (cam.world_to_camera(ray.at(t), 0.25), cam.world_to_raster(ray.at(t), 0.25));
                 assert!((line.cs_at(t) - cs).length() < 1e-12 * cs.length().max(1.0), "{t}");
-                let err = (line.raster_at(cam, t) - rs).truncate().length();
+                let err = (line.raster_at(cam, t) - rs.truncate()).length();
                 assert!(err < 1e-9 * rs.truncate().length().max(1.0), "{t}: {} vs {rs}", line.raster_at(cam, t));
             }
         }

@@ -207,7 +207,7 @@ fn map_lookup(
     }
     let rs = match at {
         MapPoint::On(line, t) => line.raster_at(camera, t),
-        MapPoint::Free => camera.world_to_raster(ws_p, ray.time),
+        MapPoint::Free => camera.world_to_raster(ws_p, ray.time).truncate(),
     };
     // Written as "inside", NaN falls outside with the comparisons (as do ±∞).
     let inside = if inclusive {
