@@ -14,7 +14,7 @@
 
 use std::sync::Arc;
 
-use glam::DVec3;
+use glam::{DVec3, Vec3A};
 use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, Value};
 use serde_json::json;
 
@@ -29,7 +29,7 @@ use super::volume::{Attr, Interval, RaySampler, RayState, Volume};
 use super::voxel_ray::SampleUser;
 use crate::util::curve::{Color, ColorCurve};
 use crate::util::expf::exp3;
-use crate::util::math::{any_positive, max3};
+use crate::util::math::any_positive;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SamplerKind {
@@ -628,10 +628,12 @@ impl UniformRaymarcher {
     }
 }
 
-/// Whether no channel is infinite or NaN.
+/// Whether no channel is infinite or NaN: x − x is 0 for a finite x and NaN for the
+/// rest, one vector compare for the three.
 #[inline(always)]
 fn all_finite(v: [f32; 3]) -> bool {
-    v[0].is_finite() & v[1].is_finite() & v[2].is_finite()
+    let v = Vec3A::from_array(v);
+    (v - v).cmpeq(Vec3A::ZERO).all()
 }
 
 /// A lit march's ray and where its samples go (`UniformRaymarcher::march_lit`), for a
@@ -684,10 +686,16 @@ impl<S: LumSink> SampleUser for Lit<'_, '_, S> {
 }
 
 impl UniformRaymarcher {
-    /// Whether a ray with transmittance `t_e` stops here (early termination).
+    /// Whether a ray with transmittance `t_e` stops here (early termination):
+    /// `max3(t_e) < threshold`, whose `max` passes over NaN channels, as two vector
+    /// compares: no channel at or above the threshold (finite: a parameter in [0, 1]),
+    /// and one channel a number.
     #[inline(always)]
     pub(super) fn terminates(&self, t_e: [f32; 3]) -> bool {
-        self.early_termination && max3(t_e) < self.threshold
+        debug_assert!(self.threshold.is_finite());
+        let v = Vec3A::from_array(t_e);
+        let below = !v.cmpge(Vec3A::splat(self.threshold)).any();
+        self.early_termination & below & v.cmpeq(v).any()
     }
 
     /// `terminates` for a T without NaN: its maximum by plain compares, which agree with
@@ -779,6 +787,7 @@ mod tests {
     use super::*;
     use crate::render::phase::Phase;
     use crate::util::bbox::{intersect_box, BBox};
+    use crate::util::math::max3;
 
     /// A homogeneous box of absorption σ and emission (for analytic checks), with a
     /// holdout `hold` where x > 0.3 (for PVR 10.8's updates).
@@ -825,6 +834,28 @@ mod tests {
     /// T_alpha lerped at every step, from the previous step's values), bit for bit:
     /// without holdouts (where the march keeps T_alpha as T_e), with a holdout met
     /// part way (where it starts keeping both), and ending early or not.
+    /// Early termination and the finite test by vector compares give `max3(t) <
+    /// threshold` and `is_finite` on every channel for every mix of ±0, tiny, ordinary,
+    /// threshold-sized, huge and infinite values and NaN, at the thresholds' ends.
+    #[test]
+    fn termination_and_finiteness_tests_are_the_scalar_ones() {
+        let xs = [0.0f32, -0.0, 1e-40, 5e-4, 1e-3, 0.5, 1.0, 2.0, 3e38, f32::INFINITY, f32::NEG_INFINITY, f32::NAN];
+        for threshold in [0.0f32, 1e-3, 0.01, 1.0] {
+            let rm = UniformRaymarcher { threshold, ..UniformRaymarcher::default() };
+            let off = UniformRaymarcher { early_termination: false, ..rm.clone() };
+            for &a in &xs {
+                for &b in &xs {
+                    for &c in &xs {
+                        let t = [a, b, c];
+                        assert_eq!(rm.terminates(t), max3(t) < threshold, "{t:?} at {threshold}");
+                        assert!(!off.terminates(t));
+                        assert_eq!(all_finite(t), t.iter().all(|x| x.is_finite()), "{t:?}");
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn t_alpha_is_the_recursion_as_written() {
         for (sigma, hold) in [(0.8, 0.0), (0.8, 2.0), (0.0, 1.5), (3.0, 0.5), (40.0, 0.0)] {
