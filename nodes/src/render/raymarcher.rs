@@ -631,6 +631,7 @@ impl UniformRaymarcher {
 /// Whether no channel is infinite or NaN: x − x is 0 for a finite x and NaN for the
 /// rest, one vector compare for the three.
 #[inline(always)]
+#[expect(clippy::eq_op, reason = "x − x is the test: 0 for finite x, NaN otherwise")]
 fn all_finite(v: [f32; 3]) -> bool {
     let v = Vec3A::from_array(v);
     (v - v).cmpeq(Vec3A::ZERO).all()
