@@ -3,8 +3,8 @@
 //! One allocation holds the n positions contiguously (a 32-sample pixel's are two cache
 //! lines) between −∞ and +∞, then the values: one per sample when every sample is grey
 //! (the usual white scattering), three otherwise; then a guide table. The two infinities
-//! make a hint's test two compares: t_{i−1} ≤ t < t_i, with no case for the ends. `interpolate` returns exactly
-//! `ColorCurve::interpolate`'s value, bit for bit.
+//! make a hint's test two compares, t_{i−1} ≤ t < t_i, with no case for the ends.
+//! `interpolate` returns exactly `ColorCurve::interpolate`'s value, bit for bit.
 //!
 //! The guide replaces the binary search (five dependent loads per lookup, the top cost
 //! of a shadowed render) by one table load. The span [t₀, tₙ₋₁] is cut into G equal
@@ -118,7 +118,7 @@ impl LookupCurve {
             }
         };
         if grey {
-            // One value per sample (forward: sample j's moves down from 3j).
+            // One value per sample (forward: sample j's moves down from v0 + 3j).
             let v0 = before_values(n);
             for j in 0..n {
                 data[v0 + j] = data[v0 + 3 * j];
