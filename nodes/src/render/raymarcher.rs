@@ -14,7 +14,7 @@
 
 use std::sync::Arc;
 
-use glam::{DVec3, Vec3A};
+use glam::{DVec3, Vec3A, Vec4};
 use pvr_engine::{ComputeCtx, Data, NodeDecl, NodeError, NodeType, ParamKind, ParamSpec, Params, Value};
 use serde_json::json;
 
@@ -102,29 +102,36 @@ pub(super) fn exp_neg(s: [f32; 3], dt: f64) -> [f32; 3] {
     exp3([-s[0] * d, -s[1] * d, -s[2] * d])
 }
 
-/// A ray's last `exp_neg`: its inputs' bits and its value. A constant medium gives the
-/// same extinction at every equal step of an interval, and `exp_neg` is a pure function,
-/// so a repeat costs one compare instead of the exps, with the same bits.
-#[derive(Default)]
+/// A ray's last `exp_neg`: its inputs and its value. A constant medium gives the same
+/// extinction at every equal step of an interval, and `exp_neg` is a pure function, so a
+/// repeat costs one vector compare instead of the exps, with the same bits.
+///
+/// Inputs that compare equal as floats give `exp_neg` the same bits: they are the same
+/// bits but for the sign of a zero, and ±0 products give exp(±0) = 1 alike (and the same
+/// grey test). NaN never compares equal, so a NaN input is always computed; the first
+/// key is NaN, so nothing matches before a value is kept.
 pub(super) struct ExpMemo {
-    last: Option<([u64; 2], [f32; 3])>,
+    key: Vec4,
+    value: [f32; 3],
+}
+
+impl Default for ExpMemo {
+    fn default() -> Self {
+        ExpMemo { key: Vec4::NAN, value: [0.0; 3] }
+    }
 }
 
 impl ExpMemo {
     #[inline(always)]
     pub(super) fn exp_neg(&mut self, s: [f32; 3], dt: f64) -> [f32; 3] {
-        // `exp_neg` reads dt as this f32 only. The four words packed in two: two
-        // compares, not an array's four.
-        let pair = |a: f32, b: f32| u64::from(a.to_bits()) | u64::from(b.to_bits()) << 32;
-        let key = [pair(s[0], s[1]), pair(s[2], dt as f32)];
-        match self.last {
-            Some((k, v)) if k == key => v,
-            _ => {
-                let v = exp_neg(s, dt);
-                self.last = Some((key, v));
-                v
-            }
+        // `exp_neg` reads dt as this f32 only.
+        let key = Vec4::new(s[0], s[1], s[2], dt as f32);
+        if key.cmpeq(self.key).all() {
+            return self.value;
         }
+        let v = exp_neg(s, dt);
+        (self.key, self.value) = (key, v);
+        v
     }
 }
 
@@ -905,6 +912,9 @@ mod tests {
                 3 => dt = f32::from_bits((dt as f32).to_bits() + 1) as f64,
                 4 if i % 1000 == 4 => s = [f32::NAN, -0.0, 3.0],
                 5 if i % 1000 == 5 => s = [1.0; 3],
+                // A zero, then the same zero of the other sign (equal as floats).
+                6 if i % 1000 == 6 => s = [0.0, 2.0, 2.0],
+                7 if i % 1000 == 7 => s = [-0.0, 2.0, 2.0],
                 _ => repeats += 1,
             }
             let want = exp_neg(s, dt).map(f32::to_bits);
