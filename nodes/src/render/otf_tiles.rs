@@ -208,8 +208,7 @@ impl Lookups<'_> {
             return [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
         }
         // Across one edge: two pixels in each of two tiles, both at hand at once.
-        let vertical = across_x;
-        let t_next = if vertical { tx1 + ty0 * c.tiles_x } else { tx0 + ty1 * c.tiles_x };
+        let t_next = if across_x { tx1 + ty0 * c.tiles_x } else { tx0 + ty1 * c.tiles_x };
         let (e, e_next) = (c.at_hand(recent, t), c.at_hand(recent, t_next));
         if recent.keys[e] != (c.id, t) {
             // The second tile put the first out of their shared entry: pixel by pixel.
@@ -222,7 +221,7 @@ impl Lookups<'_> {
             let p = pixel_of(x, y);
             value(c.pixel_in(tile, x, y, &trace), &mut hints[e][p])
         };
-        if vertical {
+        if across_x {
             // Column x0 in one tile, x1 in the next.
             [at(tile, e, x0, y0), at(tile_next, e_next, x1, y0), at(tile, e, x0, y1), at(tile_next, e_next, x1, y1)]
         } else {
