@@ -139,9 +139,9 @@ impl LookupDeepImage {
             // one piece, with no intermediate curve.
             let words = n.checked_mul(if grey { 2 } else { 4 }).ok_or("implausible deep pixel size")?;
             let bytes = dec.bytes(words.checked_mul(4).ok_or("implausible deep pixel size")?)?;
-            let mut data = LookupCurve::data_for(n, grey);
-            data.extend(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])));
-            Ok(LookupCurve::from_parts(data, n, grey))
+            let word = |b: &[u8]| f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            let (positions, values) = bytes.split_at(4 * n);
+            Ok(LookupCurve::from_parts(positions.chunks_exact(4).map(word), values.chunks_exact(4).map(word), n, grey))
         })?;
         Ok(LookupDeepImage { width, height, num_samples, pixels })
     }

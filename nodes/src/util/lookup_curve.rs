@@ -53,16 +53,13 @@ const fn before_values(n: usize) -> usize {
 impl From<&ColorCurve> for LookupCurve {
     fn from(c: &ColorCurve) -> Self {
         let s = &c.samples;
-        let n = s.len();
-        let grey = c.is_grey();
-        let mut data = LookupCurve::data_for(n, grey);
-        data.extend(s.iter().map(|x| x.0));
+        let (n, grey) = (s.len(), c.is_grey());
+        let positions = s.iter().map(|x| x.0);
         if grey {
-            data.extend(s.iter().map(|x| x.1[0]));
+            LookupCurve::from_parts(positions, s.iter().map(|x| x.1[0]), n, grey)
         } else {
-            data.extend(s.iter().flat_map(|x| x.1));
+            LookupCurve::from_parts(positions, s.iter().flat_map(|x| x.1), n, grey)
         }
-        LookupCurve::from_parts(data, n, grey)
     }
 }
 
@@ -73,15 +70,23 @@ impl LookupCurve {
         Vec::with_capacity(2 + n * if grey { 2 } else { 4 } + 1 + (n + 1).div_ceil(4))
     }
 
-    /// The curve whose `data` holds its n positions, then its values (n grey, or 3n RGB
-    /// interleaved), as `data_for` made it. Grey curves must have equal channels in every
-    /// sample, as `From<&ColorCurve>` finds them.
-    pub fn from_parts(mut data: Vec<f32>, n: usize, grey: bool) -> Self {
-        // The layout given (a real check: once a curve); the infinities go in around the
-        // positions, within `data_for`'s room.
-        assert_eq!(data.len(), n * if grey { 2 } else { 4 }, "a curve's data is its positions and values");
-        data.insert(0, f32::NEG_INFINITY);
-        data.insert(n + 1, f32::INFINITY);
+    /// The curve of its n `positions` and its `values` (n grey, or 3n RGB interleaved),
+    /// laid out in one pass between the infinities. Grey curves must have equal channels
+    /// in every sample, as `From<&ColorCurve>` finds them.
+    pub fn from_parts(
+        positions: impl IntoIterator<Item = f32>,
+        values: impl IntoIterator<Item = f32>,
+        n: usize,
+        grey: bool,
+    ) -> Self {
+        let mut data = LookupCurve::data_for(n, grey);
+        data.push(f32::NEG_INFINITY);
+        data.extend(positions);
+        // The layout given (real checks: once a curve).
+        assert_eq!(data.len(), 1 + n, "a curve has n positions");
+        data.push(f32::INFINITY);
+        data.extend(values);
+        assert_eq!(data.len(), 2 + n * if grey { 2 } else { 4 }, "a curve has a value for each position");
         LookupCurve::from_bounded(data, n, grey)
     }
 
