@@ -50,6 +50,22 @@ const fn before_values(n: usize) -> usize {
     n + 2
 }
 
+/// Words of a curve's values: one a sample when grey, three otherwise.
+#[inline(always)]
+const fn value_words(n: usize, grey: bool) -> usize {
+    if grey {
+        n
+    } else {
+        3 * n
+    }
+}
+
+/// Words of −∞, the n positions, +∞ and the values: the layout before `scale` and the guide.
+#[inline(always)]
+const fn layout_words(n: usize, grey: bool) -> usize {
+    before_values(n) + value_words(n, grey)
+}
+
 impl From<&ColorCurve> for LookupCurve {
     fn from(c: &ColorCurve) -> Self {
         let s = &c.samples;
@@ -67,7 +83,7 @@ impl LookupCurve {
     /// Room for exactly the words a curve of `n` samples holds (the infinities, positions,
     /// values, scale, guide): no regrowth and no shrinking copy in `into_boxed_slice`.
     pub fn data_for(n: usize, grey: bool) -> Vec<f32> {
-        Vec::with_capacity(2 + n * if grey { 2 } else { 4 } + 1 + (n + 1).div_ceil(4))
+        Vec::with_capacity(layout_words(n, grey) + 1 + (n + 1).div_ceil(4))
     }
 
     /// The curve of its n `positions` and its `values` (n grey, or 3n RGB interleaved),
@@ -86,13 +102,13 @@ impl LookupCurve {
         assert_eq!(data.len(), 1 + n, "a curve has n positions");
         data.push(f32::INFINITY);
         data.extend(values);
-        assert_eq!(data.len(), 2 + n * if grey { 2 } else { 4 }, "a curve has a value for each position");
+        assert_eq!(data.len(), layout_words(n, grey), "a curve has a value for each position");
         LookupCurve::from_bounded(data, n, grey)
     }
 
     /// The curve whose `data` holds −∞, its n positions, +∞, then its values.
     fn from_bounded(mut data: Vec<f32>, n: usize, grey: bool) -> Self {
-        debug_assert_eq!(data.len(), 2 + n * if grey { 2 } else { 4 });
+        debug_assert_eq!(data.len(), layout_words(n, grey));
         debug_assert!(data[0] == f32::NEG_INFINITY && data[n + 1] == f32::INFINITY);
         let guided = append_guide(&mut data, n);
         LookupCurve { data: data.into_boxed_slice(), n: n as u32, grey, guided }
@@ -104,7 +120,7 @@ impl LookupCurve {
         let n = n.max(2);
         // −∞, positions, +∞, then values as RGB until all are known to be grey.
         let mut data = LookupCurve::data_for(n, false);
-        data.resize(2 + 4 * n, 0.0);
+        data.resize(layout_words(n, false), 0.0);
         (data[0], data[n + 1]) = (f32::NEG_INFINITY, f32::INFINITY);
         let (ts, vs) = data[1..].split_at_mut(n + 1);
         let mut grey = true;
@@ -128,7 +144,7 @@ impl LookupCurve {
             for j in 0..n {
                 data[v0 + j] = data[v0 + 3 * j];
             }
-            data.truncate(v0 + n);
+            data.truncate(layout_words(n, true));
         }
         let curve = LookupCurve::from_bounded(data, n, grey);
         if monotonic {
@@ -228,7 +244,7 @@ impl LookupCurve {
     #[inline(always)]
     fn values(&self) -> &[f32] {
         let v0 = before_values(self.n as usize);
-        let len = if self.grey { self.n as usize } else { 3 * self.n as usize };
+        let len = value_words(self.n as usize, self.grey);
         // SAFETY: `data` holds −∞, the positions, +∞ and then these values (the invariant).
         unsafe { self.data.get_unchecked(v0..v0 + len) }
     }
@@ -236,8 +252,7 @@ impl LookupCurve {
     /// `scale`'s index (guided curves): after the values.
     #[inline(always)]
     fn scale_at(&self) -> usize {
-        let n = self.n as usize;
-        before_values(n) + if self.grey { n } else { 3 * n }
+        layout_words(self.n as usize, self.grey)
     }
 
     #[inline(always)]
