@@ -81,7 +81,8 @@ impl From<&ColorCurve> for LookupCurve {
 
 impl LookupCurve {
     /// Room for exactly the words a curve of `n` samples holds (the infinities, positions,
-    /// values, scale, guide): no regrowth and no shrinking copy in `into_boxed_slice`.
+    /// values, scale, guide): no regrowth and no shrinking copy in `into_boxed_slice`
+    /// (but for a grey curve `fixed_sample_of` lays out as RGB first, which shrinks once).
     pub fn data_for(n: usize, grey: bool) -> Vec<f32> {
         Vec::with_capacity(layout_words(n, grey) + 1 + (n + 1).div_ceil(4))
     }
