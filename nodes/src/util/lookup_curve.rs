@@ -80,9 +80,10 @@ impl From<&ColorCurve> for LookupCurve {
 }
 
 impl LookupCurve {
-    /// Room for exactly the words a curve of `n` samples holds (the infinities, positions,
-    /// values, scale, guide): no regrowth and no shrinking copy in `into_boxed_slice`
-    /// (but for a grey curve `fixed_sample_of` lays out as RGB first, which shrinks once).
+    /// Room for exactly the words a guided curve of `n` samples holds (the infinities,
+    /// positions, values, scale, guide): no regrowth and no shrinking copy in
+    /// `into_boxed_slice`. Two cases still shrink once: a curve left unguided
+    /// (`append_guide`), and a grey curve from `fixed_sample_of`, which lays out as RGB first.
     pub fn data_for(n: usize, grey: bool) -> Vec<f32> {
         Vec::with_capacity(layout_words(n, grey) + 1 + (n + 1).div_ceil(4))
     }
